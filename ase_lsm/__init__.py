@@ -1,0 +1,14 @@
+"""ase_lsm: the Lattice Solid Model (Mora & Place; Abe, Place & Mora 2004) for ASE.
+
+>>> import ase_lsm as lsm
+>>> atoms = lsm.lattice.triangular(16, 16)
+>>> atoms.calc = lsm.LatticeSolid(effects=[lsm.effects.ElasticBond(k=1.0, r_cut=1.05),
+...                                        lsm.effects.Repulsion(k=1.0)])
+"""
+from . import effects, lattice
+from .calculator import LatticeSolid, LSMError
+from .scene import Scene
+from . import md
+
+__all__ = ["effects", "lattice", "md", "LatticeSolid", "LSMError", "Scene"]
+__version__ = "0.1.0"

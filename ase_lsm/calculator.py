@@ -1,0 +1,477 @@
+"""LatticeSolid: the lattice solid model as an ASE calculator (orchestration only).
+
+State that outlives one force evaluation lives here, never in ``results``:
+
+* ``bonds``: the :class:`~ase_lsm.state.BondTable`, keyed by global particle id;
+* ``nlist``: the neighbour list (only if a pair effect is listed);
+* ``nsteps``: how many steps have been committed;
+* staged proposals of the last evaluation (bonds found beyond their breaking length).
+
+Evaluation and commitment are separate. ``calculate()`` reads the committed state and
+stages what it found (a bond beyond r_break exerts no force at that evaluation and is
+proposed as broken); ``commit()`` makes the proposals permanent and counts a step.
+ASE calls ``calculate()`` at trial positions too (finite-difference forces, repeated
+queries): those never change state. ``commit()`` is called once per step by
+:class:`ase_lsm.md.LSMVerlet` (or by any custom integrator). Under plain ASE dynamics it
+happens automatically: a *force* request at new positions for atoms that carry non-zero
+(or changed) momenta commits the previous evaluation's proposals, which is what ASE's
+VelocityVerlet does each step. Energy-only requests (ASE's finite-difference forces)
+and motionless systems (optimisers) never commit. See ARCHITECTURE.md.
+"""
+import warnings
+
+import numpy as np
+from ase.calculators.calculator import (Calculator, all_changes,
+                                        PropertyNotImplementedError)
+
+from .kernels.bond_loop import bond_loop, bond_lengths
+from .kernels.pair_loop import repulsion_loop
+from .kernels.neighbors import bond_csr, mark_bonded_pairs
+from .lattice.particles import ID, RADIUS, DIM
+from .scene import Scene
+from .state import BondTable, NeighborList, geometry_of
+
+
+class LSMError(RuntimeError):
+    """A run cannot continue (coincident particles, numerical blow-up, ...)."""
+
+
+class LatticeSolid(Calculator):
+    """Lattice solid model forces for ASE.
+
+    Parameters
+    ----------
+    effects : list of ase_lsm.effects.Effect
+        What the scene simulates; nothing else is computed.
+    bonds : None or (n, 2) array of int
+        Pairs of global particle ids (``atoms.arrays["lsm_id"]``) to bond. None bonds
+        every touching pair, i.e. gap r - R_i - R_j <= bond_tol (R_i + R_j), in the
+        geometry of the first evaluation. Rest lengths are the lengths at that moment.
+    bond_tol : float [1]
+        Relative gap tolerance of the default bond search.
+    skin : float [length] or None
+        Verlet skin of the contact neighbour list; default 0.3 x the smallest radius.
+    overlap_warning : float [1]
+        Warn (once) when an unbonded overlap exceeds this fraction of R_i + R_j.
+    """
+
+    implemented_properties = ["energy", "free_energy", "forces", "stress",
+                              "energies"]
+    default_parameters = {}
+
+    def __init__(self, effects, bonds=None, bond_tol=0.01, skin=None,
+                 overlap_warning=0.5, **kwargs):
+        super().__init__(**kwargs)
+        self.scene = Scene(effects)
+        if bonds is not None and self.scene.bond is None:
+            raise ValueError("bonds were given but no bond effect is listed; add "
+                             "ase_lsm.effects.ElasticBond(k=...) to effects")
+        self._bonds_arg = None if bonds is None else self._check_bond_pairs(bonds)
+        if not (bond_tol >= 0):
+            raise ValueError(f"bond_tol must be >= 0, got {bond_tol!r}")
+        self.bond_tol = float(bond_tol)
+        if skin is not None and not (skin > 0 and np.isfinite(skin)):
+            raise ValueError(f"skin must be a positive length, got {skin!r}")
+        self._skin_arg = skin
+        self.overlap_warning = float(overlap_warning)
+        self.bonds = None
+        self.nlist = None
+        self.nsteps = 0
+        self.energy_released = 0.0     # elastic energy removed by committed breaks
+        self.nevaluations = 0
+        self._staged = np.zeros(0, dtype=np.int64)
+        self._staged_energy = 0.0
+        self._pending = False
+        self._p_eval = None
+        self._snap = None
+        self._f = None
+        self._nlist_bonds_stale = True
+        self._warned_overlap = False
+
+    # ------------------------------------------------------------------ ASE glue
+    def reset(self):
+        super().reset()
+        self._snap = None
+
+    def set(self, **kwargs):
+        changed = super().set(**kwargs)
+        if changed:
+            self.reset()
+        return changed
+
+    def check_state(self, atoms, tol=1e-15):
+        s = self._snap
+        if s is None:
+            return list(all_changes)
+        changes = []
+        if not np.array_equal(s["positions"], atoms.arrays["positions"]):
+            changes.append("positions")
+        if not np.array_equal(s["numbers"], atoms.arrays["numbers"]):
+            changes.append("numbers")
+        if not np.array_equal(s["cell"], atoms.cell.array):
+            changes.append("cell")
+        if not np.array_equal(s["pbc"], atoms.pbc):
+            changes.append("pbc")
+        r = atoms.arrays.get(RADIUS)
+        if r is None or not np.array_equal(s["radius"], r):
+            changes.append("radius")
+        ids = atoms.arrays.get(ID)
+        if ids is None or not np.array_equal(s["ids"], ids):
+            changes.append("ids")
+        if s["masses"] is not None and not np.array_equal(
+                s["masses"], atoms.arrays.get("masses")):
+            changes.append("masses")
+        if self.scene.needs_velocities and not np.array_equal(
+                s["momenta"], atoms.arrays.get("momenta")):
+            changes.append("momenta")
+        return changes
+
+    def _snapshot(self, atoms):
+        a = atoms.arrays
+        m = a.get("masses")
+        p = a.get("momenta")
+        self._snap = {
+            "positions": a["positions"].copy(), "numbers": a["numbers"].copy(),
+            "cell": atoms.cell.array.copy(), "pbc": atoms.pbc.copy(),
+            "radius": a[RADIUS].copy(), "ids": a[ID].copy(),
+            "masses": None if m is None else m.copy(),
+            "momenta": None if (p is None or not self.scene.needs_velocities)
+            else p.copy()}
+
+    def calculate(self, atoms=None, properties=("energy",),
+                  system_changes=all_changes):
+        if atoms is None:
+            raise ValueError("LatticeSolid.calculate needs the Atoms")
+        if self._f is None or set(system_changes) - {"positions", "momenta"}:
+            self._prepare(atoms, system_changes)
+        want_e_atom = "energies" in properties
+        want_vir = "stress" in properties
+        self._maybe_autocommit(atoms, properties)
+        energy, parts, e_atom, vir = self._evaluate(atoms, want_e_atom, want_vir)
+        self.results = {"energy": energy, "free_energy": energy,
+                        "forces": self._f, "energy_contributions": parts}
+        if want_e_atom:
+            self.results["energies"] = e_atom
+        if want_vir:
+            self.results["stress"] = self._stress(atoms, vir)
+        if self._snap is None or set(system_changes) - {"positions", "momenta"}:
+            self._snapshot(atoms)
+        else:   # the per-step path: only positions (and momenta) moved
+            np.copyto(self._snap["positions"], atoms.arrays["positions"])
+            if self._snap["momenta"] is not None:
+                np.copyto(self._snap["momenta"], atoms.arrays["momenta"])
+
+    # ------------------------------------------------------------- preparation
+    def _prepare(self, atoms, system_changes):
+        """Validate the Atoms and (re)build what the scene needs. Raises before work."""
+        a = atoms.arrays
+        n = len(atoms)
+        if RADIUS not in a:
+            raise ValueError("the Atoms have no 'radius' array: build them with "
+                             "ase_lsm.lattice (triangular, fcc, random_packing) or call "
+                             "atoms.set_array('radius', radii)")
+        if ID not in a:
+            # global ids are needed to key bonds; a fresh Atoms gets 0..N-1
+            atoms.set_array(ID, np.arange(n, dtype=np.int64))
+        x = a["positions"]
+        if not np.all(np.isfinite(x)):
+            bad = np.flatnonzero(~np.isfinite(x).all(axis=1))[:5]
+            raise ValueError(f"positions of particles {a[ID][bad].tolist()} (global ids) "
+                             "are NaN or inf")
+        r = a[RADIUS]
+        if r.shape != (n,) or not np.all(r > 0) or not np.all(np.isfinite(r)):
+            raise ValueError("atoms.arrays['radius'] must hold one positive finite "
+                             f"radius per particle (got shape {r.shape}, "
+                             f"min {np.min(r) if r.size else None})")
+        m = atoms.get_masses()
+        if not np.all(m > 0) or not np.all(np.isfinite(m)):
+            bad = np.flatnonzero(~(m > 0))[:5]
+            raise ValueError(f"particles {a[ID][bad].tolist()} (global ids) have mass "
+                             "<= 0; every particle needs a positive mass (hold a particle "
+                             "fixed with a constraint instead)")
+        self.dim = int(atoms.info.get(DIM, 3))
+        if self.dim == 2 and n and np.ptp(x[:, 2]) != 0.0:
+            raise ValueError("a 2D model (atoms.info['lsm_dim'] = 2) needs every particle "
+                             "at the same z; got z in "
+                             f"[{x[:, 2].min()}, {x[:, 2].max()}]")
+        self.box, self.per = geometry_of(atoms)
+        if self.scene.bond is not None:
+            if self.bonds is None:
+                self._make_bonds(atoms)
+            if self.bonds.localize(a[ID]):
+                self._nlist_bonds_stale = True
+            self._check_periodic_bonds()
+        if self.scene.repulsion is not None and self.nlist is None:
+            skin = self._skin_arg if self._skin_arg is not None else 0.3 * float(r.min())
+            self.nlist = NeighborList(skin)
+        if self.nlist is not None:
+            self.nlist.x_build = None   # cell, radii or particles changed: rebuild
+        if self._f is None or self._f.shape != (n, 3):
+            self._f = np.zeros((n, 3))
+
+    @staticmethod
+    def _check_bond_pairs(bonds):
+        try:
+            b = np.asarray(bonds)
+        except Exception:
+            raise TypeError("bonds must be an (n, 2) array of global particle ids")
+        if b.size == 0:
+            return np.zeros((0, 2), dtype=np.int64)
+        if b.ndim != 2 or b.shape[1] != 2:
+            raise ValueError(f"bonds must have shape (n, 2), got {b.shape}")
+        if not np.issubdtype(b.dtype, np.integer):
+            raise TypeError(f"bonds must be integer global ids, got dtype {b.dtype}")
+        b = b.astype(np.int64)
+        if np.any(b[:, 0] == b[:, 1]):
+            r = b[b[:, 0] == b[:, 1]][0]
+            raise ValueError(f"bond {r.tolist()} joins a particle to itself")
+        key = np.sort(b, axis=1)
+        uniq = np.unique(key, axis=0)
+        if len(uniq) != len(key):
+            raise ValueError("bonds contain the same pair more than once")
+        return key
+
+    def _make_bonds(self, atoms):
+        a = atoms.arrays
+        x = a["positions"]
+        r = a[RADIUS]
+        ids = a[ID]
+        if self._bonds_arg is None:
+            pairs = touching_pairs(x, r, self.box, self.per, self.bond_tol)
+            id_pairs = np.stack([ids[pairs[:, 0]], ids[pairs[:, 1]]], axis=1) \
+                if len(pairs) else np.zeros((0, 2), dtype=np.int64)
+        else:
+            id_pairs = self._bonds_arg
+        # rows sorted by (id_i, id_j): the bond loop then walks memory nearly in order
+        lo = np.minimum(id_pairs[:, 0], id_pairs[:, 1])
+        hi = np.maximum(id_pairs[:, 0], id_pairs[:, 1])
+        order = np.lexsort((hi, lo))
+        id_pairs = np.stack([lo[order], hi[order]], axis=1)
+        eff = self.scene.bond
+        table = BondTable(id_pairs[:, 0], id_pairs[:, 1], 0.0, eff.k, np.inf)
+        table.localize(ids)
+        r0 = np.empty(len(table))
+        bond_lengths(x, table.i, table.j, self.box, self.per, r0)
+        if np.any(r0 == 0):
+            b = np.flatnonzero(r0 == 0)[0]
+            raise ValueError(f"bond ({table.id_i[b]}, {table.id_j[b]}) joins two "
+                             "coincident particles (distance 0): move them apart")
+        table.r0[:] = r0
+        table.r_break[:] = np.inf if eff.r_cut is None else eff.r_cut * r0
+        self.bonds = table
+        self._nlist_bonds_stale = True
+
+    def _check_periodic_bonds(self):
+        t = self.bonds
+        if not self.per.any() or len(t) == 0:
+            return
+        lmin = self.box[self.per].min()
+        reach = np.where(np.isfinite(t.r_break), t.r_break, t.r0).max()
+        if reach >= 0.5 * lmin:
+            raise ValueError(f"a bond can reach {reach:.6g}, at least half the periodic "
+                             f"cell length {lmin:.6g}: enlarge the periodic box")
+
+    # --------------------------------------------------------------- evaluation
+    def _maybe_autocommit(self, atoms, properties):
+        """Plain ASE dynamics: a force evaluation of a moving system is a new step.
+
+        Commits the previous evaluation's proposals when forces are requested at new
+        positions and the atoms carry momenta that changed since that evaluation or are
+        non-zero (ASE's VelocityVerlet stores the half-step momenta before its force
+        call). Energy-only requests (ASE's finite-difference forces) and evaluations of
+        a system without motion (optimisers) never commit.
+        """
+        if not self._pending or "forces" not in properties:
+            return
+        p = atoms.arrays.get("momenta")
+        if p is None:
+            return
+        if (self._p_eval is None or p.shape != self._p_eval.shape
+                or not np.array_equal(p, self._p_eval) or p.any()):
+            self.commit()
+
+    def _evaluate(self, atoms, want_e_atom=False, want_vir=False):
+        """Forces at atoms' positions into self._f; returns energies and virial."""
+        x = atoms.arrays["positions"]
+        n = len(x)
+        f = self._f
+        f[:] = 0.0
+        e_atom = np.zeros(n) if want_e_atom else np.zeros(1)
+        vir = np.zeros(6)
+        parts = {}
+        energy = 0.0
+        staged = np.zeros(0, dtype=np.int64)
+        if self.bonds is not None:
+            t = self.bonds
+            broken = np.empty(len(t), dtype=np.int64)
+            e, nb, bad = bond_loop(x, t.i, t.j, t.r0, t.k, t.r_break, t.intact,
+                                   self.box, self.per, f, e_atom, want_e_atom, vir,
+                                   want_vir, broken)
+            if bad >= 0:
+                raise LSMError(f"bonded particles {t.id_i[bad]} and {t.id_j[bad]} "
+                               "(global ids) are at the same position: the run has "
+                               "collapsed; reduce the time step or check the setup")
+            staged = broken[:nb].copy()
+            parts["ElasticBond"] = e
+            energy += e
+        if self.nlist is not None:
+            nl = self.nlist
+            r = atoms.arrays[RADIUS]
+            if nl.needs_rebuild(x):
+                nl.build(x, r, self.box, self.per)
+                self._nlist_bonds_stale = True
+            if self._nlist_bonds_stale:
+                self._pb = self._bond_index_of_pairs(n)
+                self._nlist_bonds_stale = False
+            intact = self._intact_after_staging(staged)
+            e, worst, bad = repulsion_loop(x, r, nl.pi, nl.pj, self._pb, nl.npairs,
+                                           intact, self.scene.repulsion.k, self.box,
+                                           self.per, f, e_atom, want_e_atom, vir,
+                                           want_vir)
+            if bad >= 0:
+                ids = atoms.arrays[ID]
+                raise LSMError(f"particles {ids[nl.pi[bad]]} and {ids[nl.pj[bad]]} "
+                               "(global ids) are at the same position (r = 0): the "
+                               "contact normal is undefined; move them apart")
+            if worst > self.overlap_warning and not self._warned_overlap:
+                self._warned_overlap = True
+                warnings.warn(f"an overlap of {worst:.3g} x (R_i + R_j) between unbonded "
+                              "particles: linear repulsion saturates and fast particles "
+                              "can pass through each other; use a smaller time step, "
+                              "damping, or a less overlapping start", RuntimeWarning)
+            parts["Repulsion"] = e
+            energy += e
+        if self.dim == 2:
+            f[:, 2] = 0.0
+        if not np.isfinite(energy):
+            raise LSMError("the energy is not finite: the run has gone unstable "
+                           "(time step too large for the stiffness?)")
+        self._staged = staged
+        if len(staged):
+            t = self.bonds
+            lengths = np.empty(len(staged))
+            bond_lengths(x, t.i[staged], t.j[staged], self.box, self.per, lengths)
+            s = lengths - t.r0[staged]
+            self._staged_energy = float(np.sum(0.5 * t.k[staged] * s * s))
+        else:
+            self._staged_energy = 0.0
+        self._pending = True
+        p = atoms.arrays.get("momenta")
+        if p is not None:
+            if self._p_eval is None or self._p_eval.shape != p.shape:
+                self._p_eval = p.copy()
+            else:
+                self._p_eval[:] = p
+        self.nevaluations += 1
+        return energy, parts, e_atom if want_e_atom else None, vir
+
+    def _intact_after_staging(self, staged):
+        if self.bonds is None:
+            return np.zeros(0, dtype=np.bool_)
+        if len(staged) == 0:
+            return self.bonds.intact
+        intact = self.bonds.intact.copy()
+        intact[staged] = False
+        return intact
+
+    def _bond_index_of_pairs(self, n):
+        nl = self.nlist
+        pb = np.full(max(nl.npairs, 1), -1, dtype=np.int64)
+        if self.bonds is not None and len(self.bonds):
+            t = self.bonds
+            start = np.empty(n + 1, dtype=np.int64)
+            other = np.empty(2 * len(t), dtype=np.int64)
+            index = np.empty(2 * len(t), dtype=np.int64)
+            bond_csr(n, t.i, t.j, start, other, index)
+            mark_bonded_pairs(nl.pi, nl.pj, nl.npairs, start, other, index, pb)
+        return pb
+
+    def _stress(self, atoms, vir):
+        cell = atoms.cell.array
+        if self.dim == 2:
+            vol = abs(np.linalg.det(cell[:2, :2]))
+        else:
+            vol = abs(atoms.cell.volume)
+        if not vol > 0:
+            raise PropertyNotImplementedError(
+                "stress needs a cell with non-zero volume (area in 2D); set atoms.cell")
+        return vir / vol
+
+    # ----------------------------------------------------------------- stepping
+    def commit(self):
+        """Make the last evaluation's proposals permanent and count one step."""
+        if len(self._staged):
+            t = self.bonds
+            t.intact[self._staged] = False
+            t.break_step[self._staged] = self.nsteps
+            self.energy_released += self._staged_energy
+        self._staged = np.zeros(0, dtype=np.int64)
+        self._staged_energy = 0.0
+        self._pending = False
+        self.nsteps += 1
+
+    @property
+    def built(self):
+        """Names of the state this calculator has allocated (what the scene required)."""
+        out = set()
+        if self.bonds is not None:
+            out.add("bond_table")
+        if self.nlist is not None:
+            out.add("neighbor_list")
+        return frozenset(out)
+
+    def critical_timestep(self, atoms):
+        """Provably stable time step 2 / omega_max for the current bonds and contacts.
+
+        Gershgorin bound on the mass-weighted stiffness matrix (lsm-physics.md 2.4):
+        omega_max^2 <= max_i sum_j k_ij (1/m_i + 1/sqrt(m_i m_j)), over intact bonds and
+        (with Repulsion) every neighbour-list pair as a potential contact. Returns
+        (dt_crit, global id of the particle attaining the bound).
+        """
+        if self._snap is None:
+            self.get_forces(atoms)
+        m = atoms.get_masses()
+        ids = atoms.arrays[ID]
+        load = np.zeros(len(m))
+        ii, jj, kk = [], [], []
+        k_rep = self.scene.repulsion.k if self.scene.repulsion is not None else 0.0
+        if self.bonds is not None:
+            t = self.bonds
+            ok = t.intact
+            ii.append(t.i[ok]); jj.append(t.j[ok])
+            kk.append(np.maximum(t.k[ok], k_rep))
+        if self.nlist is not None:
+            nl = self.nlist
+            n = nl.npairs
+            unb = self._pb[:n] < 0    # a bonded pair is counted once, above
+            ii.append(nl.pi[:n][unb]); jj.append(nl.pj[:n][unb])
+            kk.append(np.full(int(unb.sum()), k_rep))
+        if not ii:
+            return np.inf, -1
+        i = np.concatenate(ii); j = np.concatenate(jj); k = np.concatenate(kk)
+        cross = 1.0 / np.sqrt(m[i] * m[j])
+        np.add.at(load, i, k * (1.0 / m[i] + cross))
+        np.add.at(load, j, k * (1.0 / m[j] + cross))
+        a = int(np.argmax(load))
+        if load[a] <= 0:
+            return np.inf, -1
+        return 2.0 / np.sqrt(load[a]), int(ids[a])
+
+
+def touching_pairs(x, radius, box, per, tol):
+    """Index pairs (i < j) with gap r - R_i - R_j <= tol (R_i + R_j); (n, 2) int64."""
+    n = len(x)
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    rmax = float(radius.max())
+    nl = NeighborList(skin=max(2.0 * tol * 2.0 * rmax, 1e-9 * rmax))
+    nl.build(x, radius, box, per)
+    pi, pj = nl.pi[:nl.npairs], nl.pj[:nl.npairs]
+    d = np.empty((len(pi), 3))
+    d[:] = x[pj] - x[pi]
+    for ax in range(3):
+        if per[ax]:
+            d[:, ax] -= box[ax] * np.rint(d[:, ax] / box[ax])
+    r = np.sqrt((d * d).sum(axis=1))
+    keep = r <= (1.0 + tol) * (radius[pi] + radius[pj])
+    return np.stack([pi[keep], pj[keep]], axis=1)

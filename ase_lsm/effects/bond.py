@@ -1,0 +1,46 @@
+"""Elastic bond with brittle failure: eq. (1) of Abe, Place & Mora (2004).
+
+.. math::  \\mathbf F_i = k\\,(r_{ij} - r_0)\\,\\mathbf e_{ij}, \\qquad
+           E = \\tfrac12 k (r_{ij} - r_0)^2 \\quad (r_{ij} \\le r_\\mathrm{cut}\\, r_0)
+
+with :math:`\\mathbf e_{ij}` the unit vector from i to j. The bond breaks, irreversibly,
+the first time its length exceeds :math:`r_\\mathrm{cut} r_0`; afterwards the pair
+interacts only through :class:`~ase_lsm.effects.Repulsion` (if listed).
+
+Conventions (differences from ESyS-Particle's NRotBond are deliberate, see
+docs/physics.md): the rest length r0 of each bond is its length when the bonds are made,
+so a sample starts stress-free (ESyS uses R_i + R_j); ``k`` is used as given, with no
+geometric "scaling"; ``r_cut`` is the breaking length as a multiple of r0 (ESyS's
+``breakDistance`` is the strain r_cut - 1).
+"""
+from dataclasses import dataclass
+from typing import ClassVar, Optional
+
+from .base import Effect, positive
+
+
+@dataclass(frozen=True)
+class ElasticBond(Effect):
+    """Linear elastic bond between bonded particle pairs.
+
+    Parameters
+    ----------
+    k : float [force / length]
+        Bond stiffness.
+    r_cut : float or None [1]
+        Breaking length as a multiple of the rest length, >= 1; None = unbreakable.
+    """
+    k: float
+    r_cut: Optional[float] = None
+    kind: ClassVar[str] = "bond"
+
+    def __post_init__(self):
+        object.__setattr__(self, "k", positive("ElasticBond.k", self.k))
+        if self.r_cut is not None:
+            rc = positive("ElasticBond.r_cut", self.r_cut)
+            if rc < 1.0:
+                raise ValueError(
+                    f"ElasticBond.r_cut = {self.r_cut!r} is below 1: r_cut is the breaking "
+                    "length as a multiple of the rest length (e.g. 1.05 breaks at 5% "
+                    "strain), so it must be >= 1")
+            object.__setattr__(self, "r_cut", rc)

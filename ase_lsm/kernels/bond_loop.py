@@ -1,0 +1,74 @@
+"""Bond loop: eq. (1) of Abe, Place & Mora (2004), F = k (r - r0) e, broken beyond r_break.
+
+Sign convention: d = x_j - x_i, r = |d|. For an intact bond with r <= r_break the force
+on i is ``+k (r - r0) d / r`` (pulled towards j when stretched) and on j the opposite;
+energy ``k/2 (r - r0)^2``; virial (ASE stress numerator, tension positive)
+``k (r - r0) / r * d (x) d``.
+
+A bond with r > r_break exerts no force at this evaluation and its index is written to
+``broken``; the caller decides whether that is committed (see calculator.py). A bond of
+length 0 is reported through ``status`` instead of producing NaN.
+"""
+import numpy as np
+from numba import njit
+
+from .geometry import separation
+
+
+@njit(cache=True)
+def bond_loop(x, bi, bj, r0, k, r_break, intact, box, per,
+              f, e_atom, want_e_atom, vir, want_vir, broken):
+    """Accumulate bond forces into ``f`` (N, 3).
+
+    Returns (energy, n_broken, bad_bond): ``broken[:n_broken]`` are the bond indices
+    found beyond r_break; ``bad_bond`` is the index of a zero-length bond or -1.
+    """
+    e_tot = 0.0
+    nb = 0
+    bad = -1
+    for b in range(bi.shape[0]):
+        if not intact[b]:
+            continue
+        i = bi[b]
+        j = bj[b]
+        dx, dy, dz = separation(x, i, j, box, per)
+        r = np.sqrt(dx * dx + dy * dy + dz * dz)
+        if r > r_break[b]:
+            broken[nb] = b
+            nb += 1
+            continue
+        if r == 0.0:
+            bad = b
+            continue
+        s = r - r0[b]
+        fr = k[b] * s / r
+        fx = fr * dx
+        fy = fr * dy
+        fz = fr * dz
+        f[i, 0] += fx
+        f[i, 1] += fy
+        f[i, 2] += fz
+        f[j, 0] -= fx
+        f[j, 1] -= fy
+        f[j, 2] -= fz
+        e = 0.5 * k[b] * s * s
+        e_tot += e
+        if want_e_atom:
+            e_atom[i] += 0.5 * e
+            e_atom[j] += 0.5 * e
+        if want_vir:
+            vir[0] += fr * dx * dx
+            vir[1] += fr * dy * dy
+            vir[2] += fr * dz * dz
+            vir[3] += fr * dy * dz
+            vir[4] += fr * dx * dz
+            vir[5] += fr * dx * dy
+    return e_tot, nb, bad
+
+
+@njit(cache=True)
+def bond_lengths(x, bi, bj, box, per, out):
+    """Current length of every bond (intact or not) into ``out``."""
+    for b in range(bi.shape[0]):
+        dx, dy, dz = separation(x, bi[b], bj[b], box, per)
+        out[b] = np.sqrt(dx * dx + dy * dy + dz * dz)

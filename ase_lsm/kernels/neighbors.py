@@ -1,0 +1,170 @@
+"""Cell lists and Verlet pair lists (linear in N), plus the half-skin rebuild test.
+
+Binning: cell index c_d = floor((x_d - origin_d) / h_d). On a periodic axis x is first
+wrapped into [0, L) (half-open, so a particle exactly at L goes to cell 0) and the grid
+has ncell_d = floor(L / h_min) cells of size L / ncell_d >= h_min; on an open axis the
+grid spans the particles' bounding box and an index is clamped into [0, ncell_d - 1].
+
+Pairs: every unordered pair {i, j} with |d| < R_i + R_j + skin is listed once (i < j
+by index, each distinct neighbour cell visited once even when a periodic axis has
+fewer than 3 cells), with d the minimum-image separation.
+"""
+import numpy as np
+from numba import njit
+
+from .geometry import separation
+
+
+@njit(cache=True)
+def bin_particles(x, origin, h, ncell, per, box, cell_of, cell_start, order):
+    """Counting sort of particles into cells.
+
+    Writes cell_of (N,), cell_start (ncells + 1,), order (N,): the particles of cell c
+    are order[cell_start[c]:cell_start[c + 1]].
+    """
+    n = x.shape[0]
+    nc = ncell[0] * ncell[1] * ncell[2]
+    for c in range(nc + 1):
+        cell_start[c] = 0
+    for a in range(n):
+        idx = 0
+        for d in range(3):
+            xd = x[a, d]
+            if per[d]:
+                xd = xd - box[d] * np.floor(xd / box[d])
+                ci = int(xd / h[d])
+                if ci >= ncell[d]:     # xd rounded up to L: half-open [0, L)
+                    ci = 0
+            else:
+                ci = int(np.floor((xd - origin[d]) / h[d]))
+                if ci < 0:
+                    ci = 0
+                elif ci >= ncell[d]:
+                    ci = ncell[d] - 1
+            if d == 0:
+                idx = ci
+            else:
+                idx = idx * ncell[d] + ci
+        cell_of[a] = idx
+        cell_start[idx + 1] += 1
+    for c in range(nc):
+        cell_start[c + 1] += cell_start[c]
+    fill = cell_start[:nc].copy()
+    for a in range(n):
+        c = cell_of[a]
+        order[fill[c]] = a
+        fill[c] += 1
+
+
+@njit(cache=True)
+def _axis_offsets(nd, periodic):
+    # distinct neighbour offsets along one axis
+    if periodic and nd == 1:
+        return np.array([0])
+    if periodic and nd == 2:
+        return np.array([0, 1])
+    return np.array([-1, 0, 1])
+
+
+@njit(cache=True)
+def build_pairs(x, radius, skin, ncell, per, box, cell_of, cell_start, order,
+                out_i, out_j):
+    """Fill out_i/out_j with the pair list; returns the number of pairs found.
+
+    If the return value exceeds len(out_i) the buffers were too small: only the first
+    len(out_i) pairs were stored; the caller reallocates and calls again.
+    """
+    cap = out_i.shape[0]
+    npair = 0
+    ox = _axis_offsets(ncell[0], per[0])
+    oy = _axis_offsets(ncell[1], per[1])
+    oz = _axis_offsets(ncell[2], per[2])
+    ny = ncell[1]
+    nz = ncell[2]
+    for s in range(order.shape[0]):
+        i = order[s]
+        c = cell_of[i]
+        cz = c % nz
+        cy = (c // nz) % ny
+        cx = c // (nz * ny)
+        for a in range(ox.shape[0]):
+            gx = cx + ox[a]
+            if per[0]:
+                gx %= ncell[0]
+            elif gx < 0 or gx >= ncell[0]:
+                continue
+            for b in range(oy.shape[0]):
+                gy = cy + oy[b]
+                if per[1]:
+                    gy %= ncell[1]
+                elif gy < 0 or gy >= ncell[1]:
+                    continue
+                for e in range(oz.shape[0]):
+                    gz = cz + oz[e]
+                    if per[2]:
+                        gz %= ncell[2]
+                    elif gz < 0 or gz >= ncell[2]:
+                        continue
+                    g = (gx * ny + gy) * nz + gz
+                    for t in range(cell_start[g], cell_start[g + 1]):
+                        j = order[t]
+                        if j <= i:
+                            continue
+                        dx, dy, dz = separation(x, i, j, box, per)
+                        rc = radius[i] + radius[j] + skin
+                        if dx * dx + dy * dy + dz * dz < rc * rc:
+                            if npair < cap:
+                                out_i[npair] = i
+                                out_j[npair] = j
+                            npair += 1
+    return npair
+
+
+@njit(cache=True)
+def max_displacement2(x, x_ref):
+    """max_i |x_i - x_ref_i|^2 (raw, unwrapped coordinates)."""
+    m = 0.0
+    for a in range(x.shape[0]):
+        dx = x[a, 0] - x_ref[a, 0]
+        dy = x[a, 1] - x_ref[a, 1]
+        dz = x[a, 2] - x_ref[a, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 > m:
+            m = d2
+    return m
+
+
+@njit(cache=True)
+def bond_csr(n, bi, bj, start, other, index):
+    """Per-particle adjacency of the bond table (both directions)."""
+    nb = bi.shape[0]
+    for a in range(n + 1):
+        start[a] = 0
+    for b in range(nb):
+        start[bi[b] + 1] += 1
+        start[bj[b] + 1] += 1
+    for a in range(n):
+        start[a + 1] += start[a]
+    fill = start[:n].copy()
+    for b in range(nb):
+        i = bi[b]
+        j = bj[b]
+        other[fill[i]] = j
+        index[fill[i]] = b
+        fill[i] += 1
+        other[fill[j]] = i
+        index[fill[j]] = b
+        fill[j] += 1
+
+
+@njit(cache=True)
+def mark_bonded_pairs(pi, pj, npairs, start, other, index, pb):
+    """pb[p] = index of the bond joining pair p, or -1."""
+    for p in range(npairs):
+        i = pi[p]
+        j = pj[p]
+        pb[p] = -1
+        for t in range(start[i], start[i + 1]):
+            if other[t] == j:
+                pb[p] = index[t]
+                break

@@ -1,0 +1,65 @@
+"""Pair loop over a Verlet list: eq. (2) of Abe, Place & Mora (2004).
+
+Unbonded particles (pair not joined by an intact bond) repel only while they overlap:
+gap g = r - (R_i + R_j) < 0, force on i ``+k g d / r`` (pushed away from j), energy
+``k/2 g^2``. ``pb[p]`` is the bond index joining the pair, or -1; a pair whose bond is
+intact is skipped, so a broken bond turns into a contact candidate immediately.
+"""
+import numpy as np
+from numba import njit
+
+from .geometry import separation
+
+
+@njit(cache=True)
+def repulsion_loop(x, radius, pi, pj, pb, npairs, intact, k, box, per,
+                   f, e_atom, want_e_atom, vir, want_vir):
+    """Accumulate repulsion forces. Returns (energy, max_overlap_ratio, bad_pair).
+
+    ``max_overlap_ratio`` is max(-g / (R_i + R_j)) over touching pairs (0 if none);
+    ``bad_pair`` is the index of a coincident pair (r == 0) or -1.
+    """
+    e_tot = 0.0
+    worst = 0.0
+    bad = -1
+    for p in range(npairs):
+        b = pb[p]
+        if b >= 0 and intact[b]:
+            continue
+        i = pi[p]
+        j = pj[p]
+        dx, dy, dz = separation(x, i, j, box, per)
+        r2 = dx * dx + dy * dy + dz * dz
+        rs = radius[i] + radius[j]
+        if r2 >= rs * rs:
+            continue
+        if r2 == 0.0:
+            bad = p
+            continue
+        r = np.sqrt(r2)
+        g = r - rs
+        if -g > worst * rs:
+            worst = -g / rs
+        fr = k * g / r
+        fx = fr * dx
+        fy = fr * dy
+        fz = fr * dz
+        f[i, 0] += fx
+        f[i, 1] += fy
+        f[i, 2] += fz
+        f[j, 0] -= fx
+        f[j, 1] -= fy
+        f[j, 2] -= fz
+        e = 0.5 * k * g * g
+        e_tot += e
+        if want_e_atom:
+            e_atom[i] += 0.5 * e
+            e_atom[j] += 0.5 * e
+        if want_vir:
+            vir[0] += fr * dx * dx
+            vir[1] += fr * dy * dy
+            vir[2] += fr * dz * dz
+            vir[3] += fr * dy * dz
+            vir[4] += fr * dx * dz
+            vir[5] += fr * dx * dy
+    return e_tot, worst, bad

@@ -1,0 +1,100 @@
+"""The bond table: structure of arrays keyed by global particle id.
+
+Columns (one row per bond, rows never removed; a broken bond keeps its row):
+
+``id_i, id_j``  int64    global ids (``atoms.arrays["lsm_id"]``), id_i < id_j
+``r0``          float64  rest length = length when the bond was made [length]
+``k``           float64  stiffness [force / length]
+``r_break``     float64  absolute breaking length = r_cut * r0 (inf: unbreakable)
+``intact``      bool
+``break_step``  int64    committed step at which the bond broke, -1 while intact
+
+``i, j`` (int64) are the current local indices of the two particles; they are derived
+from the ids by :meth:`BondTable.localize` whenever the particle order changes.
+"""
+import numpy as np
+
+
+class BondTable:
+    def __init__(self, id_i, id_j, r0, k, r_break):
+        id_i = np.asarray(id_i, dtype=np.int64)
+        id_j = np.asarray(id_j, dtype=np.int64)
+        lo = np.minimum(id_i, id_j)
+        hi = np.maximum(id_i, id_j)
+        self.id_i = lo
+        self.id_j = hi
+        n = len(lo)
+        self.r0 = np.broadcast_to(np.asarray(r0, dtype=float), (n,)).copy()
+        self.k = np.broadcast_to(np.asarray(k, dtype=float), (n,)).copy()
+        self.r_break = np.broadcast_to(np.asarray(r_break, dtype=float), (n,)).copy()
+        self.intact = np.ones(n, dtype=np.bool_)
+        self.break_step = np.full(n, -1, dtype=np.int64)
+        self.i = np.zeros(n, dtype=np.int64)
+        self.j = np.zeros(n, dtype=np.int64)
+        self._ids_seen = None
+
+    def __len__(self):
+        return len(self.id_i)
+
+    @property
+    def n_intact(self):
+        return int(np.count_nonzero(self.intact))
+
+    @property
+    def n_broken(self):
+        return len(self) - self.n_intact
+
+    def localize(self, ids):
+        """Point i, j at the local indices of id_i, id_j in ``ids`` (atoms' lsm_id).
+
+        Returns True if the mapping changed. Raises ValueError naming the missing ids if
+        a bond refers to a particle that is not present.
+        """
+        if self._ids_seen is not None and np.array_equal(self._ids_seen, ids):
+            return False
+        ids = np.asarray(ids, dtype=np.int64)
+        n = len(ids)
+        if n and np.array_equal(ids, np.arange(n)):
+            pos_i, pos_j = self.id_i, self.id_j
+            ok_i, ok_j = pos_i < n, pos_j < n
+        elif n == 0:
+            pos_i, pos_j = self.id_i, self.id_j
+            ok_i = ok_j = np.zeros(len(self), dtype=bool)
+        else:
+            order = np.argsort(ids, kind="stable")
+            sids = ids[order]
+            if np.any(sids[1:] == sids[:-1]):
+                dup = sids[1:][sids[1:] == sids[:-1]][:5]
+                raise ValueError("duplicate global particle ids in "
+                                 f"atoms.arrays['lsm_id']: {dup.tolist()}")
+            si = np.minimum(np.searchsorted(sids, self.id_i), n - 1)
+            sj = np.minimum(np.searchsorted(sids, self.id_j), n - 1)
+            ok_i, ok_j = sids[si] == self.id_i, sids[sj] == self.id_j
+            pos_i, pos_j = order[si], order[sj]
+        bad = ~(ok_i & ok_j)
+        if bad.any():
+            rows = np.flatnonzero(bad)[:5]
+            raise ValueError(
+                "bonds refer to particles that are not in the Atoms: "
+                + ", ".join(f"({self.id_i[r]}, {self.id_j[r]})" for r in rows)
+                + ". Check the bonds array (global ids = atoms.arrays['lsm_id']).")
+        self.i = np.ascontiguousarray(pos_i, dtype=np.int64)
+        self.j = np.ascontiguousarray(pos_j, dtype=np.int64)
+        self._ids_seen = ids.copy()
+        return True
+
+    def break_events(self):
+        """(break_step, id_i, id_j) of every broken bond, in order of breaking."""
+        rows = np.flatnonzero(~self.intact)
+        rows = rows[np.argsort(self.break_step[rows], kind="stable")]
+        return self.break_step[rows], self.id_i[rows], self.id_j[rows]
+
+    def as_dict(self):
+        return {name: getattr(self, name).copy() for name in
+                ("id_i", "id_j", "r0", "k", "r_break", "intact", "break_step")}
+
+    @property
+    def nbytes(self):
+        return sum(getattr(self, n).nbytes for n in
+                   ("id_i", "id_j", "r0", "k", "r_break", "intact", "break_step",
+                    "i", "j"))

@@ -1,0 +1,107 @@
+"""The paper's verification test: P and S waves from a point source in a 2D lattice.
+
+Abe, Place & Mora (2004), "Verification Tests": a regular triangular lattice (64 x 64,
+spacing 1, m = 1, k = 1); the centre particle is displaced by
+
+.. math::  d_x = a_x e^{-(t - t_{0x})^2 / b_x}, \\qquad d_y = a_y e^{-(t - t_{0y})^2 / b_y}
+
+with a = 0.1, b = 3, t0x = 3, t0y = 4. Receivers on the +x axis record the displacement
+u; the P arrival is the peak of |u_x| and the S arrival the peak of |u_y| (the source's
+x motion radiates P along x, its y motion S); the speed is the least-squares slope of
+distance against arrival time. Theory (lsm-physics.md 4.1): v_p = sqrt(9/8) a sqrt(k/m)
+= 1.0607, v_s = sqrt(3/8) a sqrt(k/m) = 0.6124. The paper measured 1.04 +- 0.02 and
+0.59 +- 0.02; ESyS-Particle 2.3.5 with receivers at 8, 12, 16, 20 and a 45-unit window
+gives 1.0336 and 0.5984 (peak picking reads ~2.5% low: 2D Green's-function tail and
+dispersion). The window must reach t ~ 42 for the S peak at 20 (it arrives at t ~ 38).
+"""
+import numpy as np
+
+from .calculator import LatticeSolid
+from .effects import ElasticBond
+from .lattice import triangular
+from .md import LSMVerlet
+
+V_P = np.sqrt(9.0 / 8.0)
+V_S = np.sqrt(3.0 / 8.0)
+
+
+def source(t, a=0.1, b=3.0, t0=(3.0, 4.0)):
+    """Displacement (dx, dy) and velocity (vx, vy) of the source at time t."""
+    gx = a * np.exp(-(t - t0[0]) ** 2 / b)
+    gy = a * np.exp(-(t - t0[1]) ** 2 / b)
+    return (gx, gy), (-2 * (t - t0[0]) / b * gx, -2 * (t - t0[1]) / b * gy)
+
+
+def _peak_time(t, u):
+    """Time of max |u| refined by a parabola through the three samples around it."""
+    a = np.abs(u)
+    i = int(np.argmax(a))
+    if 0 < i < len(a) - 1:
+        y0, y1, y2 = a[i - 1], a[i], a[i + 1]
+        den = y0 - 2 * y1 + y2
+        if den != 0:
+            return t[i] + 0.5 * (y0 - y2) / den * (t[1] - t[0])
+    return t[i]
+
+
+def wave_test(n=64, dt=0.05, t_end=45.0, receivers=(8, 12, 16, 20), k=1.0, mass=1.0,
+              spacing=1.0, snapshot_time=29.0, calc_factory=None, dynamics=LSMVerlet):
+    """Run the paper's wave test; return a dict with speeds, traces and a snapshot.
+
+    Returns
+    -------
+    dict with ``v_p``, ``v_s`` (measured), ``t_p``, ``t_s`` (arrival times),
+    ``distances``, ``times`` and ``ux``, ``uy`` (receiver traces, (nt, nrec)),
+    ``snapshot`` (positions and displacement at ``snapshot_time``), ``atoms``.
+    """
+    atoms = triangular(n, n, spacing=spacing, mass=mass)
+    if calc_factory is None:
+        atoms.calc = LatticeSolid([ElasticBond(k=k)])
+    else:
+        atoms.calc = calc_factory()
+    x0 = atoms.get_positions()
+    centre = x0[:, :2].mean(axis=0)
+    src = int(np.argmin(((x0[:, :2] - centre) ** 2).sum(axis=1)))
+    rec = []
+    for d in receivers:
+        target = x0[src, :2] + [d * spacing, 0.0]
+        rec.append(int(np.argmin(((x0[:, :2] - target) ** 2).sum(axis=1))))
+    rec = np.array(rec)
+    dist = np.linalg.norm(x0[rec, :2] - x0[src, :2], axis=1)
+    dyn = dynamics(atoms, timestep=dt)
+    nsteps = int(round(t_end / dt))
+    times = np.arange(nsteps + 1) * dt
+    ux = np.zeros((nsteps + 1, len(rec)))
+    uy = np.zeros_like(ux)
+    snap = {}
+    state = {"step": 0}
+
+    def drive():
+        # prescribed source displacement at the current time (after each step)
+        t = state["step"] * dt
+        (gx, gy), (vx, vy) = source(t)
+        pos = atoms.arrays["positions"]
+        pos[src, 0] = x0[src, 0] + gx
+        pos[src, 1] = x0[src, 1] + gy
+        atoms.arrays["momenta"][src, :2] = [mass * vx, mass * vy]
+        u = pos[rec] - x0[rec]
+        ux[state["step"]] = u[:, 0]
+        uy[state["step"]] = u[:, 1]
+        if abs(t - snapshot_time) < 0.5 * dt:
+            snap["positions"] = x0.copy()
+            snap["displacement"] = pos - x0
+            snap["time"] = t
+        state["step"] += 1
+
+    atoms.set_momenta(np.zeros((len(atoms), 3)))
+    dyn.attach(drive, interval=1)
+    dyn.run(nsteps)
+    t_p = np.array([_peak_time(times, ux[:, r]) for r in range(len(rec))])
+    t_s = np.array([_peak_time(times, uy[:, r]) for r in range(len(rec))])
+    v_p = np.polyfit(t_p, dist, 1)[0]
+    v_s = np.polyfit(t_s, dist, 1)[0]
+    theory = np.sqrt(k / mass) * spacing
+    return {"v_p": v_p, "v_s": v_s, "v_p_theory": V_P * theory,
+            "v_s_theory": V_S * theory, "t_p": t_p, "t_s": t_s, "distances": dist,
+            "times": times, "ux": ux, "uy": uy, "snapshot": snap, "atoms": atoms,
+            "source": src, "receivers": rec}

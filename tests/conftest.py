@@ -1,0 +1,39 @@
+import os
+import sys
+
+import numpy as np
+import pytest
+
+# MPI tests start the venv's mpiexec (MPICH from PyPI), never a system one.
+os.environ["PATH"] = os.path.dirname(sys.executable) + os.pathsep + os.environ["PATH"]
+
+import ase_lsm as lsm  # noqa: E402
+
+
+def two_particles(r, radius=0.5, mass=1.0, axis=(1.0, 0.0, 0.0), dim=3):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    pos = np.array([[0.0, 0.0, 0.0], list(r * axis)])
+    return lsm.lattice.make_particles(pos, radius, mass, dim=dim)
+
+
+@pytest.fixture
+def bonded_pair():
+    """Two unit-mass particles of radius 0.5 at distance 1, bonded (r0 = 1)."""
+    def make(k=1.0, r_cut=1.1, repulsion=None):
+        atoms = two_particles(1.0)
+        effects = [lsm.effects.ElasticBond(k=k, r_cut=r_cut)]
+        if repulsion is not None:
+            effects.append(lsm.effects.Repulsion(k=repulsion))
+        atoms.calc = lsm.LatticeSolid(effects)
+        atoms.get_forces()
+        return atoms
+    return make
+
+
+def random_polydisperse(n, box, rmin, rmax, seed=0, dim=3, pbc=False):
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(0, 1, (n, 3)) * box
+    if dim == 2:
+        pos[:, 2] = 0.0
+    rad = rng.uniform(rmin, rmax, n)
+    return lsm.lattice.make_particles(pos, rad, 1.0, cell=box, pbc=pbc, dim=dim)

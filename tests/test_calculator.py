@@ -1,0 +1,188 @@
+"""Calculator state: trial evaluations never change bonds; steps commit breaks."""
+import numpy as np
+import pytest
+from ase.calculators.fd import calculate_numerical_forces
+from ase.md.verlet import VelocityVerlet
+
+import ase_lsm as lsm
+from tests.conftest import two_particles
+
+
+def pulled_pair(v=0.5, r_cut=1.1, rep=None):
+    """Bonded pair flying apart at relative speed 2v (breaks after ~0.05/v time)."""
+    atoms = two_particles(1.0)
+    eff = [lsm.effects.ElasticBond(k=1.0, r_cut=r_cut)]
+    if rep:
+        eff.append(lsm.effects.Repulsion(k=rep))
+    atoms.calc = lsm.LatticeSolid(eff)
+    atoms.set_momenta([[-v, 0, 0], [v, 0, 0]])
+    return atoms
+
+
+def test_repeated_get_forces_and_finite_differences_do_not_change_bonds():
+    atoms = two_particles(1.0)            # no momenta: a manual move is not a step
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=1.1)])
+    atoms.get_forces()
+    atoms.positions[1, 0] = 1.0995      # just below r_cut * r0 = 1.1
+    n_eval = atoms.calc.nevaluations
+    f1 = atoms.get_forces()
+    f2 = atoms.get_forces()
+    assert atoms.calc.nevaluations == n_eval + 1      # the second call is a cache hit
+    assert np.array_equal(f1, f2)
+    # finite differences with eps = 1e-3 probe r = 1.1005 > r_cut: a trial, not a step
+    calculate_numerical_forces(atoms, eps=1e-3)
+    assert atoms.calc.bonds.n_broken == 0
+    assert atoms.calc.nsteps == 0
+    assert np.array_equal(atoms.get_forces(), f1)
+
+
+def test_plain_ase_velocity_verlet_breaks_bond_irreversibly():
+    atoms = pulled_pair(v=0.5, rep=1.0)
+    dyn = VelocityVerlet(atoms, timestep=0.01)
+    dyn.run(40)
+    assert atoms.calc.bonds.n_broken == 1
+    step = atoms.calc.bonds.break_step[0]
+    # reverse the motion: the particles come back within r_cut, the bond stays broken
+    atoms.set_momenta(-atoms.get_momenta())
+    dyn.run(60)
+    r = atoms.get_distance(0, 1)
+    assert r < 1.0                       # overlapping now: repulsion acts, bond does not
+    assert atoms.calc.bonds.n_broken == 1
+    assert atoms.calc.bonds.break_step[0] == step
+    assert atoms.calc.results["energy_contributions"]["ElasticBond"] == 0.0
+    assert atoms.calc.results["energy_contributions"]["Repulsion"] > 0.0
+
+
+def test_lsmverlet_is_bitwise_ase_velocity_verlet():
+    def run(dyn_cls):
+        atoms = lsm.lattice.triangular(12, 12)
+        atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=1.02),
+                                       lsm.effects.Repulsion(k=1.0)])
+        rng = np.random.default_rng(7)
+        atoms.set_momenta(rng.normal(0, 0.05, (len(atoms), 3)) * [1, 1, 0])
+        dyn_cls(atoms, timestep=0.05).run(200)
+        return atoms
+    a = run(VelocityVerlet)
+    b = run(lsm.md.LSMVerlet)
+    assert a.calc.bonds.n_broken > 10      # the comparison includes breaking
+    assert np.array_equal(a.positions, b.positions)
+    assert np.array_equal(a.get_momenta(), b.get_momenta())
+    assert np.array_equal(a.calc.bonds.intact, b.calc.bonds.intact)
+    # plain VV commits a step when it sees the next step's momenta, LSMVerlet at once
+    assert np.array_equal(a.calc.bonds.break_step, b.calc.bonds.break_step)
+
+
+def test_break_energy_is_accounted():
+    atoms = pulled_pair(v=0.3)
+    e0 = atoms.get_potential_energy() + atoms.get_kinetic_energy()
+    lsm.md.LSMVerlet(atoms, timestep=0.005).run(200)
+    assert atoms.calc.bonds.n_broken == 1
+    e1 = (atoms.get_potential_energy() + atoms.get_kinetic_energy()
+          + atoms.calc.energy_released)
+    # r_cut crossing happens within one step: released energy ~ k/2 (0.1)^2 = 5e-3
+    assert atoms.calc.energy_released == pytest.approx(5e-3, rel=0.05)
+    # Breaking is instantaneous, between two evaluations: the step in which it happens
+    # misses at most one step of work of the bond force, k (r_cut - 1) r0 * v_rel * dt
+    # = 0.1 * 0.6 * 0.005 = 3e-4 (observed 1.5e-4); elsewhere VV conserves energy.
+    assert abs(e1 - e0) < 3e-4
+
+
+def test_explicit_bonds_array_and_missing_particle_error():
+    atoms = lsm.lattice.make_particles([[0, 0, 0], [1.5, 0, 0], [3, 0, 0]], 0.5, 1.0)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)], bonds=[[0, 2]])
+    atoms.get_forces()
+    assert len(atoms.calc.bonds) == 1 and atoms.calc.bonds.r0[0] == 3.0
+    atoms2 = atoms.copy()
+    atoms2.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)], bonds=[[0, 7]])
+    with pytest.raises(ValueError, match=r"\(0, 7\)"):
+        atoms2.get_forces()
+
+
+def test_scene_builds_only_what_its_effects_need():
+    atoms = lsm.lattice.triangular(8, 8)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
+    atoms.get_forces()
+    assert atoms.calc.built == {"bond_table"}
+    assert atoms.calc.nlist is None
+    atoms.calc = lsm.LatticeSolid([lsm.effects.Repulsion(k=1.0)])
+    atoms.get_forces()
+    assert atoms.calc.built == {"neighbor_list"}
+    assert atoms.calc.bonds is None
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0),
+                                   lsm.effects.Repulsion(k=1.0)])
+    atoms.get_forces()
+    assert atoms.calc.built == {"bond_table", "neighbor_list"}
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda: lsm.effects.ElasticBond(k=-1.0), "positive"),
+    (lambda: lsm.effects.ElasticBond(k=1.0, r_cut=0.9), "below 1"),
+    (lambda: lsm.effects.Repulsion(k=float("nan")), "positive"),
+    (lambda: lsm.effects.ElasticBond(k=1.0, strain=0.1), "unexpected keyword"),
+    (lambda: lsm.LatticeSolid([]), "at least one effect"),
+    (lambda: lsm.LatticeSolid([lsm.effects.Repulsion(k=1.0)], bonds=[[0, 1]]),
+     "no bond effect"),
+    (lambda: lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)], bonds=[[0, 0]]),
+     "itself"),
+    (lambda: lsm.LatticeSolid(["bond"]), "not an ase_lsm effect"),
+])
+def test_bad_parameters_raise_clear_errors(make, match):
+    with pytest.raises((ValueError, TypeError), match=match):
+        make()
+
+
+def test_bad_atoms_raise_before_any_work():
+    from ase import Atoms
+    calc = lambda: lsm.LatticeSolid([lsm.effects.Repulsion(k=1.0)])
+    a = Atoms("H2", positions=[[0, 0, 0], [1, 0, 0]])
+    a.calc = calc()
+    with pytest.raises(ValueError, match="radius"):
+        a.get_forces()
+    a.set_array("radius", np.array([0.5, -0.5]))
+    with pytest.raises(ValueError, match="radius"):
+        a.get_forces()
+    a.set_array("radius", np.array([0.5, 0.5]))
+    a.positions[1, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        a.get_forces()
+    a.positions[1, 0] = 1.0
+    a.set_masses([1.0, 0.0])
+    with pytest.raises(ValueError, match="mass"):
+        a.get_forces()
+
+
+def test_coincident_particles_raise_instead_of_nan():
+    atoms = lsm.lattice.make_particles([[0, 0, 0], [0, 0, 0], [3, 0, 0]], 0.5, 1.0)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.Repulsion(k=1.0)])
+    with pytest.raises(lsm.LSMError, match=r"particles 0 and 1.*same position"):
+        atoms.get_forces()
+
+
+def test_radius_change_invalidates_cache():
+    atoms = two_particles(1.0)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.Repulsion(k=1.0)])
+    assert atoms.get_potential_energy() == 0.0
+    atoms.arrays["radius"][:] = 0.6       # in place: ASE's own check would miss it
+    assert atoms.get_potential_energy() == pytest.approx(0.5 * 0.2 ** 2)
+
+
+def test_lsmverlet_refuses_unstable_timestep_naming_the_limit():
+    atoms = lsm.lattice.triangular(6, 6)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
+    with pytest.raises(ValueError, match=r"dt_crit = 0\.57"):
+        lsm.md.LSMVerlet(atoms, timestep=0.7)
+    dyn = lsm.md.LSMVerlet(atoms, timestep=0.7, allow_unstable_dt=True)
+    assert dyn.dt_crit == pytest.approx(2 / np.sqrt(12), rel=1e-12)
+
+
+def test_2d_run_stays_exactly_in_plane():
+    atoms = lsm.lattice.triangular(10, 10)
+    atoms.positions[:, 2] = 3.25          # any common z offset
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=1.03),
+                                   lsm.effects.Repulsion(k=1.0)])
+    rng = np.random.default_rng(1)
+    atoms.set_momenta(rng.normal(0, 0.05, (len(atoms), 3)))   # z momenta too
+    atoms.arrays["momenta"][:, 2] = 0.0
+    lsm.md.LSMVerlet(atoms, timestep=0.05).run(200)
+    assert np.all(atoms.positions[:, 2] == 3.25)
+    assert np.all(atoms.get_forces()[:, 2] == 0.0)
