@@ -1,0 +1,21 @@
+import argparse
+import sys
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m ase_lsm.bench",
+                                 description="ase_lsm benchmarks (measured figures)")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    from . import throughput
+    throughput.add_parser(sub)
+    try:
+        from . import accuracy
+        accuracy.add_parser(sub)
+    except ImportError:
+        pass
+    args = ap.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

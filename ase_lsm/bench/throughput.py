@@ -1,0 +1,105 @@
+"""Throughput: particle-steps per second and bytes per particle.
+
+Cases: 2D bonded triangular lattices (256 x 256, 512 x 512) and a 3D bonded FCC block
+of ~100k particles, each with and without Repulsion; driven by plain ASE
+``VelocityVerlet`` and by ``ase_lsm.md.LSMVerlet`` (the fastest path). Particles get
+small random thermal velocities so the neighbour list sees real motion. Bytes per
+particle is the peak of traced allocations (numpy registers with tracemalloc) while the
+scene is built and stepped, divided by N: it includes ASE's own arrays and copies.
+"""
+import time
+import tracemalloc
+
+import numpy as np
+
+CASES = {
+    "tri256": ("2D triangular 256x256", lambda lsm: lsm.lattice.triangular(256, 256)),
+    "tri512": ("2D triangular 512x512", lambda lsm: lsm.lattice.triangular(512, 512)),
+    "fcc100k": ("3D FCC 29x29x30 cells", lambda lsm: lsm.lattice.fcc(29, 29, 30)),
+}
+
+
+def make_scene(lsm, case, repulsion, seed=0):
+    atoms = CASES[case][1](lsm)
+    eff = [lsm.effects.ElasticBond(k=1.0, r_cut=1.05)]
+    if repulsion:
+        eff.append(lsm.effects.Repulsion(k=1.0))
+    atoms.calc = lsm.LatticeSolid(eff)
+    rng = np.random.default_rng(seed)
+    p = rng.normal(0, 0.002, (len(atoms), 3))
+    if atoms.info.get("lsm_dim") == 2:
+        p[:, 2] = 0
+    atoms.set_momenta(p)
+    atoms.get_forces()
+    return atoms
+
+
+def run_case(case, repulsion, driver, steps, dt=0.05):
+    import ase_lsm as lsm
+    from ase.md.verlet import VelocityVerlet
+    tracemalloc.start()
+    atoms = make_scene(lsm, case, repulsion)
+    dyn_cls = VelocityVerlet if driver == "ase" else lsm.md.LSMVerlet
+    dyn = dyn_cls(atoms, timestep=dt)
+    dyn.run(2)   # warm-up (numba compiled already by the caller)
+    t0 = time.perf_counter()
+    dyn.run(steps)
+    wall = time.perf_counter() - t0
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    n = len(atoms)
+    calc = atoms.calc
+    return {"case": case, "repulsion": repulsion, "driver": driver, "n": n,
+            "steps": steps, "wall": wall, "pss": n * steps / wall,
+            "bytes_per_particle": peak / n,
+            "rebuilds": calc.nlist.nbuilds if calc.nlist is not None else 0,
+            "broken": calc.bonds.n_broken}
+
+
+def warm():
+    import ase_lsm as lsm
+    from ase.md.verlet import VelocityVerlet
+    for rep in (False, True):
+        a = lsm.lattice.triangular(8, 8)
+        eff = [lsm.effects.ElasticBond(k=1.0, r_cut=1.05)]
+        if rep:
+            eff.append(lsm.effects.Repulsion(k=1.0))
+        a.calc = lsm.LatticeSolid(eff)
+        lsm.md.LSMVerlet(a, timestep=0.05).run(3)
+        VelocityVerlet(a, timestep=0.05).run(3)
+
+
+def table(rows):
+    out = ["| scene | N | Repulsion | driver | steps | wall [s] | particle-steps/s "
+           "| bytes/particle | rebuilds |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {CASES[r['case']][0]} | {r['n']} | {'yes' if r['repulsion'] else 'no'}"
+                   f" | {'ASE VelocityVerlet' if r['driver'] == 'ase' else 'LSMVerlet'}"
+                   f" | {r['steps']} | {r['wall']:.2f} | {r['pss']:.3g} "
+                   f"| {r['bytes_per_particle']:.0f} | {r['rebuilds']} |")
+    return "\n".join(out)
+
+
+def run(args):
+    warm()
+    rows = []
+    for case in args.cases:
+        for rep in (False, True):
+            for driver in args.drivers:
+                r = run_case(case, rep, driver, args.steps)
+                rows.append(r)
+                print(f"{case:8s} rep={int(rep)} {driver:4s} N={r['n']:7d} "
+                      f"{r['pss']:.3g} particle-steps/s  {r['bytes_per_particle']:.0f} B/particle",
+                      flush=True)
+    print()
+    print(table(rows))
+    return 0
+
+
+def add_parser(sub):
+    p = sub.add_parser("throughput", help="particle-steps per second, bytes per particle")
+    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
+    p.add_argument("--drivers", nargs="+", default=["ase", "lsm"], choices=["ase", "lsm"])
+    p.set_defaults(func=run)

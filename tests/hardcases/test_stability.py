@@ -1,0 +1,174 @@
+"""Numerical hard cases (lsm-physics.md section 5): stable, or failing cleanly.
+
+Each test states the expected number and where it comes from.
+"""
+import numpy as np
+import pytest
+
+import ase_lsm as lsm
+from ase_lsm.stability import exact_critical_timestep
+from tests.conftest import random_polydisperse
+
+
+def thermal_lattice(seed=0, n=8):
+    atoms = lsm.lattice.triangular(n, n, pbc=True)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
+    rng = np.random.default_rng(seed)
+    p = rng.normal(0, 0.01, (len(atoms), 3))
+    p[:, 2] = 0
+    p -= p.mean(axis=0)
+    atoms.set_momenta(p)
+    return atoms
+
+
+def energy_trace(atoms, dt, steps, every):
+    out = []
+    dyn = lsm.md.LSMVerlet(atoms, timestep=dt, allow_unstable_dt=True)
+    dyn.attach(lambda: out.append(atoms.get_potential_energy()
+                                  + atoms.get_kinetic_energy()), interval=every)
+    dyn.run(steps)
+    return np.array(out)
+
+
+def test_exact_limits_of_regular_lattices():
+    # Bloch analysis (lsm-physics.md 2.4): 2D triangular 0.8165, FCC 0.7071 sqrt(m/k)
+    a = thermal_lattice()
+    assert exact_critical_timestep(a) == pytest.approx(np.sqrt(2 / 3), rel=1e-9)
+    f = lsm.lattice.fcc(3, 3, 3, pbc=True)
+    f.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
+    assert exact_critical_timestep(f) == pytest.approx(np.sqrt(0.5), rel=1e-9)
+    # the Gershgorin bound used by LSMVerlet is provable and below the exact limit
+    dt_g, _ = f.calc.critical_timestep(f)
+    assert dt_g == pytest.approx(2 / np.sqrt(24), rel=1e-12) and dt_g < np.sqrt(0.5)
+
+
+def test_dt_at_0p9_of_limit_stays_bounded_for_1e5_steps():
+    atoms = thermal_lattice()
+    dt = 0.9 * exact_critical_timestep(atoms)
+    e = energy_trace(atoms, dt, 100_000, 1000)
+    # velocity Verlet conserves a shadow energy: the true energy oscillates without
+    # drift; at omega dt = 1.8 the oscillation is large but bounded. No growth: the
+    # spread over the last tenth is no larger than 1.5x that over the first tenth.
+    spread = lambda s: s.max() - s.min()
+    assert spread(e[-10:]) <= 1.5 * spread(e[:10])
+    assert np.all(np.isfinite(e))
+
+
+def test_dt_just_above_limit_grows_exponentially():
+    atoms = thermal_lattice()
+    dt = 1.01 * exact_critical_timestep(atoms)
+    e = energy_trace(atoms, dt, 3000, 100)
+    assert e[-1] > 1e3 * e[0]      # the M-point mode is amplified every step
+
+
+def test_stiff_bonds_k_1e6_conserve_energy_at_bounded_dt():
+    atoms = lsm.lattice.fcc(3, 3, 3, pbc=True)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1e6)])
+    rng = np.random.default_rng(2)
+    atoms.set_momenta(rng.normal(0, 1.0, (len(atoms), 3)))
+    dyn = lsm.md.LSMVerlet(atoms, timestep=0.1 * np.sqrt(1 / 1e6))   # 0.1 sqrt(m/k)
+    e0 = atoms.get_potential_energy() + atoms.get_kinetic_energy()
+    dyn.run(2000)
+    e1 = atoms.get_potential_energy() + atoms.get_kinetic_energy()
+    # energy error of VV ~ (omega dt)^2 / 4 with omega dt <= 0.28 -> < 2%
+    assert abs(e1 - e0) / e0 < 2e-2
+
+
+def test_large_absolute_coordinates_do_not_change_dynamics():
+    # hard case 2: translating by 1e6 spacings must not change forces beyond round-off
+    def run(offset):
+        atoms = lsm.lattice.fcc(3, 3, 3)
+        atoms.positions += offset
+        atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=1.5),
+                                       lsm.effects.Repulsion(k=1.0)])
+        rng = np.random.default_rng(3)
+        atoms.set_momenta(rng.normal(0, 0.05, (len(atoms), 3)))
+        lsm.md.LSMVerlet(atoms, timestep=0.05).run(400)
+        return atoms.positions - offset, atoms.get_potential_energy()
+    x0, e0 = run(0.0)
+    x1, e1 = run(1e6)
+    # float64 spacing of numbers ~1e6 is 1.2e-10: trajectories agree to ~1e-8
+    assert np.abs(x1 - x0).max() < 1e-7
+    assert e1 == pytest.approx(e0, rel=1e-5)
+
+
+def test_polydispersity_1_to_100_radius_pairs_and_stability():
+    # radii 0.01..1 (masses ~ R^3 span 1e6): neighbour list equals brute force and a
+    # run at 0.5 x the provable bound conserves energy
+    rng = np.random.default_rng(4)
+    atoms = random_polydisperse(300, [8.0, 8.0, 8.0], 0.01, 1.0, seed=4)
+    r = atoms.arrays["radius"]
+    atoms.set_masses(r ** 3)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.Repulsion(k=1.0)], skin=0.005)
+    atoms.set_momenta(rng.normal(0, 1e-4, (len(atoms), 3)) * r[:, None] ** 3)
+    with pytest.warns(RuntimeWarning, match="overlap"):   # random centres overlap
+        atoms.get_forces()
+    nl = atoms.calc.nlist
+    x = atoms.positions
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1)
+    brute = {(i, j) for i, j in zip(*np.nonzero(np.triu(d < r[:, None] + r[None] + 0.005, 1)))}
+    assert set(zip(nl.pi[:nl.npairs].tolist(), nl.pj[:nl.npairs].tolist())) == brute
+    dt, _ = atoms.calc.critical_timestep(atoms)
+    e0 = atoms.get_potential_energy() + atoms.get_kinetic_energy()
+    lsm.md.LSMVerlet(atoms, timestep=0.5 * dt).run(500)
+    e1 = atoms.get_potential_energy() + atoms.get_kinetic_energy()
+    assert abs(e1 - e0) <= 0.02 * e0
+
+
+def test_huge_overlap_warns():
+    atoms = lsm.lattice.make_particles([[0, 0, 0], [0.3, 0, 0]], 0.5, 1.0)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.Repulsion(k=1.0)])
+    with pytest.warns(RuntimeWarning, match="overlap of 0.7"):
+        atoms.get_forces()
+
+
+def test_particle_faster_than_skin_per_step_still_collides():
+    # v dt = 1.5 x skin: the half-skin test runs before every evaluation, so the pair
+    # enters the list in time. k = 1012 keeps the peak overlap ~0.1 (v_rel sqrt(mu/k)).
+    skin = 0.015
+    atoms = lsm.lattice.make_particles([[0, 0, 0], [3.0, 0, 0]], 0.5, 1.0)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.Repulsion(k=1012.5)], skin=skin)
+    v = 1.5 * skin / 0.01
+    atoms.set_momenta([[v, 0, 0], [-v, 0, 0]])
+    lsm.md.LSMVerlet(atoms, timestep=0.01).run(150)
+    p = atoms.get_momenta()
+    assert p[0, 0] == pytest.approx(-v, rel=0.02)       # bounced back, e ~ 1
+    assert atoms.get_distance(0, 1) > 1.0
+
+
+def test_bond_family_cascade_breaks_in_one_step_and_stays_broken():
+    # lsm-physics.md 4.7: uniaxial x stretch strains only x bonds (n_x^2 = 1); the
+    # +-60 degree bonds get eps * cos^2(60) = eps/4. With eps above r_cut - 1 every x
+    # bond breaks at the same evaluation, the others stay intact.
+    atoms = lsm.lattice.triangular(12, 12, pbc=True)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=1.02),
+                                   lsm.effects.Repulsion(k=1.0)])
+    atoms.set_momenta(np.zeros((len(atoms), 3)))
+    atoms.get_forces()
+    t = atoms.calc.bonds
+    d = atoms.positions[t.j] - atoms.positions[t.i]
+    d[:, 0] -= atoms.cell[0, 0] * np.rint(d[:, 0] / atoms.cell[0, 0])
+    d[:, 1] -= atoms.cell[1, 1] * np.rint(d[:, 1] / atoms.cell[1, 1])
+    x_bond = np.abs(d[:, 1]) < 1e-9
+    atoms.set_cell(atoms.cell * [1.03, 1, 1], scale_atoms=True)
+    dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
+    dyn.run(1)
+    assert np.array_equal(~t.intact, x_bond)
+    assert x_bond.sum() == 144
+    assert np.all(t.break_step[x_bond] == t.break_step[x_bond][0])
+    # squeeze back: the broken family never re-forms, repulsion is all that acts there
+    atoms.set_cell(atoms.cell * [1 / 1.03, 1, 1], scale_atoms=True)
+    dyn.run(5)
+    assert t.n_broken == 144
+
+
+def test_particle_leaving_open_domain_is_kept_and_counted():
+    atoms = lsm.lattice.fcc(2, 2, 2)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.Repulsion(k=1.0)])
+    p = np.zeros((len(atoms), 3))
+    p[0] = [-1e3, 0, 0]         # flies 5000 units away in 100 steps
+    atoms.set_momenta(p)
+    lsm.md.LSMVerlet(atoms, timestep=0.05).run(100)
+    assert len(atoms) == 32
+    assert atoms.positions[0, 0] < -4000
+    assert atoms.calc.nlist.npairs >= 0      # grid over a sparse domain: no blow-up
