@@ -45,7 +45,8 @@ def _peak_time(t, u):
 
 
 def wave_test(n=64, dt=0.05, t_end=45.0, receivers=(8, 12, 16, 20), k=1.0, mass=1.0,
-              spacing=1.0, snapshot_time=29.0, calc_factory=None, dynamics=LSMVerlet):
+              spacing=1.0, snapshot_time=29.0, calc_factory=None, dynamics=LSMVerlet,
+              dyn_kwargs=None):
     """Run the paper's wave test; return a dict with speeds, traces and a snapshot.
 
     Returns
@@ -68,7 +69,7 @@ def wave_test(n=64, dt=0.05, t_end=45.0, receivers=(8, 12, 16, 20), k=1.0, mass=
         rec.append(int(np.argmin(((x0[:, :2] - target) ** 2).sum(axis=1))))
     rec = np.array(rec)
     dist = np.linalg.norm(x0[rec, :2] - x0[src, :2], axis=1)
-    dyn = dynamics(atoms, timestep=dt)
+    dyn = dynamics(atoms, timestep=dt, **(dyn_kwargs or {}))
     nsteps = int(round(t_end / dt))
     times = np.arange(nsteps + 1) * dt
     ux = np.zeros((nsteps + 1, len(rec)))
