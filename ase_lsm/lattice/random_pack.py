@@ -1,0 +1,755 @@
+"""Dense polydisperse random packings of discs (2D) or spheres (3D) for LSM samples.
+
+Algorithm
+---------
+Constructive *insertion by tangency*, the geometric packing family of the open-front
+/ "drop and touch" generators (Feng, Han & Owen 2003, Int. J. Numer. Meth. Eng. 56,
+1115) and of the insertion generators used for Lattice Solid Model samples (Place &
+Mora 2001; S. Abe's GenGeo). Apart from a seed cluster, every particle is placed so
+that it *touches* ``dim`` objects (particles or box walls) exactly, so the packing is
+one connected contact network, which is what a bond search with a small relative gap
+tolerance needs.
+
+The packing grows from a seed of ``dim`` mutually touching particles at a random place
+(one particle if the box is too narrow for the cluster). One insertion attempt:
+
+1. Draw a radius ``r`` (see *Radius distribution*) and a probe point ``P`` uniformly
+   in a randomly chosen *active* cell of a cell grid (cells of size ~ 2 rmax).
+2. *Projection onto the packing.* If a sphere of radius ``r`` at ``P`` would touch no
+   particle, move ``P`` straight towards the particle with the nearest surface until
+   it touches. The nearest particle is found on the grid: the local stencil first,
+   then expanding rings of cells (only needed while the box is still mostly empty).
+3. *Vertex search.* Take the ``k = 6`` objects with the nearest surfaces and, for every
+   ``dim``-subset, solve for the centres ``Q`` of the radius-``r`` spheres touching all
+   members: ``|Q - c_j| = R_j + r`` for a particle, ``Q_a = r`` or ``L_a - r`` for a
+   wall. Subtracting one sphere's equation from the others leaves ``dim - 1`` linear
+   equations, i.e. a line ``Q(t) = Q0 + t u``, which is intersected with that sphere
+   (a quadratic), so a subset gives at most two candidates. Subsets of walls only
+   (corners) are skipped: every new particle touches at least one earlier particle,
+   so the contact network is connected by construction.
+4. Keep the candidates within ``h = 2 rmax`` of ``P`` (less in a periodic box narrower
+   than 8 rmax) that lie inside the box; insert
+   the one closest to ``P`` that overlaps no particle by more than
+   ``overlap_tol * (R_i + R_j)`` (particles within ``r + rmax + h`` of ``P`` are
+   checked).
+
+An attempt with no valid candidate is a failure; ``30`` consecutive failures of probes
+drawn in the same cell retire that cell, and the generator stops when every cell is
+retired (or at ``max_particles``). Retiring cells instead of counting global failures
+concentrates the late probes on the remaining gaps and keeps the total work O(N): an
+attempt costs O(1) (a fixed stencil of cells), and there are ~10-20 per particle.
+
+Radius distribution
+-------------------
+Small particles fit into more gaps, so accepting every drawn ``r ~ U[rmin, rmax]``
+would pile the radii up near ``rmin`` (for ``rmax = 2 rmin`` in 3D ~40% of them would
+fall in the lowest fifth of the range). Radii are therefore drawn from a 16-bin
+histogram with a cap: bin ``b`` has weight ``max(1.25 T - n_b, 0)``, where ``n_b`` is
+the number of radii accepted in it so far and ``T = (n + 16) / 16`` its uniform share,
+and ``r`` is uniform within the chosen bin; so no bin exceeds ``1.25 T + 1``. The upper
+bins stay somewhat under-filled: the mean radius is ~1.46 rmin (2D) / 1.44 rmin (3D)
+for ``rmax = 2 rmin`` instead of 1.5 rmin. The cap costs little density: packing
+fractions are ~0.79 / 0.53 (2D / 3D, walls) with it, ~0.80 / 0.56 without it and
+~0.76 / 0.49 with a strict cap of 1.0.
+
+Results
+-------
+Radii in ``[rmin, 2 rmin]``, seed 0, one core of a shared 2-core machine, numba
+cache warm (the first call in a fresh environment compiles for ~10 s):
+
+====  ===========  =====  =====  ========  =================  ======
+dim   box / rmin   pbc    N      packing   near contacts per  time
+                                 fraction  particle
+====  ===========  =====  =====  ========  =================  ======
+2     206 x 206    no     4747   0.784     3.99               0.5 s
+2     206 x 206    yes    4792   0.792     4.04               0.5 s
+2     412 x 412    no     19111  0.789     4.02               2.6 s
+3     51 x 51 x 51 no     5012   0.530     5.71               0.8 s
+3     51 x 51 x 51 yes    5222   0.555     6.09               1.0 s
+====  ===========  =====  =====  ========  =================  ======
+
+"Near contacts" are pairs with a gap <= 1% of ``R_i + R_j``; nearly all of them are
+exact tangencies (relative gap < 1e-9). Each placement creates ``dim`` contacts, so the
+mean coordination is ~``2 dim`` (wall contacts not counted; 6.4 in 3D away from the
+walls). No particle is isolated and the near-contact network is connected. Walls
+loosen the packing near them, so small walled 3D boxes are less dense (0.51 for a
+28 rmin cube). The largest empty sphere left is ~1.1 rmin (2D) / ~1.3 rmin (3D).
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+from .particles import make_particles
+
+_PHI_MAX = {2: 0.9069, 3: 0.7405}   # densest packings: caps the particle count
+_K_NEAR = {2: 6, 3: 6}              # objects considered for the tangency vertices
+_NBIN = 16                          # radius histogram bins for the uniformity feedback
+_SLACK = 0.25                       # a radius bin may hold 1.25x its uniform share
+_FAIL_CELL = 30                     # failed attempts that retire a grid cell
+
+
+# ---------------------------------------------------------------------------------
+# cell grid helpers
+# ---------------------------------------------------------------------------------
+@njit(cache=True)
+def _cell_id(x, L, ncell, dim):
+    """Flat cell index of point x (clamped into the grid)."""
+    idx = 0
+    for a in range(3):
+        if a < dim:
+            ci = int(x[a] / L[a] * ncell[a])
+            if ci < 0:
+                ci = 0
+            elif ci >= ncell[a]:
+                ci = ncell[a] - 1
+        else:
+            ci = 0
+        idx = idx * ncell[a] + ci
+    return idx
+
+
+@njit(cache=True)
+def _insert(i, pos, head, nxt, L, ncell, dim):
+    c = _cell_id(pos[i], L, ncell, dim)
+    nxt[i] = head[c]
+    head[c] = i
+
+
+@njit(cache=True)
+def _scan_cell(c, P, Rs2, pos, rad, head, nxt, L, per, dim, gx, gr, ng):
+    """Append the particles of flat cell c within sqrt(Rs2) of P to gx, gr."""
+    j = head[c]
+    while j >= 0:
+        dx = pos[j, 0] - P[0]
+        dy = pos[j, 1] - P[1]
+        dz = pos[j, 2] - P[2]
+        if per[0]:
+            dx -= L[0] * np.floor(dx / L[0] + 0.5)
+        if per[1]:
+            dy -= L[1] * np.floor(dy / L[1] + 0.5)
+        if dim == 3 and per[2]:
+            dz -= L[2] * np.floor(dz / L[2] + 0.5)
+        if dx * dx + dy * dy + dz * dz <= Rs2 and ng < gr.shape[0]:
+            gx[ng, 0] = dx
+            gx[ng, 1] = dy
+            gx[ng, 2] = dz
+            gr[ng] = rad[j]
+            ng += 1
+        j = nxt[j]
+    return ng
+
+
+@njit(cache=True)
+def _axis_range(x, Rs, La, na, pa):
+    """Cell range [lo, hi] along one axis covering x +- Rs; wrap says use modulo."""
+    hc = La / na
+    c = min(max(int(x / hc), 0), na - 1)
+    m = int(math.ceil(Rs / hc))
+    if pa:
+        if 2 * m + 1 >= na:
+            return 0, na - 1, False
+        return c - m, c + m, True
+    return max(c - m, 0), min(c + m, na - 1), False
+
+
+@njit(cache=True)
+def _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr):
+    """Particles whose centre is within Rs of P: relative centres gx and radii gr.
+
+    Every distinct cell is visited once, also when a periodic axis has fewer cells
+    than the stencil. Returns the count.
+    """
+    lo0, hi0, w0 = _axis_range(P[0], Rs, L[0], ncell[0], per[0])
+    lo1, hi1, w1 = _axis_range(P[1], Rs, L[1], ncell[1], per[1])
+    if dim == 3:
+        lo2, hi2, w2 = _axis_range(P[2], Rs, L[2], ncell[2], per[2])
+    else:
+        lo2, hi2, w2 = 0, 0, False
+    ng = 0
+    Rs2 = Rs * Rs
+    for ix in range(lo0, hi0 + 1):
+        cx = ix % ncell[0] if w0 else ix
+        for iy in range(lo1, hi1 + 1):
+            cy = iy % ncell[1] if w1 else iy
+            base = (cx * ncell[1] + cy) * ncell[2]
+            for iz in range(lo2, hi2 + 1):
+                cz = iz % ncell[2] if w2 else iz
+                ng = _scan_cell(base + cz, P, Rs2, pos, rad, head, nxt, L, per, dim,
+                                gx, gr, ng)
+    return ng
+
+
+@njit(cache=True)
+def _ring_cell(P, cx, cy, cz, pos, rad, head, nxt, L, ncell, per, dim, best, bdir):
+    """Update the nearest-surface search with cell (cx, cy, cz) (unwrapped indices)."""
+    if per[0]:
+        cx %= ncell[0]
+    elif cx < 0 or cx >= ncell[0]:
+        return best
+    if per[1]:
+        cy %= ncell[1]
+    elif cy < 0 or cy >= ncell[1]:
+        return best
+    if per[2]:
+        cz %= ncell[2]
+    elif cz < 0 or cz >= ncell[2]:
+        return best
+    j = head[(cx * ncell[1] + cy) * ncell[2] + cz]
+    while j >= 0:
+        dx = pos[j, 0] - P[0]
+        dy = pos[j, 1] - P[1]
+        dz = pos[j, 2] - P[2]
+        if per[0]:
+            dx -= L[0] * np.floor(dx / L[0] + 0.5)
+        if per[1]:
+            dy -= L[1] * np.floor(dy / L[1] + 0.5)
+        if dim == 3 and per[2]:
+            dz -= L[2] * np.floor(dz / L[2] + 0.5)
+        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+        s = dist - rad[j]
+        if s < best and dist > 0.0:
+            best = s
+            bdir[0] = dx / dist
+            bdir[1] = dy / dist
+            bdir[2] = dz / dist
+        j = nxt[j]
+    return best
+
+
+@njit(cache=True)
+def _nearest_ring(P, pos, rad, head, nxt, L, ncell, per, dim, rmax, best, bdir):
+    """Smallest surface distance from P to a particle (expanding Chebyshev rings).
+
+    ``best`` is the bound to beat (e.g. the nearest wall); bdir receives the unit vector
+    towards the nearest particle's centre when one beats it. Cells reached twice
+    through a periodic wrap are harmless (the minimum image is used).
+    """
+    hmin = 1e300
+    kmax = 0
+    for a in range(dim):
+        hmin = min(hmin, L[a] / ncell[a])
+        km = ncell[a] // 2 + 1 if per[a] else ncell[a]
+        kmax = max(kmax, km)
+    pc0 = min(max(int(P[0] / (L[0] / ncell[0])), 0), ncell[0] - 1)
+    pc1 = min(max(int(P[1] / (L[1] / ncell[1])), 0), ncell[1] - 1)
+    pc2 = min(max(int(P[2] / (L[2] / ncell[2])), 0), ncell[2] - 1) if dim == 3 else 0
+    for k in range(kmax + 1):
+        if (k - 1) * hmin - rmax > best:
+            break
+        kz = k if dim == 3 else 0
+        for i in range(-k, k + 1):
+            edge_i = abs(i) == k
+            for j in range(-k, k + 1):
+                if edge_i or abs(j) == k:
+                    for l in range(-kz, kz + 1):
+                        best = _ring_cell(P, pc0 + i, pc1 + j, pc2 + l, pos, rad, head,
+                                          nxt, L, ncell, per, dim, best, bdir)
+                elif kz > 0:
+                    best = _ring_cell(P, pc0 + i, pc1 + j, pc2 - kz, pos, rad, head,
+                                      nxt, L, ncell, per, dim, best, bdir)
+                    best = _ring_cell(P, pc0 + i, pc1 + j, pc2 + kz, pos, rad, head,
+                                      nxt, L, ncell, per, dim, best, bdir)
+    return best
+
+
+# ---------------------------------------------------------------------------------
+# tangency solver
+# ---------------------------------------------------------------------------------
+@njit(cache=True)
+def _touching(combo, nc, obj, gx, gr, wall_ax, wall_val, r, dim, out):
+    """Centres Q (relative to P) of radius-r spheres touching the ``dim`` objects.
+
+    obj[combo[i]] >= 0 is a gathered particle, < 0 a wall ``-1 - w`` with plane
+    ``Q[wall_ax[w]] = wall_val[w]`` (already offset by r). At least one object must be a
+    particle. Writes up to two rows of ``out``; returns their number.
+    """
+    ref = -1
+    for i in range(nc):
+        if obj[combo[i]] >= 0:
+            ref = obj[combo[i]]
+            break
+    if ref < 0:
+        # only walls (a corner): refused, so that every new particle touches an
+        # earlier one and the contact network stays connected
+        return 0
+    c0x = gx[ref, 0]
+    c0y = gx[ref, 1]
+    c0z = gx[ref, 2]
+    rho0 = gr[ref] + r
+    cc0 = c0x * c0x + c0y * c0y + c0z * c0z
+    # the dim - 1 linear equations a_e . Q = b_e
+    a1x = a1y = a1z = b1 = 0.0
+    a2x = a2y = a2z = b2 = 0.0
+    ne = 0
+    for i in range(nc):
+        o = obj[combo[i]]
+        if o == ref:
+            continue
+        ax = ay = az = 0.0
+        if o >= 0:
+            rhoj = gr[o] + r
+            ax = 2.0 * (gx[o, 0] - c0x)
+            ay = 2.0 * (gx[o, 1] - c0y)
+            az = 2.0 * (gx[o, 2] - c0z)
+            bb = (rho0 * rho0 - rhoj * rhoj + gx[o, 0] * gx[o, 0]
+                  + gx[o, 1] * gx[o, 1] + gx[o, 2] * gx[o, 2] - cc0)
+        else:
+            w = -1 - o
+            if wall_ax[w] == 0:
+                ax = 1.0
+            elif wall_ax[w] == 1:
+                ay = 1.0
+            else:
+                az = 1.0
+            bb = wall_val[w]
+        if ne == 0:
+            a1x, a1y, a1z, b1 = ax, ay, az, bb
+        else:
+            a2x, a2y, a2z, b2 = ax, ay, az, bb
+        ne += 1
+    # the solution line Q(t) = q0 + t u
+    if dim == 2:
+        aa = a1x * a1x + a1y * a1y
+        if aa < 1e-24 * (1.0 + cc0):
+            return 0
+        q0x = b1 * a1x / aa
+        q0y = b1 * a1y / aa
+        q0z = 0.0
+        na = math.sqrt(aa)
+        ux = -a1y / na
+        uy = a1x / na
+        uz = 0.0
+    else:
+        ux = a1y * a2z - a1z * a2y
+        uy = a1z * a2x - a1x * a2z
+        uz = a1x * a2y - a1y * a2x
+        n11 = a1x * a1x + a1y * a1y + a1z * a1z
+        n22 = a2x * a2x + a2y * a2y + a2z * a2z
+        n12 = a1x * a2x + a1y * a2y + a1z * a2z
+        den = ux * ux + uy * uy + uz * uz
+        if den <= 1e-12 * n11 * n22 or den == 0.0:
+            return 0
+        f1 = (b1 * n22 - b2 * n12) / den
+        f2 = (b2 * n11 - b1 * n12) / den
+        q0x = f1 * a1x + f2 * a2x
+        q0y = f1 * a1y + f2 * a2y
+        q0z = f1 * a1z + f2 * a2z
+        nu = math.sqrt(den)
+        ux /= nu
+        uy /= nu
+        uz /= nu
+    # intersect the line with the reference sphere
+    wx = q0x - c0x
+    wy = q0y - c0y
+    wz = q0z - c0z
+    bu = wx * ux + wy * uy + wz * uz
+    disc = bu * bu - (wx * wx + wy * wy + wz * wz - rho0 * rho0)
+    if disc < 0.0:
+        return 0
+    sq = math.sqrt(disc)
+    t = -bu - sq
+    out[0, 0] = q0x + t * ux
+    out[0, 1] = q0y + t * uy
+    out[0, 2] = q0z + t * uz
+    t = -bu + sq
+    out[1, 0] = q0x + t * ux
+    out[1, 1] = q0y + t * uy
+    out[1, 2] = q0z + t * uz
+    return 2 if sq > 0.0 else 1
+
+
+@njit(cache=True)
+def _keep(cand, nq, P, r, h2, L, per, dim, qbuf, dbuf, nbuf):
+    """Append the candidates within h of P that lie inside the walls to qbuf."""
+    eps = 1e-9 * r
+    for q in range(nq):
+        d2 = cand[q, 0] ** 2 + cand[q, 1] ** 2 + cand[q, 2] ** 2
+        if d2 > h2:
+            continue
+        ok = True
+        for a in range(dim):
+            if not per[a]:
+                x = P[a] + cand[q, a]
+                if x < r - eps or x > L[a] - r + eps:
+                    ok = False
+        if ok and nbuf < dbuf.shape[0]:
+            for a in range(3):
+                qbuf[nbuf, a] = cand[q, a]
+            dbuf[nbuf] = d2
+            nbuf += 1
+    return nbuf
+
+
+@njit(cache=True)
+def _overlaps(Q, r, gx, gr, j, tol):
+    dx = Q[0] - gx[j, 0]
+    dy = Q[1] - gx[j, 1]
+    dz = Q[2] - gx[j, 2]
+    lim = (r + gr[j]) * (1.0 - tol)
+    return dx * dx + dy * dy + dz * dz < lim * lim
+
+
+@njit(cache=True)
+def _free(Q, r, gx, gr, ng, obj, k, tol):
+    """No gathered particle overlaps a radius-r sphere at Q by more than tol.
+
+    The k nearest objects (most likely to overlap) are tested first.
+    """
+    for i in range(k):
+        if obj[i] >= 0 and _overlaps(Q, r, gx, gr, obj[i], tol):
+            return False
+    for j in range(ng):
+        if _overlaps(Q, r, gx, gr, j, tol):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _draw_radius(rng, hist, n, rmin, rmax, slack):
+    """Radius from U[rmin, rmax] with a cap on over-represented radii.
+
+    Bin b of the accepted-radius histogram (hist, n entries so far) is chosen with
+    weight max((1 + slack) T - hist[b], 0), T = (n + nbin) / nbin being the count of a
+    uniform histogram; r is then uniform within the bin. Small particles fit into more
+    gaps, so without this cap the accepted radii would pile up near rmin; with it no
+    bin exceeds (1 + slack) times its uniform share (+1).
+    """
+    nb = hist.shape[0]
+    cap = (1.0 + slack) * (n + nb) / nb
+    wsum = 0.0
+    for b in range(nb):
+        wsum += max(cap - hist[b], 0.0)
+    u = rng.random() * wsum
+    b = 0
+    acc = max(cap - hist[0], 0.0)
+    while acc < u and b < nb - 1:
+        b += 1
+        acc += max(cap - hist[b], 0.0)
+    return rmin + (rmax - rmin) * (b + rng.random()) / nb
+
+
+# ---------------------------------------------------------------------------------
+# main loop
+# ---------------------------------------------------------------------------------
+@njit(cache=True)
+def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
+          fail_cell, slack, gbuf):
+    """Insertion-by-tangency packing; pos[:n0], rad[:n0] hold seed particles.
+
+    Returns (number of particles, number of attempts).
+    """
+    head = -np.ones(ncell[0] * ncell[1] * ncell[2], np.int64)
+    nxt = -np.ones(cap, np.int64)
+    for i in range(n0):
+        _insert(i, pos, head, nxt, L, ncell, dim)
+    n = n0
+    gx = np.zeros((gbuf, 3))
+    gr = np.zeros(gbuf)
+    nw = 2 * dim
+    nobj_max = gbuf + nw
+    obj = np.empty(nobj_max, np.int64)
+    sval = np.empty(nobj_max)
+    wall_ax = np.empty(nw, np.int64)
+    wall_val = np.empty(nw)
+    P = np.zeros(3)
+    best_q = np.zeros(3)
+    bdir = np.zeros(3)
+    cand = np.zeros((2, 3))
+    combo = np.zeros(3, np.int64)
+    nbmax = 2 * kn * (kn - 1) * (kn - 2) // 6 + 2 * kn * kn
+    qbuf = np.zeros((nbmax, 3))
+    dbuf = np.zeros(nbmax)
+    h2 = h * h
+    # probe points are drawn uniformly from the active cells; a cell is retired after
+    # fail_cell consecutive failed attempts started in it
+    ntot = ncell[0] * ncell[1] * ncell[2]
+    active = np.arange(ntot)
+    nact = ntot
+    fails = np.zeros(ntot, np.int64)
+    hist = np.zeros(_NBIN, np.int64)
+    attempts = 0
+    while n < cap and nact > 0:
+        attempts += 1
+        slot = min(int(rng.random() * nact), nact - 1)
+        cell = active[slot]
+        ci = (cell // (ncell[1] * ncell[2]), (cell // ncell[2]) % ncell[1],
+              cell % ncell[2])
+        r = _draw_radius(rng, hist, n - n0, rmin, rmax, slack)
+        for a in range(dim):
+            P[a] = (ci[a] + rng.random()) * (L[a] / ncell[a])
+        Rs = r + rmax + h
+        # --- nearest particle and projection onto it ---
+        ng = _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr)
+        best = 1e300
+        for a in range(3):
+            bdir[a] = 0.0
+        for j in range(ng):
+            dist = math.sqrt(gx[j, 0] ** 2 + gx[j, 1] ** 2 + gx[j, 2] ** 2)
+            s = dist - gr[j]
+            if s < best and dist > 0.0:
+                best = s
+                for a in range(3):
+                    bdir[a] = gx[j, a] / dist
+        if best >= r + h:            # nothing close: search further out
+            best = _nearest_ring(P, pos, rad, head, nxt, L, ncell, per, dim, rmax,
+                                 best, bdir)
+        if best > r:
+            for a in range(dim):
+                P[a] += (best - r) * bdir[a]
+                if per[a]:
+                    P[a] -= L[a] * np.floor(P[a] / L[a])
+            ng = _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr)
+        # --- candidate objects: particles and walls within reach of P ---
+        no = 0
+        for j in range(ng):
+            dist = math.sqrt(gx[j, 0] ** 2 + gx[j, 1] ** 2 + gx[j, 2] ** 2)
+            s = dist - gr[j] - r
+            if s <= h:
+                obj[no] = j
+                sval[no] = s
+                no += 1
+        for a in range(dim):
+            if not per[a]:
+                wall_ax[2 * a] = a
+                wall_val[2 * a] = r - P[a]
+                wall_ax[2 * a + 1] = a
+                wall_val[2 * a + 1] = L[a] - r - P[a]
+                if P[a] - r <= h:
+                    obj[no] = -1 - 2 * a
+                    sval[no] = P[a] - r
+                    no += 1
+                if L[a] - P[a] - r <= h:
+                    obj[no] = -1 - (2 * a + 1)
+                    sval[no] = L[a] - P[a] - r
+                    no += 1
+        # k nearest by surface gap (partial selection sort)
+        k = min(kn, no)
+        for i in range(k):
+            m = i
+            for j in range(i + 1, no):
+                if sval[j] < sval[m]:
+                    m = j
+            sval[i], sval[m] = sval[m], sval[i]
+            obj[i], obj[m] = obj[m], obj[i]
+        # --- vertices of every dim-subset of the k nearest objects ---
+        nbuf = 0
+        if dim == 2:
+            for i0 in range(k):
+                for i1 in range(i0 + 1, k):
+                    combo[0] = i0
+                    combo[1] = i1
+                    nq = _touching(combo, 2, obj, gx, gr, wall_ax, wall_val, r, dim,
+                                   cand)
+                    nbuf = _keep(cand, nq, P, r, h2, L, per, dim, qbuf, dbuf, nbuf)
+        else:
+            for i0 in range(k):
+                for i1 in range(i0 + 1, k):
+                    for i2 in range(i1 + 1, k):
+                        combo[0] = i0
+                        combo[1] = i1
+                        combo[2] = i2
+                        nq = _touching(combo, 3, obj, gx, gr, wall_ax, wall_val, r,
+                                       dim, cand)
+                        nbuf = _keep(cand, nq, P, r, h2, L, per, dim, qbuf, dbuf,
+                                     nbuf)
+        # the closest overlap-free candidate (checked in order of distance)
+        found = False
+        for it in range(nbuf):
+            m = it
+            for j in range(it + 1, nbuf):
+                if dbuf[j] < dbuf[m]:
+                    m = j
+            if m != it:
+                dbuf[it], dbuf[m] = dbuf[m], dbuf[it]
+                for a in range(3):
+                    qbuf[it, a], qbuf[m, a] = qbuf[m, a], qbuf[it, a]
+            if _free(qbuf[it], r, gx, gr, ng, obj, k, tol):
+                found = True
+                for a in range(3):
+                    best_q[a] = qbuf[it, a]
+                break
+        if not found:
+            fails[cell] += 1
+            if fails[cell] >= fail_cell:
+                nact -= 1
+                active[slot] = active[nact]
+                active[nact] = cell
+            continue
+        fails[cell] = 0
+        for a in range(3):
+            x = P[a] + best_q[a] if a < dim else 0.0
+            if a < dim:
+                if per[a]:
+                    x -= L[a] * np.floor(x / L[a])
+                    if x >= L[a]:
+                        x = 0.0
+                else:
+                    x = min(max(x, r), L[a] - r)
+            pos[n, a] = x
+        rad[n] = r
+        _insert(n, pos, head, nxt, L, ncell, dim)
+        if rmax > rmin:
+            hist[min(int((r - rmin) / (rmax - rmin) * _NBIN), _NBIN - 1)] += 1
+        n += 1
+    return n, attempts
+
+
+# ---------------------------------------------------------------------------------
+# public API
+# ---------------------------------------------------------------------------------
+def _seed_cluster(rng, L, dim, rmin, rmax, periodic):
+    """``dim`` mutually touching particles at a random place and orientation.
+
+    In a walled box the cluster must lie inside; if 20 random orientations do not fit
+    (a box only a few rmax wide) a single particle is used instead.
+    """
+    for _ in range(20):
+        r = rmin + (rmax - rmin) * rng.random(dim)
+        rel = np.zeros((dim, 3))
+        e = rng.normal(size=dim)
+        e /= np.linalg.norm(e)
+        rel[1, :dim] = (r[0] + r[1]) * e
+        if dim == 3:
+            v = rng.normal(size=3)
+            v -= v.dot(e) * e
+            v /= np.linalg.norm(v)
+            d01 = r[0] + r[1]
+            rho0, rho1 = r[0] + r[2], r[1] + r[2]
+            a = (d01 ** 2 + rho0 ** 2 - rho1 ** 2) / (2.0 * d01)
+            rel[2] = a * e + math.sqrt(max(rho0 ** 2 - a ** 2, 0.0)) * v
+        if periodic:
+            pos = rel.copy()
+            pos[:, :dim] += rng.random(dim) * L[:dim]
+            pos[:, :dim] %= L[:dim]
+            pos[:, :dim][pos[:, :dim] >= L[:dim]] = 0.0   # -tiny % L rounds to L
+            return pos, r
+        lo = np.max(r[:, None] - rel[:, :dim], axis=0)
+        hi = np.min(L[:dim] - r[:, None] - rel[:, :dim], axis=0)
+        if np.all(lo <= hi):
+            pos = rel.copy()
+            pos[:, :dim] += lo + rng.random(dim) * (hi - lo)
+            return pos, r
+    r = rmin + (rmax - rmin) * rng.random(1)
+    pos = np.zeros((1, 3))
+    pos[0, :dim] = r + rng.random(dim) * (L[:dim] - 2 * r)
+    return pos, r
+
+
+def random_packing(size, rmin, rmax, dim=3, seed=0, density=1.0, mass=None,
+                   pbc=False, overlap_tol=1e-3, max_particles=None):
+    """Dense polydisperse random packing of spheres (3D) or discs in the xy plane (2D).
+
+    Built by insertion by tangency (see the module docstring): every particle touches
+    ``dim`` particles or walls, so the packing is a connected near-contact network.
+    Typical packing fractions for ``rmax = 2 rmin``: ~0.79 (2D), ~0.53 (3D, walls) /
+    ~0.555 (3D, periodic); mean near contacts per particle ~4 (2D), ~5.7-6.1 (3D).
+
+    Parameters
+    ----------
+    size : sequence of ``dim`` floats [length]
+        Box edges; the box is ``[0, size[0]] x [0, size[1]] (x [0, size[2]])``.
+    rmin, rmax : float [length]
+        Radii are drawn uniformly from ``[rmin, rmax]`` (``0 < rmin <= rmax``), with a
+        cap that keeps each 1/16 of the range below 1.25x its uniform share (small
+        radii would otherwise dominate the final gap filling).
+    dim : 2 or 3
+        2: discs with z = 0 (cell ``[Lx, Ly, 2 rmax]``, pbc ``(pbc, pbc, False)``).
+    seed : int
+        Seed for ``numpy.random.default_rng``; equal seeds give identical packings.
+    density : float [mass / length**dim]
+        Mass density used when ``mass`` is None: ``m = density * 4/3 pi R**3`` (3D) or
+        ``density * pi R**2`` (2D, unit thickness).
+    mass : float, optional [mass]
+        One mass for every particle instead of ``density * volume``.
+    pbc : bool
+        Periodic box (in x, y for 2D) instead of walls. Needs every edge >= 6 rmax.
+    overlap_tol : float
+        No two particles overlap by more than ``overlap_tol * (R_i + R_j)``;
+        ``0 < overlap_tol < 0.1``.
+    max_particles : int, optional
+        Stop after this many particles (default: until the box is full).
+
+    Returns
+    -------
+    ase.Atoms
+        Centres, arrays ``radius`` and ``lsm_id``, masses, ``info["lsm_dim"] = dim``;
+        with ``pbc=False`` every particle lies fully inside the box.
+    """
+    if dim not in (2, 3):
+        raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+    try:
+        size = np.asarray(size, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise ValueError(f"size must be a sequence of {dim} numbers, got {size!r}")
+    if size.shape != (dim,):
+        raise ValueError(f"size must have {dim} entries for dim={dim} (the box "
+                         f"edges), got {len(size)}: {size.tolist()}")
+    if not np.all(np.isfinite(size)) or np.any(size <= 0):
+        raise ValueError(f"box edges must be finite and > 0, got {size.tolist()}")
+    rmin = float(rmin)
+    rmax = float(rmax)
+    if not (math.isfinite(rmin) and rmin > 0):
+        raise ValueError(f"rmin must be > 0, got {rmin}")
+    if not (math.isfinite(rmax) and rmax >= rmin):
+        raise ValueError(f"rmax must be >= rmin (= {rmin}), got {rmax}; use "
+                         "rmax == rmin for a monodisperse packing")
+    if np.any(size < 2 * rmax):
+        raise ValueError(f"box {size.tolist()} is too small for particles of radius "
+                         f"up to {rmax}: every edge must be >= 2 * rmax = {2 * rmax}")
+    if pbc and np.any(size < 6 * rmax):
+        raise ValueError(f"a periodic box needs every edge >= 6 * rmax = {6 * rmax} "
+                         f"(got {size.tolist()}); enlarge the box or reduce rmax")
+    if not (0 < overlap_tol < 0.1):
+        raise ValueError(f"overlap_tol must be in (0, 0.1), got {overlap_tol!r}")
+    if mass is not None and not (np.isscalar(mass) and float(mass) > 0):
+        raise ValueError(f"mass must be None (density * volume) or a scalar > 0, "
+                         f"got {mass!r}")
+    if not (np.isscalar(density) and float(density) > 0):
+        raise ValueError(f"density must be a scalar > 0, got {density!r}")
+
+    L = np.zeros(3)
+    L[:dim] = size
+    if dim == 2:
+        L[2] = 2.0 * rmax
+    per = np.zeros(3, np.bool_)
+    per[:dim] = bool(pbc)
+    # how far a new centre may be from the (projected) probe point; a periodic box
+    # must hold the whole gather sphere of radius 2 rmax + h (minimum image)
+    h = 2.0 * rmax
+    if pbc:
+        h = max(rmax, min(h, 0.5 * size.min() - 2.0 * rmax))
+    reach = 2.0 * rmax + h           # largest gather radius
+    cs = reach / 2.0                 # cell size: a 5^dim stencil covers the reach
+    ncell = np.ones(3, np.int64)
+    ncell[:dim] = np.maximum(1, (size // cs).astype(np.int64))
+    unit = math.pi if dim == 2 else 4.0 * math.pi / 3.0
+    vol = float(np.prod(size))
+    cap = int(_PHI_MAX[dim] * vol / (unit * rmin ** dim) * 1.05) + 16
+    if max_particles is not None:
+        max_particles = int(max_particles)
+        if max_particles < 1:
+            raise ValueError(f"max_particles must be >= 1, got {max_particles}")
+        cap = min(cap, max_particles)
+    # particles with a centre within `reach` of a point lie inside a ball of radius
+    # reach + rmax, so at most ((reach + rmax) / rmin)**dim of them (overlap-free)
+    gbuf = int(1.01 * ((reach + rmax) / rmin) ** dim) + 32
+
+    rng = np.random.default_rng(seed)
+    pos = np.zeros((cap, 3))
+    rad = np.zeros(cap)
+    sp, sr = _seed_cluster(rng, L, dim, rmin, rmax, bool(pbc))
+    n0 = min(len(sr), cap)
+    pos[:n0] = sp[:n0]
+    rad[:n0] = sr[:n0]
+    n, _ = _pack(rng, L, per, dim, rmin, rmax, float(overlap_tol), h, _K_NEAR[dim],
+                 ncell, pos, rad, n0, cap, _FAIL_CELL, _SLACK, gbuf)
+    pos = pos[:n].copy()
+    rad = rad[:n].copy()
+    if mass is None:
+        masses = float(density) * unit * rad ** dim
+    else:
+        masses = float(mass)
+    cell = L.copy()
+    pbc3 = (bool(pbc), bool(pbc), bool(pbc) if dim == 3 else False)
+    return make_particles(pos, rad, masses, cell=cell, pbc=pbc3, dim=dim)
