@@ -10,5 +10,13 @@ from .calculator import LatticeSolid, LSMError
 from .scene import Scene
 from . import md
 
-__all__ = ["effects", "lattice", "md", "LatticeSolid", "LSMError", "Scene"]
+__all__ = ["effects", "lattice", "md", "LatticeSolid", "LSMError", "Scene", "parallel"]
+
+
+def __getattr__(name):
+    # ase_lsm.parallel imports mpi4py: load it only when a script asks for it
+    if name == "parallel":
+        import importlib
+        return importlib.import_module(".parallel", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 __version__ = "0.1.0"

@@ -27,6 +27,7 @@ from ase.calculators.calculator import (Calculator, all_changes,
 from .kernels.bond_loop import bond_loop, bond_lengths
 from .kernels.pair_loop import repulsion_loop
 from .kernels.neighbors import bond_csr, mark_bonded_pairs
+from .kernels.integrate import same_positions
 from .lattice.particles import ID, RADIUS, DIM
 from .scene import Scene
 from .state import BondTable, NeighborList, geometry_of
@@ -81,6 +82,7 @@ class LatticeSolid(Calculator):
         self.nevaluations = 0
         self._staged = np.zeros(0, dtype=np.int64)
         self._staged_energy = 0.0
+        self._staged_count = 0.0
         self._pending = False
         self._p_eval = None
         self._snap = None
@@ -164,6 +166,27 @@ class LatticeSolid(Calculator):
     # ------------------------------------------------------------- preparation
     def _prepare(self, atoms, system_changes):
         """Validate the Atoms and (re)build what the scene needs. Raises before work."""
+        self._validate(atoms)
+        a = atoms.arrays
+        n = len(atoms)
+        if self.scene.bond is not None:
+            if self.bonds is None:
+                self._make_bonds(atoms)
+            if self.bonds.localize(a[ID]):
+                self._nlist_bonds_stale = True
+            self._check_periodic_bonds()
+        if self.scene.repulsion is not None and self.nlist is None:
+            self.nlist = NeighborList(self._default_skin(float(a[RADIUS].min())))
+        if self.nlist is not None:
+            self.nlist.x_build = None   # cell, radii or particles changed: rebuild
+        if self._f is None or self._f.shape != (n, 3):
+            self._f = np.zeros((n, 3))
+
+    def _default_skin(self, r_min):
+        return self._skin_arg if self._skin_arg is not None else 0.3 * r_min
+
+    def _validate(self, atoms):
+        """Check the Atoms' arrays; sets dim, box, per. Raises ValueError."""
         a = atoms.arrays
         n = len(atoms)
         if RADIUS not in a:
@@ -195,19 +218,6 @@ class LatticeSolid(Calculator):
                              "at the same z; got z in "
                              f"[{x[:, 2].min()}, {x[:, 2].max()}]")
         self.box, self.per = geometry_of(atoms)
-        if self.scene.bond is not None:
-            if self.bonds is None:
-                self._make_bonds(atoms)
-            if self.bonds.localize(a[ID]):
-                self._nlist_bonds_stale = True
-            self._check_periodic_bonds()
-        if self.scene.repulsion is not None and self.nlist is None:
-            skin = self._skin_arg if self._skin_arg is not None else 0.3 * float(r.min())
-            self.nlist = NeighborList(skin)
-        if self.nlist is not None:
-            self.nlist.x_build = None   # cell, radii or particles changed: rebuild
-        if self._f is None or self._f.shape != (n, 3):
-            self._f = np.zeros((n, 3))
 
     @staticmethod
     def _check_bond_pairs(bonds):
@@ -233,15 +243,22 @@ class LatticeSolid(Calculator):
 
     def _make_bonds(self, atoms):
         a = atoms.arrays
-        x = a["positions"]
-        r = a[RADIUS]
-        ids = a[ID]
+        self._build_bond_table(a["positions"], a[RADIUS], a[ID], len(atoms))
+
+    def _build_bond_table(self, x, r, ids, n_local):
+        """The bond table of the rows of x; with ghost rows (n_local < len(x)) only
+        bonds with at least one end in the first n_local rows are kept."""
         if self._bonds_arg is None:
             pairs = touching_pairs(x, r, self.box, self.per, self.bond_tol)
+            if n_local < len(x) and len(pairs):
+                pairs = pairs[np.minimum(pairs[:, 0], pairs[:, 1]) < n_local]
             id_pairs = np.stack([ids[pairs[:, 0]], ids[pairs[:, 1]]], axis=1) \
                 if len(pairs) else np.zeros((0, 2), dtype=np.int64)
         else:
             id_pairs = self._bonds_arg
+            if n_local < len(x):
+                mine = np.isin(id_pairs, ids[:n_local]).any(axis=1)
+                id_pairs = id_pairs[mine]
         # rows sorted by (id_i, id_j): the bond loop then walks memory nearly in order
         lo = np.minimum(id_pairs[:, 0], id_pairs[:, 1])
         hi = np.maximum(id_pairs[:, 0], id_pairs[:, 1])
@@ -281,20 +298,45 @@ class LatticeSolid(Calculator):
         call). Energy-only requests (ASE's finite-difference forces) and evaluations of
         a system without motion (optimisers) never commit.
         """
+        if self._autocommit_wanted(atoms, properties):
+            self.commit()
+
+    def _autocommit_wanted(self, atoms, properties):
         if not self._pending or "forces" not in properties:
-            return
+            return False
         p = atoms.arrays.get("momenta")
         if p is None:
-            return
-        if (self._p_eval is None or p.shape != self._p_eval.shape
-                or not np.array_equal(p, self._p_eval) or p.any()):
-            self.commit()
+            return False
+        return bool(self._p_eval is None or p.shape != self._p_eval.shape
+                    or not np.array_equal(p, self._p_eval) or p.any())
 
     def _evaluate(self, atoms, want_e_atom=False, want_vir=False):
         """Forces at atoms' positions into self._f; returns energies and virial."""
-        x = atoms.arrays["positions"]
+        a = atoms.arrays
+        out = self._evaluate_arrays(a["positions"], a.get(RADIUS), a[ID], self._f,
+                                    len(atoms), want_e_atom, want_vir)
+        self._record_momenta(atoms)
+        return out
+
+    def _record_momenta(self, atoms):
+        p = atoms.arrays.get("momenta")
+        if p is not None:
+            if self._p_eval is None or self._p_eval.shape != p.shape:
+                self._p_eval = p.copy()
+            else:
+                self._p_eval[:] = p
+
+    def _evaluate_arrays(self, x, r, ids, f, n_local, want_e_atom=False,
+                         want_vir=False, rebuild=None):
+        """Forces on the rows of x into f (same shape); energies and virial.
+
+        Rows ``[:n_local]`` are the particles this process owns; further rows are ghost
+        copies (domain decomposition): their forces are computed but meaningless, and
+        bonds and pairs with a ghost end count half their energy and virial (the other
+        half is counted where that end is owned). ``rebuild`` forces (True) or skips
+        (False) the pair-list rebuild; None applies the half-skin test.
+        """
         n = len(x)
-        f = self._f
         f[:] = 0.0
         e_atom = np.zeros(n) if want_e_atom else np.zeros(1)
         vir = np.zeros(6)
@@ -306,7 +348,7 @@ class LatticeSolid(Calculator):
             broken = np.empty(len(t), dtype=np.int64)
             e, nb, bad = bond_loop(x, t.i, t.j, t.r0, t.k, t.r_break, t.intact,
                                    self.box, self.per, f, e_atom, want_e_atom, vir,
-                                   want_vir, broken)
+                                   want_vir, broken, n_local)
             if bad >= 0:
                 raise LSMError(f"bonded particles {t.id_i[bad]} and {t.id_j[bad]} "
                                "(global ids) are at the same position: the run has "
@@ -316,9 +358,9 @@ class LatticeSolid(Calculator):
             energy += e
         if self.nlist is not None:
             nl = self.nlist
-            r = atoms.arrays[RADIUS]
-            if nl.needs_rebuild(x):
+            if nl.needs_rebuild(x) if rebuild is None else rebuild:
                 nl.build(x, r, self.box, self.per)
+                self._pairs_built(n_local)
                 self._nlist_bonds_stale = True
             if self._nlist_bonds_stale:
                 self._pb = self._bond_index_of_pairs(n)
@@ -327,9 +369,8 @@ class LatticeSolid(Calculator):
             e, worst, bad = repulsion_loop(x, r, nl.pi, nl.pj, self._pb, nl.npairs,
                                            intact, self.scene.repulsion.k, self.box,
                                            self.per, f, e_atom, want_e_atom, vir,
-                                           want_vir)
+                                           want_vir, n_local)
             if bad >= 0:
-                ids = atoms.arrays[ID]
                 raise LSMError(f"particles {ids[nl.pi[bad]]} and {ids[nl.pj[bad]]} "
                                "(global ids) are at the same position (r = 0): the "
                                "contact normal is undefined; move them apart")
@@ -347,23 +388,26 @@ class LatticeSolid(Calculator):
             raise LSMError("the energy is not finite: the run has gone unstable "
                            "(time step too large for the stiffness?)")
         self._staged = staged
+        self._staged_count = float(len(staged))
         if len(staged):
             t = self.bonds
+            si, sj = t.i[staged], t.j[staged]
             lengths = np.empty(len(staged))
-            bond_lengths(x, t.i[staged], t.j[staged], self.box, self.per, lengths)
+            bond_lengths(x, si, sj, self.box, self.per, lengths)
             s = lengths - t.r0[staged]
-            self._staged_energy = float(np.sum(0.5 * t.k[staged] * s * s))
+            # weight 1/2 for a bond with a ghost end: it is staged on both ranks
+            w = np.where((si < n_local) & (sj < n_local), 1.0, 0.5)
+            self._staged_energy = float(np.sum(w * (0.5 * t.k[staged] * s * s)))
+            if n_local < n:
+                self._staged_count = float(w.sum())
         else:
             self._staged_energy = 0.0
         self._pending = True
-        p = atoms.arrays.get("momenta")
-        if p is not None:
-            if self._p_eval is None or self._p_eval.shape != p.shape:
-                self._p_eval = p.copy()
-            else:
-                self._p_eval[:] = p
         self.nevaluations += 1
         return energy, parts, e_atom if want_e_atom else None, vir
+
+    def _pairs_built(self, n_local):
+        """Hook after a pair-list build (the parallel subclass drops ghost-ghost pairs)."""
 
     def _intact_after_staging(self, staged):
         if self.bonds is None:
@@ -404,9 +448,11 @@ class LatticeSolid(Calculator):
             t = self.bonds
             t.intact[self._staged] = False
             t.break_step[self._staged] = self.nsteps
-            self.energy_released += self._staged_energy
+        # (under MPI the staged energy is the global sum, also on ranks staging none)
+        self.energy_released += self._staged_energy
         self._staged = np.zeros(0, dtype=np.int64)
         self._staged_energy = 0.0
+        self._staged_count = 0.0
         self._pending = False
         self.nsteps += 1
 
@@ -430,8 +476,16 @@ class LatticeSolid(Calculator):
         """
         if self._snap is None:
             self.get_forces(atoms)
-        m = atoms.get_masses()
-        ids = atoms.arrays[ID]
+        load = self._stiffness_load(atoms.get_masses())
+        if not len(load):
+            return np.inf, -1
+        a = int(np.argmax(load))
+        if load[a] <= 0:
+            return np.inf, -1
+        return 2.0 / np.sqrt(load[a]), int(atoms.arrays[ID][a])
+
+    def _stiffness_load(self, m):
+        """Gershgorin row sums sum_j k_ij (1/m_i + 1/sqrt(m_i m_j)) per row of m."""
         load = np.zeros(len(m))
         ii, jj, kk = [], [], []
         k_rep = self.scene.repulsion.k if self.scene.repulsion is not None else 0.0
@@ -447,15 +501,20 @@ class LatticeSolid(Calculator):
             ii.append(nl.pi[:n][unb]); jj.append(nl.pj[:n][unb])
             kk.append(np.full(int(unb.sum()), k_rep))
         if not ii:
-            return np.inf, -1
+            return load
         i = np.concatenate(ii); j = np.concatenate(jj); k = np.concatenate(kk)
         cross = 1.0 / np.sqrt(m[i] * m[j])
         np.add.at(load, i, k * (1.0 / m[i] + cross))
         np.add.at(load, j, k * (1.0 / m[j] + cross))
-        a = int(np.argmax(load))
-        if load[a] <= 0:
-            return np.inf, -1
-        return 2.0 / np.sqrt(load[a]), int(ids[a])
+        return load
+
+    def needs_forces(self, atoms):
+        """True if the cached forces are not those of the atoms' current positions.
+
+        (Collective in the parallel subclass: every rank gets the same answer.)
+        """
+        return self._snap is None or not same_positions(atoms.arrays["positions"],
+                                                        self._snap["positions"])
 
 
 def touching_pairs(x, radius, box, per, tol):

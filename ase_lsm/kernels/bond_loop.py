@@ -8,6 +8,12 @@ energy ``k/2 (r - r0)^2``; virial (ASE stress numerator, tension positive)
 A bond with r > r_break exerts no force at this evaluation and its index is written to
 ``broken``; the caller decides whether that is committed (see calculator.py). A bond of
 length 0 is reported through ``status`` instead of producing NaN.
+
+``n_local`` (domain decomposition, LAMMPS ``nlocal``): rows ``>= n_local`` are ghost
+copies of another rank's particles. A bond with one ghost end is also evaluated on the
+ghost's rank, so its energy and virial are counted with weight 1/2 here (weight 1 when
+both ends are local); forces are written for both ends and the caller discards ghost
+rows. Serial callers pass ``n_local = len(x)``: every weight is exactly 1.0.
 """
 import numpy as np
 from numba import njit
@@ -17,7 +23,7 @@ from .geometry import separation
 
 @njit(cache=True)
 def bond_loop(x, bi, bj, r0, k, r_break, intact, box, per,
-              f, e_atom, want_e_atom, vir, want_vir, broken):
+              f, e_atom, want_e_atom, vir, want_vir, broken, n_local):
     """Accumulate bond forces into ``f`` (N, 3).
 
     Returns (energy, n_broken, bad_bond): ``broken[:n_broken]`` are the bond indices
@@ -52,17 +58,19 @@ def bond_loop(x, bi, bj, r0, k, r_break, intact, box, per,
         f[j, 1] -= fy
         f[j, 2] -= fz
         e = 0.5 * k[b] * s * s
-        e_tot += e
+        w = 1.0 if (i < n_local and j < n_local) else 0.5
+        e_tot += w * e
         if want_e_atom:
             e_atom[i] += 0.5 * e
             e_atom[j] += 0.5 * e
         if want_vir:
-            vir[0] += fr * dx * dx
-            vir[1] += fr * dy * dy
-            vir[2] += fr * dz * dz
-            vir[3] += fr * dy * dz
-            vir[4] += fr * dx * dz
-            vir[5] += fr * dx * dy
+            fw = w * fr
+            vir[0] += fw * dx * dx
+            vir[1] += fw * dy * dy
+            vir[2] += fw * dz * dz
+            vir[3] += fw * dy * dz
+            vir[4] += fw * dx * dz
+            vir[5] += fw * dx * dy
     return e_tot, nb, bad
 
 

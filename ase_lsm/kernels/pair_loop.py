@@ -4,6 +4,9 @@ Unbonded particles (pair not joined by an intact bond) repel only while they ove
 gap g = r - (R_i + R_j) < 0, force on i ``+k g d / r`` (pushed away from j), energy
 ``k/2 g^2``. ``pb[p]`` is the bond index joining the pair, or -1; a pair whose bond is
 intact is skipped, so a broken bond turns into a contact candidate immediately.
+
+``n_local``: as in ``bond_loop``, a pair with one ghost end (index >= n_local) counts
+its energy and virial with weight 1/2; serial callers pass ``n_local = len(x)``.
 """
 import numpy as np
 from numba import njit
@@ -13,7 +16,7 @@ from .geometry import separation
 
 @njit(cache=True)
 def repulsion_loop(x, radius, pi, pj, pb, npairs, intact, k, box, per,
-                   f, e_atom, want_e_atom, vir, want_vir):
+                   f, e_atom, want_e_atom, vir, want_vir, n_local):
     """Accumulate repulsion forces. Returns (energy, max_overlap_ratio, bad_pair).
 
     ``max_overlap_ratio`` is max(-g / (R_i + R_j)) over touching pairs (0 if none);
@@ -51,15 +54,17 @@ def repulsion_loop(x, radius, pi, pj, pb, npairs, intact, k, box, per,
         f[j, 1] -= fy
         f[j, 2] -= fz
         e = 0.5 * k * g * g
-        e_tot += e
+        w = 1.0 if (i < n_local and j < n_local) else 0.5
+        e_tot += w * e
         if want_e_atom:
             e_atom[i] += 0.5 * e
             e_atom[j] += 0.5 * e
         if want_vir:
-            vir[0] += fr * dx * dx
-            vir[1] += fr * dy * dy
-            vir[2] += fr * dz * dz
-            vir[3] += fr * dy * dz
-            vir[4] += fr * dx * dz
-            vir[5] += fr * dx * dy
+            fw = w * fr
+            vir[0] += fw * dx * dx
+            vir[1] += fw * dy * dy
+            vir[2] += fw * dz * dz
+            vir[3] += fw * dy * dz
+            vir[4] += fw * dx * dz
+            vir[5] += fw * dx * dy
     return e_tot, worst, bad

@@ -12,12 +12,17 @@ as ``VelocityVerlet``'s. Two differences:
   removes ASE's per-step array copies; with constraints it delegates to ASE's step.
 
 Velocity-dependent effects see half-step momenta (as in ASE's VelocityVerlet).
+
+Under MPI (``ase_lsm.parallel``) the same loop runs on every rank on its own particles;
+the force call may migrate particles between ranks, so the step re-reads
+``atoms.arrays`` after it, and the "did an observer move particles" test is collective
+(``calc.needs_forces``).
 """
 import numpy as np
 from ase.md.verlet import VelocityVerlet
 
 from ..calculator import LSMError
-from ..kernels.integrate import kick_drift, kick, same_positions
+from ..kernels.integrate import kick_drift, kick
 
 
 class LSMVerlet(VelocityVerlet):
@@ -64,14 +69,17 @@ class LSMVerlet(VelocityVerlet):
         x = a["positions"]
         if "momenta" not in a:
             atoms.set_momenta(np.zeros_like(x))
-        p = a["momenta"]
-        if calc._snap is None or not same_positions(x, calc._snap["positions"]):
+        if calc.needs_forces(atoms):    # an observer moved particles
             atoms.get_forces(md=True)
+        p = a["momenta"]
         f = calc._f
         m = a["masses"] if "masses" in a else atoms.get_masses()
         dim = calc.dim
         kick_drift(x, p, f, m, self.dt, dim)
         calc.calculate(atoms, ["forces"], [])
+        # Under MPI the force call may migrate particles (len(atoms) changes and every
+        # array of atoms.arrays is replaced): fetch the momenta again.
+        p = a["momenta"]
         if not kick(p, calc._f, self.dt, dim):
             raise LSMError(f"non-finite forces at step {calc.nsteps}: the run has gone "
                            "unstable")

@@ -14,6 +14,9 @@ from the ids by :meth:`BondTable.localize` whenever the particle order changes.
 """
 import numpy as np
 
+#: the persistent columns (what a checkpoint stores and MPI migration moves)
+COLUMNS = ("id_i", "id_j", "r0", "k", "r_break", "intact", "break_step")
+
 
 class BondTable:
     def __init__(self, id_i, id_j, r0, k, r_break):
@@ -33,6 +36,14 @@ class BondTable:
         self.j = np.zeros(n, dtype=np.int64)
         self._ids_seen = None
 
+    @classmethod
+    def from_columns(cls, cols):
+        """A table from a dict of the :data:`COLUMNS` (as returned by ``as_dict``)."""
+        t = cls(cols["id_i"], cols["id_j"], cols["r0"], cols["k"], cols["r_break"])
+        t.intact[:] = cols["intact"]
+        t.break_step[:] = cols["break_step"]
+        return t
+
     def __len__(self):
         return len(self.id_i)
 
@@ -44,11 +55,15 @@ class BondTable:
     def n_broken(self):
         return len(self) - self.n_intact
 
-    def localize(self, ids):
+    def localize(self, ids, allow_missing=None):
         """Point i, j at the local indices of id_i, id_j in ``ids`` (atoms' lsm_id).
 
         Returns True if the mapping changed. Raises ValueError naming the missing ids if
-        a bond refers to a particle that is not present.
+        a bond refers to a particle that is not present. ``allow_missing`` (bool per
+        row, domain decomposition): rows that may have one end absent (broken bonds
+        whose far end is on another rank); the absent end then points at the present
+        one (i == j), which no kernel evaluates (broken rows are skipped and pairs have
+        i != j).
         """
         if self._ids_seen is not None and np.array_equal(self._ids_seen, ids):
             return False
@@ -72,6 +87,11 @@ class BondTable:
             ok_i, ok_j = sids[si] == self.id_i, sids[sj] == self.id_j
             pos_i, pos_j = order[si], order[sj]
         bad = ~(ok_i & ok_j)
+        if allow_missing is not None and bad.any():
+            half = bad & allow_missing & (ok_i | ok_j)
+            pos_i = np.where(ok_i, pos_i, pos_j)
+            pos_j = np.where(ok_j, pos_j, pos_i)
+            bad = bad & ~half
         if bad.any():
             rows = np.flatnonzero(bad)[:5]
             raise ValueError(

@@ -1,0 +1,436 @@
+"""ParallelLatticeSolid: LatticeSolid on one subdomain, with ghosts and migration.
+
+Every rank runs the same script and the same ASE dynamics on the particles it owns
+(``atoms.arrays`` of a :class:`~ase_lsm.parallel.ParallelAtoms`). Inside
+``calculate()`` (asap3's ``ParallelPotential`` design):
+
+1. one ``Allreduce(MAX)`` of [full preparation needed, any particle moved more than
+   skin/2 since the last rebuild, commit wanted]: every rank takes the same branch;
+2. if a step is to be committed (plain ASE dynamics), commit first (bond rows are
+   renumbered by a migration);
+3. rebuild (collective, only then): *migrate* particles whose position left the
+   subdomain to the neighbour owning it - every array of ``atoms.arrays`` (positions,
+   momenta, masses, radius, lsm_id, user arrays) and every bond row of a leaving
+   particle travel with it; then *decorate with ghosts*: each neighbour is sent the
+   ids, radii, masses and positions of the particles within the halo of its box;
+   otherwise only the ghost positions are refreshed (one message per neighbour);
+4. the serial kernels run on the local + ghost rows (``n_local`` rows first): bonds
+   with a ghost end are evaluated on both ranks from bit-identical positions (ghosts
+   carry the owner's raw coordinates; the kernels apply the minimum image as in
+   serial), so both ranks stage the same breaks at the same evaluation; ghost forces
+   are discarded (LAMMPS "newton off"), and such bonds and pairs count half their
+   energy and virial on each side;
+5. one ``Allreduce(SUM)`` of [energies per effect, staged break energy and count,
+   virial]: energy, stress, ``energy_released`` and the broken-bond count are global
+   on every rank.
+
+Ghosts never enter ``atoms.arrays``: ``len(atoms)`` and ``get_forces()`` are the
+rank's own particles. ``atoms.arrays["positions"]`` is a view of the first rows of the
+calculator's local + ghost position buffer, so the per-step path copies nothing but
+the ghost rows received.
+
+Bond ownership rule: a rank holds every bond with at least one end it owns (sorted by
+global id pair, like the serial table); a bond with both ends on other ranks is
+dropped, and duplicates received during migration are merged (copies are identical
+because both holders evaluate them identically).
+
+Halo width (recomputed at every rebuild, global maximum):
+``max(bond reach, 2 R_max) + skin`` with bond reach the largest ``r_break`` of an
+intact breakable bond, or (unbreakable bonds) the longest intact bond at the previous
+rebuild plus one skin; ``skin`` is the Verlet skin (default 0.3 R_min), which covers
+the drift of two particles between rebuilds (half-skin rule). A halo at least as wide
+as a subdomain is refused.
+"""
+import numpy as np
+
+from ..calculator import LatticeSolid, LSMError
+from ..kernels.bond_loop import bond_lengths
+from ..kernels.neighbors import max_displacement2
+from ..lattice.particles import ID, RADIUS
+from ..state import BondTable, NeighborList
+from ..state.bonds import COLUMNS
+from .comm import allreduce, world
+from .exchange import Exchanger, layout_of
+
+_BOND_LAYOUT = [("break_step", np.dtype(np.int64), (), 8),
+                ("id_i", np.dtype(np.int64), (), 8),
+                ("id_j", np.dtype(np.int64), (), 8),
+                ("intact", np.dtype(np.bool_), (), 1),
+                ("k", np.dtype(np.float64), (), 8),
+                ("r0", np.dtype(np.float64), (), 8),
+                ("r_break", np.dtype(np.float64), (), 8)]
+_GHOST_NAMES = ("ids", "mass", "positions", "radius")
+
+
+class ParallelLatticeSolid(LatticeSolid):
+    """LatticeSolid for a :class:`ParallelAtoms` (one subdomain per MPI rank).
+
+    Takes the same parameters as :class:`~ase_lsm.LatticeSolid`; normally it is not
+    built directly: assigning a fresh ``LatticeSolid`` to ``ParallelAtoms.calc``
+    converts it. Every method that computes is collective: call it on every rank.
+
+    Attributes
+    ----------
+    n_local, n_ghost : int
+        Particles owned / ghost copies held at the last evaluation.
+    halo : float [length]
+        Ghost halo width of the last rebuild.
+    nrebuilds : int
+        Migrations + ghost rebuilds so far.
+    exchanger : Exchanger
+        Its ``bytes_sent`` counts this rank's communication (benchmarks).
+    """
+
+    def __init__(self, effects, comm=None, **kwargs):
+        super().__init__(effects, **kwargs)
+        self._init_parallel(comm)
+
+    def _init_parallel(self, comm=None):
+        self.comm = comm
+        self.domain = None
+        self.exchanger = None
+        self.n_local = 0
+        self.n_ghost = 0
+        self.halo = None
+        self.nrebuilds = 0
+        self._x_all = None
+        self._f_all = None
+        self._x_build_local = None
+        self._inf_len = 0.0
+        self._n_broken_global = 0.0
+
+    # ------------------------------------------------------------- collective ASE glue
+    def check_state(self, atoms, tol=1e-15):
+        changes = super().check_state(atoms, tol)
+        flag = allreduce(self.comm, [1.0 if changes else 0.0], "max")[0]
+        if flag and not changes:
+            changes = ["positions"]   # another rank changed: evaluate together
+        return changes
+
+    def needs_forces(self, atoms):
+        self._sync_view(atoms)
+        local = super().needs_forces(atoms)
+        return bool(allreduce(self.comm, [1.0 if local else 0.0], "max")[0])
+
+    # --------------------------------------------------------------------- calculate
+    def calculate(self, atoms=None, properties=("energy",),
+                  system_changes=("positions",)):
+        if atoms is None:
+            raise ValueError("ParallelLatticeSolid.calculate needs the Atoms")
+        if self.comm is None:
+            self.comm = getattr(atoms, "comm", None) or world()
+        full = self._f_all is None or bool(set(system_changes)
+                                            - {"positions", "momenta"})
+        if not full:
+            self._sync_view(atoms)
+        moved = full or self._moved_half_skin(atoms)
+        commit = self._autocommit_wanted(atoms, properties)
+        flags = allreduce(self.comm, [float(full), float(moved), float(commit)], "max")
+        if flags[2]:
+            self.commit()
+        if flags[0]:
+            self._prepare_parallel(atoms)
+            rebuilt = True
+        elif flags[1]:
+            self._rebuild(atoms)
+            rebuilt = True
+        else:
+            self.exchanger.ghost_positions(self._x_all, self._export, self._ghost_slices,
+                                           self._sendbuf)
+            rebuilt = False
+        want_e_atom = "energies" in properties
+        want_vir = "stress" in properties
+        n = self.n_local
+        e, parts, e_atom, vir = self._evaluate_arrays(
+            self._x_all, self._r_all, self._ids_all, self._f_all, n, want_e_atom,
+            want_vir, rebuild=rebuilt)
+        self._record_momenta(atoms)
+        names = list(parts)
+        vec = np.zeros(len(names) + 8)
+        vec[:len(names)] = [parts[k] for k in names]
+        vec[len(names)] = self._staged_energy
+        vec[len(names) + 1] = self._staged_count
+        vec[len(names) + 2:] = vir
+        tot = allreduce(self.comm, vec, "sum")
+        parts = {k: float(tot[i]) for i, k in enumerate(names)}
+        energy = 0.0
+        for k in names:
+            energy += parts[k]
+        self._staged_energy = float(tot[len(names)])
+        self._staged_count = float(tot[len(names) + 1])
+        vir = tot[len(names) + 2:]
+        self.results = {"energy": energy, "free_energy": energy, "forces": self._f,
+                        "energy_contributions": parts}
+        if want_e_atom:
+            self.results["energies"] = e_atom[:n]
+        if want_vir:
+            self.results["stress"] = self._stress(atoms, vir)
+        if self._snap is None or rebuilt or set(system_changes) - {"positions",
+                                                                    "momenta"}:
+            self._snapshot(atoms)
+        else:
+            np.copyto(self._snap["positions"], atoms.arrays["positions"])
+            if self._snap["momenta"] is not None:
+                np.copyto(self._snap["momenta"], atoms.arrays["momenta"])
+
+    def commit(self):
+        self._n_broken_global += self._staged_count   # global: reduced in calculate
+        super().commit()
+
+    def _sync_view(self, atoms):
+        """Keep atoms.arrays['positions'] a view of the local rows of the buffer."""
+        if self._x_all is None:
+            return
+        x = atoms.arrays["positions"]
+        if x.base is not self._x_all:
+            if x.shape != (self.n_local, 3):
+                raise LSMError("the number of local particles changed outside the "
+                               "calculator: add or remove particles before distribute()")
+            self._x_all[:self.n_local] = x
+            atoms.arrays["positions"] = self._x_all[:self.n_local]
+
+    def _moved_half_skin(self, atoms):
+        xb = self._x_build_local
+        x = atoms.arrays["positions"]
+        if xb is None or xb.shape != x.shape:
+            return True
+        return max_displacement2(x, xb) > (0.5 * self.skin) ** 2
+
+    # ---------------------------------------------------------------- preparation
+    def _prepare_parallel(self, atoms):
+        self.domain = getattr(atoms, "domain", None)
+        if self.domain is None:
+            raise TypeError("ParallelLatticeSolid needs a ParallelAtoms: "
+                            "atoms = ase_lsm.parallel.distribute(atoms)")
+        if self.exchanger is None:
+            self.exchanger = Exchanger(self.comm, self.domain.neighbours)
+        self._validate(atoms)
+        a = atoms.arrays
+        r = a[RADIUS]
+        z = a["positions"][:, 2]
+        n = len(atoms)
+        g = allreduce(self.comm, [r.max() if n else -np.inf, -r.min() if n else -np.inf,
+                                  z.max() if n else -np.inf, -z.min() if n else -np.inf,
+                                  len(layout_of(a)),
+                                  -len(layout_of(a)),
+                                  sum(lay[3] for lay in layout_of(a)),
+                                  -sum(lay[3] for lay in layout_of(a))], "max")
+        self.r_max, self.r_min = float(g[0]), float(-g[1])
+        if g[4] != -g[5] or g[6] != -g[7]:
+            raise LSMError("ranks hold different per-particle arrays "
+                           f"(atoms.arrays names: {sorted(a)}): set arrays on every "
+                           "rank (e.g. atoms.set_momenta on all ranks)")
+        if self.dim == 2 and g[2] != -g[3]:
+            raise ValueError("a 2D model needs every particle at the same z; got z in "
+                             f"[{-g[3]}, {g[2]}] across ranks")
+        self.skin = self._default_skin(self.r_min)
+        self._migrate(atoms)
+        if self.scene.bond is not None and self.bonds is None:
+            halo0 = 2.0 * self.r_max * (1.0 + self.bond_tol) + self.skin
+            self._decorate(atoms, self._check_halo(halo0))
+            try:
+                self._build_bond_table(self._x_all, self._r_all, self._ids_all,
+                                       self.n_local)
+            except ValueError as err:
+                raise LSMError(f"{err} (rank {self.comm.Get_rank()}: with explicit "
+                               "bonds, both ends must lie within the initial halo "
+                               f"{halo0:.6g} of each other's subdomain)") from None
+            self._update_inf_len()
+        if self.scene.repulsion is not None and self.nlist is None:
+            self.nlist = NeighborList(self.skin)
+        self._decorate(atoms, self._halo())
+        if self.bonds is not None:
+            self._check_periodic_bonds()
+            self._n_broken_global = allreduce(self.comm, [self._bond_weights(
+                ~self.bonds.intact).sum()], "sum")[0]
+
+    def _rebuild(self, atoms):
+        self._migrate(atoms)
+        self._decorate(atoms, self._halo())
+
+    def _bond_weights(self, rows):
+        t = self.bonds
+        n = self.n_local
+        i, j = t.i[rows], t.j[rows]
+        return np.where((i < n) & (j < n), 1.0, 0.5)
+
+    def _check_halo(self, halo):
+        w = self.domain.min_width()
+        if not halo < w:
+            raise LSMError(
+                f"the ghost halo {halo:.6g} (bond reach or contact range 2 R_max, plus "
+                f"skin {self.skin:.6g}) is not smaller than the subdomain width "
+                f"{w:.6g} ({self.domain.describe()}): use fewer ranks along that axis "
+                "(distribute(atoms, grid=...)), a larger system, or a smaller skin")
+        return halo
+
+    def _halo(self):
+        reach = 0.0
+        t = self.bonds
+        if t is not None and len(t):
+            ok = t.intact
+            fin = ok & np.isfinite(t.r_break)
+            if fin.any():
+                reach = float(t.r_break[fin].max())
+            if (ok & ~np.isfinite(t.r_break)).any():
+                reach = max(reach, self._inf_len + self.skin)
+        reach = allreduce(self.comm, [reach], "max")[0]
+        return self._check_halo(max(reach, 2.0 * self.r_max) + self.skin)
+
+    # ------------------------------------------------------------------ migration
+    def _migrate(self, atoms):
+        """Send particles (all arrays) and their bond rows to their new owners."""
+        dom = self.domain
+        a = atoms.arrays
+        x = a["positions"]
+        ids = a[ID]
+        own = dom.owner(x)
+        leave = own != dom.rank
+        nbrs = dom.neighbours
+        if leave.any():
+            bad = leave & ~np.isin(own, nbrs)
+            if bad.any():
+                k = np.flatnonzero(bad)[0]
+                raise LSMError(
+                    f"particle {ids[k]} (global id) at {x[k].tolist()} moved from rank "
+                    f"{dom.rank} past a neighbouring subdomain (to rank {own[k]}) "
+                    "between two rebuilds: the run is unstable or the time step too "
+                    "large")
+        lay_p = layout_of(a)
+        t = self.bonds
+        cols = t.as_dict() if t is not None else None
+        blocks = {}
+        for q in nbrs:
+            prow = np.flatnonzero(own == q)
+            if cols is not None:
+                gone = ids[prow]
+                brow = np.flatnonzero(np.isin(cols["id_i"], gone)
+                                      | np.isin(cols["id_j"], gone))
+                blocks[q] = [(a, prow), (cols, brow)]
+            else:
+                blocks[q] = [(a, prow), ({}, np.zeros(0, np.int64))]
+        got = self.exchanger.rows(blocks, [lay_p, _BOND_LAYOUT if cols else []])
+        stay = ~leave
+        if leave.any() or any(len(got[q][0].get(ID, ())) for q in nbrs):
+            for name in list(a):
+                parts = [a[name][stay]] + [got[q][0][name] for q in nbrs]
+                a[name] = np.ascontiguousarray(np.concatenate(parts))
+        if cols is not None:
+            merged = {c: np.concatenate([cols[c]] + [got[q][1][c] for q in nbrs])
+                      for c in COLUMNS}
+            order = np.lexsort((merged["id_j"], merged["id_i"]))
+            mi, mj = merged["id_i"][order], merged["id_j"][order]
+            keep = np.ones(len(order), dtype=bool)
+            keep[1:] = (mi[1:] != mi[:-1]) | (mj[1:] != mj[:-1])
+            rows = order[keep]
+            mine = a[ID]
+            held = np.isin(merged["id_i"][rows], mine) | np.isin(merged["id_j"][rows],
+                                                                  mine)
+            rows = rows[held]
+            self.bonds = BondTable.from_columns({c: merged[c][rows] for c in COLUMNS})
+        self.n_local = len(atoms)
+
+    # --------------------------------------------------------------------- ghosts
+    def _decorate(self, atoms, halo):
+        """Rebuild the ghost layer of width ``halo``; reset buffers and lists."""
+        dom = self.domain
+        a = atoms.arrays
+        n = len(atoms)
+        xl = np.ascontiguousarray(a["positions"])
+        xw = dom.wrap(xl)
+        h2 = halo * halo
+        export = {q: np.flatnonzero(dom.distance2_to(q, xw) < h2) for q in dom.neighbours}
+        mine = {"ids": a[ID], "mass": atoms.get_masses(), "positions": xl,
+                "radius": a[RADIUS]}
+        lay = layout_of(mine)
+        got = self.exchanger.rows({q: [(mine, export[q])] for q in dom.neighbours}, [lay])
+        xs, rs, ids, ms = [xl], [a[RADIUS]], [a[ID]], [mine["mass"]]
+        slices = {}
+        off = n
+        for q in dom.neighbours:
+            gq = got[q][0]
+            m = len(gq["ids"])
+            slices[q] = slice(off, off + m)
+            off += m
+            xs.append(gq["positions"])
+            rs.append(gq["radius"])
+            ids.append(gq["ids"])
+            ms.append(gq["mass"])
+        self._x_all = np.ascontiguousarray(np.concatenate(xs))
+        self._r_all = np.ascontiguousarray(np.concatenate(rs))
+        self._ids_all = np.ascontiguousarray(np.concatenate(ids), dtype=np.int64)
+        self._m_all = np.ascontiguousarray(np.concatenate(ms))
+        a["positions"] = self._x_all[:n]
+        self.n_local, self.n_ghost = n, off - n
+        self._export = export
+        self._ghost_slices = slices
+        self._sendbuf = {q: np.empty((len(export[q]), 3)) for q in dom.neighbours}
+        self._f_all = np.zeros((off, 3))
+        self._f = self._f_all[:n]
+        self._x_build_local = xl.copy()
+        self.halo = halo
+        self.nrebuilds += 1
+        if self.nlist is not None:
+            self.nlist.x_build = None
+        self._nlist_bonds_stale = True
+        if self.bonds is not None:
+            t = self.bonds
+            try:
+                t._ids_seen = None
+                t.localize(self._ids_all, allow_missing=~t.intact)
+            except ValueError as err:
+                raise LSMError(
+                    f"rank {dom.rank}: an intact bond's far end is not within the ghost "
+                    f"halo {halo:.6g}: {err}. A bond stretched beyond the halo between "
+                    "two rebuilds (time step too large or unstable run)") from None
+            self._update_inf_len()
+
+    def _update_inf_len(self):
+        """Longest intact unbreakable bond now (global): the next halo's bond reach."""
+        t = self.bonds
+        if self.scene.bond.r_cut is None:
+            inf = t.intact & ~np.isfinite(t.r_break)
+            ln = np.empty(int(inf.sum()))
+            bond_lengths(self._x_all, t.i[inf], t.j[inf], self.box, self.per, ln)
+            self._inf_len = allreduce(self.comm, [ln.max() if len(ln) else 0.0],
+                                      "max")[0]
+
+    def _pairs_built(self, n_local):
+        """Keep only pairs with a local end (pi < pj, locals are the first rows)."""
+        nl = self.nlist
+        m = nl.npairs
+        keep = nl.pi[:m] < n_local
+        k = int(keep.sum())
+        if k < m:
+            pi = nl.pi[:m][keep]
+            pj = nl.pj[:m][keep]
+            nl.pi[:k] = pi
+            nl.pj[:k] = pj
+            nl.npairs = k
+
+    # ----------------------------------------------------------------- reductions
+    def critical_timestep(self, atoms):
+        """Global Gershgorin time step bound (collective); (dt, global id)."""
+        if self._snap is None or self._f_all is None:
+            self.get_forces(atoms)
+        load = self._stiffness_load(self._m_all)[:self.n_local]
+        if len(load):
+            k = int(np.argmax(load))
+            mine = np.array([load[k], float(self._ids_all[k])])
+        else:
+            mine = np.array([-np.inf, -1.0])
+        allv = np.empty(2 * self.comm.Get_size())
+        self.comm.Allgather(mine, allv)
+        allv = allv.reshape(-1, 2)
+        best = allv[np.lexsort((allv[:, 1], -allv[:, 0]))[0]]
+        if not best[0] > 0:
+            return np.inf, -1
+        return 2.0 / np.sqrt(best[0]), int(best[1])
+
+    def get_number_of_broken_bonds(self):
+        """Broken bonds in the whole system (no communication: kept by commit)."""
+        return int(round(self._n_broken_global))
+
+    @property
+    def ghost_ids(self):
+        return self._ids_all[self.n_local:] if self._ids_all is not None else None

@@ -1,0 +1,200 @@
+"""Regular grid decomposition of the domain into one subdomain per rank.
+
+The domain along axis d is ``[lo_d, hi_d)``: the periodic cell ``[0, L_d)`` on a
+periodic axis, the particles' bounding box (at distribution time) on an open axis. It is
+cut into ``grid[d]`` equal slabs; rank ``(cx * gy + cy) * gz + cz`` owns the box with
+grid coordinates ``(cx, cy, cz)``. On an open axis the first and last slabs extend to
+-inf / +inf, so a particle leaving the bounding box stays owned (by an edge rank).
+
+Ghost rule: rank q sends to rank r (a neighbour in the 3 x 3 x 3 stencil) every particle
+whose Euclidean distance to r's box (periodic minimum image on periodic axes) is below
+the halo width. This needs halo < the subdomain width along every cut axis (so ghosts
+come only from the stencil); the calculator refuses a wider halo.
+"""
+import itertools
+
+import numpy as np
+from mpi4py import MPI
+
+
+def choose_grid(size, lengths, dim=3):
+    """Grid (gx, gy, gz) with gx * gy * gz = size minimising the cut area per rank.
+
+    ``lengths``: domain lengths (3,). In 2D (``dim == 2``) z is never cut. Cost of a grid:
+    sum over cut axes of the face area of one subdomain, i.e. the halo volume per rank.
+    Ties go to MPI.Compute_dims' balanced order.
+    """
+    lengths = np.maximum(np.asarray(lengths, dtype=float), 1e-300)
+    axes = 2 if dim == 2 else 3
+    best, best_cost = None, np.inf
+    ref = list(MPI.Compute_dims(size, axes))
+    cands = []
+    for gx in range(1, size + 1):
+        if size % gx:
+            continue
+        rest = size // gx
+        for gy in range(1, rest + 1):
+            if rest % gy:
+                continue
+            gz = rest // gy
+            if axes == 2 and gz != 1:
+                continue
+            cands.append((gx, gy, gz))
+    for g in cands:
+        w = lengths / np.array(g)
+        cost = 0.0
+        for d in range(3):
+            if g[d] > 1:
+                face = np.prod([w[e] for e in range(axes) if e != d])
+                cost += face
+        tie = 0 if sorted(g[:axes], reverse=True) == ref else 1
+        key = (round(cost, 9), tie)
+        if best is None or key < best_cost:
+            best, best_cost = g, key
+    return tuple(int(v) for v in best)
+
+
+class Decomposition:
+    """A grid of subdomains over [lo, hi) and the geometry questions about it.
+
+    Parameters
+    ----------
+    grid : 3 ints, product = number of ranks
+    lo, hi : (3,) float [length]; domain bounds (periodic axes: 0 and L)
+    per : (3,) bool; periodic axes
+    rank : int; this process
+    """
+
+    def __init__(self, grid, lo, hi, per, rank):
+        self.grid = np.array(grid, dtype=np.int64)
+        self.size = int(self.grid.prod())
+        self.lo = np.asarray(lo, dtype=float).copy()
+        self.hi = np.asarray(hi, dtype=float).copy()
+        self.per = np.asarray(per, dtype=bool).copy()
+        self.rank = int(rank)
+        if not 0 <= self.rank < self.size:
+            raise ValueError(f"rank {rank} outside a grid of {self.size}")
+        span = self.hi - self.lo
+        for d in range(3):
+            if self.grid[d] > 1 and not span[d] > 0:
+                raise ValueError(f"cannot cut axis {d} into {self.grid[d]}: the domain "
+                                 f"has zero extent [{self.lo[d]}, {self.hi[d]}] there")
+        span[span <= 0] = 1.0
+        self.length = span
+        self.width = span / self.grid          # nominal subdomain widths
+        self.coords = self.coords_of(self.rank)
+        self.box_lo, self.box_hi = self.box_of(self.rank)
+        self.neighbours = self._stencil()
+
+    # ----------------------------------------------------------------- indexing
+    def coords_of(self, rank):
+        g = self.grid
+        return np.array([rank // (g[1] * g[2]), (rank // g[2]) % g[1], rank % g[2]])
+
+    def rank_of(self, c):
+        g = self.grid
+        return int((c[0] * g[1] + c[1]) * g[2] + c[2])
+
+    def box_of(self, rank):
+        """(lo, hi) of a rank's subdomain; open edge slabs extend to -inf / +inf."""
+        c = self.coords_of(rank)
+        blo = self.lo + c * self.width
+        bhi = self.lo + (c + 1) * self.width
+        for d in range(3):
+            if self.grid[d] == 1:
+                blo[d], bhi[d] = -np.inf, np.inf
+            elif not self.per[d]:
+                if c[d] == 0:
+                    blo[d] = -np.inf
+                if c[d] == self.grid[d] - 1:
+                    bhi[d] = np.inf
+        return blo, bhi
+
+    def _stencil(self):
+        offs = [(-1, 0, 1) if self.grid[d] > 1 else (0,) for d in range(3)]
+        out = set()
+        for o in itertools.product(*offs):
+            c = self.coords + np.array(o)
+            ok = True
+            for d in range(3):
+                if self.per[d]:
+                    c[d] %= self.grid[d]
+                elif not 0 <= c[d] < self.grid[d]:
+                    ok = False
+            if ok:
+                out.add(self.rank_of(c))
+        out.discard(self.rank)
+        return sorted(out)
+
+    # ----------------------------------------------------------------- geometry
+    def wrap(self, x):
+        """Positions with periodic axes wrapped into [0, L) (as the cell-list kernel)."""
+        xw = np.array(x, dtype=float, copy=True)
+        for d in range(3):
+            if self.per[d]:
+                L = self.length[d]
+                xw[:, d] -= L * np.floor(xw[:, d] / L)
+        return xw
+
+    def owner(self, x):
+        """Rank owning each position (N,) int64."""
+        xw = self.wrap(x)
+        c = np.floor((xw - self.lo) / self.width).astype(np.int64)
+        np.clip(c, 0, self.grid - 1, out=c)
+        g = self.grid
+        return (c[:, 0] * g[1] + c[:, 1]) * g[2] + c[:, 2]
+
+    def distance2_to(self, rank, xw):
+        """Squared distance from wrapped positions to a rank's box (minimum image)."""
+        blo, bhi = self.box_of(rank)
+        d2 = np.zeros(len(xw))
+        for d in range(3):
+            if self.grid[d] == 1:
+                continue
+            xd = xw[:, d]
+            if self.per[d]:
+                L = self.length[d]
+                inside = (xd >= blo[d]) & (xd < bhi[d])
+                dd = np.minimum(np.mod(blo[d] - xd, L), np.mod(xd - bhi[d], L))
+                dd[inside] = 0.0
+            else:
+                dd = np.maximum(np.maximum(blo[d] - xd, xd - bhi[d]), 0.0)
+            d2 += dd * dd
+        return d2
+
+    def min_width(self):
+        """Smallest subdomain width along a cut axis (inf if nothing is cut)."""
+        cut = self.grid > 1
+        return float(self.width[cut].min()) if cut.any() else np.inf
+
+    def describe(self):
+        return (f"grid {tuple(int(g) for g in self.grid)} over "
+                f"[{', '.join(f'{a:.4g}' for a in self.lo)}] - "
+                f"[{', '.join(f'{b:.4g}' for b in self.hi)}], "
+                f"periodic {tuple(bool(p) for p in self.per)}")
+
+
+def decomposition_for(atoms, size, rank, grid=None):
+    """The decomposition of a full (global) Atoms over ``size`` ranks."""
+    from ..state import geometry_of
+    box, per = geometry_of(atoms)
+    x = atoms.arrays["positions"]
+    dim = int(atoms.info.get("lsm_dim", 3))
+    lo = np.zeros(3)
+    hi = np.zeros(3)
+    for d in range(3):
+        if per[d]:
+            hi[d] = box[d]
+        elif len(x):
+            lo[d], hi[d] = x[:, d].min(), x[:, d].max()
+    if grid is None:
+        grid = choose_grid(size, hi - lo, dim)
+    grid = tuple(int(g) for g in grid)
+    if len(grid) != 3 or min(grid) < 1:
+        raise ValueError(f"grid must be 3 positive ints, got {grid!r}")
+    if int(np.prod(grid)) != size:
+        raise ValueError(f"grid {grid} has {int(np.prod(grid))} subdomains but the job "
+                         f"has {size} ranks: prod(grid) must equal the rank count")
+    if dim == 2 and grid[2] != 1:
+        raise ValueError(f"a 2D model cannot be cut along z: grid {grid}")
+    return Decomposition(grid, lo, hi, per, rank)

@@ -1,0 +1,145 @@
+"""Point-to-point exchange with the stencil neighbours only (never through rank 0).
+
+Every message is a numpy buffer sent with the uppercase non-blocking calls
+(``Irecv`` posted first, then ``Isend``, then ``Waitall``), one message per distinct
+neighbour rank and phase, so there is no ordering constraint and no deadlock between
+pairs. Rows of several arrays of different dtypes travel as one byte buffer
+(:func:`pack_rows` / :func:`unpack_rows`); each phase first exchanges the row counts.
+
+``Exchanger.bytes_sent`` / ``messages_sent`` count every payload byte and message this
+rank sent (counts included), for the benchmark's per-step communication volume.
+"""
+import numpy as np
+from mpi4py import MPI
+
+TAG_COUNT = 11
+TAG_ROWS = 12
+TAG_GHOST_X = 13
+
+
+def layout_of(arrays):
+    """[(name, dtype, tail shape, bytes per row)] of a dict of arrays, sorted by name."""
+    out = []
+    for name in sorted(arrays):
+        a = arrays[name]
+        tail = tuple(a.shape[1:])
+        nbytes = a.dtype.itemsize * int(np.prod(tail, dtype=np.int64))
+        out.append((name, a.dtype, tail, nbytes))
+    return out
+
+
+def pack_rows(arrays, layout, rows):
+    """Rows ``rows`` of every array of ``layout`` as one contiguous uint8 buffer."""
+    n = len(rows)
+    width = sum(lay[3] for lay in layout)
+    buf = np.empty((n, width), dtype=np.uint8)
+    col = 0
+    for name, dtype, tail, nb in layout:
+        if nb:
+            part = np.ascontiguousarray(arrays[name][rows])
+            buf[:, col:col + nb] = part.view(np.uint8).reshape(n, nb)
+        col += nb
+    return buf.reshape(-1)
+
+
+def unpack_rows(buf, layout, n):
+    """Inverse of :func:`pack_rows`: dict name -> (n, *tail) array."""
+    width = sum(lay[3] for lay in layout)
+    b = buf.reshape(n, width)
+    out = {}
+    col = 0
+    for name, dtype, tail, nb in layout:
+        part = np.ascontiguousarray(b[:, col:col + nb])
+        out[name] = part.view(dtype).reshape((n,) + tail)
+        col += nb
+    return out
+
+
+class Exchanger:
+    """Non-blocking exchange of variable-size row blocks with a fixed set of neighbours."""
+
+    def __init__(self, comm, neighbours):
+        self.comm = comm
+        self.neighbours = list(neighbours)
+        self.bytes_sent = 0
+        self.messages_sent = 0
+
+    def counts(self, send_counts, width=1):
+        """Exchange int64 vectors of length ``width``: dict q -> received vector."""
+        reqs, recv = [], {}
+        for q in self.neighbours:
+            recv[q] = np.zeros(width, dtype=np.int64)
+            reqs.append(self.comm.Irecv(recv[q], source=q, tag=TAG_COUNT))
+        for q in self.neighbours:
+            v = np.ascontiguousarray(send_counts[q], dtype=np.int64)
+            reqs.append(self.comm.Isend(v, dest=q, tag=TAG_COUNT))
+            self.bytes_sent += v.nbytes
+            self.messages_sent += 1
+        MPI.Request.Waitall(reqs)
+        return recv
+
+    def buffers(self, send, recv_nbytes, tag=TAG_ROWS):
+        """Exchange uint8 buffers: ``send[q]`` out, ``recv_nbytes[q]`` bytes in."""
+        reqs, recv = [], {}
+        for q in self.neighbours:
+            recv[q] = np.empty(int(recv_nbytes[q]), dtype=np.uint8)
+            reqs.append(self.comm.Irecv(recv[q], source=q, tag=tag))
+        for q in self.neighbours:
+            b = send[q]
+            reqs.append(self.comm.Isend(b, dest=q, tag=tag))
+            self.bytes_sent += b.nbytes
+            self.messages_sent += 1
+        MPI.Request.Waitall(reqs)
+        return recv
+
+    def rows(self, blocks, layouts):
+        """Send row blocks to every neighbour and receive theirs.
+
+        blocks : dict q -> list (one per layout) of (arrays, rows) to send to q
+        layouts : list of layouts (the same on every rank)
+        Returns dict q -> list of dicts name -> array (one per layout).
+        """
+        nl = len(layouts)
+        widths = [sum(lay[3] for lay in layout) for layout in layouts]
+        send_counts = {q: [len(rows) for _, rows in blocks[q]] for q in self.neighbours}
+        counts = self.counts(send_counts, width=nl)
+        send, nbytes = {}, {}
+        for q in self.neighbours:
+            parts = [pack_rows(arrs, layouts[k], rows)
+                     for k, (arrs, rows) in enumerate(blocks[q])]
+            send[q] = np.concatenate(parts) if parts else np.zeros(0, np.uint8)
+            nbytes[q] = sum(int(counts[q][k]) * widths[k] for k in range(nl))
+        got = self.buffers(send, nbytes)
+        out = {}
+        for q in self.neighbours:
+            off = 0
+            res = []
+            for k in range(nl):
+                n = int(counts[q][k])
+                nb = n * widths[k]
+                res.append(unpack_rows(got[q][off:off + nb], layouts[k], n))
+                off += nb
+            out[q] = res
+        return out
+
+    def ghost_positions(self, x_all, export, recv_slices, sendbuf):
+        """Per-step refresh: x of exported rows out, ghost rows of x_all in (in place).
+
+        export : dict q -> local row indices sent to q; recv_slices : dict q -> slice of
+        x_all holding q's ghosts (contiguous rows, so MPI writes straight into x_all);
+        sendbuf : dict q -> preallocated (len(export[q]), 3) float64 buffers.
+        """
+        reqs = []
+        for q in self.neighbours:
+            sl = recv_slices[q]
+            if sl.stop > sl.start:
+                reqs.append(self.comm.Irecv(x_all[sl], source=q, tag=TAG_GHOST_X))
+        for q in self.neighbours:
+            e = export[q]
+            if len(e):
+                b = sendbuf[q]
+                np.take(x_all, e, axis=0, out=b)
+                reqs.append(self.comm.Isend(b, dest=q, tag=TAG_GHOST_X))
+                self.bytes_sent += b.nbytes
+                self.messages_sent += 1
+        MPI.Request.Waitall(reqs)

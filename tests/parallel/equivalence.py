@@ -1,0 +1,250 @@
+"""Serial-versus-parallel equivalence cases, run under mpiexec by test_mpi.py.
+
+    mpiexec -n 2 python tests/parallel/equivalence.py CASE
+
+Every rank builds and runs the serial reference itself (small systems), then the
+distributed run; rank 0 compares by global id and prints one ``RESULT CASE ...`` line.
+A failed check raises, which (abort hook) ends the whole job with a non-zero code.
+``python tests/parallel/equivalence.py warm`` (one process, no mpiexec) compiles the
+numba kernels before ranks start, so that two ranks never cold-compile at once.
+"""
+import sys
+
+import numpy as np
+from ase.md.verlet import VelocityVerlet
+
+import ase_lsm as lsm
+from ase_lsm.parallel import (distribute, gather_atoms, gather_bonds, gather_forces,
+                              world)
+
+FORCE_TOL = 1e-12
+
+
+def thermal(atoms, sigma, seed, dim=2):
+    n = atoms.get_global_number_of_atoms() if hasattr(atoms, "parallel") else len(atoms)
+    rng = np.random.default_rng(seed)
+    p = rng.normal(0.0, sigma, (n, 3))
+    if dim == 2:
+        p[:, 2] = 0.0
+    atoms.set_momenta(p[atoms.arrays["lsm_id"]])
+
+
+def perturb(atoms, amp, seed, dim=2):
+    n = atoms.get_global_number_of_atoms() if hasattr(atoms, "parallel") else len(atoms)
+    rng = np.random.default_rng(seed)
+    d = rng.uniform(-amp, amp, (n, 3))
+    if dim == 2:
+        d[:, 2] = 0.0
+    atoms.positions = atoms.positions + d[atoms.arrays["lsm_id"]]
+
+
+def compare(name, make_atoms, make_effects, steps=100, dt=0.05, amp=0.02, sigma=0.0,
+            dyn="lsm", grid=None, setup=None, calc_kw=None, expect_broken=None,
+            expect_migration=False, pos_tol=1e-9, expect_cross=False):
+    comm = world()
+    rank = comm.Get_rank()
+    calc_kw = calc_kw or {}
+    runs = {}
+    for mode in ("serial", "parallel"):
+        atoms = make_atoms()
+        dim = int(atoms.info.get("lsm_dim", 3))
+        if mode == "parallel":
+            atoms = distribute(atoms, grid=grid)
+        atoms.calc = lsm.LatticeSolid(make_effects(), **calc_kw)
+        atoms.get_forces()                   # bonds are made at the lattice positions
+        perturb(atoms, amp, 1, dim)
+        if sigma:
+            thermal(atoms, sigma, 2, dim)
+        else:
+            atoms.set_momenta(np.zeros((len(atoms), 3)))
+        if setup is not None:
+            setup(atoms)
+        f0 = atoms.get_forces()
+        e0 = atoms.get_potential_energy()
+        s0 = atoms.get_stress()
+        ids0 = atoms.arrays["lsm_id"].copy()
+        if mode == "parallel":
+            fg = gather_forces(atoms)
+        else:
+            fg = (ids0, f0)
+        d = lsm.md.LSMVerlet(atoms, timestep=dt) if dyn == "lsm" else \
+            VelocityVerlet(atoms, timestep=dt)
+        d.run(steps)
+        e1 = atoms.get_potential_energy() + atoms.get_kinetic_energy()
+        if mode == "parallel":
+            final = gather_atoms(atoms)
+            bonds = gather_bonds(atoms.calc) if atoms.calc.bonds is not None else None
+            moved = np.setdiff1d(atoms.arrays["lsm_id"], ids0).size
+            moved = int(comm.allreduce(moved))     # setup-free summary, after the run
+            runs[mode] = dict(f=fg, e0=e0, s0=s0, e1=e1, atoms=final, bonds=bonds,
+                              moved=moved, nrebuilds=atoms.calc.nrebuilds,
+                              nbroken=atoms.calc.get_number_of_broken_bonds(),
+                              n_local=len(atoms), n_ghost=atoms.calc.n_ghost,
+                              grid=tuple(int(g) for g in atoms.domain.grid),
+                              domain=atoms.domain,
+                              released=atoms.calc.energy_released)
+        else:
+            b = atoms.calc.bonds
+            runs[mode] = dict(f=fg, e0=e0, s0=s0, e1=e1, atoms=atoms,
+                              bonds=b.as_dict() if b is not None else None,
+                              nbroken=b.n_broken if b is not None else 0,
+                              released=atoms.calc.energy_released)
+    counts = comm.gather((runs["parallel"]["n_local"], runs["parallel"]["n_ghost"]))
+    if rank != 0:
+        return
+    s, p = runs["serial"], runs["parallel"]
+    ids, fp = p["f"]
+    fs = s["f"][1]
+    scale = np.abs(fs).max()
+    assert scale > 0, "the test needs non-zero forces"
+    ferr = np.abs(fp - fs[ids]).max() / scale
+    assert len(ids) == len(fs) and np.array_equal(ids, np.arange(len(fs)))
+    assert ferr <= FORCE_TOL, f"{name}: first-step forces differ by {ferr:.3g} (rel)"
+    eerr = abs(p["e0"] - s["e0"]) / max(abs(s["e0"]), 1e-300)
+    assert eerr <= 1e-12, f"{name}: energy differs by {eerr:.3g}"
+    serr = np.abs(p["s0"] - s["s0"]).max() / max(np.abs(s["s0"]).max(), 1e-300)
+    assert serr <= 1e-12, f"{name}: stress differs by {serr:.3g}"
+    sa, pa = s["atoms"], p["atoms"]
+    xerr = np.abs(pa.positions - sa.positions).max()
+    perr = np.abs(pa.get_momenta() - sa.get_momenta()).max()
+    assert xerr <= pos_tol and perr <= pos_tol, \
+        f"{name}: after {steps} steps positions differ by {xerr:.3g}, momenta {perr:.3g}"
+    nb = 0
+    if s["bonds"] is not None:
+        sb, pb = s["bonds"], p["bonds"]
+        for c in ("id_i", "id_j", "intact", "break_step", "r0"):
+            assert np.array_equal(sb[c], pb[c]), f"{name}: bond column {c} differs"
+        nb = int((~sb["intact"]).sum())
+        assert p["nbroken"] == nb, (p["nbroken"], nb)
+        rel = abs(p["released"] - s["released"]) / max(s["released"], 1e-300)
+        assert rel <= 1e-12, f"{name}: energy_released differs by {rel:.3g}"
+    if expect_broken is not None:
+        lo, hi = expect_broken
+        assert lo <= nb <= hi, f"{name}: {nb} broken bonds, expected {lo}..{hi}"
+        steps_seen = np.unique(sb["break_step"][~sb["intact"]])
+        assert len(steps_seen) >= 3, f"{name}: bonds broke at steps {steps_seen}"
+    if expect_cross:
+        # every broken bond joins particles that started on different ranks
+        x0 = make_atoms().positions
+        own = p["domain"].owner(x0)
+        br = ~sb["intact"]
+        cross = own[sb["id_i"][br]] != own[sb["id_j"][br]]
+        assert cross.all() and br.any(), f"{name}: broken bonds not on the rank boundary"
+    if expect_migration:
+        assert p["moved"] > 0, f"{name}: no particle migrated"
+    eerr1 = abs(p["e1"] - s["e1"]) / max(abs(s["e1"]), 1e-300)
+    assert eerr1 <= 1e-10, f"{name}: final energy differs by {eerr1:.3g}"
+    print(f"RESULT {name} ranks={comm.Get_size()} grid={p['grid']} "
+          f"N={len(fs)} force_err={ferr:.3g} energy_err={eerr:.3g} stress_err={serr:.3g}"
+          f" steps={steps} pos_err={xerr:.3g} broken={nb} migrated={p['moved']} "
+          f"rebuilds={p['nrebuilds']} local_ghost={counts}", flush=True)
+
+
+def bonds_only(r_cut=None):
+    return lambda: [lsm.effects.ElasticBond(k=1.0, r_cut=r_cut)]
+
+
+def bonds_rep(r_cut=1.02):
+    return lambda: [lsm.effects.ElasticBond(k=1.0, r_cut=r_cut),
+                    lsm.effects.Repulsion(k=1.0)]
+
+
+def random_gas():
+    rng = np.random.default_rng(5)
+    n, box = 500, np.array([30.0, 30.0, 1.0])
+    pos = rng.uniform(0, 1, (n, 3)) * box
+    pos[:, 2] = 0.0
+    rad = rng.uniform(0.3, 0.6, n)
+    return lsm.lattice.make_particles(pos, rad, 1.0, cell=box, pbc=(True, True, False),
+                                      dim=2)
+
+
+def block(atoms):
+    """A moving block: everything drifts at +x through the periodic rank boundaries,
+    the particles with x < 8 faster (the lattice shears)."""
+    ids = atoms.arrays["lsm_id"]
+    x0 = lsm.lattice.triangular(32, 16, pbc=True).positions[ids]
+    p = atoms.get_momenta()
+    p[:, 0] += 0.6
+    p[x0[:, 0] < 8.0, 0] += 0.4
+    atoms.set_momenta(p)
+
+
+def pull_apart(atoms):
+    """Left half moves -x, right half +x: the bonds across x = 16 (the cut) break."""
+    ids = atoms.arrays["lsm_id"]
+    x0 = lsm.lattice.triangular(32, 8).positions[ids]
+    p = np.zeros((len(atoms), 3))
+    p[:, 0] = np.where(x0[:, 0] < 16.0, -0.1, 0.1)
+    atoms.set_momenta(p)
+
+
+CASES = {
+    "bonded2d": lambda: compare("bonded2d", lambda: lsm.lattice.triangular(32, 24),
+                                bonds_only(), steps=100),
+    "bonded3d": lambda: compare("bonded3d", lambda: lsm.lattice.fcc(6, 4, 4),
+                                bonds_only(1.05), steps=60, dt=0.05, amp=0.01),
+    "repulsion": lambda: compare("repulsion", random_gas,
+                                 lambda: [lsm.effects.Repulsion(k=1.0)], steps=150,
+                                 amp=0.0, sigma=0.1, expect_migration=True,
+                                 pos_tol=1e-8),
+    "periodic": lambda: compare("periodic",
+                                lambda: lsm.lattice.triangular(32, 24, pbc=True),
+                                bonds_rep(1.02), steps=150, sigma=0.02, dyn="ase",
+                                amp=0.004, expect_broken=(5, 1000)),
+    "migration": lambda: compare("migration",
+                                 lambda: lsm.lattice.triangular(32, 16, pbc=True),
+                                 bonds_rep(None), steps=120, amp=0.005, setup=block,
+                                 expect_migration=True, pos_tol=1e-8),
+    "boundary_break": lambda: compare("boundary_break",
+                                      lambda: lsm.lattice.triangular(32, 8),
+                                      bonds_rep(1.05), steps=150, amp=0.005,
+                                      setup=pull_apart, grid=(2, 1, 1),
+                                      expect_broken=(8, 40), expect_cross=True),
+    "grid2x2": lambda: compare("grid2x2",
+                               lambda: lsm.lattice.triangular(32, 36, pbc=True),
+                               bonds_rep(1.02), steps=80, sigma=0.02, amp=0.004,
+                               grid=(2, 2, 1), expect_broken=(5, 2000)),
+}
+
+
+def abort_case():
+    """Rank 1 raises while rank 0 waits in a collective: the job must end, not hang."""
+    atoms = distribute(lsm.lattice.triangular(16, 8))
+    atoms.calc = lsm.LatticeSolid(bonds_only()())
+    if world().Get_rank() == 1:
+        raise RuntimeError("deliberate failure on rank 1")
+    atoms.get_forces()
+    print("RESULT abort NOT_ABORTED", flush=True)
+
+
+def halo_case():
+    """A halo wider than a subdomain is refused with a clear error."""
+    atoms = distribute(lsm.lattice.triangular(6, 6), grid=(2, 1, 1))
+    atoms.calc = lsm.LatticeSolid(bonds_only(3.0)())
+    atoms.get_forces()
+    print("RESULT halo NOT_REFUSED", flush=True)
+
+
+def warm():
+    """Compile every kernel once, serially (no MPI launcher needed)."""
+    a = lsm.lattice.triangular(8, 8, pbc=True)
+    a = distribute(a)
+    a.calc = lsm.LatticeSolid(bonds_rep(1.02)())
+    a.get_forces()
+    a.get_stress()
+    lsm.md.LSMVerlet(a, timestep=0.05).run(2)
+    VelocityVerlet(a, timestep=0.05).run(2)
+    print("RESULT warm ok")
+
+
+if __name__ == "__main__":
+    case = sys.argv[1]
+    if case == "warm":
+        warm()
+    elif case == "abort":
+        abort_case()
+    elif case == "halo":
+        halo_case()
+    else:
+        CASES[case]()

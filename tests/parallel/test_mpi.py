@@ -1,0 +1,89 @@
+"""MPI runs of the parallel backend: serial-versus-parallel equivalence by global id.
+
+Each test starts ``timeout 120 mpiexec -n 2 python tests/parallel/equivalence.py CASE``
+(the venv's MPICH) and asserts on its return code and its ``RESULT`` line; the script
+itself compares forces (<= 1e-12 relative; in practice bit-identical), energy, stress,
+positions and momenta after a run, and the bond table (same broken bonds, same break
+steps) with a serial run of the same system. The numba kernels are compiled serially
+first, so that ranks never cold-compile concurrently.
+"""
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+SCRIPT = os.path.join(HERE, "equivalence.py")
+BIN = os.path.dirname(sys.executable)
+ROOT = os.path.dirname(os.path.dirname(HERE))
+
+
+def _env(heavy_yield=False):
+    env = dict(os.environ)
+    env["PATH"] = BIN + os.pathsep + env.get("PATH", "")
+    env["NUMBA_NUM_THREADS"] = "1"
+    env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
+    env["MPIR_CVAR_ENABLE_HEAVY_YIELD"] = "1" if heavy_yield else "0"
+    return env
+
+
+def run(args, n=2, timeout=120, heavy_yield=False):
+    cmd = ["timeout", str(timeout), os.path.join(BIN, "mpiexec"), "-n", str(n),
+           sys.executable, SCRIPT] + list(args)
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, capture_output=True, text=True, env=_env(heavy_yield),
+                       cwd=ROOT)
+    return p, time.perf_counter() - t0
+
+
+@pytest.fixture(scope="module", autouse=True)
+def warm_numba_cache():
+    p = subprocess.run([sys.executable, SCRIPT, "warm"], capture_output=True,
+                       text=True, env=_env(), cwd=ROOT, timeout=300)
+    assert p.returncode == 0, p.stderr[-3000:]
+
+
+def result_line(p, case):
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith(f"RESULT {case} ")]
+    assert p.returncode == 0 and len(lines) == 1, (
+        f"rc={p.returncode}\nstdout:\n{p.stdout[-2000:]}\nstderr:\n{p.stderr[-4000:]}")
+    return lines[0]
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("case", ["bonded2d", "bonded3d", "repulsion", "periodic",
+                                  "migration", "boundary_break"])
+def test_two_ranks_match_serial_by_global_id(case):
+    p, _ = run([case])
+    line = result_line(p, case)
+    fields = dict(kv.split("=", 1) for kv in line.split()[2:] if "=" in kv)
+    assert float(fields["force_err"]) <= 1e-12
+    if case in ("repulsion", "migration"):
+        assert int(fields["migrated"]) > 0
+    if case in ("periodic", "boundary_break"):
+        assert int(fields["broken"]) > 0
+
+
+@pytest.mark.mpi
+def test_four_ranks_2d_grid_with_diagonal_neighbours_match_serial():
+    p, _ = run(["grid2x2"], n=4, heavy_yield=True)
+    line = result_line(p, "grid2x2")
+    assert "grid=(2, 2, 1)" in line and "ranks=4" in line
+
+
+@pytest.mark.mpi
+def test_exception_on_one_rank_aborts_the_job_with_its_message():
+    p, wall = run(["abort"], timeout=60)
+    assert p.returncode not in (0, 124), p.returncode      # aborted, not timed out
+    assert "deliberate failure on rank 1" in p.stderr
+    assert "NOT_ABORTED" not in p.stdout
+    assert wall < 50
+
+
+@pytest.mark.mpi
+def test_halo_wider_than_a_subdomain_is_refused():
+    p, _ = run(["halo"], timeout=60)
+    assert p.returncode not in (0, 124)
+    assert "not smaller than the subdomain width" in p.stderr
