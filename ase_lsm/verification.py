@@ -46,8 +46,14 @@ def _peak_time(t, u):
 
 def wave_test(n=64, dt=0.05, t_end=45.0, receivers=(8, 12, 16, 20), k=1.0, mass=1.0,
               spacing=1.0, snapshot_time=29.0, calc_factory=None, dynamics=LSMVerlet,
-              dyn_kwargs=None):
+              dyn_kwargs=None, distribute=None):
     """Run the paper's wave test; return a dict with speeds, traces and a snapshot.
+
+    ``distribute``: None (serial) or a function Atoms -> ParallelAtoms, e.g.
+    ``ase_lsm.parallel.distribute`` (run under ``mpiexec``; every rank calls
+    wave_test). The source and receivers are then addressed by global id, the traces
+    are summed over ranks (each receiver is recorded by its owner), and the snapshot,
+    with ``snapshot["rank"]`` the owner of every particle, exists on rank 0 only.
 
     Returns
     -------
@@ -56,11 +62,14 @@ def wave_test(n=64, dt=0.05, t_end=45.0, receivers=(8, 12, 16, 20), k=1.0, mass=
     ``snapshot`` (positions and displacement at ``snapshot_time``), ``atoms``.
     """
     atoms = triangular(n, n, spacing=spacing, mass=mass)
+    x0 = atoms.get_positions()          # global ids = row indices of the full lattice
+    if distribute is not None:
+        atoms = distribute(atoms)
+    parallel = getattr(atoms, "parallel", False)
     if calc_factory is None:
         atoms.calc = LatticeSolid([ElasticBond(k=k)])
     else:
         atoms.calc = calc_factory()
-    x0 = atoms.get_positions()
     centre = x0[:, :2].mean(axis=0)
     src = int(np.argmin(((x0[:, :2] - centre) ** 2).sum(axis=1)))
     rec = []
@@ -77,26 +86,55 @@ def wave_test(n=64, dt=0.05, t_end=45.0, receivers=(8, 12, 16, 20), k=1.0, mass=
     snap = {}
     state = {"step": 0}
 
+    def local(gid):
+        # local row of a global id (-1: another rank owns it); rows follow migration
+        if not parallel:
+            return gid
+        hit = np.flatnonzero(atoms.arrays["lsm_id"] == gid)
+        return int(hit[0]) if len(hit) else -1
+
     def drive():
         # prescribed source displacement at the current time (after each step)
         t = state["step"] * dt
         (gx, gy), (vx, vy) = source(t)
         pos = atoms.arrays["positions"]
-        pos[src, 0] = x0[src, 0] + gx
-        pos[src, 1] = x0[src, 1] + gy
-        atoms.arrays["momenta"][src, :2] = [mass * vx, mass * vy]
-        u = pos[rec] - x0[rec]
-        ux[state["step"]] = u[:, 0]
-        uy[state["step"]] = u[:, 1]
+        s = local(src)
+        if s >= 0:
+            pos[s, 0] = x0[src, 0] + gx
+            pos[s, 1] = x0[src, 1] + gy
+            atoms.arrays["momenta"][s, :2] = [mass * vx, mass * vy]
+        if parallel:
+            for c, r in enumerate(rec):
+                lr = local(r)
+                if lr >= 0:
+                    ux[state["step"], c] = pos[lr, 0] - x0[r, 0]
+                    uy[state["step"], c] = pos[lr, 1] - x0[r, 1]
+        else:
+            u = pos[rec] - x0[rec]
+            ux[state["step"]] = u[:, 0]
+            uy[state["step"]] = u[:, 1]
         if abs(t - snapshot_time) < 0.5 * dt:
-            snap["positions"] = x0.copy()
-            snap["displacement"] = pos - x0
-            snap["time"] = t
+            if parallel:     # collective: every rank's observer runs at this step
+                from .parallel.gather import gather_arrays, gather_owner
+                g = gather_arrays(atoms, ["positions"])
+                owner = gather_owner(atoms)
+                if g is not None:
+                    snap["positions"] = x0.copy()
+                    snap["displacement"] = g["positions"] - x0
+                    snap["rank"] = owner
+                    snap["time"] = t
+            else:
+                snap["positions"] = x0.copy()
+                snap["displacement"] = pos - x0
+                snap["time"] = t
         state["step"] += 1
 
     atoms.set_momenta(np.zeros((len(atoms), 3)))
     dyn.attach(drive, interval=1)
     dyn.run(nsteps)
+    if parallel:    # each trace was recorded by one rank, zeros elsewhere: exact sum
+        ux = atoms.sum_over_ranks(ux)
+        uy = atoms.sum_over_ranks(uy)
     t_p = np.array([_peak_time(times, ux[:, r]) for r in range(len(rec))])
     t_s = np.array([_peak_time(times, uy[:, r]) for r in range(len(rec))])
     v_p = np.polyfit(t_p, dist, 1)[0]

@@ -15,8 +15,10 @@ from .comm import world, install_abort_hook, ASE_PARALLEL_WORLD_HOOK
 from .decomposition import Decomposition, choose_grid
 from .calculator import ParallelLatticeSolid
 from .atoms import ParallelAtoms, distribute
-from .gather import gather_arrays, gather_atoms, gather_bonds, gather_forces
+from .gather import (gather_arrays, gather_atoms, gather_bonds, gather_forces,
+                     gather_owner)
 
 __all__ = ["world", "install_abort_hook", "ASE_PARALLEL_WORLD_HOOK", "Decomposition",
            "choose_grid", "ParallelLatticeSolid", "ParallelAtoms", "distribute",
-           "gather_arrays", "gather_atoms", "gather_bonds", "gather_forces"]
+           "gather_arrays", "gather_atoms", "gather_bonds", "gather_forces",
+           "gather_owner"]

@@ -87,6 +87,13 @@ class ParallelAtoms(Atoms):
     def get_number_of_degrees_of_freedom(self):
         return 3 * self.get_global_number_of_atoms()
 
+    def sum_over_ranks(self, array):
+        """Elementwise sum of a float array over all ranks (collective, uppercase)."""
+        a = np.ascontiguousarray(array, dtype=np.float64)
+        out = np.empty_like(a)
+        self.comm.Allreduce(a, out)
+        return out
+
     # ------------------------------------------------------------- refused operations
     def _refuse(self, *args, **kwargs):
         raise NotImplementedError(

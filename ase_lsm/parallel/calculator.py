@@ -41,6 +41,8 @@ rebuild plus one skin; ``skin`` is the Verlet skin (default 0.3 R_min), which co
 the drift of two particles between rebuilds (half-skin rule). A halo at least as wide
 as a subdomain is refused.
 """
+import time
+
 import numpy as np
 
 from ..calculator import LatticeSolid, LSMError
@@ -98,6 +100,7 @@ class ParallelLatticeSolid(LatticeSolid):
         self._x_build_local = None
         self._inf_len = 0.0
         self._n_broken_global = 0.0
+        self.t_comm = 0.0     # seconds in per-step messages and reductions (incl. wait)
 
     # ------------------------------------------------------------- collective ASE glue
     def check_state(self, atoms, tol=1e-15):
@@ -110,7 +113,10 @@ class ParallelLatticeSolid(LatticeSolid):
     def needs_forces(self, atoms):
         self._sync_view(atoms)
         local = super().needs_forces(atoms)
-        return bool(allreduce(self.comm, [1.0 if local else 0.0], "max")[0])
+        t0 = time.perf_counter()
+        out = bool(allreduce(self.comm, [1.0 if local else 0.0], "max")[0])
+        self.t_comm += time.perf_counter() - t0
+        return out
 
     # --------------------------------------------------------------------- calculate
     def calculate(self, atoms=None, properties=("energy",),
@@ -125,7 +131,9 @@ class ParallelLatticeSolid(LatticeSolid):
             self._sync_view(atoms)
         moved = full or self._moved_half_skin(atoms)
         commit = self._autocommit_wanted(atoms, properties)
+        t0 = time.perf_counter()
         flags = allreduce(self.comm, [float(full), float(moved), float(commit)], "max")
+        self.t_comm += time.perf_counter() - t0
         if flags[2]:
             self.commit()
         if flags[0]:
@@ -135,8 +143,10 @@ class ParallelLatticeSolid(LatticeSolid):
             self._rebuild(atoms)
             rebuilt = True
         else:
+            t0 = time.perf_counter()
             self.exchanger.ghost_positions(self._x_all, self._export, self._ghost_slices,
                                            self._sendbuf)
+            self.t_comm += time.perf_counter() - t0
             rebuilt = False
         want_e_atom = "energies" in properties
         want_vir = "stress" in properties
@@ -151,7 +161,9 @@ class ParallelLatticeSolid(LatticeSolid):
         vec[len(names)] = self._staged_energy
         vec[len(names) + 1] = self._staged_count
         vec[len(names) + 2:] = vir
+        t0 = time.perf_counter()
         tot = allreduce(self.comm, vec, "sum")
+        self.t_comm += time.perf_counter() - t0
         parts = {k: float(tot[i]) for i, k in enumerate(names)}
         energy = 0.0
         for k in names:

@@ -17,12 +17,13 @@ import numpy as np
 from mpi4py import MPI
 
 
-def choose_grid(size, lengths, dim=3):
+def choose_grid(size, lengths, dim=3, per=(False, False, False)):
     """Grid (gx, gy, gz) with gx * gy * gz = size minimising the cut area per rank.
 
-    ``lengths``: domain lengths (3,). In 2D (``dim == 2``) z is never cut. Cost of a grid:
-    sum over cut axes of the face area of one subdomain, i.e. the halo volume per rank.
-    Ties go to MPI.Compute_dims' balanced order.
+    ``lengths``: domain lengths (3,); ``per``: periodic axes. In 2D (``dim == 2``) z is
+    never cut. Cost of a grid: the largest halo area of a rank, i.e. the sum over cut
+    axes of the subdomain face area times its number of cut faces (2, or 1 for an open
+    axis cut in two). Ties go to MPI.Compute_dims' balanced order.
     """
     lengths = np.maximum(np.asarray(lengths, dtype=float), 1e-300)
     axes = 2 if dim == 2 else 3
@@ -46,7 +47,7 @@ def choose_grid(size, lengths, dim=3):
         for d in range(3):
             if g[d] > 1:
                 face = np.prod([w[e] for e in range(axes) if e != d])
-                cost += face
+                cost += face * (2 if (per[d] or g[d] > 2) else 1)
         tie = 0 if sorted(g[:axes], reverse=True) == ref else 1
         key = (round(cost, 9), tie)
         if best is None or key < best_cost:
@@ -188,7 +189,7 @@ def decomposition_for(atoms, size, rank, grid=None):
         elif len(x):
             lo[d], hi[d] = x[:, d].min(), x[:, d].max()
     if grid is None:
-        grid = choose_grid(size, hi - lo, dim)
+        grid = choose_grid(size, hi - lo, dim, per)
     grid = tuple(int(g) for g in grid)
     if len(grid) != 3 or min(grid) < 1:
         raise ValueError(f"grid must be 3 positive ints, got {grid!r}")

@@ -58,6 +58,15 @@ def gather_atoms(atoms, root=0):
     return out
 
 
+def gather_owner(atoms, root=0):
+    """The rank owning each particle, in global id order, on ``root``."""
+    own = np.full(len(atoms), atoms.comm.Get_rank(), dtype=np.int64)
+    got = _gather_rows(atoms.comm, {"rank": own, ID: atoms.arrays[ID]}, root)
+    if got is None:
+        return None
+    return got["rank"][np.argsort(got[ID], kind="stable")]
+
+
 def gather_forces(atoms, root=0):
     """(ids, forces) of the last evaluation on ``root``, in global id order."""
     calc = atoms.calc

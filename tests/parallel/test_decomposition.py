@@ -13,6 +13,10 @@ def test_choose_grid_cuts_the_long_axis_and_never_z_in_2d():
     assert choose_grid(4, [100.0, 100.0, 1.0], dim=2) == (2, 2, 1)
     assert choose_grid(8, [10.0, 10.0, 10.0], dim=3) == (2, 2, 2)
     assert choose_grid(3, [10.0, 10.0, 10.0], dim=2)[2] == 1
+    # the paper's wave lattice (64 x 55) on 4 ranks: 2 x 2 beats interior slabs
+    assert choose_grid(4, [64.0, 55.4, 0.0], dim=2) == (2, 2, 1)
+    assert choose_grid(2, [55.4, 64.0, 0.0], dim=2, per=(True, True, False)) == \
+        (1, 2, 1)
 
 
 def test_owner_wraps_periodic_axes_and_clamps_open_ones():

@@ -87,3 +87,21 @@ def test_halo_wider_than_a_subdomain_is_refused():
     p, _ = run(["halo"], timeout=60)
     assert p.returncode not in (0, 124)
     assert "not smaller than the subdomain width" in p.stderr
+
+
+@pytest.mark.mpi
+def test_parallel_wave_example_prints_the_serial_wave_speeds(tmp_path):
+    from ase_lsm.verification import wave_test
+    out = tmp_path / "wave_parallel.png"
+    cmd = ["timeout", "200", os.path.join(BIN, "mpiexec"), "-n", "2", sys.executable,
+           os.path.join(ROOT, "examples", "parallel_wave.py"), "--out", str(out)]
+    p = subprocess.run(cmd, capture_output=True, text=True, env=_env(), cwd=ROOT)
+    assert p.returncode == 0, p.stderr[-3000:]
+    line = [ln for ln in p.stdout.splitlines() if ln.startswith("exact:")]
+    assert len(line) == 1, p.stdout
+    w = line[0].split()
+    v_p, v_s = float(w[3]), float(w[6])
+    serial = wave_test(n=64, dt=0.05, t_end=45.0)
+    assert v_p == float(serial["v_p"]) and v_s == float(serial["v_s"])
+    assert out.stat().st_size > 10000
+    assert "on 2 ranks" in p.stdout

@@ -1,0 +1,158 @@
+"""Weak-scaling benchmark of the parallel backend (the paper's 256 x 256 per processor).
+
+    python -m ase_lsm.parallel.bench [--per-rank 256 256] [--ranks 1 2] [--steps 40]
+
+For every rank count n the driver starts ``mpiexec -n n python -m
+ase_lsm.parallel.bench --worker ...`` (the venv's MPICH), which builds a triangular
+lattice of (n * nx) x ny particles (bonds only, k = 1, as the paper's wave benchmark),
+cut into n slabs along x, gives it a small seeded velocity field (a wave-like state:
+no rebuild is triggered), and times ``steps`` LSMVerlet steps after a warm-up. Reported
+per n: seconds per step (slowest rank, between two barriers), E = T_1 / T_n with T_1
+the *serial* LatticeSolid (no distribute) on one rank's problem, the parallel code at
+n = 1, and the point-to-point bytes each rank sends per step (ghost positions; plus
+three Allreduces of 1, 3 and ~10 float64 per step, listed separately), ghosts per rank
+and rebuilds.
+
+``--json FILE`` writes the rows for docs. The lead's ``python -m ase_lsm.bench
+weak-scaling`` can call :func:`main`.
+"""
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+
+def _worker(args):
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    import ase_lsm as lsm
+    nx, ny = args.per_rank
+    if args.mode == "serial":
+        size, rank = 1, 0
+        comm = None
+    else:
+        from mpi4py import MPI
+        comm = MPI.COMM_WORLD
+        size, rank = comm.Get_size(), comm.Get_rank()
+    atoms = lsm.lattice.triangular(nx * size, ny, pbc=args.pbc)
+    n_global = len(atoms)
+    rng = np.random.default_rng(1)
+    v = rng.normal(0.0, 1e-3, (n_global, 3))
+    v[:, 2] = 0.0
+    if args.mode != "serial":
+        from ase_lsm.parallel import distribute
+        atoms = distribute(atoms, grid=(size, 1, 1))
+    atoms.set_momenta(v[atoms.arrays["lsm_id"]])
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
+    dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
+    dyn.run(args.warmup)
+    calc = atoms.calc
+    ex = getattr(calc, "exchanger", None)
+    b0 = ex.bytes_sent if ex else 0
+    m0 = ex.messages_sent if ex else 0
+    r0 = getattr(calc, "nrebuilds", 0)
+    c0 = getattr(calc, "t_comm", 0.0)
+    if comm is not None:
+        comm.Barrier()
+    t0 = time.perf_counter()
+    dyn.run(args.steps)
+    if comm is not None:
+        comm.Barrier()
+    dt = (time.perf_counter() - t0) / args.steps
+    row = {"mode": args.mode, "ranks": size, "rank": rank, "n_global": n_global,
+           "n_local": len(atoms), "s_per_step": dt,
+           "bytes_per_step": ((ex.bytes_sent - b0) / args.steps) if ex else 0.0,
+           "messages_per_step": ((ex.messages_sent - m0) / args.steps) if ex else 0.0,
+           "comm_s_per_step": (getattr(calc, "t_comm", 0.0) - c0) / args.steps,
+           "n_ghost": getattr(calc, "n_ghost", 0),
+           "rebuilds": getattr(calc, "nrebuilds", 0) - r0,
+           "neighbours": len(atoms.domain.neighbours) if hasattr(atoms, "domain") else 0}
+    rows = [row] if comm is None else comm.gather(row, root=0)
+    if rank == 0:
+        print("BENCH " + json.dumps(rows), flush=True)
+
+
+def _launch(mode, n, args):
+    exe = sys.executable
+    bindir = os.path.dirname(exe)
+    cmd = [exe, "-m", "ase_lsm.parallel.bench", "--worker", "--mode", mode,
+           "--per-rank", str(args.per_rank[0]), str(args.per_rank[1]),
+           "--steps", str(args.steps), "--warmup", str(args.warmup)]
+    if args.pbc:
+        cmd.append("--pbc")
+    if mode != "serial":
+        cmd = ["timeout", str(args.timeout), os.path.join(bindir, "mpiexec"), "-n",
+               str(n)] + cmd
+    env = dict(os.environ)
+    env["PATH"] = bindir + os.pathsep + env.get("PATH", "")
+    env["NUMBA_NUM_THREADS"] = "1"
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("BENCH ")]
+    if p.returncode or not lines:
+        raise RuntimeError(f"benchmark run failed ({' '.join(cmd)}):\n"
+                           f"{p.stdout[-2000:]}\n{p.stderr[-3000:]}")
+    return json.loads(lines[0][6:])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--per-rank", type=int, nargs=2, default=(256, 256),
+                    metavar=("NX", "NY"), help="lattice particles per rank")
+    ap.add_argument("--ranks", type=int, nargs="+", default=(1, 2))
+    ap.add_argument("--steps", type=int, default=40)
+    ap.add_argument("--warmup", type=int, default=5)
+    ap.add_argument("--pbc", action="store_true", help="periodic x and y")
+    ap.add_argument("--timeout", type=int, default=600)
+    ap.add_argument("--json", default=None, help="write the rows to this file")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--mode", default="parallel", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.worker:
+        return _worker(args)
+    nx, ny = args.per_rank
+    print(f"weak scaling: {nx} x {ny} triangular lattice per rank, bonds only, "
+          f"{'periodic' if args.pbc else 'open'} boundaries, {args.steps} LSMVerlet "
+          f"steps after {args.warmup} warm-up, NUMBA_NUM_THREADS=1")
+    serial = _launch("serial", 1, args)[0]
+    t1 = serial["s_per_step"]
+    table = [dict(serial, label="serial LatticeSolid")]
+    load0 = os.getloadavg()[0]
+    for n in args.ranks:
+        rows = _launch("parallel", n, args)
+        slow = max(r["s_per_step"] for r in rows)
+        table.append({"label": f"parallel, {n} rank{'s' if n > 1 else ''}",
+                      "ranks": n, "n_global": rows[0]["n_global"],
+                      "n_local": max(r["n_local"] for r in rows),
+                      "s_per_step": slow,
+                      "comm_s_per_step": max(r["comm_s_per_step"] for r in rows),
+                      "bytes_per_step": max(r["bytes_per_step"] for r in rows),
+                      "messages_per_step": max(r["messages_per_step"] for r in rows),
+                      "n_ghost": max(r["n_ghost"] for r in rows),
+                      "rebuilds": max(r["rebuilds"] for r in rows),
+                      "neighbours": max(r["neighbours"] for r in rows)})
+    hdr = (f"{'run':22s} {'ranks':>5s} {'N total':>9s} {'N/rank':>8s} {'ms/step':>9s} "
+           f"{'comm ms':>8s} {'E=T1/Tn':>8s} {'bytes/step/rank':>16s} {'msgs':>5s} "
+           f"{'ghosts':>7s} {'rebuilds':>8s}")
+    print(hdr)
+    for r in table:
+        e = t1 / r["s_per_step"]
+        r["E"] = e
+        print(f"{r['label']:22s} {r['ranks']:5d} {r['n_global']:9d} {r['n_local']:8d} "
+              f"{1e3 * r['s_per_step']:9.2f} {1e3 * r.get('comm_s_per_step', 0):8.2f} "
+              f"{e:8.3f} {r['bytes_per_step']:16.0f} "
+              f"{r['messages_per_step']:5.1f} {r['n_ghost']:7d} {r['rebuilds']:8d}")
+    print("collectives per step besides: 3 Allreduce (1, 3 and 10 float64); 'comm ms' "
+          "= time in messages and reductions incl. waiting (slowest rank)")
+    print(f"load average (1 min) at start / end: {load0:.2f} / {os.getloadavg()[0]:.2f}"
+          f" on {os.cpu_count()} cores")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(table, fh, indent=1)
+    return table
+
+
+if __name__ == "__main__":
+    main()
