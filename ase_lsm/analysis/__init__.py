@@ -1,0 +1,23 @@
+"""Post-processing of lattice solid runs with MDAnalysis.
+
+========================  ============================================================
+:func:`universe`          file -> ``MDAnalysis.Universe`` (radii, bonds, ``u.lsm``)
+:func:`to_universe`       ase.Atoms frames -> in-memory Universe (MemoryReader)
+:class:`BrokenBonds`      broken bonds per frame, where and when each bond broke
+:class:`Displacement`     displacement and per-particle strain fields
+:class:`KineticEnergy`    kinetic energy per frame; :func:`slip_events`
+:class:`WaveArrivals`     receiver traces, onset and peak picks, wave speed
+========================  ============================================================
+
+The analyses are ``MDAnalysis.analysis.base.AnalysisBase`` subclasses:
+``BrokenBonds(u).run(step=10).results``.
+"""
+from .universe import universe, to_universe, LSMData
+from .fracture import BrokenBonds
+from .strain import Displacement, deformation_gradient, green_strain
+from .energy import KineticEnergy, slip_events
+from .waves import WaveArrivals, peak_time, onset_time
+
+__all__ = ["universe", "to_universe", "LSMData", "BrokenBonds", "Displacement",
+           "deformation_gradient", "green_strain", "KineticEnergy", "slip_events",
+           "WaveArrivals", "peak_time", "onset_time"]

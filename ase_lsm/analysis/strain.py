@@ -1,0 +1,128 @@
+"""Displacement and strain fields relative to a reference frame.
+
+The strain of particle i is the Green-Lagrange strain of the deformation gradient that
+best maps its bond vectors at the reference onto the current ones (least squares over
+its bonded neighbours; Falk & Langer 1998, Zimmerman et al. 2009):
+
+.. math::  F_i = \\Big(\\sum_j \\mathbf d_{ij} \\mathbf D_{ij}^T\\Big)
+                 \\Big(\\sum_j \\mathbf D_{ij} \\mathbf D_{ij}^T\\Big)^{-1},
+           \\qquad E_i = \\tfrac12 (F_i^T F_i - I)
+
+with :math:`\\mathbf D_{ij}` the reference and :math:`\\mathbf d_{ij}` the current
+bond vector (minimum image). All bonds of the reference topology are used, broken or not
+(they span the neighbourhood); in 2D only the xy block is solved and E_zz = 0. Particles
+with fewer than ``dim`` non-collinear neighbours get NaN.
+"""
+import numpy as np
+from MDAnalysis.analysis.base import AnalysisBase
+
+from ._common import lsm_of, minimum_image
+
+
+def deformation_gradient(X, x, bonds, dim=3):
+    """Per-particle least-squares deformation gradient.
+
+    Parameters
+    ----------
+    X, x : (N, 3) float
+        Reference and current positions [length].
+    bonds : (B, 2) int
+        Atom index pairs.
+    dim : 2 or 3
+
+    Returns
+    -------
+    (N, 3, 3) float64 F (identity z row/column in 2D); NaN where singular.
+    """
+    return _gradient(x[bonds[:, 1]] - x[bonds[:, 0]], X[bonds[:, 1]] - X[bonds[:, 0]],
+                     bonds, len(X), dim)
+
+
+def _gradient(d, D, bonds, n, dim):
+    A = np.zeros((n, 3, 3))
+    Bm = np.zeros((n, 3, 3))
+    outer_a = d[:, :, None] * D[:, None, :]
+    outer_b = D[:, :, None] * D[:, None, :]
+    for col in (0, 1):
+        np.add.at(A, bonds[:, col], outer_a)
+        np.add.at(Bm, bonds[:, col], outer_b)
+    F = np.full((n, 3, 3), np.nan)
+    s = slice(0, dim)
+    Bs = Bm[:, s, s]
+    det = np.linalg.det(Bs)
+    scale = np.einsum("nii->n", Bs) ** dim
+    ok = np.abs(det) > 1e-10 * np.maximum(scale, 1e-300)
+    F[ok] = np.eye(3)
+    F[ok, s, s] = A[ok, s, s] @ np.linalg.inv(Bs[ok])
+    return F
+
+
+def green_strain(F):
+    """Green-Lagrange strain E = (F^T F - I) / 2, shape (..., 3, 3)."""
+    return 0.5 * (np.swapaxes(F, -1, -2) @ F - np.eye(3))
+
+
+class Displacement(AnalysisBase):
+    """Displacement and strain of every particle relative to a reference frame.
+
+    Parameters
+    ----------
+    universe : MDAnalysis.Universe from :func:`ase_lsm.analysis.universe`
+    reference : int
+        Frame index of the reference configuration.
+    strain : bool
+        Also compute the per-particle Green-Lagrange strain.
+
+    Results
+    -------
+    times : (F,)
+    displacement : (F, N, 3) float64 [length], minimum image on periodic axes
+    strain : (F, N, 3, 3) float64 [1] (``strain=True``)
+    volumetric : (F, N) trace of the strain
+    shear : (F, N) von Mises equivalent strain of the deviatoric part,
+        sqrt(2/3 e':e') with e' = E - tr(E)/dim I (in-plane in 2D)
+    """
+
+    def __init__(self, universe, reference=0, strain=True, **kwargs):
+        super().__init__(universe.trajectory, **kwargs)
+        self.u = universe
+        self.lsm = lsm_of(universe)
+        self.reference = int(reference)
+        self.do_strain = bool(strain)
+
+    def _prepare(self):
+        traj = self.u.trajectory
+        here = traj.ts.frame
+        self._X = traj[self.reference].positions.astype(np.float64)
+        traj[here]
+        n = len(self._X)
+        self.results.times = np.zeros(self.n_frames)
+        self.results.displacement = np.zeros((self.n_frames, n, 3))
+        if self.do_strain:
+            self.results.strain = np.zeros((self.n_frames, n, 3, 3))
+            b = self.lsm.bonds
+            self._D = self._X[b[:, 1]] - self._X[b[:, 0]]
+
+    def _single_frame(self):
+        k = self._frame_index
+        x = self._ts.positions.astype(np.float64)
+        self.results.times[k] = self._ts.time
+        self.results.displacement[k] = minimum_image(x - self._X, self._ts,
+                                                     self.lsm.pbc)
+        if self.do_strain:
+            b = self.lsm.bonds
+            d = minimum_image(x[b[:, 1]] - x[b[:, 0]], self._ts, self.lsm.pbc)
+            D = minimum_image(self._D.copy(), self._ts, self.lsm.pbc)
+            F = _gradient(d, D, b, len(x), self.lsm.dim)
+            self.results.strain[k] = green_strain(F)
+
+    def _conclude(self):
+        if not self.do_strain:
+            return
+        dim = self.lsm.dim
+        E = self.results.strain
+        tr = np.einsum("...ii->...", E[..., :dim, :dim])
+        dev = E[..., :dim, :dim] - tr[..., None, None] / dim * np.eye(dim)
+        self.results.volumetric = tr
+        self.results.shear = np.sqrt(2.0 / 3.0 * np.einsum("...ij,...ij->...",
+                                                           dev, dev))

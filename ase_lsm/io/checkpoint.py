@@ -1,0 +1,322 @@
+"""Checkpoint and restart: continue a run bit for bit from a file.
+
+A checkpoint is an H5MD file (one frame, float64; ``universe()`` and MDAnalysis open it
+like a trajectory) plus ``/ase_lsm/checkpoint`` with everything a fresh process needs
+to continue exactly where the run stopped:
+
+``atoms/<name>``  every ``atoms.arrays`` entry (positions, momenta, masses, numbers,
+                  radius, user arrays), rows in global-id order; attrs cell, pbc, info
+``bonds/<col>``   the whole bond table (id_i, id_j, r0, k, r_break, intact, break_step)
+``pairs/``        the Verlet pair list in its order (ids), positions at its build:
+                  contact forces are summed in list order, so a rebuilt list would
+                  change the last bits
+attrs             calc_params (JSON: effects, bond_tol, skin, overlap_warning),
+                  nsteps, energy_released, nevaluations, pending,
+                  dyn_nsteps, timestep, dynamics (class name)
+
+Writing goes to a temporary file that replaces ``path`` only when complete
+(``os.replace``), so a crash leaves the previous checkpoint intact; an existing file
+is never replaced unless ``overwrite=True`` (or by the :class:`Checkpointer` that
+created it). Under MPI, rows are gathered to rank 0 in global-id order, so a
+checkpoint can be read at any rank count; the pair list is then not stored (it is
+per rank), and the first step after such a restart rebuilds it: equal to rounding,
+not bit for bit.
+"""
+import json
+import os
+from dataclasses import dataclass
+
+import numpy as np
+from ase import Atoms
+
+from ..calculator import LatticeSolid
+from ..effects.base import Effect
+from ..lattice.particles import ID
+from ..state import BondTable
+from ._calc import (ensure_evaluated, install_pairs, is_pending, pair_list_by_id,
+                    set_pending)
+from ._files import LSMFileError, atomic_path, check_new_path_on_root
+from ._gather import BOND_COLUMNS, _serial, gather_bonds, gather_by_id, is_root, \
+    n_owned
+from .h5md import H5MDWriter, open_h5md
+
+GROUP = "ase_lsm/checkpoint"
+
+
+def _jsonable_info(info):
+    out = {}
+    for k, v in info.items():
+        try:
+            json.dumps(v)
+        except TypeError:
+            raise TypeError(f"atoms.info[{k!r}] = {v!r} cannot be stored in a "
+                            "checkpoint (not JSON-serialisable)") from None
+        out[k] = v
+    return json.dumps(out)
+
+
+def _calc_params(calc):
+    skin = calc.nlist.skin if calc.nlist is not None else None
+    return json.dumps({"effects": [e.todict() for e in calc.scene.effects],
+                       "bond_tol": calc.bond_tol, "skin": skin,
+                       "overlap_warning": calc.overlap_warning})
+
+
+def write_checkpoint(path, atoms, dyn=None, overwrite=False, comm=None):
+    """Write everything needed to continue the run bit for bit.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    atoms : ase.Atoms with an ase_lsm.LatticeSolid calculator
+    dyn : ase.md.MolecularDynamics, optional
+        Its ``nsteps``, ``dt`` and class are stored so :meth:`Restart.dynamics`
+        continues the step count (observer intervals stay in phase).
+    overwrite : bool
+        Replace an existing ``path`` (atomically). Without it, FileExistsError.
+    comm : mpi4py communicator, optional
+        Collective: every rank calls; rank 0 writes.
+
+    Raises
+    ------
+    FileExistsError, TypeError (non-JSON ``atoms.info``), ValueError (constraints
+    on a system whose rows are not in global-id order).
+    """
+    root = is_root(comm)
+    path = check_new_path_on_root(path, overwrite, comm)
+    calc = ensure_evaluated(atoms)
+    n = n_owned(atoms)
+    ids = np.asarray(atoms.arrays[ID], dtype=np.int64)
+    fields = {"id": ids[:n]}
+    for name, arr in atoms.arrays.items():
+        if name != ID:
+            fields["a:" + name] = arr[:n].copy()
+    cons = None
+    if atoms.constraints:
+        if not (_serial(comm) and np.array_equal(ids, np.arange(len(ids)))):
+            raise ValueError("constraints can be checkpointed only for a serial run "
+                             "whose particles are in global-id order")
+        cons = json.dumps([c.todict() for c in atoms.constraints], default=_np_json)
+    data = gather_by_id(fields, comm)
+    bonds = gather_bonds(calc.bonds, comm) if calc.bonds is not None else None
+    pairs = pair_list_by_id(calc, ids) if _serial(comm) else None
+    info = _jsonable_info(atoms.info)
+    if not root:
+        w = H5MDWriter(None, atoms, dyn=dyn, comm=comm, energies=False)
+        w.write()
+        w.close()
+        return None
+    with atomic_path(path) as tmp:
+        w = H5MDWriter(tmp, atoms, dyn=dyn, overwrite=True, comm=comm,
+                       energies=False)
+        try:
+            w.write()
+            _write_state(w._f, atoms, calc, dyn, data, bonds, pairs, info, cons)
+        finally:
+            w.close()
+    return path
+
+
+def _np_json(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"cannot store {o!r} in a checkpoint")
+
+
+def _write_state(f, atoms, calc, dyn, data, bonds, pairs, info, cons):
+    f["parameters/ase_lsm"].attrs["kind"] = "checkpoint"
+    g = f.create_group(GROUP)
+    g.attrs["calc_params"] = _calc_params(calc)
+    g.attrs["nsteps"] = int(calc.nsteps)
+    g.attrs["energy_released"] = float(calc.energy_released)
+    g.attrs["nevaluations"] = int(calc.nevaluations)
+    g.attrs["pending"] = is_pending(calc)
+    g.attrs["dyn_nsteps"] = int(dyn.nsteps) if dyn is not None else -1
+    g.attrs["timestep"] = float(dyn.dt) if dyn is not None else np.nan
+    g.attrs["dynamics"] = type(dyn).__name__ if dyn is not None else ""
+    a = g.create_group("atoms")
+    a.attrs["cell"] = np.asarray(atoms.cell[:], dtype=float)
+    a.attrs["pbc"] = np.asarray(atoms.pbc, dtype=bool)
+    a.attrs["info"] = info
+    if cons is not None:
+        a.attrs["constraints"] = cons
+    a.create_dataset(ID, data=data["id"])
+    for k, v in data.items():
+        if k.startswith("a:"):
+            a.create_dataset(k[2:], data=v)
+    if bonds is not None:
+        b = g.create_group("bonds")
+        for k in BOND_COLUMNS:
+            b.create_dataset(k, data=bonds[k])
+    if pairs is not None:
+        p = g.create_group("pairs")
+        p.attrs["nbuilds"] = int(pairs["nbuilds"])
+        for k in ("pair_i", "pair_j", "x_build"):
+            p.create_dataset(k, data=pairs[k])
+    f.flush()
+
+
+@dataclass
+class Restart:
+    """What :func:`read_checkpoint` returns.
+
+    Attributes
+    ----------
+    atoms : ase.Atoms
+        With a fresh ``LatticeSolid`` whose state (bonds, step count, released energy,
+        pair list, forces) is that of the checkpointed run.
+    dyn_nsteps : int
+        ``dyn.nsteps`` at the checkpoint (-1 if no dynamics was given).
+    timestep : float
+        ``dyn.dt`` at the checkpoint (NaN if no dynamics was given).
+    dynamics_name : str
+    """
+    atoms: Atoms
+    dyn_nsteps: int
+    timestep: float
+    dynamics_name: str
+
+    def dynamics(self, timestep=None, **kwargs):
+        """A new dynamics of the checkpointed class, continuing its step count."""
+        from ase.md.verlet import VelocityVerlet
+        from ..md import LSMVerlet
+        classes = {"LSMVerlet": LSMVerlet, "VelocityVerlet": VelocityVerlet}
+        cls = classes.get(self.dynamics_name or "LSMVerlet")
+        if cls is None:
+            raise ValueError(f"the checkpoint was written by {self.dynamics_name}; "
+                             "create that dynamics yourself and set dyn.nsteps = "
+                             "restart.dyn_nsteps")
+        dt = self.timestep if timestep is None else timestep
+        if not np.isfinite(dt):
+            raise ValueError("the checkpoint holds no time step (written without "
+                             "dyn=): pass timestep=")
+        dyn = cls(self.atoms, timestep=dt, **kwargs)
+        dyn.nsteps = max(self.dyn_nsteps, 0)
+        return dyn
+
+
+def read_checkpoint(path, comm=None):
+    """Rebuild the Atoms and a calculator in the checkpointed state.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    comm : mpi4py communicator, optional
+        Restart under MPI (any number of ranks, whatever the rank count that wrote
+        the file): every rank reads the file, the system is distributed with
+        :func:`ase_lsm.parallel.distribute` and each rank keeps the bonds of its
+        particles. Collective.
+
+    Raises
+    ------
+    FileNotFoundError; LSMFileError naming the file and what is wrong (not HDF5,
+    truncated, not an ase_lsm checkpoint, missing or inconsistent data).
+    """
+    path = os.fspath(path)
+    f = open_h5md(path)
+    try:
+        return _read_state(f, path, comm)
+    except KeyError as err:
+        raise LSMFileError(path, f"incomplete checkpoint: missing {err}") from None
+    finally:
+        f.close()
+
+
+def _read_state(f, path, comm=None):
+    if f["parameters/ase_lsm"].attrs.get("kind") != "checkpoint" or GROUP not in f:
+        raise LSMFileError(path, "an ase_lsm trajectory, not a checkpoint (no "
+                           f"/{GROUP}); write one with write_checkpoint")
+    g = f[GROUP]
+    a = g["atoms"]
+    ids = a[ID][()]
+    n = len(ids)
+    arrays = {k: a[k][()] for k in a.keys() if k != ID}
+    for k, v in arrays.items():
+        if len(v) != n:
+            raise LSMFileError(path, f"atoms/{k} has {len(v)} rows for {n} particles")
+    for k in ("positions", "numbers"):
+        if k not in arrays:
+            raise LSMFileError(path, f"incomplete checkpoint: no atoms/{k}")
+    atoms = Atoms(numbers=arrays.pop("numbers"), positions=arrays.pop("positions"),
+                  cell=a.attrs["cell"], pbc=a.attrs["pbc"])
+    for k, v in arrays.items():
+        atoms.set_array(k, v)
+    atoms.set_array(ID, ids)
+    atoms.info.update(json.loads(a.attrs["info"]))
+    if "constraints" in a.attrs:
+        from ase.constraints import dict2constraint
+        atoms.set_constraint([dict2constraint(d)
+                              for d in json.loads(a.attrs["constraints"])])
+    try:
+        prm = json.loads(g.attrs["calc_params"])
+        effects = [Effect.fromdict(d) for d in prm["effects"]]
+    except (ValueError, TypeError) as err:
+        raise LSMFileError(path, f"unreadable calculator parameters ({err})") from None
+    calc = LatticeSolid(effects, bond_tol=prm["bond_tol"], skin=prm["skin"],
+                        overlap_warning=prm["overlap_warning"])
+    if comm is not None:
+        from ..parallel import distribute
+        atoms = distribute(atoms, comm)
+        atoms.calc = calc          # becomes a ParallelLatticeSolid
+        calc = atoms.calc
+    if "bonds" in g:
+        b = {k: g["bonds"][k][()] for k in BOND_COLUMNS}
+        nb = {len(v) for v in b.values()}
+        if len(nb) != 1:
+            raise LSMFileError(path, "bond columns of different lengths "
+                               f"{sorted(nb)}")
+        t = BondTable(b["id_i"], b["id_j"], b["r0"], b["k"], b["r_break"])
+        t.intact[:] = b["intact"]
+        t.break_step[:] = b["break_step"]
+        missing = np.setdiff1d(np.concatenate([t.id_i, t.id_j]), ids)
+        if len(missing):
+            raise LSMFileError(path, f"bonds refer to particle ids "
+                               f"{missing[:5].tolist()} that are not in atoms/")
+        if comm is not None:     # a rank holds every bond with an end it owns
+            mine = atoms.arrays[ID]
+            keep = np.isin(t.id_i, mine) | np.isin(t.id_j, mine)
+            t = _subset(t, keep)
+        calc.bonds = t
+    calc.nsteps = int(g.attrs["nsteps"])
+    calc.energy_released = float(g.attrs["energy_released"])
+    if comm is None:
+        atoms.calc = calc
+    atoms.get_forces()      # builds the neighbour list (a fresh calc never commits)
+    if "pairs" in g and calc.nlist is not None and comm is None:
+        p = g["pairs"]
+        install_pairs(atoms, {"pair_i": p["pair_i"][()], "pair_j": p["pair_j"][()],
+                              "x_build": p["x_build"][()],
+                              "nbuilds": p.attrs["nbuilds"]})
+    set_pending(calc, bool(g.attrs["pending"]))
+    calc.nevaluations = int(g.attrs["nevaluations"])
+    return Restart(atoms, int(g.attrs["dyn_nsteps"]), float(g.attrs["timestep"]),
+                   str(g.attrs["dynamics"]))
+
+
+def _subset(t, keep):
+    s = BondTable(t.id_i[keep], t.id_j[keep], t.r0[keep], t.k[keep], t.r_break[keep])
+    s.intact[:] = t.intact[keep]
+    s.break_step[:] = t.break_step[keep]
+    return s
+
+
+class Checkpointer:
+    """Observer writing a checkpoint every ``interval`` steps, atomically.
+
+    >>> dyn.attach(Checkpointer("run.ckpt.h5", atoms, dyn), interval=10000)
+
+    The first write refuses an existing file unless ``overwrite=True``; later writes
+    replace the checkpoint this object wrote (temporary file + ``os.replace``).
+    """
+
+    def __init__(self, path, atoms, dyn=None, overwrite=False, comm=None):
+        check_new_path_on_root(path, overwrite, comm)
+        self.path, self.atoms, self.dyn, self.comm = path, atoms, dyn, comm
+        self.nwritten = 0
+
+    def __call__(self):
+        write_checkpoint(self.path, self.atoms, self.dyn, overwrite=True,
+                         comm=self.comm)
+        self.nwritten += 1

@@ -1,0 +1,137 @@
+"""Bond-break events: ``(step, id_i, id_j, position, length, energy)`` per broken bond.
+
+The bond table keeps *when* each bond broke (``break_step``) but not *where* or how
+much elastic energy was released; those need the positions of the step itself, so
+:class:`BreakEventLog` is an observer to attach at ``interval=1`` (cost: one
+``count_nonzero`` over the bond table per step, plus the new breaks).
+
+With :class:`ase_lsm.md.LSMVerlet` the calculator commits a step's breaks before the
+observers run, at the positions of that very evaluation, so the logged length and
+``energy = k/2 (length - r0)^2`` are exactly what ``calc.energy_released`` added
+(to rounding of the sum). Under plain ASE ``VelocityVerlet`` breaks are committed one
+force call later, so positions and energies are those one step after the break.
+"""
+import warnings
+
+import numpy as np
+
+from ..kernels.bond_loop import bond_lengths
+from ._calc import positions_with_ghosts
+from ._gather import _serial, is_root
+
+EVENT_COLUMNS = ("step", "id_i", "id_j", "position", "length", "energy")
+
+
+def empty_events():
+    return {"step": np.zeros(0, np.int64), "id_i": np.zeros(0, np.int64),
+            "id_j": np.zeros(0, np.int64), "position": np.zeros((0, 3)),
+            "length": np.zeros(0), "energy": np.zeros(0)}
+
+
+def _concat(parts):
+    return {k: np.concatenate([p[k] for p in parts]) for k in EVENT_COLUMNS}
+
+
+def merge_events(parts):
+    """Merge per-rank events: sorted by (step, id_i, id_j), each bond once."""
+    ev = _concat(parts)
+    order = np.lexsort((ev["id_j"], ev["id_i"], ev["step"]))
+    ev = {k: v[order] for k, v in ev.items()}
+    if len(ev["step"]) > 1:
+        same = ((ev["id_i"][1:] == ev["id_i"][:-1])
+                & (ev["id_j"][1:] == ev["id_j"][:-1])
+                & (ev["step"][1:] == ev["step"][:-1]))
+        keep = np.concatenate([[True], ~same])
+        ev = {k: v[keep] for k, v in ev.items()}
+    return ev
+
+
+class BreakEventLog:
+    """Record every bond break with its position and released energy; an observer.
+
+    >>> log = BreakEventLog(atoms)
+    >>> dyn.attach(log, interval=1)
+    >>> dyn.run(1000); ev = log.table()   # dict of arrays, see EVENT_COLUMNS
+
+    Parameters
+    ----------
+    atoms : ase.Atoms with an ase_lsm.LatticeSolid calculator
+    comm : mpi4py communicator, optional
+        Events are gathered to rank 0 at every call (bonds held by two ranks once).
+
+    Attributes (of :meth:`table`)
+    -----------------------------
+    step : (E,) int64
+        ``break_step`` of the bond (the calculator's committed step counter).
+    id_i, id_j : (E,) int64
+        Global particle ids, id_i < id_j.
+    position : (E, 3) float64 [length]
+        Midpoint of the bond (minimum image) at the break.
+    length : (E,) float64 [length]
+        Bond length at the evaluation that broke it (> r_break).
+    energy : (E,) float64 [energy]
+        Released elastic energy ``k/2 (length - r0)^2``.
+
+    Bonds already broken when the log is created are not logged.
+    """
+
+    def __init__(self, atoms, comm=None):
+        self.atoms = atoms
+        self.comm = comm
+        calc = atoms.calc
+        self._last = calc.nsteps if calc.bonds is not None else 0
+        self._nbroken = calc.bonds.n_broken if calc.bonds is not None else 0
+        self._all = []
+        self._undrained = []
+        self._warned = False
+
+    def __call__(self):
+        calc = self.atoms.calc
+        t = calc.bonds
+        ev = empty_events()
+        now = calc.nsteps
+        if t is not None and t.n_broken != self._nbroken:
+            rows = np.flatnonzero(~t.intact & (t.break_step >= self._last))
+            rows = rows[np.argsort(t.break_step[rows], kind="stable")]
+            if len(rows) and t.break_step[rows].min() < now - 1 and not self._warned:
+                self._warned = True
+                warnings.warn("BreakEventLog is called less often than every step: "
+                              "positions and energies of older breaks are those at "
+                              "the call; attach it with interval=1", RuntimeWarning)
+            x = positions_with_ghosts(self.atoms)
+            i, j = t.i[rows], t.j[rows]
+            length = np.empty(len(rows))
+            bond_lengths(x, i, j, calc.box, calc.per, length)
+            d = x[j] - x[i]
+            for ax in range(3):
+                if calc.per[ax]:
+                    d[:, ax] -= calc.box[ax] * np.rint(d[:, ax] / calc.box[ax])
+            s = length - t.r0[rows]
+            ev = {"step": t.break_step[rows].copy(), "id_i": t.id_i[rows].copy(),
+                  "id_j": t.id_j[rows].copy(), "position": x[i] + 0.5 * d,
+                  "length": length, "energy": 0.5 * t.k[rows] * s * s}
+            self._nbroken = t.n_broken
+        self._last = now
+        if not _serial(self.comm):
+            parts = self.comm.gather(ev, root=0)
+            ev = merge_events(parts) if is_root(self.comm) else None
+        if ev is not None and len(ev["step"]):
+            self._all.append(ev)
+            self._undrained.append(ev)
+
+    def table(self):
+        """All events so far (rank 0; None on other ranks)."""
+        if not is_root(self.comm):
+            return None
+        return _concat([empty_events()] + self._all)
+
+    def drain(self):
+        """Events recorded since the previous drain (used by the H5MD writer)."""
+        if not is_root(self.comm):
+            return None
+        out = _concat([empty_events()] + self._undrained)
+        self._undrained = []
+        return out
+
+    def __len__(self):
+        return sum(len(e["step"]) for e in self._all)

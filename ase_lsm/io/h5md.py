@@ -1,0 +1,370 @@
+"""H5MD trajectories (h5py): float64 on disk, read natively by MDAnalysis and OVITO.
+
+Layout (H5MD 1.1, https://nongnu.org/h5md/; particle rows in global-id order)::
+
+    /h5md                         version, author, creator (ase_lsm)
+    /particles/all/
+        box/                      attrs dimension=3, boundary (periodic|none) x 3
+            edges/{step,time,value}     (F, 3) orthorhombic or (F, 3, 3) [length]
+        position/{step,time,value}      (F, N, 3) float64 [length]
+        velocity/{step,time,value}      (F, N, 3) float64 [length / time]
+        force/{step,time,value}         (F, N, 3) float64 [force]      (forces=True)
+        radius/{step,time,value}        (F, N) float64 [length]
+        id                              (N,) int64, lsm_id of each row
+        mass                            (N,) float64 [mass]
+        species                         (N,) atomic numbers (ASE labels)
+    /observables/
+        kinetic_energy, potential_energy, energy_released   {step,time,value} (F,)
+        lsm/energies/{step,time,value}  (F, N) per-particle potential energy
+        lsm/bond_intact/{step,time,value} (F, B) bool, rows of /connectivity/bonds
+        lsm/calc_step/{step,time,value} (F,) calc.nsteps at the frame
+    /connectivity/bonds             (B, 2) int64 global ids (id_i < id_j), sorted
+    /parameters/ase_lsm/            attrs format, format_version, kind, dim, pbc,
+                                    n_frames (frames complete), effects (JSON)
+        bonds/{r0,k,r_break,break_step} (B,); break_step as of the last frame
+    /ase_lsm/break_events/{step,id_i,id_j,position,length,energy}  (E,) (events=)
+
+MDAnalysis reads position, velocity, force, box and time, and every observable into
+``ts.data`` (``ts.data["lsm/bond_intact"]``); it has no H5MD topology parser, so
+:func:`ase_lsm.analysis.universe` adds ids, masses, radii and bonds. No ``unit``
+attributes are written (the model has no units of its own): open with
+``convert_units=False``. The ``step`` of a frame is ``dyn.nsteps`` if the writer
+was given ``dyn``, else ``calc.nsteps``; ``time`` is ``dyn.get_time()`` or the step.
+"""
+import json
+
+import numpy as np
+
+from ._files import LSMFileError, check_new_path_on_root
+from ._gather import (gather_by_id, gather_bonds, gather_sum, is_root, n_owned,
+                      particle_fields)
+from ._calc import ensure_evaluated, peek_energies, peek_forces
+
+FORMAT = "ase_lsm-h5md"
+FORMAT_VERSION = 1
+
+
+def _h5py():
+    try:
+        import h5py
+    except ImportError:   # pragma: no cover - h5py is a dependency
+        raise ImportError("H5MD files need h5py: pip install h5py") from None
+    return h5py
+
+
+def effects_json(calc):
+    return json.dumps([e.todict() for e in calc.scene.effects])
+
+
+class _Series:
+    """One H5MD time series (step, time, value), appended frame by frame."""
+
+    def __init__(self, group, name, shape, dtype):
+        g = group.create_group(name)
+        self.step = g.create_dataset("step", (0,), maxshape=(None,), dtype="i8",
+                                     chunks=(1024,))
+        self.time = g.create_dataset("time", (0,), maxshape=(None,), dtype="f8",
+                                     chunks=(1024,))
+        chunks = (1,) + tuple(shape) if shape else (1024,)
+        self.value = g.create_dataset("value", (0,) + tuple(shape),
+                                      maxshape=(None,) + tuple(shape), dtype=dtype,
+                                      chunks=chunks)
+
+    def append(self, step, time, value):
+        n = self.step.shape[0]
+        for d in (self.step, self.time, self.value):
+            d.resize(n + 1, axis=0)
+        self.value[n] = value
+        self.time[n] = time
+        self.step[n] = step
+
+
+def box_of(atoms):
+    """(edges, orthorhombic) for the H5MD box: the diagonal, or the full cell."""
+    cell = np.asarray(atoms.cell[:], dtype=float)
+    if np.all(cell == np.diag(np.diag(cell))):
+        return np.diag(cell).copy(), True
+    return cell, False
+
+
+class H5MDWriter:
+    """Write frames of a lattice solid run to an H5MD file; an ASE observer.
+
+    >>> writer = H5MDWriter("run.h5", atoms, dyn=dyn)
+    >>> dyn.attach(writer, interval=100)
+    >>> dyn.run(10000); writer.close()
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Output file. Refused if it exists unless ``overwrite=True``.
+    atoms : ase.Atoms with an ase_lsm.LatticeSolid calculator
+    dyn : ase.md.MolecularDynamics, optional
+        Gives each frame's step (``dyn.nsteps``) and time (``dyn.get_time()``).
+    overwrite : bool
+    comm : mpi4py communicator, optional
+        Under MPI every rank calls the writer; rank 0 alone opens and writes the file,
+        rows gathered in global-id order.
+    energies : bool
+        Store per-particle potential energies (one extra evaluation per frame, no
+        effect on the run) and the total potential energy.
+    forces : bool
+        Store forces (already computed, free).
+    events : ase_lsm.io.BreakEventLog, optional
+        Its break events are appended to ``/ase_lsm/break_events`` at every frame.
+
+    Notes
+    -----
+    The file is flushed after every frame and ``n_frames`` is updated last, so readers
+    can tell a complete frame from one cut by a crash. Call :meth:`close` (or use the
+    writer as a context manager) at the end; HDF5 locks a file open for writing.
+    """
+
+    def __init__(self, path, atoms, dyn=None, overwrite=False, comm=None,
+                 energies=True, forces=True, events=None):
+        self.path = check_new_path_on_root(path, overwrite, comm)
+        self.atoms = atoms
+        self.dyn = dyn
+        self.comm = comm
+        self.energies = bool(energies)
+        self.forces = bool(forces)
+        self.events = events
+        self.nframes = 0
+        self._f = None
+        if is_root(comm):
+            self._f = _h5py().File(self.path, "w")
+
+    # --------------------------------------------------------------- observer
+    def __call__(self):
+        self.write()
+
+    def write(self, atoms=None):
+        """Append one frame (collective under MPI)."""
+        if is_root(self.comm) and self._f is None:
+            raise ValueError(f"{self.path}: this H5MDWriter is closed")
+        atoms = self.atoms if atoms is None else atoms
+        calc = ensure_evaluated(atoms)
+        e = peek_energies(atoms) if self.energies else None
+        f = peek_forces(atoms) if self.forces else None
+        data = gather_by_id(particle_fields(atoms, True, e, f), self.comm)
+        bonds = gather_bonds(calc.bonds, self.comm)
+        n = n_owned(atoms)
+        p = atoms.arrays.get("momenta")
+        ekin = 0.0 if p is None else float(
+            0.5 * np.sum(p[:n] ** 2 / atoms.get_masses()[:n, None]))
+        ekin = gather_sum(ekin, self.comm)
+        events = self.events.drain() if self.events is not None else None
+        if not is_root(self.comm):
+            return
+        if self.nframes == 0:
+            self._create(atoms, calc, data, bonds)
+        step = self.dyn.nsteps if self.dyn is not None else calc.nsteps
+        time = self.dyn.get_time() if self.dyn is not None else float(step)
+        self._append(atoms, calc, step, time, data, bonds, ekin, events)
+
+    # ------------------------------------------------------------- structure
+    def _create(self, atoms, calc, data, bonds):
+        f = self._f
+        h = f.create_group("h5md")
+        h.attrs["version"] = np.array([1, 1])
+        h.create_group("author").attrs["name"] = "ase_lsm user"
+        c = h.create_group("creator")
+        c.attrs["name"] = "ase_lsm"
+        from .. import __version__
+        c.attrs["version"] = __version__
+        N = len(data["id"])
+        self.N = N
+        part = f.create_group("particles/all")
+        box = part.create_group("box")
+        box.attrs["dimension"] = 3
+        box.attrs["boundary"] = np.array(
+            [b"periodic" if p else b"none" for p in atoms.pbc])
+        edges, self._ortho = box_of(atoms)
+        self.s = {"edges": _Series(box, "edges", edges.shape, "f8"),
+                  "position": _Series(part, "position", (N, 3), "f8"),
+                  "velocity": _Series(part, "velocity", (N, 3), "f8"),
+                  "radius": _Series(part, "radius", (N,), "f8")}
+        if self.forces:
+            self.s["force"] = _Series(part, "force", (N, 3), "f8")
+        part.create_dataset("id", data=data["id"])
+        part.create_dataset("mass", data=data["mass"])
+        part.create_dataset("species", data=data["numbers"])
+        obs = f.create_group("observables")
+        self.s["kinetic_energy"] = _Series(obs, "kinetic_energy", (), "f8")
+        self.s["energy_released"] = _Series(obs, "energy_released", (), "f8")
+        self.s["calc_step"] = _Series(obs, "lsm/calc_step", (), "i8")
+        if self.energies:
+            self.s["potential_energy"] = _Series(obs, "potential_energy", (), "f8")
+            self.s["energies"] = _Series(obs, "lsm/energies", (N,), "f8")
+        prm = f.create_group("parameters/ase_lsm")
+        prm.attrs["format"] = FORMAT
+        prm.attrs["format_version"] = FORMAT_VERSION
+        prm.attrs["kind"] = "trajectory"
+        prm.attrs["dim"] = int(atoms.info.get("lsm_dim", 3))
+        prm.attrs["pbc"] = np.asarray(atoms.pbc, dtype=bool)
+        prm.attrs["effects"] = effects_json(calc)
+        prm.attrs["n_frames"] = 0
+        B = len(bonds["id_i"])
+        self.B = B
+        self._bond_key = (bonds["id_i"].copy(), bonds["id_j"].copy())
+        f.create_dataset("connectivity/bonds",
+                         data=np.stack([bonds["id_i"], bonds["id_j"]], axis=1)
+                         if B else np.zeros((0, 2), np.int64))
+        f["connectivity/bonds"].attrs["particles_group"] = part.ref
+        f["connectivity/bonds"].attrs["index"] = "id"
+        bg = prm.create_group("bonds")
+        for k in ("r0", "k", "r_break", "break_step"):
+            bg.create_dataset(k, data=bonds[k])
+        if B:
+            self.s["bond_intact"] = _Series(obs, "lsm/bond_intact", (B,), "?")
+        if self.events is not None:
+            self._ev = self._create_events(f)
+
+    @staticmethod
+    def _create_events(f):
+        g = f.create_group("ase_lsm/break_events")
+        out = {}
+        for k, shape, dt in (("step", (), "i8"), ("id_i", (), "i8"),
+                             ("id_j", (), "i8"), ("position", (3,), "f8"),
+                             ("length", (), "f8"), ("energy", (), "f8")):
+            out[k] = g.create_dataset(k, (0,) + shape, maxshape=(None,) + shape,
+                                      dtype=dt, chunks=(4096,) + shape)
+        return out
+
+    def _append(self, atoms, calc, step, time, data, bonds, ekin, events):
+        if len(data["id"]) != self.N:
+            raise ValueError(f"{self.path}: frame {self.nframes} has "
+                             f"{len(data['id'])} particles, the file has {self.N}; "
+                             "H5MD trajectories keep a fixed number of particles")
+        edges, ortho = box_of(atoms)
+        if ortho != self._ortho and self._ortho:
+            raise ValueError(f"{self.path}: the cell became non-orthorhombic at frame "
+                             f"{self.nframes}; start a new file")
+        if not self._ortho and ortho:
+            edges = np.diag(edges)
+        s = self.s
+        s["edges"].append(step, time, edges)
+        s["position"].append(step, time, data["position"])
+        s["velocity"].append(step, time, data["velocity"])
+        s["radius"].append(step, time, data["radius"])
+        if self.forces:
+            s["force"].append(step, time, data["force"])
+        s["kinetic_energy"].append(step, time, ekin)
+        s["energy_released"].append(step, time, float(calc.energy_released))
+        s["calc_step"].append(step, time, int(calc.nsteps))
+        if self.energies:
+            s["potential_energy"].append(step, time, float(np.sum(data["energy"])))
+            s["energies"].append(step, time, data["energy"])
+        if self.B:
+            if not (np.array_equal(bonds["id_i"], self._bond_key[0])
+                    and np.array_equal(bonds["id_j"], self._bond_key[1])):
+                raise ValueError(f"{self.path}: the bond table changed its rows after "
+                                 "the first frame; start a new file")
+            s["bond_intact"].append(step, time, bonds["intact"])
+            self._f["parameters/ase_lsm/bonds/break_step"][:] = bonds["break_step"]
+        if events is not None and len(events["step"]):
+            n0 = self._ev["step"].shape[0]
+            m = len(events["step"])
+            for k, d in self._ev.items():
+                d.resize(n0 + m, axis=0)
+                d[n0:] = events[k]
+        self.nframes += 1
+        self._f["parameters/ase_lsm"].attrs["n_frames"] = self.nframes
+        self._f.flush()
+
+    # --------------------------------------------------------------- closing
+    def close(self):
+        """Write pending break events and close the file (collective under MPI)."""
+        if self.events is not None and self.nframes:
+            ev = self.events.drain()
+            if is_root(self.comm) and ev is not None and len(ev["step"]):
+                n0 = self._ev["step"].shape[0]
+                m = len(ev["step"])
+                for k, d in self._ev.items():
+                    d.resize(n0 + m, axis=0)
+                    d[n0:] = ev[k]
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+# ------------------------------------------------------------------- reading
+def open_h5md(path, require_lsm=True):
+    """Open an H5MD file for reading after checking it is complete.
+
+    Raises
+    ------
+    LSMFileError
+        naming the file and the problem: not HDF5 or truncated, not H5MD, missing
+        ``/particles/*/position``, series of different lengths (a frame cut short by a
+        crash), or (``require_lsm``) not written by ase_lsm.
+    FileNotFoundError
+    """
+    import os
+    h5py = _h5py()
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{path}: no such file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as err:
+        raise LSMFileError(path, "not a readable HDF5 file: truncated, corrupt or "
+                           f"another format (h5py: {err})") from None
+    try:
+        check_h5md(f, path, require_lsm)
+    except BaseException:
+        f.close()
+        raise
+    return f
+
+
+def check_h5md(f, path, require_lsm=True):
+    """Validate the structure of an open H5MD file (see :func:`open_h5md`)."""
+    if "h5md" not in f or "particles" not in f or not len(f["particles"]):
+        raise LSMFileError(path, "not an H5MD file (no /h5md or /particles group)")
+    grp = f["particles"][list(f["particles"])[0]]
+    if "position" not in grp or "value" not in grp["position"]:
+        raise LSMFileError(path, f"no {grp.name}/position/value dataset")
+    if require_lsm and ("parameters/ase_lsm" not in f
+                        or f["parameters/ase_lsm"].attrs.get("format") != FORMAT):
+        raise LSMFileError(path, "an H5MD file, but not one written by ase_lsm "
+                           "(no /parameters/ase_lsm with format "
+                           f"'{FORMAT}')")
+    try:
+        nf = grp["position/value"].shape[0]
+        lengths = {}
+
+        def visit(name, obj):
+            if isinstance(obj, h5dataset) and name.endswith("/value"):
+                lengths[name] = obj.shape[0]
+            if isinstance(obj, h5dataset) and (name.endswith("/step")
+                                               or name.endswith("/time")):
+                lengths[name] = obj.shape[0]
+        h5dataset = _h5py().Dataset
+        for top in ("particles", "observables"):
+            if top in f:
+                f[top].visititems(lambda n, o, t=top: visit(t + "/" + n, o))
+    except (OSError, RuntimeError, KeyError) as err:
+        raise LSMFileError(path, f"damaged HDF5 structure ({err})") from None
+    bad = {k: v for k, v in lengths.items() if v != nf}
+    if bad:
+        k, v = next(iter(bad.items()))
+        raise LSMFileError(path, f"incomplete frame: {grp.name}/position has {nf} "
+                           f"frames but /{k} has {v} (the writer was interrupted); "
+                           "the file is truncated")
+    if require_lsm:
+        done = int(f["parameters/ase_lsm"].attrs.get("n_frames", nf))
+        if done != nf:
+            raise LSMFileError(path, f"holds {nf} frames of which only {done} were "
+                               "completed (the writer was interrupted mid-frame)")
+        ids = grp["id"][()]
+        if len(ids) != grp["position/value"].shape[1]:
+            raise LSMFileError(path, f"{len(ids)} ids for "
+                               f"{grp['position/value'].shape[1]} particles")
+    return nf

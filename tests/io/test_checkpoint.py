@@ -1,0 +1,154 @@
+"""Checkpoint and restart: N straight steps == N/2 + checkpoint + restart + N/2, to the bit."""
+import os
+
+import numpy as np
+import pytest
+from ase.md.verlet import VelocityVerlet
+
+import ase_lsm.io.checkpoint as ckpt
+from ase_lsm.analysis import universe
+from ase_lsm.io import (Checkpointer, H5MDWriter, LSMFileError, read_checkpoint,
+                        write_checkpoint)
+
+N = 120
+
+
+def assert_same_state(a, b):
+    assert np.array_equal(a.positions, b.positions)
+    assert np.array_equal(a.get_momenta(), b.get_momenta())
+    ta, tb = a.calc.bonds, b.calc.bonds
+    for col in ("id_i", "id_j", "r0", "k", "r_break", "intact", "break_step"):
+        assert np.array_equal(getattr(ta, col), getattr(tb, col)), col
+    assert a.calc.nsteps == b.calc.nsteps
+    assert a.calc.energy_released == b.calc.energy_released
+    assert a.calc.scene.effects == b.calc.scene.effects
+
+
+def test_restart_continues_bit_for_bit_with_bonds_breaking(lattice_run, tmp_path):
+    # Given a straight run of N steps
+    straight, dyn = lattice_run()
+    dyn.run(N)
+    # and the same run stopped at N/2, checkpointed and restarted in fresh objects
+    half, dyn2 = lattice_run()
+    dyn2.run(N // 2)
+    n_broken_mid = half.calc.bonds.n_broken
+    path = tmp_path / "run.ckpt.h5"
+    write_checkpoint(path, half, dyn=dyn2)
+    del half, dyn2
+    restart = read_checkpoint(path)
+    dyn3 = restart.dynamics()
+    assert dyn3.nsteps == N // 2
+    dyn3.run(N // 2)
+    # Then the states are identical, and bonds broke in both halves
+    final = straight.calc.bonds.n_broken
+    assert 0 < n_broken_mid < final
+    assert_same_state(straight, restart.atoms)
+    assert dyn3.nsteps == dyn.nsteps == N
+
+
+def test_restart_under_plain_ase_velocity_verlet(make_lattice, tmp_path):
+    # Plain ASE dynamics commits breaks one force call late: the checkpoint must keep
+    # the calculator's pending proposals pending.
+    a = make_lattice()
+    VelocityVerlet(a, timestep=0.1).run(N)
+    b = make_lattice()
+    d = VelocityVerlet(b, timestep=0.1)
+    d.run(N // 2)
+    write_checkpoint(tmp_path / "c.h5", b, dyn=d)
+    r = read_checkpoint(tmp_path / "c.h5")
+    d2 = r.dynamics()
+    assert isinstance(d2, VelocityVerlet) and d2.nsteps == N // 2
+    d2.run(N // 2)
+    assert_same_state(a, r.atoms)
+
+
+def test_checkpoint_keeps_every_array_and_info(lattice_run, tmp_path):
+    atoms, dyn = lattice_run()
+    atoms.set_array("tag_custom", np.arange(len(atoms), dtype=np.int32) % 3)
+    atoms.info["sample"] = "granite"
+    dyn.run(10)
+    write_checkpoint(tmp_path / "c.h5", atoms, dyn)
+    b = read_checkpoint(tmp_path / "c.h5").atoms
+    assert set(b.arrays) == set(atoms.arrays)
+    for k, v in atoms.arrays.items():
+        assert np.array_equal(b.arrays[k], v) and b.arrays[k].dtype == v.dtype, k
+    assert b.info == atoms.info
+    assert np.array_equal(b.cell, atoms.cell) and np.array_equal(b.pbc, atoms.pbc)
+    # the checkpoint is also a one-frame trajectory
+    u = universe(tmp_path / "c.h5")
+    assert u.trajectory.n_frames == 1 and len(u.bonds) == len(atoms.calc.bonds)
+
+
+def test_checkpoint_refuses_to_overwrite_a_file(lattice_run, tmp_path):
+    atoms, dyn = lattice_run()
+    path = tmp_path / "keep.h5"
+    path.write_text("user data")
+    with pytest.raises(FileExistsError, match="keep.h5"):
+        write_checkpoint(path, atoms, dyn)
+    with pytest.raises(FileExistsError, match="keep.h5"):
+        Checkpointer(path, atoms, dyn)
+    assert path.read_text() == "user data"
+
+
+def test_failed_write_leaves_the_previous_checkpoint_intact(lattice_run, tmp_path,
+                                                            monkeypatch):
+    # Given a good checkpoint at step 10
+    atoms, dyn = lattice_run()
+    dyn.run(10)
+    path = tmp_path / "run.ckpt.h5"
+    write_checkpoint(path, atoms, dyn)
+    before = path.read_bytes()
+    # When a later write fails half-way (after the frame, during the state)
+    dyn.run(10)
+
+    def boom(f, *args):
+        f.create_group("ase_lsm/checkpoint")     # partial data, then the crash
+        raise OSError("disk full (simulated)")
+    monkeypatch.setattr(ckpt, "_write_state", boom)
+    with pytest.raises(OSError, match="simulated"):
+        write_checkpoint(path, atoms, dyn, overwrite=True)
+    # Then the old checkpoint is untouched and readable, and no temp file is left
+    assert path.read_bytes() == before
+    assert read_checkpoint(path).dyn_nsteps == 10
+    assert os.listdir(tmp_path) == ["run.ckpt.h5"]
+
+
+def test_checkpointer_replaces_its_own_file(lattice_run, tmp_path):
+    atoms, dyn = lattice_run()
+    c = Checkpointer(tmp_path / "c.h5", atoms, dyn)
+    dyn.attach(c, interval=5)
+    dyn.run(12)
+    assert c.nwritten == 3     # steps 0, 5, 10
+    r = read_checkpoint(tmp_path / "c.h5")
+    assert r.dyn_nsteps == 10
+
+
+def test_truncated_checkpoint_error_names_the_file(lattice_run, tmp_path):
+    atoms, dyn = lattice_run()
+    path = tmp_path / "c.h5"
+    write_checkpoint(path, atoms, dyn)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.h5"
+    cut.write_bytes(data[: int(0.7 * len(data))])
+    with pytest.raises(LSMFileError, match=r"cut\.h5"):
+        read_checkpoint(cut)
+
+
+def test_a_trajectory_is_not_a_checkpoint(lattice_run, tmp_path):
+    atoms, dyn = lattice_run()
+    with H5MDWriter(tmp_path / "t.h5", atoms) as w:
+        w.write()
+    with pytest.raises(LSMFileError, match=r"t\.h5: an ase_lsm trajectory, not a "
+                                           "checkpoint"):
+        read_checkpoint(tmp_path / "t.h5")
+
+
+def test_checkpoint_with_a_missing_dataset_is_reported(lattice_run, tmp_path):
+    import h5py
+    atoms, dyn = lattice_run()
+    path = tmp_path / "c.h5"
+    write_checkpoint(path, atoms, dyn)
+    with h5py.File(path, "a") as f:
+        del f["ase_lsm/checkpoint/bonds/intact"]
+    with pytest.raises(LSMFileError, match=r"c\.h5: incomplete checkpoint.*intact"):
+        read_checkpoint(path)

@@ -1,0 +1,123 @@
+"""Two ranks (ase_lsm.parallel): one file in global-id order, equal to the serial run's;
+checkpoints restart at another rank count.
+
+The 2-rank script runs 30 steps, checkpoints, restarts at 2 ranks from its own and
+from a serial checkpoint, and writes H5MD/extxyz with break events; the test compares
+with the same run done serially in-process.
+"""
+import os
+import subprocess
+import sys
+import textwrap
+
+import h5py
+import numpy as np
+import pytest
+
+from ase_lsm.io import (BreakEventLog, H5MDWriter, read_checkpoint, read_frames,
+                        write_checkpoint)
+
+SCRIPT = textwrap.dedent("""
+    import sys
+    import numpy as np
+    from mpi4py import MPI
+    import ase_lsm as lsm
+    from ase_lsm.md import LSMVerlet
+    from ase_lsm.io import (BreakEventLog, ExtXYZWriter, H5MDWriter, Progress,
+                            read_checkpoint, write_checkpoint)
+
+    out = sys.argv[1]
+    comm = MPI.COMM_WORLD
+    atoms = lsm.lattice.triangular(16, 16)
+    rng = np.random.default_rng(1)
+    p = rng.normal(0.0, 0.03, (len(atoms), 3)); p[:, 2] = 0.0
+    atoms.set_momenta(p)
+    atoms = lsm.parallel.distribute(atoms, comm)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=1.02),
+                                   lsm.effects.Repulsion(k=1.0)])
+    dyn = LSMVerlet(atoms, timestep=0.1)
+    log = BreakEventLog(atoms, comm=comm)
+    dyn.attach(log, interval=1)
+    w = H5MDWriter(out + "/mpi.h5", atoms, dyn=dyn, comm=comm, events=log)
+    x = ExtXYZWriter(out + "/mpi.xyz", atoms, dyn=dyn, comm=comm)
+    dyn.attach(w, interval=10)
+    dyn.attach(x, interval=10)
+    dyn.attach(Progress(30, dyn=dyn, comm=comm, stream=sys.stdout), interval=10)
+    dyn.run(30)
+    w.close()
+    write_checkpoint(out + "/mpi30.h5", atoms, dyn=dyn, comm=comm)
+    for name in ("mpi30.h5", "serial30.h5"):
+        r = read_checkpoint(out + "/" + name, comm=comm)
+        d = r.dynamics()
+        d.run(30)
+        with H5MDWriter(out + "/end_" + name, r.atoms, dyn=d, comm=comm) as e:
+            e.write()
+    if comm.rank == 0:
+        print("OK", comm.size)
+""")
+
+
+def serial_reference(out, make_lattice):
+    from ase_lsm.md import LSMVerlet
+    atoms = make_lattice()
+    dyn = LSMVerlet(atoms, timestep=0.1)
+    log = BreakEventLog(atoms)
+    dyn.attach(log, interval=1)
+    w = H5MDWriter(out / "serial.h5", atoms, dyn=dyn, events=log)
+    dyn.attach(w, interval=10)
+    dyn.run(30)
+    w.close()
+    dyn.observers.pop()        # the closed writer
+    write_checkpoint(out / "serial30.h5", atoms, dyn=dyn)
+    dyn.run(30)
+    return atoms
+
+
+def datasets(path):
+    out = {}
+    with h5py.File(path) as f:
+        f.visititems(lambda n, o: out.__setitem__(n, o[()])
+                     if isinstance(o, h5py.Dataset) and o.dtype.kind != "O" else None)
+    return out
+
+
+@pytest.mark.mpi
+def test_two_ranks_write_the_serial_file_and_restart_across_rank_counts(
+        tmp_path, make_lattice):
+    final = serial_reference(tmp_path, make_lattice)
+    script = tmp_path / "two_ranks.py"
+    script.write_text(SCRIPT)
+    mpiexec = os.path.join(os.path.dirname(sys.executable), "mpiexec")
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", MPIR_CVAR_ENABLE_HEAVY_YIELD="1")
+    run = subprocess.run(["timeout", "120", mpiexec, "-n", "2", sys.executable,
+                          "-W", "ignore::FutureWarning", str(script), str(tmp_path)],
+                         capture_output=True, text=True, env=env)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert "OK 2" in run.stdout
+    # progress is printed once per call after the first, by rank 0 only
+    assert run.stdout.count("steps/s") == 3
+    # Then the 2-rank trajectory holds the serial one: ids, bonds, bond state, events
+    # and positions exactly; velocities/forces/energies to rounding (summation order)
+    s, m = datasets(tmp_path / "serial.h5"), datasets(tmp_path / "mpi.h5")
+    assert set(s) == set(m)
+    for k in s:
+        if k.split("/")[-1] in ("step", "time") or "position" in k or "bond" in k \
+                or "break_events" in k or "id" == k.split("/")[-1]:
+            assert np.array_equal(s[k], m[k]), k
+        else:
+            assert np.allclose(s[k], m[k], rtol=1e-12, atol=1e-15), k
+    assert len(m["ase_lsm/break_events/step"]) > 100
+    import ase.io
+    xyz = ase.io.read(tmp_path / "mpi.xyz", ":")
+    assert len(xyz) == 4
+    assert np.array_equal(xyz[-1].arrays["lsm_id"], np.arange(256))
+    # restarts at 2 ranks (from the 2-rank and the serial checkpoint) and at 1 rank
+    # (from the 2-rank checkpoint) all end where the serial run ends
+    ends = [read_frames(tmp_path / n, -1) for n in ("end_mpi30.h5", "end_serial30.h5")]
+    r = read_checkpoint(tmp_path / "mpi30.h5")
+    r.dynamics().run(30)
+    for a in ends + [r.atoms]:
+        assert np.array_equal(a.positions, final.positions)
+        assert np.allclose(a.get_momenta(), final.get_momenta(), rtol=0, atol=1e-15)
+    assert np.array_equal(r.atoms.calc.bonds.break_step, final.calc.bonds.break_step)
+    assert r.atoms.calc.nsteps == final.calc.nsteps
