@@ -87,7 +87,22 @@ def universe(path, **kwargs):
     if path.lower().endswith(H5_SUFFIXES):
         return _h5md_universe(path)
     import ase.io
-    return to_universe(ase.io.read(path, ":"), **kwargs)
+    from ..io import LSMFileError
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{path}: no such file")
+    try:
+        frames = ase.io.read(path, ":")
+    except Exception as err:     # ASE raises many types; name the file in one
+        raise LSMFileError(path, f"ase.io.read cannot read it: truncated, corrupt or "
+                           f"of an unknown format ({type(err).__name__}: {err})"
+                           ) from err
+    if not frames:
+        raise LSMFileError(path, "holds no frames")
+    n = {len(a) for a in frames}
+    if len(n) != 1:
+        raise LSMFileError(path, f"frames hold different numbers of particles "
+                           f"{sorted(n)}; a Universe needs a fixed number")
+    return to_universe(frames, **kwargs)
 
 
 def _h5md_universe(path):

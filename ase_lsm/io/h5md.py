@@ -32,12 +32,13 @@ attributes are written (the model has no units of its own): open with
 was given ``dyn``, else ``calc.nsteps``; ``time`` is ``dyn.get_time()`` or the step.
 """
 import json
+import os
 
 import numpy as np
 
 from ._files import LSMFileError, check_new_path_on_root
-from ._gather import (gather_by_id, gather_bonds, gather_sum, is_root, n_owned,
-                      particle_fields)
+from ._gather import (_serial, gather_by_id, gather_bonds, gather_sum, is_root,
+                      n_owned, particle_fields)
 from ._calc import ensure_evaluated, peek_energies, peek_forces
 
 FORMAT = "ase_lsm-h5md"
@@ -59,7 +60,11 @@ def effects_json(calc):
 class _Series:
     """One H5MD time series (step, time, value), appended frame by frame."""
 
-    def __init__(self, group, name, shape, dtype):
+    def __init__(self, group, name, shape=None, dtype=None):
+        if shape is None:            # an existing series (append mode)
+            g = group[name]
+            self.step, self.time, self.value = g["step"], g["time"], g["value"]
+            return
         g = group.create_group(name)
         self.step = g.create_dataset("step", (0,), maxshape=(None,), dtype="i8",
                                      chunks=(1024,))
@@ -77,6 +82,10 @@ class _Series:
         self.value[n] = value
         self.time[n] = time
         self.step[n] = step
+
+    def truncate(self, n):
+        for d in (self.step, self.time, self.value):
+            d.resize(n, axis=0)
 
 
 def box_of(atoms):
@@ -112,6 +121,12 @@ class H5MDWriter:
         Store forces (already computed, free).
     events : ase_lsm.io.BreakEventLog, optional
         Its break events are appended to ``/ase_lsm/break_events`` at every frame.
+    append : bool
+        Continue an existing trajectory after a restart: frames after the current
+        step (``dyn.nsteps``, else ``calc.nsteps``) and events from the current
+        ``calc.nsteps`` on are dropped first (written after the checkpoint by the
+        run that stopped; the restarted run writes them again). ``energies`` and
+        ``forces`` follow the file. A missing file is created.
 
     Notes
     -----
@@ -121,8 +136,16 @@ class H5MDWriter:
     """
 
     def __init__(self, path, atoms, dyn=None, overwrite=False, comm=None,
-                 energies=True, forces=True, events=None):
-        self.path = check_new_path_on_root(path, overwrite, comm)
+                 energies=True, forces=True, events=None, append=False):
+        exists = os.path.exists(path) if is_root(comm) else None
+        if not _serial(comm):
+            exists = comm.bcast(exists, root=0)
+        if append and exists:
+            self.path = os.fspath(path) if is_root(comm) else None
+        else:
+            append = False
+            self.path = check_new_path_on_root(path, overwrite, comm)
+        self.append = append
         self.atoms = atoms
         self.dyn = dyn
         self.comm = comm
@@ -131,8 +154,67 @@ class H5MDWriter:
         self.events = events
         self.nframes = 0
         self._f = None
-        if is_root(comm):
+        if is_root(comm) and append:
+            open_h5md(self.path).close()      # validates: complete ase_lsm frames
+            self._f = _h5py().File(self.path, "a")
+            self._reopen()
+            calc = ensure_evaluated(atoms)
+            self._drop_after(dyn.nsteps if dyn is not None else calc.nsteps,
+                             calc.nsteps)
+        elif is_root(comm):
             self._f = _h5py().File(self.path, "w")
+
+    def _reopen(self):
+        """Append mode: attach to the series of an existing trajectory."""
+        f = self._f
+        prm = f["parameters/ase_lsm"]
+        if prm.attrs.get("kind") != "trajectory":
+            raise LSMFileError(self.path, "append=True needs a trajectory, not a "
+                               f"{prm.attrs.get('kind')}")
+        part = f["particles/all"]
+        obs = f["observables"]
+        self.N = part["position/value"].shape[1]
+        self._ortho = part["box/edges/value"].ndim == 2
+        self.forces = "force" in part
+        self.energies = "lsm/energies" in obs
+        self.s = {"edges": _Series(part["box"], "edges")}
+        for k in ("position", "velocity", "radius") + (("force",) if self.forces
+                                                       else ()):
+            self.s[k] = _Series(part, k)
+        for k, name in (("kinetic_energy", "kinetic_energy"),
+                        ("energy_released", "energy_released"),
+                        ("calc_step", "lsm/calc_step")):
+            self.s[k] = _Series(obs, name)
+        if self.energies:
+            self.s["potential_energy"] = _Series(obs, "potential_energy")
+            self.s["energies"] = _Series(obs, "lsm/energies")
+        bonds = f["connectivity/bonds"][()]
+        self.B = len(bonds)
+        self._bond_key = (bonds[:, 0].copy(), bonds[:, 1].copy())
+        if self.B:
+            self.s["bond_intact"] = _Series(obs, "lsm/bond_intact")
+        if self.events is not None:
+            if "ase_lsm/break_events" in f:
+                g = f["ase_lsm/break_events"]
+                self._ev = {k: g[k] for k in g.keys()}
+            else:
+                self._ev = self._create_events(f)
+        self.nframes = int(prm.attrs["n_frames"])
+
+    def _drop_after(self, step, calc_step):
+        """Append mode: forget what was written after the restart point (frames after
+        ``step``, events from ``calc_step`` on): the restarted run writes it again."""
+        steps = self.s["position"].step[()]
+        keep = int(np.searchsorted(steps, step, side="right"))
+        if keep < len(steps):
+            for ser in self.s.values():
+                ser.truncate(keep)
+            self.nframes = keep
+            self._f["parameters/ase_lsm"].attrs["n_frames"] = keep
+        if self.events is not None and len(self._ev["step"]):
+            ev_keep = int(np.count_nonzero(self._ev["step"][()] < calc_step))
+            for d in self._ev.values():
+                d.resize(ev_keep, axis=0)
 
     # --------------------------------------------------------------- observer
     def __call__(self):
@@ -156,10 +238,10 @@ class H5MDWriter:
         events = self.events.drain() if self.events is not None else None
         if not is_root(self.comm):
             return
-        if self.nframes == 0:
-            self._create(atoms, calc, data, bonds)
         step = self.dyn.nsteps if self.dyn is not None else calc.nsteps
         time = self.dyn.get_time() if self.dyn is not None else float(step)
+        if self.nframes == 0 and not self.append:
+            self._create(atoms, calc, data, bonds)
         self._append(atoms, calc, step, time, data, bonds, ekin, events)
 
     # ------------------------------------------------------------- structure

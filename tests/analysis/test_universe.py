@@ -54,3 +54,17 @@ def test_analyses_need_lsm_data():
     u = mda.Universe.empty(3, trajectory=True)
     with pytest.raises(TypeError, match="ase_lsm.analysis.universe"):
         BrokenBonds(u)
+
+
+def test_truncated_extxyz_error_names_the_file(lattice_run, tmp_path):
+    from ase_lsm.io import LSMFileError
+    atoms, dyn = lattice_run()
+    w = ExtXYZWriter(tmp_path / "r.xyz", atoms, dyn=dyn)
+    dyn.attach(w, interval=10)
+    dyn.run(10)
+    text = (tmp_path / "r.xyz").read_text().splitlines(keepends=True)
+    (tmp_path / "cut.xyz").write_text("".join(text[: len(text) - 40]))
+    with pytest.raises(LSMFileError, match=r"cut\.xyz: ase\.io\.read cannot read it"):
+        universe(tmp_path / "cut.xyz")
+    with pytest.raises(FileNotFoundError, match="none.xyz"):
+        universe(tmp_path / "none.xyz")

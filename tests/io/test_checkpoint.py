@@ -152,3 +152,40 @@ def test_checkpoint_with_a_missing_dataset_is_reported(lattice_run, tmp_path):
         del f["ase_lsm/checkpoint/bonds/intact"]
     with pytest.raises(LSMFileError, match=r"c\.h5: incomplete checkpoint.*intact"):
         read_checkpoint(path)
+
+
+def test_restarted_run_continues_its_trajectory_file(lattice_run, tmp_path):
+    from ase_lsm.io import BreakEventLog
+    from h5_helpers import datasets
+    # Given a straight 60-step run writing frames every 10 steps, with events
+    a, d = lattice_run()
+    log = BreakEventLog(a)
+    d.attach(log, interval=1)
+    w = H5MDWriter(tmp_path / "straight.h5", a, dyn=d, events=log)
+    d.attach(w, interval=10)
+    d.run(60)
+    w.close()
+    # and a run that checkpoints at 30, writes on to step 40 and dies
+    b, d2 = lattice_run()
+    log2 = BreakEventLog(b)
+    d2.attach(log2, interval=1)
+    w2 = H5MDWriter(tmp_path / "run.h5", b, dyn=d2, events=log2)
+    d2.attach(w2, interval=10)
+    d2.attach(Checkpointer(tmp_path / "c.h5", b, d2), interval=30)
+    d2.run(40)
+    w2.close()
+    # When it restarts from the checkpoint and appends to its trajectory
+    r = read_checkpoint(tmp_path / "c.h5")
+    d3 = r.dynamics()
+    log3 = BreakEventLog(r.atoms)
+    d3.attach(log3, interval=1)
+    w3 = H5MDWriter(tmp_path / "run.h5", r.atoms, dyn=d3, events=log3, append=True)
+    d3.attach(w3, interval=10)
+    d3.run(30)
+    w3.close()
+    # Then the file is the straight run's file, dataset by dataset
+    s, m = datasets(tmp_path / "straight.h5"), datasets(tmp_path / "run.h5")
+    assert set(s) == set(m)
+    for k in s:
+        assert np.array_equal(s[k], m[k]), k
+    assert len(m["particles/all/position/step"]) == 7

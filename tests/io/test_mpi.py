@@ -10,7 +10,6 @@ import subprocess
 import sys
 import textwrap
 
-import h5py
 import numpy as np
 import pytest
 
@@ -73,14 +72,6 @@ def serial_reference(out, make_lattice):
     return atoms
 
 
-def datasets(path):
-    out = {}
-    with h5py.File(path) as f:
-        f.visititems(lambda n, o: out.__setitem__(n, o[()])
-                     if isinstance(o, h5py.Dataset) and o.dtype.kind != "O" else None)
-    return out
-
-
 @pytest.mark.mpi
 def test_two_ranks_write_the_serial_file_and_restart_across_rank_counts(
         tmp_path, make_lattice):
@@ -98,6 +89,7 @@ def test_two_ranks_write_the_serial_file_and_restart_across_rank_counts(
     assert run.stdout.count("steps/s") == 3
     # Then the 2-rank trajectory holds the serial one: ids, bonds, bond state, events
     # and positions exactly; velocities/forces/energies to rounding (summation order)
+    from h5_helpers import datasets
     s, m = datasets(tmp_path / "serial.h5"), datasets(tmp_path / "mpi.h5")
     assert set(s) == set(m)
     for k in s:
