@@ -14,10 +14,12 @@ The analyses are ``MDAnalysis.analysis.base.AnalysisBase`` subclasses:
 """
 from .universe import universe, to_universe, LSMData
 from .fracture import BrokenBonds
-from .strain import Displacement, deformation_gradient, green_strain
+from .strain import (Displacement, deformation_gradient, green_strain,
+                     strain_invariants)
 from .energy import KineticEnergy, slip_events
 from .waves import WaveArrivals, peak_time, onset_time
 
 __all__ = ["universe", "to_universe", "LSMData", "BrokenBonds", "Displacement",
-           "deformation_gradient", "green_strain", "KineticEnergy", "slip_events",
+           "deformation_gradient", "green_strain", "strain_invariants",
+           "KineticEnergy", "slip_events",
            "WaveArrivals", "peak_time", "onset_time"]

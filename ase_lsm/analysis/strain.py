@@ -71,24 +71,28 @@ class Displacement(AnalysisBase):
     reference : int
         Frame index of the reference configuration.
     strain : bool
-        Also compute the per-particle Green-Lagrange strain.
+        Also compute the per-particle Green-Lagrange strain invariants.
+    tensor : bool
+        Keep the full strain tensors (9 floats per particle and frame: 4.7 MB per
+        frame of 65k particles), not only the invariants.
 
     Results
     -------
     times : (F,)
     displacement : (F, N, 3) float64 [length], minimum image on periodic axes
-    strain : (F, N, 3, 3) float64 [1] (``strain=True``)
-    volumetric : (F, N) trace of the strain
+    volumetric : (F, N) trace of the strain (``strain=True``)
     shear : (F, N) von Mises equivalent strain of the deviatoric part,
         sqrt(2/3 e':e') with e' = E - tr(E)/dim I (in-plane in 2D)
+    strain : (F, N, 3, 3) float64 [1] (``tensor=True``)
     """
 
-    def __init__(self, universe, reference=0, strain=True, **kwargs):
+    def __init__(self, universe, reference=0, strain=True, tensor=False, **kwargs):
         super().__init__(universe.trajectory, **kwargs)
         self.u = universe
         self.lsm = lsm_of(universe)
         self.reference = int(reference)
         self.do_strain = bool(strain)
+        self.tensor = bool(tensor)
 
     def _prepare(self):
         traj = self.u.trajectory
@@ -99,7 +103,10 @@ class Displacement(AnalysisBase):
         self.results.times = np.zeros(self.n_frames)
         self.results.displacement = np.zeros((self.n_frames, n, 3))
         if self.do_strain:
-            self.results.strain = np.zeros((self.n_frames, n, 3, 3))
+            self.results.volumetric = np.zeros((self.n_frames, n))
+            self.results.shear = np.zeros((self.n_frames, n))
+            if self.tensor:
+                self.results.strain = np.zeros((self.n_frames, n, 3, 3))
             b = self.lsm.bonds
             self._D = self._X[b[:, 1]] - self._X[b[:, 0]]
 
@@ -114,15 +121,20 @@ class Displacement(AnalysisBase):
             d = minimum_image(x[b[:, 1]] - x[b[:, 0]], self._ts, self.lsm.pbc)
             D = minimum_image(self._D.copy(), self._ts, self.lsm.pbc)
             F = _gradient(d, D, b, len(x), self.lsm.dim)
-            self.results.strain[k] = green_strain(F)
+            E = green_strain(F)
+            vol, shear = strain_invariants(E, self.lsm.dim)
+            self.results.volumetric[k] = vol
+            self.results.shear[k] = shear
+            if self.tensor:
+                self.results.strain[k] = E
 
-    def _conclude(self):
-        if not self.do_strain:
-            return
-        dim = self.lsm.dim
-        E = self.results.strain
-        tr = np.einsum("...ii->...", E[..., :dim, :dim])
-        dev = E[..., :dim, :dim] - tr[..., None, None] / dim * np.eye(dim)
-        self.results.volumetric = tr
-        self.results.shear = np.sqrt(2.0 / 3.0 * np.einsum("...ij,...ij->...",
-                                                           dev, dev))
+
+def strain_invariants(E, dim=3):
+    """(trace, von Mises equivalent strain) of strain tensors (..., 3, 3).
+
+    Only the leading ``dim`` x ``dim`` block is used (in-plane in 2D).
+    """
+    Es = E[..., :dim, :dim]
+    tr = np.einsum("...ii->...", Es)
+    dev = Es - tr[..., None, None] / dim * np.eye(dim)
+    return tr, np.sqrt(2.0 / 3.0 * np.einsum("...ij,...ij->...", dev, dev))

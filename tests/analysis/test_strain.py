@@ -22,7 +22,7 @@ def test_affine_deformation_gives_its_green_strain_2d():
     a, b = deformed_frames(F)
     u = to_universe([a, b], bonds=a.calc.bonds)
     # When the displacement/strain analysis runs
-    d = Displacement(u).run()
+    d = Displacement(u, tensor=True).run()
     E = 0.5 * (F.T @ F - np.eye(3))
     # Then the displacement is (F - I) X and every particle has the strain E
     assert np.allclose(d.results.displacement[1], a.positions @ (F - np.eye(3)).T,

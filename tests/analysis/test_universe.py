@@ -68,3 +68,24 @@ def test_truncated_extxyz_error_names_the_file(lattice_run, tmp_path):
         universe(tmp_path / "cut.xyz")
     with pytest.raises(FileNotFoundError, match="none.xyz"):
         universe(tmp_path / "none.xyz")
+
+
+def test_standard_mdanalysis_analyses_run_on_the_universe(lattice_run, tmp_path):
+    # Given a written run of the triangular lattice (spacing 1)
+    from MDAnalysis.analysis.rdf import InterRDF
+    from ase_lsm.io import H5MDWriter
+    atoms, dyn = lattice_run(sigma=0.003)
+    w = H5MDWriter(tmp_path / "r.h5", atoms, dyn=dyn)
+    dyn.attach(w, interval=5)
+    dyn.run(10)
+    w.close()
+    u = universe(tmp_path / "r.h5")
+    # When MDAnalysis's own RDF runs on it
+    rdf = InterRDF(u.atoms, u.atoms, nbins=60, range=(0.5, 2.0),
+                   exclusion_block=(1, 1)).run()
+    # Then its first peak is the nearest-neighbour distance 1 and the next
+    # shell sqrt(3) (triangular lattice)
+    b, g = rdf.results.bins, rdf.results.rdf
+    assert b[np.argmax(g)] == pytest.approx(1.0, abs=0.025)
+    far = b > 1.4
+    assert b[far][np.argmax(g[far])] == pytest.approx(np.sqrt(3), abs=0.025)
