@@ -75,6 +75,82 @@ def _worker(args):
         print("BENCH " + json.dumps(rows), flush=True)
 
 
+def face_counts(nx=256, ny=256, halo=None):
+    """Ghost rows a rank exports per x face, y face and corner (2D, 256 x 256 per rank).
+
+    Pure geometry on a 3 x 3 periodic block of subdomains (no MPI): the centre rank's
+    export lists, with the halo the calculator uses for an unbreakable bond-only
+    lattice (longest bond + skin, plus skin: 1 + 0.15 + 0.15 for spacing 1).
+    """
+    from ..lattice import triangular
+    from .decomposition import decomposition_for
+    atoms = triangular(3 * nx, 3 * ny, pbc=True)
+    if halo is None:
+        skin = 0.3 * 0.5
+        halo = 1.0 + 2 * skin
+    dom = decomposition_for(atoms, 9, 4, grid=(3, 3, 1))
+    x = atoms.positions
+    own = dom.owner(x)
+    xw = dom.wrap(x[own == 4])
+    out = {}
+    for q in dom.neighbours:
+        dc = dom.coords_of(q) - dom.coords
+        kind = "corner" if (dc[0] != 0 and dc[1] != 0) else ("x" if dc[0] else "y")
+        out.setdefault(kind, []).append(int((dom.distance2_to(q, xw) < halo ** 2).sum()))
+    return {k: max(v) for k, v in out.items()}, halo
+
+
+def model(t1, tcalc, grids=((4, 2), (9, 3), (8, 8), (12, 9)), nx=256, ny=256,
+          nets=(("InfiniBand (EDR/HDR)", 2e-6, 10e9),
+                ("switched 10 GbE", 20e-6, 1.1e9)), reductions=3):
+    """The paper's eqs. 16-18 with this code's measured per-step volume.
+
+    t_r = t_calc + max(C_total / B_global, n_max (alpha + C_pair / B_proc)) [+ the
+    Allreduce latency 2 ceil(log2 P) alpha per reduction, which the paper's model
+    omits]; switched network: B_global = P B_proc. C_pair: bytes one rank sends over
+    one boundary per step (24 B per ghost row + 8 B count-free refresh).
+    """
+    counts, halo = face_counts(nx, ny)
+    rows = []
+    for gx, gy in grids:
+        P = gx * gy
+        fx, fy = min(gx - 1, 2), min(gy - 1, 2)
+        nmax = fx + fy + fx * fy
+        c_rank = 24 * (fx * counts["x"] + fy * counts["y"] + fx * fy * counts["corner"])
+        c_pair = 24 * max(counts["x"], counts["y"])
+        boundaries = gx * (gy - 1) + (gx - 1) * gy           # eq. 17 (faces only)
+        c_total = c_pair * boundaries
+        # bonds with a ghost end are evaluated twice: ~3 per row across an x face,
+        # 2 per particle across a y face, of 3 bonds per particle
+        dup = (fx * 3 * ny + fy * 2 * nx) / (3.0 * nx * ny)
+        tc = tcalc * (1.0 + dup)
+        for name, alpha, bw in nets:
+            t_p2p = max(c_total / (P * bw), nmax * (alpha + c_pair / bw))   # eq. 18
+            t_red = reductions * 2 * int(np.ceil(np.log2(P))) * alpha
+            rows.append({"P": P, "grid": (gx, gy), "net": name, "n_max": nmax,
+                         "bytes_rank": c_rank, "t_p2p": t_p2p, "t_red": t_red,
+                         "dup": dup, "E_paper": t1 / (tc + t_p2p),
+                         "E_with_reductions": t1 / (tc + t_p2p + t_red)})
+    return rows, counts, halo
+
+
+def print_model(args):
+    rows, counts, halo = model(args.t1, args.tcalc)
+    print(f"ghost rows exported per step (halo {halo:.3g}): x face {counts['x']}, "
+          f"y face {counts['y']}, corner {counts['corner']} (24 B each)")
+    print(f"T_1 = {1e3 * args.t1:.3f} ms (serial), t_calc = {1e3 * args.tcalc:.3f} ms")
+    print(f"{'P':>4s} {'grid':>8s} {'network':22s} {'n_max':>5s} {'kB/step/rank':>12s} "
+          f"{'dup %':>5s} {'t_p2p us':>9s} {'t_red us':>9s} {'E eq.16-18':>10s} "
+          f"{'E +reductions':>13s}")
+    for r in rows:
+        print(f"{r['P']:4d} {str(r['grid']):>8s} {r['net']:22s} {r['n_max']:5d} "
+              f"{r['bytes_rank'] / 1e3:12.1f} {100 * r['dup']:5.2f} "
+              f"{1e6 * r['t_p2p']:9.1f} "
+              f"{1e6 * r['t_red']:9.1f} {r['E_paper']:10.3f} "
+              f"{r['E_with_reductions']:13.3f}")
+    return rows
+
+
 def _launch(mode, n, args):
     exe = sys.executable
     bindir = os.path.dirname(exe)
@@ -107,11 +183,22 @@ def main(argv=None):
     ap.add_argument("--pbc", action="store_true", help="periodic x and y")
     ap.add_argument("--timeout", type=int, default=600)
     ap.add_argument("--json", default=None, help="write the rows to this file")
+    ap.add_argument("--model", action="store_true",
+                    help="print the eqs. 16-18 prediction for 8, 27, 64, 108 ranks "
+                    "from --t1 and --tcalc (seconds per step) instead of running")
+    ap.add_argument("--t1", type=float, default=None)
+    ap.add_argument("--tcalc", type=float, default=None)
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--mode", default="parallel", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
         return _worker(args)
+    if args.model:
+        if args.t1 is None:
+            raise SystemExit("--model needs --t1 (and optionally --tcalc) in s/step")
+        if args.tcalc is None:
+            args.tcalc = args.t1
+        return print_model(args)
     nx, ny = args.per_rank
     print(f"weak scaling: {nx} x {ny} triangular lattice per rank, bonds only, "
           f"{'periodic' if args.pbc else 'open'} boundaries, {args.steps} LSMVerlet "

@@ -40,14 +40,14 @@ def perturb(atoms, amp, seed, dim=2):
 
 def compare(name, make_atoms, make_effects, steps=100, dt=0.05, amp=0.02, sigma=0.0,
             dyn="lsm", grid=None, setup=None, calc_kw=None, expect_broken=None,
-            expect_migration=False, pos_tol=1e-9, expect_cross=False):
+            expect_migration=False, pos_tol=1e-9, expect_cross=False, dim=None):
     comm = world()
     rank = comm.Get_rank()
     calc_kw = calc_kw or {}
     runs = {}
     for mode in ("serial", "parallel"):
         atoms = make_atoms()
-        dim = int(atoms.info.get("lsm_dim", 3))
+        dim = int(atoms.info.get("lsm_dim", 3)) if dim is None else dim
         if mode == "parallel":
             atoms = distribute(atoms, grid=grid)
         atoms.calc = lsm.LatticeSolid(make_effects(), **calc_kw)
@@ -184,6 +184,10 @@ CASES = {
                                 bonds_only(), steps=100),
     "bonded3d": lambda: compare("bonded3d", lambda: lsm.lattice.fcc(6, 4, 4),
                                 bonds_only(1.05), steps=60, dt=0.05, amp=0.01),
+    "periodic3d": lambda: compare("periodic3d",
+                                  lambda: lsm.lattice.fcc(6, 4, 4, pbc=True),
+                                  bonds_rep(1.03), steps=80, dt=0.05, amp=0.004,
+                                  sigma=0.03, dim=3, expect_broken=(5, 3000)),
     "repulsion": lambda: compare("repulsion", random_gas,
                                  lambda: [lsm.effects.Repulsion(k=1.0)], steps=150,
                                  amp=0.0, sigma=0.1, expect_migration=True,

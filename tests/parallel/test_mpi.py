@@ -53,8 +53,8 @@ def result_line(p, case):
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("case", ["bonded2d", "bonded3d", "repulsion", "periodic",
-                                  "migration", "boundary_break"])
+@pytest.mark.parametrize("case", ["bonded2d", "bonded3d", "periodic3d", "repulsion",
+                                  "periodic", "migration", "boundary_break"])
 def test_two_ranks_match_serial_by_global_id(case):
     p, _ = run([case])
     line = result_line(p, case)
@@ -62,7 +62,7 @@ def test_two_ranks_match_serial_by_global_id(case):
     assert float(fields["force_err"]) <= 1e-12
     if case in ("repulsion", "migration"):
         assert int(fields["migrated"]) > 0
-    if case in ("periodic", "boundary_break"):
+    if case in ("periodic", "periodic3d", "boundary_break"):
         assert int(fields["broken"]) > 0
 
 
