@@ -13,6 +13,7 @@ The analyses are ``MDAnalysis.analysis.base.AnalysisBase`` subclasses:
 ``BrokenBonds(u).run(step=10).results``.
 """
 from .universe import universe, to_universe, LSMData
+from . import h5md_topology  # noqa: F401  (registers the H5MD topology parser)
 from .fracture import BrokenBonds
 from .strain import (Displacement, deformation_gradient, green_strain,
                      strain_invariants)

@@ -108,14 +108,10 @@ def universe(path, **kwargs):
 def _h5md_universe(path):
     import MDAnalysis as mda
     from ..io.h5md import open_h5md
+    from .h5md_topology import read_topology
+    n, ids, masses, radii, numbers, bond_index = read_topology(path)
     with open_h5md(path, require_lsm=False) as f:
-        part = f["particles"][list(f["particles"])[0]]
-        n = part["position/value"].shape[1]
-        ids = part["id"][()] if "id" in part else np.arange(n)
-        masses = part["mass"][()] if "mass" in part else np.ones(n)
-        radii = part["radius/value"][0] if "radius" in part else np.zeros(n)
-        numbers = part["species"][()] if "species" in part else np.ones(n, int)
-        lsm = LSMData(bonds=np.zeros((0, 2), np.int64), path=path)
+        lsm = LSMData(bonds=bond_index, path=path)
         if "parameters/ase_lsm" in f:
             prm = f["parameters/ase_lsm"]
             lsm.dim = int(prm.attrs["dim"])
@@ -123,10 +119,6 @@ def _h5md_universe(path):
             if "bonds" in prm:
                 for k in ("r0", "k", "r_break", "break_step"):
                     setattr(lsm, k, prm["bonds"][k][()])
-        if "connectivity/bonds" in f:
-            pairs = f["connectivity/bonds"][()]
-            order = np.argsort(ids)
-            lsm.bonds = order[np.searchsorted(ids, pairs, sorter=order)]
         if "ase_lsm/break_events" in f:
             g = f["ase_lsm/break_events"]
             lsm.events = {k: g[k][()] for k in g.keys()}

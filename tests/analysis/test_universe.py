@@ -89,3 +89,29 @@ def test_standard_mdanalysis_analyses_run_on_the_universe(lattice_run, tmp_path)
     assert b[np.argmax(g)] == pytest.approx(1.0, abs=0.025)
     far = b > 1.4
     assert b[far][np.argmax(g[far])] == pytest.approx(np.sqrt(3), abs=0.025)
+
+
+def test_plain_mdanalysis_opens_an_h5md_run_with_its_topology(lattice_run, tmp_path):
+    # Given a run written to run.h5md (and a copy named run.h5)
+    import shutil
+    import MDAnalysis as mda
+    import ase_lsm.analysis  # noqa: F401  (registers the H5MD topology parser)
+    from ase_lsm.io import H5MDWriter
+    atoms, dyn = lattice_run()
+    w = H5MDWriter(tmp_path / "run.h5md", atoms, dyn=dyn)
+    dyn.attach(w, interval=10)
+    dyn.run(20)
+    w.close()
+    shutil.copy(tmp_path / "run.h5md", tmp_path / "run.h5")
+    t = atoms.calc.bonds
+    for u in (mda.Universe(str(tmp_path / "run.h5md"), convert_units=False),
+              mda.Universe(str(tmp_path / "run.h5"), format="H5MD",
+                           topology_format="H5MD", convert_units=False)):
+        # Then MDAnalysis alone has radii, ids, masses, bonds and the frames
+        assert np.array_equal(u.atoms.radii, atoms.arrays["radius"])
+        assert np.array_equal(u.atoms.ids, atoms.arrays["lsm_id"])
+        assert np.array_equal(u.atoms.masses, atoms.get_masses())
+        assert np.array_equal(u.bonds.to_indices(), np.stack([t.i, t.j], axis=1))
+        assert u.trajectory.n_frames == 3
+        u.trajectory[-1]
+        assert np.array_equal(u.atoms.positions, atoms.positions.astype(np.float32))
