@@ -55,6 +55,5 @@ if "H5MD" not in _PARSERS:     # a future MDAnalysis parser takes precedence
                                         dtype=object)),
                      Resids(np.array([1])), Resnums(np.array([1])),
                      Segids(np.array(["SYSTEM"], dtype=object))]
-            if len(bonds):
-                attrs.append(Bonds([tuple(b) for b in bonds.tolist()]))
+            attrs.append(Bonds([tuple(b) for b in bonds.tolist()]))
             return Topology(n, 1, 1, attrs=attrs)

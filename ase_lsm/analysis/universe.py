@@ -60,8 +60,7 @@ def _add_topology(u, ids, masses, radii, numbers, bond_index):
     u.add_TopologyAttr("masses", np.asarray(masses, dtype=float))
     u.add_TopologyAttr("radii", np.asarray(radii, dtype=float))
     u.add_TopologyAttr("types", [chemical_symbols[z] for z in numbers])
-    if len(bond_index):
-        u.add_TopologyAttr("bonds", [tuple(b) for b in bond_index.tolist()])
+    u.add_TopologyAttr("bonds", [tuple(b) for b in bond_index.tolist()])
 
 
 def universe(path, **kwargs):

@@ -189,3 +189,49 @@ def test_restarted_run_continues_its_trajectory_file(lattice_run, tmp_path):
     for k in s:
         assert np.array_equal(s[k], m[k]), k
     assert len(m["particles/all/position/step"]) == 7
+
+
+def test_restart_bit_for_bit_in_a_periodic_3d_polydisperse_packing(tmp_path):
+    import ase_lsm as lsm
+    from ase_lsm.md import LSMVerlet
+
+    def make():
+        a = lsm.lattice.random_packing((8, 8, 8), 0.4, 0.8, dim=3, seed=2, pbc=True)
+        a.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=1.01),
+                                   lsm.effects.Repulsion(k=1.0)])
+        rng = np.random.default_rng(1)
+        a.set_momenta(rng.normal(0, 0.02, (len(a), 3)) * a.get_masses()[:, None])
+        return a
+    a = make()
+    LSMVerlet(a, 0.05).run(200)
+    b = make()
+    d = LSMVerlet(b, 0.05)
+    d.run(100)
+    write_checkpoint(tmp_path / "c.h5", b, d)
+    r = read_checkpoint(tmp_path / "c.h5")
+    r.dynamics().run(100)
+    assert 0 < a.calc.bonds.n_broken < len(a.calc.bonds)
+    assert a.calc.nlist.nbuilds > 5      # the pair list was rebuilt during the run
+    assert_same_state(a, r.atoms)
+    assert r.atoms.calc.nlist.nbuilds == a.calc.nlist.nbuilds
+
+
+def test_repulsion_only_scene_round_trips(tmp_path):
+    import ase_lsm as lsm
+    from ase_lsm.md import LSMVerlet
+    a = lsm.lattice.fcc(3, 3, 3, pbc=True)
+    a.calc = lsm.LatticeSolid([lsm.effects.Repulsion(k=1.0)])
+    a.set_momenta(np.random.default_rng(0).normal(0, 0.05, (len(a), 3)))
+    d = LSMVerlet(a, 0.05)
+    w = H5MDWriter(tmp_path / "t.h5", a, dyn=d)
+    d.attach(w, interval=5)
+    d.run(10)
+    w.close()
+    write_checkpoint(tmp_path / "c.h5", a, d)
+    u = universe(tmp_path / "t.h5")
+    assert len(u.bonds) == 0 and u.trajectory.n_frames == 3
+    u.trajectory[-1]
+    assert np.array_equal(u.atoms.positions, a.positions.astype(np.float32))
+    r = read_checkpoint(tmp_path / "c.h5")
+    assert r.atoms.calc.bonds is None
+    assert np.array_equal(r.atoms.positions, a.positions)
