@@ -42,6 +42,7 @@ the drift of two particles between rebuilds (half-skin rule). A halo at least as
 as a subdomain is refused.
 """
 import time
+import zlib
 
 import numpy as np
 
@@ -222,16 +223,9 @@ class ParallelLatticeSolid(LatticeSolid):
         z = a["positions"][:, 2]
         n = len(atoms)
         g = allreduce(self.comm, [r.max() if n else -np.inf, -r.min() if n else -np.inf,
-                                  z.max() if n else -np.inf, -z.min() if n else -np.inf,
-                                  len(layout_of(a)),
-                                  -len(layout_of(a)),
-                                  sum(lay[3] for lay in layout_of(a)),
-                                  -sum(lay[3] for lay in layout_of(a))], "max")
+                                  z.max() if n else -np.inf, -z.min() if n else -np.inf],
+                      "max")
         self.r_max, self.r_min = float(g[0]), float(-g[1])
-        if g[4] != -g[5] or g[6] != -g[7]:
-            raise LSMError("ranks hold different per-particle arrays "
-                           f"(atoms.arrays names: {sorted(a)}): set arrays on every "
-                           "rank (e.g. atoms.set_momenta on all ranks)")
         if self.dim == 2 and g[2] != -g[3]:
             raise ValueError("a 2D model needs every particle at the same z; got z in "
                              f"[{-g[3]}, {g[2]}] across ranks")
@@ -309,6 +303,13 @@ class ParallelLatticeSolid(LatticeSolid):
                     "between two rebuilds: the run is unstable or the time step too "
                     "large")
         lay_p = layout_of(a)
+        names = ",".join(f"{lay[0]}:{lay[1].str}{lay[2]}" for lay in lay_p)
+        sig = [len(lay_p), sum(lay[3] for lay in lay_p), zlib.crc32(names.encode())]
+        g = allreduce(self.comm, sig + [-v for v in sig], "max")
+        if np.any(g[:3] != -g[3:]):
+            raise LSMError("ranks hold different per-particle arrays (here: "
+                           f"{sorted(a)}): set arrays on every rank, e.g. call "
+                           "atoms.set_momenta on all ranks, not only on rank 0")
         t = self.bonds
         cols = t.as_dict() if t is not None else None
         blocks = {}

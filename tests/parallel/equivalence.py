@@ -230,6 +230,16 @@ def halo_case():
     print("RESULT halo NOT_REFUSED", flush=True)
 
 
+def mismatch_case():
+    """An array set on one rank only is refused (it could not migrate consistently)."""
+    atoms = distribute(lsm.lattice.triangular(16, 8))
+    atoms.calc = lsm.LatticeSolid(bonds_only()())
+    if world().Get_rank() == 0:
+        atoms.set_array("tag", np.zeros(len(atoms)))
+    atoms.get_forces()
+    print("RESULT mismatch NOT_REFUSED", flush=True)
+
+
 def warm():
     """Compile every kernel once, serially (no MPI launcher needed)."""
     a = lsm.lattice.triangular(8, 8, pbc=True)
@@ -250,5 +260,7 @@ if __name__ == "__main__":
         abort_case()
     elif case == "halo":
         halo_case()
+    elif case == "mismatch":
+        mismatch_case()
     else:
         CASES[case]()

@@ -90,6 +90,13 @@ def test_halo_wider_than_a_subdomain_is_refused():
 
 
 @pytest.mark.mpi
+def test_array_set_on_one_rank_only_is_refused():
+    p, _ = run(["mismatch"], timeout=60)
+    assert p.returncode not in (0, 124)
+    assert "ranks hold different per-particle arrays" in p.stderr
+
+
+@pytest.mark.mpi
 def test_parallel_wave_example_prints_the_serial_wave_speeds(tmp_path):
     from ase_lsm.verification import wave_test
     out = tmp_path / "wave_parallel.png"
