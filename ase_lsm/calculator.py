@@ -24,12 +24,18 @@ import numpy as np
 from ase.calculators.calculator import (Calculator, all_changes,
                                         PropertyNotImplementedError)
 
+from .effects.selection import mask_of
 from .kernels.bond_loop import bond_loop, bond_lengths
+from .kernels.contact_loop import friction_loop
 from .kernels.pair_loop import repulsion_loop
+from .kernels.particle_loop import body_force, elastic_wall, bonded_wall
 from .kernels.neighbors import bond_csr, mark_bonded_pairs
+from .kernels.integrate import same_positions
 from .lattice.particles import ID, RADIUS, DIM
+from .loading import WallState
 from .scene import Scene
 from .state import BondTable, NeighborList, geometry_of
+from .state.contacts import ContactTable
 
 
 class LSMError(RuntimeError):
@@ -76,6 +82,10 @@ class LatticeSolid(Calculator):
         self.overlap_warning = float(overlap_warning)
         self.bonds = None
         self.nlist = None
+        self.contacts = None
+        self.walls = {w.label: WallState(w) for w in self.scene.walls}
+        self._wall_hold = {}          # BondedWall label -> (ids, x0) of held particles
+        self._e_damp = 0.0            # kinetic energy removed by damping (LSMVerlet)
         self.nsteps = 0
         self.energy_released = 0.0     # elastic energy removed by committed breaks
         self.nevaluations = 0
@@ -124,6 +134,11 @@ class LatticeSolid(Calculator):
         if self.scene.needs_velocities and not np.array_equal(
                 s["momenta"], atoms.arrays.get("momenta")):
             changes.append("momenta")
+        if self.scene.uses_tags and not np.array_equal(s["tags"], atoms.get_tags()):
+            changes.append("tags")
+        if self.walls and any(not np.array_equal(s["walls"][k], w.origin)
+                              for k, w in self.walls.items()):
+            changes.append("walls")
         return changes
 
     def _snapshot(self, atoms):
@@ -136,13 +151,16 @@ class LatticeSolid(Calculator):
             "radius": a[RADIUS].copy(), "ids": a[ID].copy(),
             "masses": None if m is None else m.copy(),
             "momenta": None if (p is None or not self.scene.needs_velocities)
-            else p.copy()}
+            else p.copy(),
+            "tags": atoms.get_tags().copy() if self.scene.uses_tags else None,
+            "walls": {k: w.origin.copy() for k, w in self.walls.items()}}
 
     def calculate(self, atoms=None, properties=("energy",),
                   system_changes=all_changes):
         if atoms is None:
             raise ValueError("LatticeSolid.calculate needs the Atoms")
-        if self._f is None or set(system_changes) - {"positions", "momenta"}:
+        if self._f is None or set(system_changes) - {"positions", "momenta",
+                                                      "walls"}:
             self._prepare(atoms, system_changes)
         want_e_atom = "energies" in properties
         want_vir = "stress" in properties
@@ -154,12 +172,15 @@ class LatticeSolid(Calculator):
             self.results["energies"] = e_atom
         if want_vir:
             self.results["stress"] = self._stress(atoms, vir)
-        if self._snap is None or set(system_changes) - {"positions", "momenta"}:
+        if self._snap is None or set(system_changes) - {"positions", "momenta",
+                                                         "walls"}:
             self._snapshot(atoms)
-        else:   # the per-step path: only positions (and momenta) moved
+        else:   # the per-step path: only positions (momenta, walls) moved
             np.copyto(self._snap["positions"], atoms.arrays["positions"])
             if self._snap["momenta"] is not None:
                 np.copyto(self._snap["momenta"], atoms.arrays["momenta"])
+            for k, w in self.walls.items():
+                np.copyto(self._snap["walls"][k], w.origin)
 
     # ------------------------------------------------------------- preparation
     def _prepare(self, atoms, system_changes):
@@ -190,6 +211,7 @@ class LatticeSolid(Calculator):
                              "<= 0; every particle needs a positive mass (hold a particle "
                              "fixed with a constraint instead)")
         self.dim = int(atoms.info.get(DIM, 3))
+        x = a["positions"]
         if self.dim == 2 and n and np.ptp(x[:, 2]) != 0.0:
             raise ValueError("a 2D model (atoms.info['lsm_dim'] = 2) needs every particle "
                              "at the same z; got z in "
@@ -201,13 +223,32 @@ class LatticeSolid(Calculator):
             if self.bonds.localize(a[ID]):
                 self._nlist_bonds_stale = True
             self._check_periodic_bonds()
-        if self.scene.repulsion is not None and self.nlist is None:
+        if self.scene.pair_laws and self.nlist is None:
             skin = self._skin_arg if self._skin_arg is not None else 0.3 * float(r.min())
             self.nlist = NeighborList(skin)
+            if self.scene.friction is not None:
+                self.contacts = ContactTable()
         if self.nlist is not None:
             self.nlist.x_build = None   # cell, radii or particles changed: rebuild
         if self._f is None or self._f.shape != (n, 3):
             self._f = np.zeros((n, 3))
+        tags = atoms.get_tags()
+        self._tags = tags
+        self._body_masks = [mask_of(e.tags, tags) for e in self.scene.body_forces]
+        self._wall_masks = {}
+        for w in self.scene.walls:
+            if w.name == "ElasticWall":
+                self._wall_masks[w.label] = mask_of(w.tags, tags)
+            else:
+                if w.label not in self._wall_hold:
+                    held = np.flatnonzero(mask_of(w.tags, tags))
+                    if len(held) == 0:
+                        raise ValueError(f"BondedWall {w.label!r} holds no particle: no "
+                                         f"particle has a tag in {w.tags}")
+                    self._wall_hold[w.label] = (a[ID][held].copy(), x[held].copy()
+                                                - self.walls[w.label].displacement)
+                ids_held = self._wall_hold[w.label][0]
+                self._wall_masks[w.label] = _indices_of(a[ID], ids_held, w.label)
 
     @staticmethod
     def _check_bond_pairs(bonds):
@@ -238,6 +279,11 @@ class LatticeSolid(Calculator):
         ids = a[ID]
         if self._bonds_arg is None:
             pairs = touching_pairs(x, r, self.box, self.per, self.bond_tol)
+            within = self.scene.bond.within
+            if within is not None and len(pairs):
+                tg = atoms.get_tags()
+                ti, tj = tg[pairs[:, 0]], tg[pairs[:, 1]]
+                pairs = pairs[(ti == tj) & np.isin(ti, within)]
             id_pairs = np.stack([ids[pairs[:, 0]], ids[pairs[:, 1]]], axis=1) \
                 if len(pairs) else np.zeros((0, 2), dtype=np.int64)
         else:
@@ -288,6 +334,11 @@ class LatticeSolid(Calculator):
             return
         if (self._p_eval is None or p.shape != self._p_eval.shape
                 or not np.array_equal(p, self._p_eval) or p.any()):
+            if self.scene.damping:
+                raise LSMError(
+                    f"{self.scene.damping[0].name} is applied by the integrator: run "
+                    "this scene with ase_lsm.md.LSMVerlet (plain ASE dynamics would "
+                    "silently ignore the damping)")
             self.commit()
 
     def _evaluate(self, atoms, want_e_atom=False, want_vir=False):
@@ -306,7 +357,7 @@ class LatticeSolid(Calculator):
             broken = np.empty(len(t), dtype=np.int64)
             e, nb, bad = bond_loop(x, t.i, t.j, t.r0, t.k, t.r_break, t.intact,
                                    self.box, self.per, f, e_atom, want_e_atom, vir,
-                                   want_vir, broken)
+                                   want_vir, broken, t.r_now)
             if bad >= 0:
                 raise LSMError(f"bonded particles {t.id_i[bad]} and {t.id_j[bad]} "
                                "(global ids) are at the same position: the run has "
@@ -315,31 +366,30 @@ class LatticeSolid(Calculator):
             parts["ElasticBond"] = e
             energy += e
         if self.nlist is not None:
-            nl = self.nlist
-            r = atoms.arrays[RADIUS]
-            if nl.needs_rebuild(x):
-                nl.build(x, r, self.box, self.per)
-                self._nlist_bonds_stale = True
-            if self._nlist_bonds_stale:
-                self._pb = self._bond_index_of_pairs(n)
-                self._nlist_bonds_stale = False
-            intact = self._intact_after_staging(staged)
-            e, worst, bad = repulsion_loop(x, r, nl.pi, nl.pj, self._pb, nl.npairs,
-                                           intact, self.scene.repulsion.k, self.box,
-                                           self.per, f, e_atom, want_e_atom, vir,
-                                           want_vir)
-            if bad >= 0:
-                ids = atoms.arrays[ID]
-                raise LSMError(f"particles {ids[nl.pi[bad]]} and {ids[nl.pj[bad]]} "
-                               "(global ids) are at the same position (r = 0): the "
-                               "contact normal is undefined; move them apart")
-            if worst > self.overlap_warning and not self._warned_overlap:
-                self._warned_overlap = True
-                warnings.warn(f"an overlap of {worst:.3g} x (R_i + R_j) between unbonded "
-                              "particles: linear repulsion saturates and fast particles "
-                              "can pass through each other; use a smaller time step, "
-                              "damping, or a less overlapping start", RuntimeWarning)
-            parts["Repulsion"] = e
+            e = self._contacts(atoms, x, staged, f, e_atom, want_e_atom, vir, want_vir,
+                               parts)
+            energy += e
+        for eff, sel in zip(self.scene.body_forces, self._body_masks):
+            m = atoms.arrays["masses"] if "masses" in atoms.arrays else atoms.get_masses()
+            if eff.name == "Gravity":
+                acc, use_mass = np.asarray(eff.g), True
+            else:
+                acc, use_mass = np.asarray(eff.force), False
+            e = body_force(x, m, sel, acc, use_mass, f, e_atom, want_e_atom)
+            parts[eff.name] = parts.get(eff.name, 0.0) + e
+            energy += e
+        for w in self.scene.walls:
+            st = self.walls[w.label]
+            fw = np.zeros(3)
+            if w.name == "ElasticWall":
+                e = elastic_wall(x, atoms.arrays[RADIUS], self._wall_masks[w.label],
+                                 st.origin, st.normal, w.k, f, e_atom, want_e_atom, fw)
+            else:
+                x0 = self._wall_hold[w.label][1]
+                e = bonded_wall(x, self._wall_masks[w.label], x0, st.displacement,
+                                st.normal, w.k, w.k_shear, f, e_atom, want_e_atom, fw)
+            st.force = fw
+            parts[f"wall:{w.label}"] = e
             energy += e
         if self.dim == 2:
             f[:, 2] = 0.0
@@ -347,14 +397,7 @@ class LatticeSolid(Calculator):
             raise LSMError("the energy is not finite: the run has gone unstable "
                            "(time step too large for the stiffness?)")
         self._staged = staged
-        if len(staged):
-            t = self.bonds
-            lengths = np.empty(len(staged))
-            bond_lengths(x, t.i[staged], t.j[staged], self.box, self.per, lengths)
-            s = lengths - t.r0[staged]
-            self._staged_energy = float(np.sum(0.5 * t.k[staged] * s * s))
-        else:
-            self._staged_energy = 0.0
+        self._staged_energy = self._break_energy(staged) if len(staged) else 0.0
         self._pending = True
         p = atoms.arrays.get("momenta")
         if p is not None:
@@ -364,6 +407,90 @@ class LatticeSolid(Calculator):
                 self._p_eval[:] = p
         self.nevaluations += 1
         return energy, parts, e_atom if want_e_atom else None, vir
+
+    def _contacts(self, atoms, x, staged, f, e_atom, want_e_atom, vir, want_vir,
+                  parts):
+        """Contact laws over the Verlet pair list (rebuilt by the half-skin test)."""
+        nl = self.nlist
+        n = len(x)
+        r = atoms.arrays[RADIUS]
+        ids = atoms.arrays[ID]
+        rebuilt = False
+        if nl.needs_rebuild(x):
+            nl.build(x, r, self.box, self.per)
+            self._nlist_bonds_stale = True
+            rebuilt = True
+        if self._nlist_bonds_stale:
+            self._pb = self._bond_index_of_pairs(n)
+            self._nlist_bonds_stale = False
+            self._law_masks = self._pair_law_masks()
+        if rebuilt and self.contacts is not None:
+            self.contacts.remap(ids[nl.pi[:nl.npairs]], ids[nl.pj[:nl.npairs]])
+        intact = self._intact_after_staging(staged)
+        energy = 0.0
+        worst = 0.0
+        for law, mask in zip(self.scene.pair_laws, self._law_masks):
+            if law.name == "Repulsion":
+                e, w, bad = repulsion_loop(x, r, nl.pi, nl.pj, self._pb, mask,
+                                           nl.npairs, intact, law.k, self.box,
+                                           self.per, f, e_atom, want_e_atom, vir,
+                                           want_vir)
+                worst = max(worst, w)
+            else:
+                c = self.contacts
+                e, e_diss, bad = friction_loop(
+                    x, r, nl.pi, nl.pj, self._pb, mask, nl.npairs, intact, law.k_n,
+                    law.k_s, law.mu_s, law.mu_d, self.box, self.per, c.ft, c.d0,
+                    c.slip, c.active, c.new_ft, c.new_d0, c.new_slip, c.new_active,
+                    f, e_atom, want_e_atom, vir, want_vir)
+                c.stage(e_diss)
+            if bad >= 0:
+                raise LSMError(f"particles {ids[nl.pi[bad]]} and {ids[nl.pj[bad]]} "
+                               "(global ids) are at the same position (r = 0): the "
+                               "contact normal is undefined; move them apart")
+            parts[law.name] = parts.get(law.name, 0.0) + e
+            energy += e
+        if worst > self.overlap_warning and not self._warned_overlap:
+            self._warned_overlap = True
+            warnings.warn(f"an overlap of {worst:.3g} x (R_i + R_j) between unbonded "
+                          "particles: linear repulsion saturates and fast particles "
+                          "can pass through each other; use a smaller time step, "
+                          "damping, or a less overlapping start", RuntimeWarning)
+        return energy
+
+    def _pair_law_masks(self):
+        """Per contact law, which pair rows it governs (both tags selected)."""
+        nl = self.nlist
+        m = max(nl.npairs, 1)
+        out = []
+        for law in self.scene.pair_laws:
+            if law.tags is None:
+                out.append(np.ones(m, dtype=np.bool_))
+            else:
+                sel = mask_of(law.tags, self._tags)
+                mk = np.zeros(m, dtype=np.bool_)
+                mk[:nl.npairs] = sel[nl.pi[:nl.npairs]] & sel[nl.pj[:nl.npairs]]
+                out.append(mk)
+        return out
+
+    def _break_energy(self, staged):
+        """Elastic energy a set of breaking bonds hands over, as velocity Verlet sees it.
+
+        A bond that acted at the previous step (length r_p, s_p = r_p - r0) and is gone
+        at this one gave the particles only half a kick of its last force, so the energy
+        leaving the elastic reservoir is k/2 s_p^2 + k/2 s_p (r - r_p); counting it so
+        keeps the energy budget at O(dt^2) (counting k/2 (r - r0)^2 leaves an O(dt)
+        error per break). Without a previous step, k/2 (r - r0)^2.
+        """
+        t = self.bonds
+        k = t.k[staged]
+        r = t.r_now[staged]
+        rp = t.r_prev[staged]
+        s = r - t.r0[staged]
+        sp = rp - t.r0[staged]
+        e = np.where(np.isfinite(rp), 0.5 * k * sp * sp + 0.5 * k * sp * (r - rp),
+                     0.5 * k * s * s)
+        return float(e.sum())
 
     def _intact_after_staging(self, staged):
         if self.bonds is None:
@@ -398,8 +525,18 @@ class LatticeSolid(Calculator):
         return vir / vol
 
     # ----------------------------------------------------------------- stepping
+    def is_current(self, atoms):
+        """Are the cached forces valid for atoms (positions and walls unchanged)?"""
+        s = self._snap
+        if s is None or not same_positions(atoms.arrays["positions"], s["positions"]):
+            return False
+        return all(np.array_equal(s["walls"][k], w.origin) for k, w in self.walls.items())
+
     def commit(self):
         """Make the last evaluation's proposals permanent and count one step."""
+        if self.bonds is not None:
+            t = self.bonds
+            t.r_prev, t.r_now = t.r_now, t.r_prev
         if len(self._staged):
             t = self.bonds
             t.intact[self._staged] = False
@@ -407,6 +544,8 @@ class LatticeSolid(Calculator):
             self.energy_released += self._staged_energy
         self._staged = np.zeros(0, dtype=np.int64)
         self._staged_energy = 0.0
+        if self.contacts is not None:
+            self.contacts.commit()
         self._pending = False
         self.nsteps += 1
 
@@ -418,7 +557,37 @@ class LatticeSolid(Calculator):
             out.add("bond_table")
         if self.nlist is not None:
             out.add("neighbor_list")
+        if self.contacts is not None:
+            out.add("contact_table")
+        if self.scene.body_forces and self._f is not None:
+            out.add("body_forces")
+        if self.walls:
+            out.add("walls")
+        if self.scene.damping:
+            out.add("damping")
         return frozenset(out)
+
+    @property
+    def energy_dissipated(self):
+        """Energy removed by friction (slip, lost contacts) and damping [energy]."""
+        fric = self.contacts.e_dissipated if self.contacts is not None else 0.0
+        return fric + self._e_damp
+
+    def energy_budget(self, atoms):
+        """Energy terms of the run; ``total`` is conserved by the dynamics.
+
+        ``kinetic + potential + released + dissipated - wall_work`` where potential
+        includes elastic (bonds, contacts, walls) and body-force potentials,
+        ``released`` the elastic energy of broken bonds and ``wall_work`` the work
+        done on the particles by moving walls.
+        """
+        ek = atoms.get_kinetic_energy()
+        ep = atoms.get_potential_energy()
+        work = sum(w.work for w in self.walls.values())
+        out = {"kinetic": ek, "potential": ep, "released": self.energy_released,
+               "dissipated": self.energy_dissipated, "wall_work": work}
+        out["total"] = ek + ep + self.energy_released + self.energy_dissipated - work
+        return out
 
     def critical_timestep(self, atoms):
         """Provably stable time step 2 / omega_max for the current bonds and contacts.
@@ -434,20 +603,30 @@ class LatticeSolid(Calculator):
         ids = atoms.arrays[ID]
         load = np.zeros(len(m))
         ii, jj, kk = [], [], []
-        k_rep = self.scene.repulsion.k if self.scene.repulsion is not None else 0.0
+        k_law = [max(getattr(law, "k", 0.0), getattr(law, "k_n", 0.0),
+                     getattr(law, "k_s", 0.0)) for law in self.scene.pair_laws]
+        k_contact = max(k_law, default=0.0)
         if self.bonds is not None:
             t = self.bonds
             ok = t.intact
             ii.append(t.i[ok]); jj.append(t.j[ok])
-            kk.append(np.maximum(t.k[ok], k_rep))
+            kk.append(np.maximum(t.k[ok], k_contact))   # the bond, or its contact
         if self.nlist is not None:
             nl = self.nlist
             n = nl.npairs
-            unb = self._pb[:n] < 0    # a bonded pair is counted once, above
+            kp = np.zeros(n)
+            for kl, mask in zip(k_law, self._law_masks):
+                kp += kl * mask[:n]
+            unb = (self._pb[:n] < 0) & (kp > 0)   # a bonded pair is counted above
             ii.append(nl.pi[:n][unb]); jj.append(nl.pj[:n][unb])
-            kk.append(np.full(int(unb.sum()), k_rep))
+            kk.append(kp[unb])
+        for w in self.scene.walls:
+            sel = self._wall_masks[w.label]
+            idx = np.flatnonzero(sel) if sel.dtype == np.bool_ else sel
+            kw = max(w.k, getattr(w, "k_shear", 0.0))
+            np.add.at(load, idx, kw / m[idx])
         if not ii:
-            return np.inf, -1
+            ii, jj, kk = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)], [np.zeros(0)]
         i = np.concatenate(ii); j = np.concatenate(jj); k = np.concatenate(kk)
         cross = 1.0 / np.sqrt(m[i] * m[j])
         np.add.at(load, i, k * (1.0 / m[i] + cross))
@@ -475,3 +654,15 @@ def touching_pairs(x, radius, box, per, tol):
     r = np.sqrt((d * d).sum(axis=1))
     keep = r <= (1.0 + tol) * (radius[pi] + radius[pj])
     return np.stack([pi[keep], pj[keep]], axis=1)
+
+
+def _indices_of(ids, wanted, label):
+    """Local indices of the global ids ``wanted`` in ``ids`` (all must be present)."""
+    order = np.argsort(ids)
+    pos = np.searchsorted(ids[order], wanted)
+    pos = np.minimum(pos, len(ids) - 1)
+    found = ids[order][pos] == wanted
+    if not found.all():
+        raise ValueError(f"particles {wanted[~found][:5].tolist()} held by wall "
+                         f"{label!r} are missing from the Atoms")
+    return order[pos].astype(np.int64)

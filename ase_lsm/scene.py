@@ -1,11 +1,20 @@
 """Scene: the list of effects, and what it requires the calculator to build.
 
 The requirement set is derived here once, so that "only listed effects are computed"
-is a property of the code structure rather than a convention: the calculator allocates a
-bond table only if a ``bond`` effect is listed and a neighbour list only if a ``pair``
-effect is listed, and ``Scene.requires`` is what tests assert on.
+is a property of the code structure rather than a convention. ``Scene.requires`` names
+the state the calculator allocates (tests assert on ``calc.built``):
+
+============== ==============================================================
+bond_table     a ``bond`` effect (ElasticBond)
+neighbor_list  any ``pair`` effect (Repulsion, Friction)
+contact_table  a pair effect with history (Friction)
+body_forces    a ``particle`` effect (Gravity, ExternalForce)
+walls          a ``wall`` effect (ElasticWall, BondedWall)
+damping        an ``integrator`` effect (ViscousDamping, LocalDamping)
+============== ==============================================================
 """
 from .effects.base import Effect
+from .effects.selection import overlap
 
 
 class Scene:
@@ -18,25 +27,52 @@ class Scene:
             if not isinstance(e, Effect):
                 raise TypeError(f"{e!r} is not an ase_lsm effect; use the classes in "
                                 "ase_lsm.effects (e.g. ElasticBond(k=1.0))")
-        names = [e.name for e in effects]
-        dup = {n for n in names if names.count(n) > 1}
-        if dup:
-            raise ValueError(f"effect(s) {sorted(dup)} listed more than once; list each "
-                             "effect once")
+        for a in range(len(effects)):
+            for b in range(a):
+                if effects[a] == effects[b]:
+                    raise ValueError(f"effect {effects[a]!r} is listed twice")
         self.effects = tuple(effects)
-        self.bond = self._one("bond")
-        self.repulsion = self._one("pair")
+        bonds = self.of_kind("bond")
+        if len(bonds) > 1:
+            raise ValueError("list one ElasticBond; give groups different stiffness "
+                             "with separate scenes or an explicit bonds= table")
+        self.bond = bonds[0] if bonds else None
+        self.pair_laws = self.of_kind("pair")
+        for a in range(len(self.pair_laws)):
+            for b in range(a):
+                la, lb = self.pair_laws[a], self.pair_laws[b]
+                if overlap(la.tags, lb.tags):
+                    raise ValueError(
+                        f"{lb.name}(tags={lb.tags}) and {la.name}(tags={la.tags}) would "
+                        "both act on the same pairs; give each contact law its own tags")
+        self.repulsion = next((e for e in self.pair_laws if e.name == "Repulsion"), None)
+        self.friction = next((e for e in self.pair_laws if e.name == "Friction"), None)
+        self.body_forces = self.of_kind("particle")
+        self.walls = self.of_kind("wall")
+        labels = [w.label for w in self.walls]
+        if len(set(labels)) != len(labels):
+            raise ValueError(f"wall labels must be unique, got {labels}")
+        self.damping = self.of_kind("integrator")
         self.needs_velocities = any(e.needs_velocities for e in effects)
         req = set()
         if self.bond is not None:
             req.add("bond_table")
-        if self.repulsion is not None:
+        if self.pair_laws:
             req.add("neighbor_list")
+        if any(getattr(e, "history", False) for e in self.pair_laws):
+            req.add("contact_table")
+        if self.body_forces:
+            req.add("body_forces")
+        if self.walls:
+            req.add("walls")
+        if self.damping:
+            req.add("damping")
         self.requires = frozenset(req)
+        self.uses_tags = any(getattr(e, "tags", None) is not None
+                             or getattr(e, "within", None) is not None for e in effects)
 
-    def _one(self, kind):
-        found = [e for e in self.effects if e.kind == kind]
-        return found[0] if found else None
+    def of_kind(self, kind):
+        return tuple(e for e in self.effects if e.kind == kind)
 
     def __repr__(self):
         return f"Scene({list(self.effects)!r})"

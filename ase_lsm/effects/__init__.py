@@ -2,5 +2,11 @@
 from .base import Effect
 from .bond import ElasticBond
 from .repulsion import Repulsion
+from .friction import Friction
+from .body import Gravity, ExternalForce
+from .damping import ViscousDamping, LocalDamping
+from .walls import ElasticWall, BondedWall
 
-__all__ = ["Effect", "ElasticBond", "Repulsion"]
+__all__ = ["Effect", "ElasticBond", "Repulsion", "Friction", "Gravity",
+           "ExternalForce", "ViscousDamping", "LocalDamping", "ElasticWall",
+           "BondedWall"]

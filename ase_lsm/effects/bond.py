@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import ClassVar, Optional
 
 from .base import Effect, positive
+from .selection import as_tags
 
 
 @dataclass(frozen=True)
@@ -29,9 +30,13 @@ class ElasticBond(Effect):
         Bond stiffness.
     r_cut : float or None [1]
         Breaking length as a multiple of the rest length, >= 1; None = unbreakable.
+    within : None or tuple of int
+        Default bond search only: bond only pairs whose particles carry the same tag,
+        one of these (e.g. two plates tagged 1 and 2, each bonded internally).
     """
     k: float
     r_cut: Optional[float] = None
+    within: Optional[tuple] = None
     kind: ClassVar[str] = "bond"
 
     def __post_init__(self):
@@ -44,3 +49,4 @@ class ElasticBond(Effect):
                     "length as a multiple of the rest length (e.g. 1.05 breaks at 5% "
                     "strain), so it must be >= 1")
             object.__setattr__(self, "r_cut", rc)
+        object.__setattr__(self, "within", as_tags(self.within, "ElasticBond.within"))

@@ -7,9 +7,10 @@ and zero otherwise (ESyS-Particle ``NRotElastic``). Pairs joined by an intact bo
 excluded; a pair whose bond broke becomes a contact candidate at the same evaluation.
 """
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, Optional
 
 from .base import Effect, positive
+from .selection import as_tags
 
 
 @dataclass(frozen=True)
@@ -20,9 +21,13 @@ class Repulsion(Effect):
     ----------
     k : float [force / length]
         Contact stiffness.
+    tags : None or tuple of int
+        Particles this law applies to (both particles of a pair); None = all.
     """
     k: float
+    tags: Optional[tuple] = None
     kind: ClassVar[str] = "pair"
 
     def __post_init__(self):
         object.__setattr__(self, "k", positive("Repulsion.k", self.k))
+        object.__setattr__(self, "tags", as_tags(self.tags, "Repulsion.tags"))

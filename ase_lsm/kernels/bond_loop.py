@@ -17,11 +17,13 @@ from .geometry import separation
 
 @njit(cache=True)
 def bond_loop(x, bi, bj, r0, k, r_break, intact, box, per,
-              f, e_atom, want_e_atom, vir, want_vir, broken):
+              f, e_atom, want_e_atom, vir, want_vir, broken, r_now):
     """Accumulate bond forces into ``f`` (N, 3).
 
     Returns (energy, n_broken, bad_bond): ``broken[:n_broken]`` are the bond indices
     found beyond r_break; ``bad_bond`` is the index of a zero-length bond or -1.
+    ``r_now[b]`` receives the length of every intact bond (for the energy accounting
+    of breaks, which needs the length at the previous step).
     """
     e_tot = 0.0
     nb = 0
@@ -33,6 +35,7 @@ def bond_loop(x, bi, bj, r0, k, r_break, intact, box, per,
         j = bj[b]
         dx, dy, dz = separation(x, i, j, box, per)
         r = np.sqrt(dx * dx + dy * dy + dz * dz)
+        r_now[b] = r
         if r > r_break[b]:
             broken[nb] = b
             nb += 1

@@ -12,12 +12,13 @@ from .geometry import separation
 
 
 @njit(cache=True)
-def repulsion_loop(x, radius, pi, pj, pb, npairs, intact, k, box, per,
+def repulsion_loop(x, radius, pi, pj, pb, law, npairs, intact, k, box, per,
                    f, e_atom, want_e_atom, vir, want_vir):
     """Accumulate repulsion forces. Returns (energy, max_overlap_ratio, bad_pair).
 
     ``max_overlap_ratio`` is max(-g / (R_i + R_j)) over touching pairs (0 if none);
-    ``bad_pair`` is the index of a coincident pair (r == 0) or -1.
+    ``bad_pair`` is the index of a coincident pair (r == 0) or -1. ``law[p]``
+    selects the pairs this law governs (tag selections of the scene).
     """
     e_tot = 0.0
     worst = 0.0
@@ -25,6 +26,8 @@ def repulsion_loop(x, radius, pi, pj, pb, npairs, intact, k, box, per,
     for p in range(npairs):
         b = pb[p]
         if b >= 0 and intact[b]:
+            continue
+        if not law[p]:
             continue
         i = pi[p]
         j = pj[p]

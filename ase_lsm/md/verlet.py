@@ -17,7 +17,9 @@ import numpy as np
 from ase.md.verlet import VelocityVerlet
 
 from ..calculator import LSMError
-from ..kernels.integrate import kick_drift, kick, same_positions
+from ..effects.selection import mask_of
+from ..kernels.integrate import kick_drift, kick, damped_kick, drift
+from ..kernels.particle_loop import viscous_damping
 
 
 class LSMVerlet(VelocityVerlet):
@@ -50,14 +52,41 @@ class LSMVerlet(VelocityVerlet):
 
     def _refresh_properties(self):
         # The fast step leaves the calculator's results valid for the new positions.
-        if self.atoms.constraints:
+        if self._generic():
             super()._refresh_properties()
+
+    def _generic(self):
+        """True when a constraint other than FixAtoms needs ASE's own step."""
+        return any(type(c).__name__ != "FixAtoms" for c in self.atoms.constraints)
+
+    def _masks(self, calc):
+        n = len(self.atoms)
+        fixed = np.zeros(n, dtype=np.bool_)
+        for c in self.atoms.constraints:
+            fixed[c.get_indices()] = True
+        damped = np.zeros(n, dtype=np.bool_)
+        alpha = 0.0
+        viscous = []
+        tags = self.atoms.get_tags()
+        for e in calc.scene.damping:
+            sel = mask_of(e.tags, tags)
+            if e.name == "LocalDamping":
+                damped |= sel
+                alpha = e.alpha
+            else:
+                viscous.append((e.nu, sel & ~fixed))
+        return fixed, damped, alpha, viscous
 
     def step(self, forces=None):
         atoms = self.atoms
         calc = atoms.calc
-        if atoms.constraints or forces is not None:
+        if forces is not None or self._generic():
+            if any(e.name == "LocalDamping" for e in calc.scene.damping):
+                raise NotImplementedError(
+                    "LocalDamping with ASE constraints other than FixAtoms is not "
+                    "supported; fix particles with FixAtoms")
             f = super().step(forces)
+            self._viscous(calc, self._masks(calc)[3])
             calc.commit()
             return f
         a = atoms.arrays
@@ -65,15 +94,38 @@ class LSMVerlet(VelocityVerlet):
         if "momenta" not in a:
             atoms.set_momenta(np.zeros_like(x))
         p = a["momenta"]
-        if calc._snap is None or not same_positions(x, calc._snap["positions"]):
+        if not calc.is_current(atoms):
             atoms.get_forces(md=True)
-        f = calc._f
+        if calc._pending:
+            # proposals of the evaluation at the start positions belong to this step
+            # (as under ASE's VelocityVerlet, which commits them at its next call)
+            calc.commit()
         m = a["masses"] if "masses" in a else atoms.get_masses()
         dim = calc.dim
-        kick_drift(x, p, f, m, self.dt, dim)
-        calc.calculate(atoms, ["forces"], [])
-        if not kick(p, calc._f, self.dt, dim):
+        plain = not atoms.constraints and not calc.scene.damping
+        if plain:
+            # bit-for-bit ASE VelocityVerlet
+            kick_drift(x, p, calc._f, m, self.dt, dim)
+            calc.calculate(atoms, ["forces"], [])
+            ok = kick(p, calc._f, self.dt, dim)
+        else:
+            fixed, damped, alpha, viscous = self._masks(calc)
+            h = 0.5 * self.dt
+            e1, _ = damped_kick(p, calc._f, m, h, alpha, damped, fixed, dim)
+            drift(x, p, m, self.dt, fixed, dim)
+            calc.calculate(atoms, ["forces"], [])
+            e2, ok = damped_kick(p, calc._f, m, h, alpha, damped, fixed, dim)
+            calc._e_damp += e1 + e2
+            self._viscous(calc, viscous)
+        if not ok:
             raise LSMError(f"non-finite forces at step {calc.nsteps}: the run has gone "
                            "unstable")
         calc.commit()
         return calc._f
+
+    def _viscous(self, calc, viscous):
+        """Exact viscous damping p <- p exp(-nu dt); the removed energy is counted."""
+        a = self.atoms.arrays
+        m = a["masses"] if "masses" in a else self.atoms.get_masses()
+        for nu, sel in viscous:
+            calc._e_damp += viscous_damping(a["momenta"], m, sel, np.exp(-nu * self.dt))

@@ -11,6 +11,8 @@ Columns (one row per bond, rows never removed; a broken bond keeps its row):
 
 ``i, j`` (int64) are the current local indices of the two particles; they are derived
 from the ids by :meth:`BondTable.localize` whenever the particle order changes.
+``r_now, r_prev`` are the lengths at the last evaluation and at the last committed step
+(for the energy accounting of breaks).
 """
 import numpy as np
 
@@ -31,6 +33,9 @@ class BondTable:
         self.break_step = np.full(n, -1, dtype=np.int64)
         self.i = np.zeros(n, dtype=np.int64)
         self.j = np.zeros(n, dtype=np.int64)
+        # lengths at the last evaluation and at the last committed step (NaN: unknown)
+        self.r_now = np.full(n, np.nan)
+        self.r_prev = np.full(n, np.nan)
         self._ids_seen = None
 
     def __len__(self):
@@ -97,4 +102,4 @@ class BondTable:
     def nbytes(self):
         return sum(getattr(self, n).nbytes for n in
                    ("id_i", "id_j", "r0", "k", "r_break", "intact", "break_step",
-                    "i", "j"))
+                    "i", "j", "r_now", "r_prev"))

@@ -1,0 +1,89 @@
+"""Contact history of frictional pairs, attached to the rows of the Verlet pair list.
+
+Columns per pair row (committed state, changed only by :meth:`ContactTable.commit`):
+
+``ft``      float64 (P, 3)  shear spring force on particle i [force]
+``d0``      float64 (P, 3)  separation x_j - x_i at the last committed step [length]
+``slip``    bool (P,)       the contact was sliding at the last committed step
+``active``  bool (P,)       the pair was touching at the last committed step
+
+History exists only while a pair touches: a separated pair's row is inactive, so the
+spring starts from zero at the next contact. When the pair list is rebuilt, rows of
+touching pairs are carried to the new rows by global id pair (never by local index).
+"""
+import numpy as np
+
+
+class ContactTable:
+    def __init__(self):
+        self._alloc(0)
+        self.keys = np.zeros((0, 2), dtype=np.int64)
+        self.sign = np.zeros(0)
+        self.e_dissipated = 0.0      # committed frictional dissipation [energy]
+        self._staged_diss = 0.0
+
+    def _alloc(self, n):
+        self.ft = np.zeros((n, 3))
+        self.d0 = np.zeros((n, 3))
+        self.slip = np.zeros(n, dtype=np.bool_)
+        self.active = np.zeros(n, dtype=np.bool_)
+        self.new_ft = np.zeros((n, 3))
+        self.new_d0 = np.zeros((n, 3))
+        self.new_slip = np.zeros(n, dtype=np.bool_)
+        self.new_active = np.zeros(n, dtype=np.bool_)
+
+    def __len__(self):
+        return len(self.ft)
+
+    def remap(self, id_i, id_j):
+        """Re-attach committed history to a new pair list given by global ids.
+
+        Vectors are carried in the canonical orientation (lower id -> higher id) and
+        turned to each new row's own orientation i -> j.
+        """
+        id_i = np.asarray(id_i, dtype=np.int64)
+        id_j = np.asarray(id_j, dtype=np.int64)
+        lo = np.minimum(id_i, id_j)
+        hi = np.maximum(id_i, id_j)
+        sign_new = np.where(id_i <= id_j, 1.0, -1.0)
+        old_keys, old_sign = self.keys, self.sign
+        ft, d0, slip, active = self.ft, self.d0, self.slip, self.active
+        self._alloc(len(lo))
+        if len(old_keys) and active.any() and len(lo):
+            keep = np.flatnonzero(active)
+            base = int(max(old_keys[keep].max(), hi.max())) + 1
+            ok = old_keys[keep, 0] * base + old_keys[keep, 1]
+            order = np.argsort(ok)
+            ok = ok[order]
+            nk = lo * base + hi
+            pos = np.minimum(np.searchsorted(ok, nk), len(ok) - 1)
+            hit = ok[pos] == nk
+            src = keep[order[pos[hit]]]
+            turn = (old_sign[src] * sign_new[hit])[:, None]
+            self.ft[hit] = ft[src] * turn
+            self.d0[hit] = d0[src] * turn
+            self.slip[hit] = slip[src]
+            self.active[hit] = True
+        self.keys = np.stack([lo, hi], axis=1)
+        self.sign = sign_new
+
+    def stage(self, e_diss):
+        self._staged_diss = float(e_diss)
+
+    def commit(self):
+        self.ft, self.new_ft = self.new_ft, self.ft
+        self.d0, self.new_d0 = self.new_d0, self.d0
+        self.slip, self.new_slip = self.new_slip, self.slip
+        self.active, self.new_active = self.new_active, self.active
+        self.e_dissipated += self._staged_diss
+        self._staged_diss = 0.0
+
+    @property
+    def n_active(self):
+        return int(np.count_nonzero(self.active))
+
+    @property
+    def nbytes(self):
+        return sum(a.nbytes for a in (self.ft, self.d0, self.slip, self.active,
+                                      self.new_ft, self.new_d0, self.new_slip,
+                                      self.new_active, self.keys))
