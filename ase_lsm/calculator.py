@@ -38,6 +38,10 @@ from .state import BondTable, NeighborList, geometry_of
 from .state.contacts import ContactTable
 
 
+# evaluations at changed positions (momenta, moved walls) that need no re-preparation
+_STEP_CHANGES = {"positions", "momenta", "walls"}
+
+
 class LSMError(RuntimeError):
     """A run cannot continue (coincident particles, numerical blow-up, ...)."""
 
@@ -86,11 +90,13 @@ class LatticeSolid(Calculator):
         self.walls = {w.label: WallState(w) for w in self.scene.walls}
         self._wall_hold = {}          # BondedWall label -> (ids, x0) of held particles
         self._e_damp = 0.0            # kinetic energy removed by damping (LSMVerlet)
+        self._tags = None
         self.nsteps = 0
         self.energy_released = 0.0     # elastic energy removed by committed breaks
         self.nevaluations = 0
         self._staged = np.zeros(0, dtype=np.int64)
         self._staged_energy = 0.0
+        self._staged_count = 0.0
         self._pending = False
         self._p_eval = None
         self._snap = None
@@ -159,8 +165,7 @@ class LatticeSolid(Calculator):
                   system_changes=all_changes):
         if atoms is None:
             raise ValueError("LatticeSolid.calculate needs the Atoms")
-        if self._f is None or set(system_changes) - {"positions", "momenta",
-                                                      "walls"}:
+        if self._f is None or set(system_changes) - _STEP_CHANGES:
             self._prepare(atoms, system_changes)
         want_e_atom = "energies" in properties
         want_vir = "stress" in properties
@@ -172,8 +177,7 @@ class LatticeSolid(Calculator):
             self.results["energies"] = e_atom
         if want_vir:
             self.results["stress"] = self._stress(atoms, vir)
-        if self._snap is None or set(system_changes) - {"positions", "momenta",
-                                                         "walls"}:
+        if self._snap is None or set(system_changes) - _STEP_CHANGES:
             self._snapshot(atoms)
         else:   # the per-step path: only positions (momenta, walls) moved
             np.copyto(self._snap["positions"], atoms.arrays["positions"])
@@ -185,6 +189,52 @@ class LatticeSolid(Calculator):
     # ------------------------------------------------------------- preparation
     def _prepare(self, atoms, system_changes):
         """Validate the Atoms and (re)build what the scene needs. Raises before work."""
+        self._validate(atoms)
+        a = atoms.arrays
+        n = len(atoms)
+        if self.scene.bond is not None:
+            if self.bonds is None:
+                self._make_bonds(atoms)
+            if self.bonds.localize(a[ID]):
+                self._nlist_bonds_stale = True
+            self._check_periodic_bonds()
+        if self.scene.pair_laws and self.nlist is None:
+            self.nlist = NeighborList(self._default_skin(float(a[RADIUS].min())))
+            if self.scene.friction is not None:
+                self.contacts = ContactTable()
+        if self.nlist is not None:
+            self.nlist.x_build = None   # cell, radii or particles changed: rebuild
+            self._nlist_bonds_stale = True
+        if self._f is None or self._f.shape != (n, 3):
+            self._f = np.zeros((n, 3))
+        self._prepare_groups(atoms)
+
+    def _prepare_groups(self, atoms):
+        """Tag selections of body forces, walls and contact laws."""
+        a = atoms.arrays
+        tags = atoms.get_tags()
+        self._tags = tags
+        self._body_masks = [mask_of(e.tags, tags) for e in self.scene.body_forces]
+        self._wall_masks = {}
+        for w in self.scene.walls:
+            if w.name == "ElasticWall":
+                self._wall_masks[w.label] = mask_of(w.tags, tags)
+                continue
+            if w.label not in self._wall_hold:
+                held = np.flatnonzero(mask_of(w.tags, tags))
+                if len(held) == 0:
+                    raise ValueError(f"BondedWall {w.label!r} holds no particle: no "
+                                     f"particle has a tag in {w.tags}")
+                self._wall_hold[w.label] = (a[ID][held].copy(), a["positions"][held].copy()
+                                            - self.walls[w.label].displacement)
+            self._wall_masks[w.label] = _indices_of(a[ID], self._wall_hold[w.label][0],
+                                                    w.label)
+
+    def _default_skin(self, r_min):
+        return self._skin_arg if self._skin_arg is not None else 0.3 * r_min
+
+    def _validate(self, atoms):
+        """Check the Atoms' arrays; sets dim, box, per. Raises ValueError."""
         a = atoms.arrays
         n = len(atoms)
         if RADIUS not in a:
@@ -211,44 +261,11 @@ class LatticeSolid(Calculator):
                              "<= 0; every particle needs a positive mass (hold a particle "
                              "fixed with a constraint instead)")
         self.dim = int(atoms.info.get(DIM, 3))
-        x = a["positions"]
         if self.dim == 2 and n and np.ptp(x[:, 2]) != 0.0:
             raise ValueError("a 2D model (atoms.info['lsm_dim'] = 2) needs every particle "
                              "at the same z; got z in "
                              f"[{x[:, 2].min()}, {x[:, 2].max()}]")
         self.box, self.per = geometry_of(atoms)
-        if self.scene.bond is not None:
-            if self.bonds is None:
-                self._make_bonds(atoms)
-            if self.bonds.localize(a[ID]):
-                self._nlist_bonds_stale = True
-            self._check_periodic_bonds()
-        if self.scene.pair_laws and self.nlist is None:
-            skin = self._skin_arg if self._skin_arg is not None else 0.3 * float(r.min())
-            self.nlist = NeighborList(skin)
-            if self.scene.friction is not None:
-                self.contacts = ContactTable()
-        if self.nlist is not None:
-            self.nlist.x_build = None   # cell, radii or particles changed: rebuild
-        if self._f is None or self._f.shape != (n, 3):
-            self._f = np.zeros((n, 3))
-        tags = atoms.get_tags()
-        self._tags = tags
-        self._body_masks = [mask_of(e.tags, tags) for e in self.scene.body_forces]
-        self._wall_masks = {}
-        for w in self.scene.walls:
-            if w.name == "ElasticWall":
-                self._wall_masks[w.label] = mask_of(w.tags, tags)
-            else:
-                if w.label not in self._wall_hold:
-                    held = np.flatnonzero(mask_of(w.tags, tags))
-                    if len(held) == 0:
-                        raise ValueError(f"BondedWall {w.label!r} holds no particle: no "
-                                         f"particle has a tag in {w.tags}")
-                    self._wall_hold[w.label] = (a[ID][held].copy(), x[held].copy()
-                                                - self.walls[w.label].displacement)
-                ids_held = self._wall_hold[w.label][0]
-                self._wall_masks[w.label] = _indices_of(a[ID], ids_held, w.label)
 
     @staticmethod
     def _check_bond_pairs(bonds):
@@ -274,20 +291,29 @@ class LatticeSolid(Calculator):
 
     def _make_bonds(self, atoms):
         a = atoms.arrays
-        x = a["positions"]
-        r = a[RADIUS]
-        ids = a[ID]
+        self._build_bond_table(a["positions"], a[RADIUS], a[ID], len(atoms),
+                               atoms.get_tags())
+
+    def _build_bond_table(self, x, r, ids, n_local, tags=None):
+        """The bond table of the rows of x; with ghost rows (n_local < len(x)) only
+        bonds with at least one end in the first n_local rows are kept."""
         if self._bonds_arg is None:
             pairs = touching_pairs(x, r, self.box, self.per, self.bond_tol)
             within = self.scene.bond.within
             if within is not None and len(pairs):
-                tg = atoms.get_tags()
-                ti, tj = tg[pairs[:, 0]], tg[pairs[:, 1]]
+                if tags is None:
+                    raise ValueError("ElasticBond(within=...) needs particle tags")
+                ti, tj = tags[pairs[:, 0]], tags[pairs[:, 1]]
                 pairs = pairs[(ti == tj) & np.isin(ti, within)]
+            if n_local < len(x) and len(pairs):
+                pairs = pairs[np.minimum(pairs[:, 0], pairs[:, 1]) < n_local]
             id_pairs = np.stack([ids[pairs[:, 0]], ids[pairs[:, 1]]], axis=1) \
                 if len(pairs) else np.zeros((0, 2), dtype=np.int64)
         else:
             id_pairs = self._bonds_arg
+            if n_local < len(x):
+                mine = np.isin(id_pairs, ids[:n_local]).any(axis=1)
+                id_pairs = id_pairs[mine]
         # rows sorted by (id_i, id_j): the bond loop then walks memory nearly in order
         lo = np.minimum(id_pairs[:, 0], id_pairs[:, 1])
         hi = np.maximum(id_pairs[:, 0], id_pairs[:, 1])
@@ -327,13 +353,7 @@ class LatticeSolid(Calculator):
         call). Energy-only requests (ASE's finite-difference forces) and evaluations of
         a system without motion (optimisers) never commit.
         """
-        if not self._pending or "forces" not in properties:
-            return
-        p = atoms.arrays.get("momenta")
-        if p is None:
-            return
-        if (self._p_eval is None or p.shape != self._p_eval.shape
-                or not np.array_equal(p, self._p_eval) or p.any()):
+        if self._autocommit_wanted(atoms, properties):
             if self.scene.damping:
                 raise LSMError(
                     f"{self.scene.damping[0].name} is applied by the integrator: run "
@@ -341,11 +361,82 @@ class LatticeSolid(Calculator):
                     "silently ignore the damping)")
             self.commit()
 
+    def _autocommit_wanted(self, atoms, properties):
+        if not self._pending or "forces" not in properties:
+            return False
+        p = atoms.arrays.get("momenta")
+        if p is None:
+            return False
+        return bool(self._p_eval is None or p.shape != self._p_eval.shape
+                    or not np.array_equal(p, self._p_eval) or p.any())
+
     def _evaluate(self, atoms, want_e_atom=False, want_vir=False):
         """Forces at atoms' positions into self._f; returns energies and virial."""
+        a = atoms.arrays
+        energy, parts, e_atom, vir = self._evaluate_arrays(
+            a["positions"], a.get(RADIUS), a[ID], self._f, len(atoms), want_e_atom,
+            want_vir)
+        energy += self._particle_effects(atoms, e_atom, parts)
+        if not np.isfinite(energy):
+            raise LSMError("the energy is not finite: the run has gone unstable "
+                           "(time step too large for the stiffness?)")
+        self._record_momenta(atoms)
+        return energy, parts, e_atom, vir
+
+    def _particle_effects(self, atoms, e_atom, parts):
+        """Body forces and walls (serial: rows = atoms)."""
+        if not (self.scene.body_forces or self.scene.walls):
+            return 0.0
         x = atoms.arrays["positions"]
-        n = len(x)
         f = self._f
+        want = e_atom is not None
+        ea = e_atom if want else np.zeros(1)
+        energy = 0.0
+        for eff, sel in zip(self.scene.body_forces, self._body_masks):
+            m = atoms.arrays["masses"] if "masses" in atoms.arrays else atoms.get_masses()
+            if eff.name == "Gravity":
+                acc, use_mass = np.asarray(eff.g), True
+            else:
+                acc, use_mass = np.asarray(eff.force), False
+            e = body_force(x, m, sel, acc, use_mass, f, ea, want)
+            parts[eff.name] = parts.get(eff.name, 0.0) + e
+            energy += e
+        for w in self.scene.walls:
+            st = self.walls[w.label]
+            fw = np.zeros(3)
+            if w.name == "ElasticWall":
+                e = elastic_wall(x, atoms.arrays[RADIUS], self._wall_masks[w.label],
+                                 st.origin, st.normal, w.k, f, ea, want, fw)
+            else:
+                x0 = self._wall_hold[w.label][1]
+                e = bonded_wall(x, self._wall_masks[w.label], x0, st.displacement,
+                                st.normal, w.k, w.k_shear, f, ea, want, fw)
+            st.force = fw
+            parts[f"wall:{w.label}"] = e
+            energy += e
+        if self.dim == 2:
+            f[:, 2] = 0.0
+        return energy
+
+    def _record_momenta(self, atoms):
+        p = atoms.arrays.get("momenta")
+        if p is not None:
+            if self._p_eval is None or self._p_eval.shape != p.shape:
+                self._p_eval = p.copy()
+            else:
+                self._p_eval[:] = p
+
+    def _evaluate_arrays(self, x, r, ids, f, n_local, want_e_atom=False,
+                         want_vir=False, rebuild=None):
+        """Forces on the rows of x into f (same shape); energies and virial.
+
+        Rows ``[:n_local]`` are the particles this process owns; further rows are ghost
+        copies (domain decomposition): their forces are computed but meaningless, and
+        bonds and pairs with a ghost end count half their energy and virial (the other
+        half is counted where that end is owned). ``rebuild`` forces (True) or skips
+        (False) the pair-list rebuild; None applies the half-skin test.
+        """
+        n = len(x)
         f[:] = 0.0
         e_atom = np.zeros(n) if want_e_atom else np.zeros(1)
         vir = np.zeros(6)
@@ -357,7 +448,7 @@ class LatticeSolid(Calculator):
             broken = np.empty(len(t), dtype=np.int64)
             e, nb, bad = bond_loop(x, t.i, t.j, t.r0, t.k, t.r_break, t.intact,
                                    self.box, self.per, f, e_atom, want_e_atom, vir,
-                                   want_vir, broken, t.r_now)
+                                   want_vir, broken, n_local, t.r_now)
             if bad >= 0:
                 raise LSMError(f"bonded particles {t.id_i[bad]} and {t.id_j[bad]} "
                                "(global ids) are at the same position: the run has "
@@ -366,66 +457,44 @@ class LatticeSolid(Calculator):
             parts["ElasticBond"] = e
             energy += e
         if self.nlist is not None:
-            e = self._contacts(atoms, x, staged, f, e_atom, want_e_atom, vir, want_vir,
-                               parts)
-            energy += e
-        for eff, sel in zip(self.scene.body_forces, self._body_masks):
-            m = atoms.arrays["masses"] if "masses" in atoms.arrays else atoms.get_masses()
-            if eff.name == "Gravity":
-                acc, use_mass = np.asarray(eff.g), True
-            else:
-                acc, use_mass = np.asarray(eff.force), False
-            e = body_force(x, m, sel, acc, use_mass, f, e_atom, want_e_atom)
-            parts[eff.name] = parts.get(eff.name, 0.0) + e
-            energy += e
-        for w in self.scene.walls:
-            st = self.walls[w.label]
-            fw = np.zeros(3)
-            if w.name == "ElasticWall":
-                e = elastic_wall(x, atoms.arrays[RADIUS], self._wall_masks[w.label],
-                                 st.origin, st.normal, w.k, f, e_atom, want_e_atom, fw)
-            else:
-                x0 = self._wall_hold[w.label][1]
-                e = bonded_wall(x, self._wall_masks[w.label], x0, st.displacement,
-                                st.normal, w.k, w.k_shear, f, e_atom, want_e_atom, fw)
-            st.force = fw
-            parts[f"wall:{w.label}"] = e
-            energy += e
+            energy += self._contacts(x, r, ids, staged, f, n_local, e_atom, want_e_atom,
+                                     vir, want_vir, parts, rebuild)
         if self.dim == 2:
             f[:, 2] = 0.0
         if not np.isfinite(energy):
             raise LSMError("the energy is not finite: the run has gone unstable "
                            "(time step too large for the stiffness?)")
         self._staged = staged
-        self._staged_energy = self._break_energy(staged) if len(staged) else 0.0
+        self._staged_count = float(len(staged))
+        if len(staged):
+            t = self.bonds
+            si, sj = t.i[staged], t.j[staged]
+            # weight 1/2 for a bond with a ghost end: it is staged on both ranks
+            w = np.where((si < n_local) & (sj < n_local), 1.0, 0.5)
+            self._staged_energy = float(np.sum(w * self._break_energy(staged)))
+            if n_local < n:
+                self._staged_count = float(w.sum())
+        else:
+            self._staged_energy = 0.0
         self._pending = True
-        p = atoms.arrays.get("momenta")
-        if p is not None:
-            if self._p_eval is None or self._p_eval.shape != p.shape:
-                self._p_eval = p.copy()
-            else:
-                self._p_eval[:] = p
         self.nevaluations += 1
         return energy, parts, e_atom if want_e_atom else None, vir
 
-    def _contacts(self, atoms, x, staged, f, e_atom, want_e_atom, vir, want_vir,
-                  parts):
+    def _contacts(self, x, r, ids, staged, f, n_local, e_atom, want_e_atom, vir,
+                  want_vir, parts, rebuild=None):
         """Contact laws over the Verlet pair list (rebuilt by the half-skin test)."""
         nl = self.nlist
         n = len(x)
-        r = atoms.arrays[RADIUS]
-        ids = atoms.arrays[ID]
-        rebuilt = False
-        if nl.needs_rebuild(x):
+        if nl.needs_rebuild(x) if rebuild is None else rebuild:
             nl.build(x, r, self.box, self.per)
+            self._pairs_built(n_local)
             self._nlist_bonds_stale = True
-            rebuilt = True
+            if self.contacts is not None:
+                self.contacts.remap(ids[nl.pi[:nl.npairs]], ids[nl.pj[:nl.npairs]])
         if self._nlist_bonds_stale:
             self._pb = self._bond_index_of_pairs(n)
             self._nlist_bonds_stale = False
             self._law_masks = self._pair_law_masks()
-        if rebuilt and self.contacts is not None:
-            self.contacts.remap(ids[nl.pi[:nl.npairs]], ids[nl.pj[:nl.npairs]])
         intact = self._intact_after_staging(staged)
         energy = 0.0
         worst = 0.0
@@ -434,7 +503,7 @@ class LatticeSolid(Calculator):
                 e, w, bad = repulsion_loop(x, r, nl.pi, nl.pj, self._pb, mask,
                                            nl.npairs, intact, law.k, self.box,
                                            self.per, f, e_atom, want_e_atom, vir,
-                                           want_vir)
+                                           want_vir, n_local)
                 worst = max(worst, w)
             else:
                 c = self.contacts
@@ -442,7 +511,7 @@ class LatticeSolid(Calculator):
                     x, r, nl.pi, nl.pj, self._pb, mask, nl.npairs, intact, law.k_n,
                     law.k_s, law.mu_s, law.mu_d, self.box, self.per, c.ft, c.d0,
                     c.slip, c.active, c.new_ft, c.new_d0, c.new_slip, c.new_active,
-                    f, e_atom, want_e_atom, vir, want_vir)
+                    f, e_atom, want_e_atom, vir, want_vir, n_local)
                 c.stage(e_diss)
             if bad >= 0:
                 raise LSMError(f"particles {ids[nl.pi[bad]]} and {ids[nl.pj[bad]]} "
@@ -464,17 +533,15 @@ class LatticeSolid(Calculator):
         m = max(nl.npairs, 1)
         out = []
         for law in self.scene.pair_laws:
-            if law.tags is None:
-                out.append(np.ones(m, dtype=np.bool_))
-            else:
+            mk = np.ones(m, dtype=np.bool_)
+            if law.tags is not None:
                 sel = mask_of(law.tags, self._tags)
-                mk = np.zeros(m, dtype=np.bool_)
                 mk[:nl.npairs] = sel[nl.pi[:nl.npairs]] & sel[nl.pj[:nl.npairs]]
-                out.append(mk)
+            out.append(mk)
         return out
 
     def _break_energy(self, staged):
-        """Elastic energy a set of breaking bonds hands over, as velocity Verlet sees it.
+        """Elastic energy breaking bonds hand over, as velocity Verlet sees it (per bond).
 
         A bond that acted at the previous step (length r_p, s_p = r_p - r0) and is gone
         at this one gave the particles only half a kick of its last force, so the energy
@@ -488,9 +555,11 @@ class LatticeSolid(Calculator):
         rp = t.r_prev[staged]
         s = r - t.r0[staged]
         sp = rp - t.r0[staged]
-        e = np.where(np.isfinite(rp), 0.5 * k * sp * sp + 0.5 * k * sp * (r - rp),
-                     0.5 * k * s * s)
-        return float(e.sum())
+        return np.where(np.isfinite(rp), 0.5 * k * sp * sp + 0.5 * k * sp * (r - rp),
+                        0.5 * k * s * s)
+
+    def _pairs_built(self, n_local):
+        """Hook after a pair-list build (the parallel subclass drops ghost-ghost pairs)."""
 
     def _intact_after_staging(self, staged):
         if self.bonds is None:
@@ -525,27 +594,22 @@ class LatticeSolid(Calculator):
         return vir / vol
 
     # ----------------------------------------------------------------- stepping
-    def is_current(self, atoms):
-        """Are the cached forces valid for atoms (positions and walls unchanged)?"""
-        s = self._snap
-        if s is None or not same_positions(atoms.arrays["positions"], s["positions"]):
-            return False
-        return all(np.array_equal(s["walls"][k], w.origin) for k, w in self.walls.items())
-
     def commit(self):
         """Make the last evaluation's proposals permanent and count one step."""
         if self.bonds is not None:
             t = self.bonds
             t.r_prev, t.r_now = t.r_now, t.r_prev
+        if self.contacts is not None:
+            self.contacts.commit()
         if len(self._staged):
             t = self.bonds
             t.intact[self._staged] = False
             t.break_step[self._staged] = self.nsteps
-            self.energy_released += self._staged_energy
+        # (under MPI the staged energy is the global sum, also on ranks staging none)
+        self.energy_released += self._staged_energy
         self._staged = np.zeros(0, dtype=np.int64)
         self._staged_energy = 0.0
-        if self.contacts is not None:
-            self.contacts.commit()
+        self._staged_count = 0.0
         self._pending = False
         self.nsteps += 1
 
@@ -559,7 +623,7 @@ class LatticeSolid(Calculator):
             out.add("neighbor_list")
         if self.contacts is not None:
             out.add("contact_table")
-        if self.scene.body_forces and self._f is not None:
+        if self.scene.body_forces and self._tags is not None:
             out.add("body_forces")
         if self.walls:
             out.add("walls")
@@ -576,10 +640,10 @@ class LatticeSolid(Calculator):
     def energy_budget(self, atoms):
         """Energy terms of the run; ``total`` is conserved by the dynamics.
 
-        ``kinetic + potential + released + dissipated - wall_work`` where potential
-        includes elastic (bonds, contacts, walls) and body-force potentials,
-        ``released`` the elastic energy of broken bonds and ``wall_work`` the work
-        done on the particles by moving walls.
+        ``kinetic + potential + released + dissipated - wall_work``: potential includes
+        elastic (bonds, contacts, walls) and body-force potentials, ``released`` the
+        elastic energy handed over by broken bonds, ``wall_work`` the work done on the
+        particles by moving walls.
         """
         ek = atoms.get_kinetic_energy()
         ep = atoms.get_potential_energy()
@@ -599,8 +663,16 @@ class LatticeSolid(Calculator):
         """
         if self._snap is None:
             self.get_forces(atoms)
-        m = atoms.get_masses()
-        ids = atoms.arrays[ID]
+        load = self._stiffness_load(atoms.get_masses())
+        if not len(load):
+            return np.inf, -1
+        a = int(np.argmax(load))
+        if load[a] <= 0:
+            return np.inf, -1
+        return 2.0 / np.sqrt(load[a]), int(atoms.arrays[ID][a])
+
+    def _stiffness_load(self, m):
+        """Gershgorin row sums sum_j k_ij (1/m_i + 1/sqrt(m_i m_j)) per row of m."""
         load = np.zeros(len(m))
         ii, jj, kk = [], [], []
         k_law = [max(getattr(law, "k", 0.0), getattr(law, "k_n", 0.0),
@@ -626,15 +698,23 @@ class LatticeSolid(Calculator):
             kw = max(w.k, getattr(w, "k_shear", 0.0))
             np.add.at(load, idx, kw / m[idx])
         if not ii:
-            ii, jj, kk = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)], [np.zeros(0)]
+            return load
         i = np.concatenate(ii); j = np.concatenate(jj); k = np.concatenate(kk)
         cross = 1.0 / np.sqrt(m[i] * m[j])
         np.add.at(load, i, k * (1.0 / m[i] + cross))
         np.add.at(load, j, k * (1.0 / m[j] + cross))
-        a = int(np.argmax(load))
-        if load[a] <= 0:
-            return np.inf, -1
-        return 2.0 / np.sqrt(load[a]), int(ids[a])
+        return load
+
+    def needs_forces(self, atoms):
+        """True if the cached forces are not those of the atoms' current positions.
+
+        (Collective in the parallel subclass: every rank gets the same answer.)
+        """
+        s = self._snap
+        if s is None or not same_positions(atoms.arrays["positions"], s["positions"]):
+            return True
+        return any(not np.array_equal(s["walls"][k], w.origin)
+                   for k, w in self.walls.items())
 
 
 def touching_pairs(x, radius, box, per, tol):
@@ -659,8 +739,7 @@ def touching_pairs(x, radius, box, per, tol):
 def _indices_of(ids, wanted, label):
     """Local indices of the global ids ``wanted`` in ``ids`` (all must be present)."""
     order = np.argsort(ids)
-    pos = np.searchsorted(ids[order], wanted)
-    pos = np.minimum(pos, len(ids) - 1)
+    pos = np.minimum(np.searchsorted(ids[order], wanted), len(ids) - 1)
     found = ids[order][pos] == wanted
     if not found.all():
         raise ValueError(f"particles {wanted[~found][:5].tolist()} held by wall "

@@ -33,10 +33,12 @@ from .geometry import separation
 @njit(cache=True)
 def friction_loop(x, radius, pi, pj, pb, law, npairs, intact, kn, ks, mu_s, mu_d,
                   box, per, ft, d0, slip, active, new_ft, new_d0, new_slip,
-                  new_active, f, e_atom, want_e_atom, vir, want_vir):
+                  new_active, f, e_atom, want_e_atom, vir, want_vir, n_local):
     """Returns (elastic energy, energy dissipated by slip, bad_pair).
 
     ``law[p]`` selects the pairs this law governs (tag selections of the scene).
+    ``n_local``: a pair with a ghost end (index >= n_local) counts its energies and
+    virial with weight 1/2, as in ``bond_loop``; serial callers pass len(x).
     """
     e_tot = 0.0
     e_diss = 0.0
@@ -54,13 +56,14 @@ def friction_loop(x, radius, pi, pj, pb, law, npairs, intact, kn, ks, mu_s, mu_d
             continue
         i = pi[p]
         j = pj[p]
+        w = 1.0 if (i < n_local and j < n_local) else 0.5
         dx, dy, dz = separation(x, i, j, box, per)
         r2 = dx * dx + dy * dy + dz * dz
         rs = radius[i] + radius[j]
         if r2 >= rs * rs:
             if active[p]:
                 # contact lost: the spring's remaining energy is dissipated
-                e_diss += 0.5 * (ft[p, 0] ** 2 + ft[p, 1] ** 2 + ft[p, 2] ** 2) / ks
+                e_diss += w * 0.5 * (ft[p, 0] ** 2 + ft[p, 1] ** 2 + ft[p, 2] ** 2) / ks
             continue
         if r2 == 0.0:
             bad = p
@@ -127,7 +130,7 @@ def friction_loop(x, radius, pi, pj, pb, law, npairs, intact, kn, ks, mu_s, mu_d
             tz_s = tz * scale
             work = 0.5 * ((ox_r + tx_s) * uxt + (oy_r + ty_s) * uyt
                           + (oz_r + tz_s) * uzt)
-            e_diss += work - 0.5 * ((mu_d * fn) ** 2 - mag0_sq) / ks
+            e_diss += w * (work - 0.5 * ((mu_d * fn) ** 2 - mag0_sq) / ks)
             tx = tx_s
             ty = ty_s
             tz = tz_s
@@ -149,16 +152,16 @@ def friction_loop(x, radius, pi, pj, pb, law, npairs, intact, kn, ks, mu_s, mu_d
         f[j, 1] -= fy
         f[j, 2] -= fz
         e = 0.5 * kn * (rs - r) ** 2 + 0.5 * (tx * tx + ty * ty + tz * tz) / ks
-        e_tot += e
+        e_tot += w * e
         if want_e_atom:
             e_atom[i] += 0.5 * e
             e_atom[j] += 0.5 * e
         if want_vir:
             # virial sum over the pair: -d (x) F_j = d (x) F_i
-            vir[0] += dx * fx
-            vir[1] += dy * fy
-            vir[2] += dz * fz
-            vir[3] += dy * fz
-            vir[4] += dx * fz
-            vir[5] += dx * fy
+            vir[0] += w * dx * fx
+            vir[1] += w * dy * fy
+            vir[2] += w * dz * fz
+            vir[3] += w * dy * fz
+            vir[4] += w * dx * fz
+            vir[5] += w * dx * fy
     return e_tot, e_diss, bad

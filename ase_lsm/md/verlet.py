@@ -7,11 +7,20 @@ as ``VelocityVerlet``'s. Two differences:
 * it checks the time step against the calculator's provable stability bound at start
   (``LatticeSolid.critical_timestep``) and refuses an unstable dt unless
   ``allow_unstable_dt=True``;
-* when the atoms have no ASE constraints it takes a fast path: the kicks and the drift
-  run in numba directly on ``atoms.arrays`` and the calculator evaluates in place, which
-  removes ASE's per-step array copies; with constraints it delegates to ASE's step.
+* it takes a fast path: the kicks and the drift run in numba directly on
+  ``atoms.arrays`` and the calculator evaluates in place, which removes ASE's per-step
+  array copies. ``FixAtoms`` is handled there (fixed particles keep p = 0 and do not
+  move); other ASE constraints delegate to ASE's own step;
+* it applies the scene's damping effects (ASE's dynamics cannot): viscous damping
+  exactly, ``p <- p exp(-nu dt)`` after each step, and local (Cundall) damping inside
+  both kicks; the kinetic energy they remove is added to ``calc.energy_dissipated``.
 
 Velocity-dependent effects see half-step momenta (as in ASE's VelocityVerlet).
+
+Under MPI (``ase_lsm.parallel``) the same loop runs on every rank on its own particles;
+the force call may migrate particles between ranks, so the step re-reads
+``atoms.arrays`` after it, and the "did an observer move particles" test is collective
+(``calc.needs_forces``).
 """
 import numpy as np
 from ase.md.verlet import VelocityVerlet
@@ -93,20 +102,22 @@ class LSMVerlet(VelocityVerlet):
         x = a["positions"]
         if "momenta" not in a:
             atoms.set_momenta(np.zeros_like(x))
-        p = a["momenta"]
-        if not calc.is_current(atoms):
+        if calc.needs_forces(atoms):    # an observer moved particles or walls
             atoms.get_forces(md=True)
         if calc._pending:
             # proposals of the evaluation at the start positions belong to this step
             # (as under ASE's VelocityVerlet, which commits them at its next call)
             calc.commit()
+        p = a["momenta"]
         m = a["masses"] if "masses" in a else atoms.get_masses()
         dim = calc.dim
-        plain = not atoms.constraints and not calc.scene.damping
-        if plain:
+        if not atoms.constraints and not calc.scene.damping:
             # bit-for-bit ASE VelocityVerlet
             kick_drift(x, p, calc._f, m, self.dt, dim)
             calc.calculate(atoms, ["forces"], [])
+            # Under MPI the force call may migrate particles (len(atoms) changes and
+            # every array of atoms.arrays is replaced): fetch the momenta again.
+            p = a["momenta"]
             ok = kick(p, calc._f, self.dt, dim)
         else:
             fixed, damped, alpha, viscous = self._masks(calc)
