@@ -170,7 +170,9 @@ class LatticeSolid(Calculator):
         want_e_atom = "energies" in properties
         want_vir = "stress" in properties
         self._maybe_autocommit(atoms, properties)
+        moved_walls = self._moved_walls(system_changes)
         energy, parts, e_atom, vir = self._evaluate(atoms, want_e_atom, want_vir)
+        self._book_wall_work(moved_walls, system_changes)
         self.results = {"energy": energy, "free_energy": energy,
                         "forces": self._f, "energy_contributions": parts}
         if want_e_atom:
@@ -303,8 +305,12 @@ class LatticeSolid(Calculator):
             if within is not None and len(pairs):
                 if tags is None:
                     raise ValueError("ElasticBond(within=...) needs particle tags")
-                ti, tj = tags[pairs[:, 0]], tags[pairs[:, 1]]
-                pairs = pairs[(ti == tj) & np.isin(ti, within)]
+                group = np.full(int(max(tags.max(), 0)) + 1, -1)
+                for g, members in enumerate(within):
+                    group[[t for t in members if t <= tags.max()]] = g
+                gt = np.where(tags >= 0, group[np.maximum(tags, 0)], -1)
+                gi, gj = gt[pairs[:, 0]], gt[pairs[:, 1]]
+                pairs = pairs[(gi == gj) & (gi >= 0)]
             if n_local < len(x) and len(pairs):
                 pairs = pairs[np.minimum(pairs[:, 0], pairs[:, 1]) < n_local]
             id_pairs = np.stack([ids[pairs[:, 0]], ids[pairs[:, 1]]], axis=1) \
@@ -383,6 +389,26 @@ class LatticeSolid(Calculator):
         self._record_momenta(atoms)
         return energy, parts, e_atom, vir
 
+    def _moved_walls(self, system_changes):
+        """Walls moved since the last evaluation: {label: (old energy, old force,
+        displacement)}."""
+        if "walls" not in system_changes or self._snap is None:
+            return {}
+        out = {}
+        for k, w in self.walls.items():
+            d = w.origin - self._snap["walls"][k]
+            if np.any(d != 0):
+                out[k] = (w.energy, w.force.copy(), d)
+        return out
+
+    def _book_wall_work(self, moved, system_changes):
+        """Work of moved walls on the particles (exact when the particles stood still:
+        the change of the wall's potential energy; otherwise -F . displacement)."""
+        still = "positions" not in system_changes
+        for k, (e_old, f_old, d) in moved.items():
+            w = self.walls[k]
+            w.work += (w.energy - e_old) if still else float(-f_old @ d)
+
     def _particle_effects(self, atoms, e_atom, parts):
         """Body forces and walls (serial: rows = atoms)."""
         if not (self.scene.body_forces or self.scene.walls):
@@ -412,6 +438,7 @@ class LatticeSolid(Calculator):
                 e = bonded_wall(x, self._wall_masks[w.label], x0, st.displacement,
                                 st.normal, w.k, w.k_shear, f, ea, want, fw)
             st.force = fw
+            st.energy = e
             parts[f"wall:{w.label}"] = e
             energy += e
         if self.dim == 2:

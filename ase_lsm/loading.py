@@ -3,6 +3,9 @@
 A wall's state (``WallState``) lives in the calculator (``calc.walls[label]``): its
 current origin, its displacement since the start, its velocity, the force the
 particles exert on it at the last evaluation, and the work it has done on the sample.
+The work is exact: a kinematic wall moved while the particles stand still changes the
+energy by exactly the change of its potential energy, which the calculator books when
+it evaluates the moved wall at the same particle positions (the next force call).
 Loaders are ASE observers (``dyn.attach(loader, interval=1)``), called after every step
 in the order attached; they move the wall for the next step, so any ASE dynamics and
 its Trajectory/logging keep working (ESyS's ``addPreTimeStepRunnable`` in ASE form).
@@ -20,17 +23,18 @@ class WallState:
         self.normal = np.array(effect.normal, dtype=float)
         self.velocity = np.zeros(3)
         self.force = np.zeros(3)      # force of the particles on the wall, last evaluation
-        self.work = 0.0               # work done by the wall on the particles
+        self.energy = 0.0             # wall-particle potential energy, last evaluation
+        # work done by the wall on the particles: booked by the calculator as the change
+        # of the wall's potential energy when it moved with the particles held still
+        self.work = 0.0
 
     @property
     def displacement(self):
         return self.origin - self.origin0
 
     def move_by(self, delta):
-        delta = np.asarray(delta, dtype=float)
-        # work done on the particles: they feel -force, the wall moves by delta
-        self.work += float(-self.force @ delta)
-        self.origin += delta
+        """Move the wall; the calculator books the work at its next evaluation."""
+        self.origin += np.asarray(delta, dtype=float)
 
     def __repr__(self):
         return (f"WallState({self.effect.label!r}, origin={self.origin.tolist()}, "

@@ -30,9 +30,11 @@ class ElasticBond(Effect):
         Bond stiffness.
     r_cut : float or None [1]
         Breaking length as a multiple of the rest length, >= 1; None = unbreakable.
-    within : None or tuple of int
-        Default bond search only: bond only pairs whose particles carry the same tag,
-        one of these (e.g. two plates tagged 1 and 2, each bonded internally).
+    within : None, tuple of int, or tuple of tuples of int
+        Default bond search only: bond only pairs inside one group. ``(1, 2)`` bonds
+        particles tagged 1 to each other and 2 to each other (two plates, each bonded
+        internally, not to each other); ``((1, 4), (2, 5))`` makes tags 1 and 4 one
+        group (a plate and its driven boundary layer) and 2 and 5 another.
     """
     k: float
     r_cut: Optional[float] = None
@@ -49,4 +51,20 @@ class ElasticBond(Effect):
                     "length as a multiple of the rest length (e.g. 1.05 breaks at 5% "
                     "strain), so it must be >= 1")
             object.__setattr__(self, "r_cut", rc)
-        object.__setattr__(self, "within", as_tags(self.within, "ElasticBond.within"))
+        object.__setattr__(self, "within", _groups(self.within))
+
+
+def _groups(within):
+    """Normalise ``within`` to a tuple of sorted tag tuples (one per group) or None."""
+    if within is None:
+        return None
+    if not isinstance(within, (tuple, list)) or not within:
+        raise TypeError(f"ElasticBond.within must be a tuple of tags or of tag tuples, "
+                        f"got {within!r}")
+    groups = []
+    for g in within:
+        groups.append(as_tags(g, "ElasticBond.within"))
+    flat = [t for g in groups for t in g]
+    if len(flat) != len(set(flat)):
+        raise ValueError(f"ElasticBond.within: a tag is in two groups: {within!r}")
+    return tuple(groups)
