@@ -498,7 +498,8 @@ class LatticeSolid(Calculator):
             si, sj = t.i[staged], t.j[staged]
             # weight 1/2 for a bond with a ghost end: it is staged on both ranks
             w = np.where((si < n_local) & (sj < n_local), 1.0, 0.5)
-            self._staged_energy = float(np.sum(w * self._break_energy(staged)))
+            self._staged_each = self._break_energy(staged)
+            self._staged_energy = float(np.sum(w * self._staged_each))
             if n_local < n:
                 self._staged_count = float(w.sum())
         else:
@@ -570,11 +571,12 @@ class LatticeSolid(Calculator):
     def _break_energy(self, staged):
         """Elastic energy breaking bonds hand over, as velocity Verlet sees it (per bond).
 
-        A bond that acted at the previous step (length r_p, s_p = r_p - r0) and is gone
-        at this one gave the particles only half a kick of its last force, so the energy
-        leaving the elastic reservoir is k/2 s_p^2 + k/2 s_p (r - r_p); counting it so
-        keeps the energy budget at O(dt^2) (counting k/2 (r - r0)^2 leaves an O(dt)
-        error per break). Without a previous step, k/2 (r - r0)^2.
+        A bond that acted at the previous step (stretch s_p = r_p - r0) and is gone at
+        this one (stretch s = r - r0) gave the particles only half a kick of its last
+        force, so the energy leaving the elastic reservoir is
+        k/2 s_p^2 + k/2 s_p (r - r_p) = k/2 s_p s; counting it so keeps the energy
+        budget at O(dt^2) (counting k/2 s^2 leaves an O(dt) error per break).
+        Without a previous step, k/2 s^2.
         """
         t = self.bonds
         k = t.k[staged]
@@ -582,8 +584,7 @@ class LatticeSolid(Calculator):
         rp = t.r_prev[staged]
         s = r - t.r0[staged]
         sp = rp - t.r0[staged]
-        return np.where(np.isfinite(rp), 0.5 * k * sp * sp + 0.5 * k * sp * (r - rp),
-                        0.5 * k * s * s)
+        return np.where(np.isfinite(rp), 0.5 * k * sp * s, 0.5 * k * s * s)
 
     def _pairs_built(self, n_local):
         """Hook after a pair-list build (the parallel subclass drops ghost-ghost pairs)."""
@@ -632,6 +633,7 @@ class LatticeSolid(Calculator):
             t = self.bonds
             t.intact[self._staged] = False
             t.break_step[self._staged] = self.nsteps
+            t.e_released[self._staged] = self._staged_each
         # (under MPI the staged energy is the global sum, also on ranks staging none)
         self.energy_released += self._staged_energy
         self._staged = np.zeros(0, dtype=np.int64)

@@ -14,8 +14,7 @@ every rank; only rank 0 receives the merged data (other ranks get None).
 import numpy as np
 
 from ..lattice.particles import ID
-
-BOND_COLUMNS = ("id_i", "id_j", "r0", "k", "r_break", "intact", "break_step")
+from ..state.bonds import COLUMNS as BOND_COLUMNS   # one definition of the persistent columns
 
 
 def is_root(comm):

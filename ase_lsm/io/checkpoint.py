@@ -6,7 +6,8 @@ to continue exactly where the run stopped:
 
 ``atoms/<name>``  every ``atoms.arrays`` entry (positions, momenta, masses, numbers,
                   radius, user arrays), rows in global-id order; attrs cell, pbc, info
-``bonds/<col>``   the whole bond table (id_i, id_j, r0, k, r_break, intact, break_step)
+``bonds/<col>``   the whole bond table (state.bonds.COLUMNS: id_i, id_j, r0, k,
+                  r_break, intact, break_step, r_now, r_prev, e_released)
 ``pairs/``        the Verlet pair list in its order (ids), positions at its build:
                   contact forces are summed in list order, so a rebuilt list would
                   change the last bits
@@ -267,9 +268,7 @@ def _read_state(f, path, comm=None):
         if len(nb) != 1:
             raise LSMFileError(path, "bond columns of different lengths "
                                f"{sorted(nb)}")
-        t = BondTable(b["id_i"], b["id_j"], b["r0"], b["k"], b["r_break"])
-        t.intact[:] = b["intact"]
-        t.break_step[:] = b["break_step"]
+        t = BondTable.from_columns(b)
         missing = np.setdiff1d(np.concatenate([t.id_i, t.id_j]), ids)
         if len(missing):
             raise LSMFileError(path, f"bonds refer to particle ids "
@@ -296,10 +295,7 @@ def _read_state(f, path, comm=None):
 
 
 def _subset(t, keep):
-    s = BondTable(t.id_i[keep], t.id_j[keep], t.r0[keep], t.k[keep], t.r_break[keep])
-    s.intact[:] = t.intact[keep]
-    s.break_step[:] = t.break_step[keep]
-    return s
+    return BondTable.from_columns({c: v[keep] for c, v in t.as_dict().items()})
 
 
 class Checkpointer:

@@ -6,10 +6,11 @@ much elastic energy was released; those need the positions of the step itself, s
 ``count_nonzero`` over the bond table per step, plus the new breaks).
 
 With :class:`ase_lsm.md.LSMVerlet` the calculator commits a step's breaks before the
-observers run, at the positions of that very evaluation, so the logged length and
-``energy = k/2 (length - r0)^2`` are exactly what ``calc.energy_released`` added
-(to rounding of the sum). Under plain ASE ``VelocityVerlet`` breaks are committed one
-force call later, so positions and energies are those one step after the break.
+observers run, at the positions of that very evaluation, so the logged length is the
+one that broke the bond. ``energy`` is the bond table's ``e_released``: the elastic
+energy the bond handed over as the integrator sees it (docs/physics.md), the terms
+whose sum is ``calc.energy_released``. Under plain ASE ``VelocityVerlet`` breaks are
+committed one force call later, so positions are those one step after the break.
 """
 import warnings
 
@@ -70,7 +71,7 @@ class BreakEventLog:
     length : (E,) float64 [length]
         Bond length at the evaluation that broke it (> r_break).
     energy : (E,) float64 [energy]
-        Released elastic energy ``k/2 (length - r0)^2``.
+        Released elastic energy (the bond table's ``e_released``).
 
     Bonds already broken when the log is created are not logged.
     """
@@ -106,10 +107,9 @@ class BreakEventLog:
             for ax in range(3):
                 if calc.per[ax]:
                     d[:, ax] -= calc.box[ax] * np.rint(d[:, ax] / calc.box[ax])
-            s = length - t.r0[rows]
             ev = {"step": t.break_step[rows].copy(), "id_i": t.id_i[rows].copy(),
                   "id_j": t.id_j[rows].copy(), "position": x[i] + 0.5 * d,
-                  "length": length, "energy": 0.5 * t.k[rows] * s * s}
+                  "length": length, "energy": t.e_released[rows].copy()}
             self._nbroken = t.n_broken
         self._last = now
         if not _serial(self.comm):

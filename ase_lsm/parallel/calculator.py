@@ -61,7 +61,9 @@ _BOND_LAYOUT = [("break_step", np.dtype(np.int64), (), 8),
                 ("k", np.dtype(np.float64), (), 8),
                 ("r0", np.dtype(np.float64), (), 8),
                 ("r_break", np.dtype(np.float64), (), 8),
-                ("r_prev", np.dtype(np.float64), (), 8)]
+                ("r_now", np.dtype(np.float64), (), 8),
+                ("r_prev", np.dtype(np.float64), (), 8),
+                ("e_released", np.dtype(np.float64), (), 8)]
 _GHOST_NAMES = ("ids", "mass", "positions", "radius")
 
 

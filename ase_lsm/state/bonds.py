@@ -12,12 +12,14 @@ Columns (one row per bond, rows never removed; a broken bond keeps its row):
 ``i, j`` (int64) are the current local indices of the two particles; they are derived
 from the ids by :meth:`BondTable.localize` whenever the particle order changes.
 ``r_now, r_prev`` are the lengths at the last evaluation and at the last committed step
-(for the energy accounting of breaks).
+(for the energy accounting of breaks); ``e_released`` is the elastic energy a bond
+handed over when it broke (0 while intact; their sum is ``calc.energy_released``).
 """
 import numpy as np
 
 #: the persistent columns (what a checkpoint stores and MPI migration moves)
-COLUMNS = ("id_i", "id_j", "r0", "k", "r_break", "intact", "break_step", "r_prev")
+COLUMNS = ("id_i", "id_j", "r0", "k", "r_break", "intact", "break_step", "r_now",
+           "r_prev", "e_released")
 
 
 class BondTable:
@@ -39,6 +41,7 @@ class BondTable:
         # lengths at the last evaluation and at the last committed step (NaN: unknown)
         self.r_now = np.full(n, np.nan)
         self.r_prev = np.full(n, np.nan)
+        self.e_released = np.zeros(n)
         self._ids_seen = None
 
     @classmethod
@@ -47,8 +50,9 @@ class BondTable:
         t = cls(cols["id_i"], cols["id_j"], cols["r0"], cols["k"], cols["r_break"])
         t.intact[:] = cols["intact"]
         t.break_step[:] = cols["break_step"]
-        if "r_prev" in cols:
-            t.r_prev[:] = cols["r_prev"]
+        for c in ("r_now", "r_prev", "e_released"):
+            if c in cols:
+                getattr(t, c)[:] = cols[c]
         return t
 
     def __len__(self):
@@ -123,4 +127,4 @@ class BondTable:
     def nbytes(self):
         return sum(getattr(self, n).nbytes for n in
                    ("id_i", "id_j", "r0", "k", "r_break", "intact", "break_step",
-                    "i", "j", "r_now", "r_prev"))
+                    "i", "j", "r_now", "r_prev", "e_released"))

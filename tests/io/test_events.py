@@ -20,11 +20,14 @@ def test_events_match_the_bond_table_and_the_released_energy(lattice_run):
     key = {(a, b): s for a, b, s in zip(t.id_i[rows], t.id_j[rows], t.break_step[rows])}
     assert {(a, b): s for a, b, s in zip(ev["id_i"], ev["id_j"], ev["step"])} == key
     assert np.all(np.diff(ev["step"]) >= 0)
-    # and the energies are what the calculator released: sum k/2 (r - r0)^2
+    # and the energies are what the calculator released (k/2 s_prev s per bond,
+    # docs/physics.md), summing to calc.energy_released
     assert ev["energy"].sum() == pytest.approx(atoms.calc.energy_released, rel=1e-12)
     # lengths exceed the breaking length, r_break = 1.02 r0 = 1.02
     assert np.all(ev["length"] > 1.02)
-    assert np.all(ev["energy"] > 0.5 * (0.02) ** 2 - 1e-15)
+    # 0 < k/2 s_prev s <= k/2 s^2 with s = length - r0 (s_prev <= 0.02 < s)
+    s = ev["length"] - 1.0
+    assert np.all(ev["energy"] > 0) and np.all(ev["energy"] <= 0.5 * s * s)
 
 
 def test_event_position_is_the_bond_midpoint_at_the_break(lattice_run):
