@@ -13,11 +13,14 @@ The analyses are ``MDAnalysis.analysis.base.AnalysisBase`` subclasses:
 ``BrokenBonds(u).run(step=10).results``.
 """
 from .universe import universe, to_universe, LSMData
+from . import h5md_topology  # noqa: F401  (registers the H5MD topology parser)
 from .fracture import BrokenBonds
-from .strain import Displacement, deformation_gradient, green_strain
+from .strain import (Displacement, deformation_gradient, green_strain,
+                     strain_invariants)
 from .energy import KineticEnergy, slip_events
 from .waves import WaveArrivals, peak_time, onset_time
 
 __all__ = ["universe", "to_universe", "LSMData", "BrokenBonds", "Displacement",
-           "deformation_gradient", "green_strain", "KineticEnergy", "slip_events",
+           "deformation_gradient", "green_strain", "strain_invariants",
+           "KineticEnergy", "slip_events",
            "WaveArrivals", "peak_time", "onset_time"]

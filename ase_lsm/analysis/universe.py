@@ -87,20 +87,31 @@ def universe(path, **kwargs):
     if path.lower().endswith(H5_SUFFIXES):
         return _h5md_universe(path)
     import ase.io
-    return to_universe(ase.io.read(path, ":"), **kwargs)
+    from ..io import LSMFileError
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{path}: no such file")
+    try:
+        frames = ase.io.read(path, ":")
+    except Exception as err:     # ASE raises many types; name the file in one
+        raise LSMFileError(path, f"ase.io.read cannot read it: truncated, corrupt or "
+                           f"of an unknown format ({type(err).__name__}: {err})"
+                           ) from err
+    if not frames:
+        raise LSMFileError(path, "holds no frames")
+    n = {len(a) for a in frames}
+    if len(n) != 1:
+        raise LSMFileError(path, f"frames hold different numbers of particles "
+                           f"{sorted(n)}; a Universe needs a fixed number")
+    return to_universe(frames, **kwargs)
 
 
 def _h5md_universe(path):
     import MDAnalysis as mda
     from ..io.h5md import open_h5md
+    from .h5md_topology import read_topology
+    n, ids, masses, radii, numbers, bond_index = read_topology(path)
     with open_h5md(path, require_lsm=False) as f:
-        part = f["particles"][list(f["particles"])[0]]
-        n = part["position/value"].shape[1]
-        ids = part["id"][()] if "id" in part else np.arange(n)
-        masses = part["mass"][()] if "mass" in part else np.ones(n)
-        radii = part["radius/value"][0] if "radius" in part else np.zeros(n)
-        numbers = part["species"][()] if "species" in part else np.ones(n, int)
-        lsm = LSMData(bonds=np.zeros((0, 2), np.int64), path=path)
+        lsm = LSMData(bonds=bond_index, path=path)
         if "parameters/ase_lsm" in f:
             prm = f["parameters/ase_lsm"]
             lsm.dim = int(prm.attrs["dim"])
@@ -108,10 +119,6 @@ def _h5md_universe(path):
             if "bonds" in prm:
                 for k in ("r0", "k", "r_break", "break_step"):
                     setattr(lsm, k, prm["bonds"][k][()])
-        if "connectivity/bonds" in f:
-            pairs = f["connectivity/bonds"][()]
-            order = np.argsort(ids)
-            lsm.bonds = order[np.searchsorted(ids, pairs, sorter=order)]
         if "ase_lsm/break_events" in f:
             g = f["ase_lsm/break_events"]
             lsm.events = {k: g[k][()] for k in g.keys()}
