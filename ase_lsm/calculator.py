@@ -24,13 +24,22 @@ import numpy as np
 from ase.calculators.calculator import (Calculator, all_changes,
                                         PropertyNotImplementedError)
 
+from .effects.selection import mask_of
 from .kernels.bond_loop import bond_loop, bond_lengths
+from .kernels.contact_loop import friction_loop
 from .kernels.pair_loop import repulsion_loop
+from .kernels.particle_loop import body_force, elastic_wall, bonded_wall
 from .kernels.neighbors import bond_csr, mark_bonded_pairs
 from .kernels.integrate import same_positions
 from .lattice.particles import ID, RADIUS, DIM
+from .loading import WallState
 from .scene import Scene
 from .state import BondTable, NeighborList, geometry_of
+from .state.contacts import ContactTable
+
+
+# evaluations at changed positions (momenta, moved walls) that need no re-preparation
+_STEP_CHANGES = {"positions", "momenta", "walls"}
 
 
 class LSMError(RuntimeError):
@@ -77,6 +86,11 @@ class LatticeSolid(Calculator):
         self.overlap_warning = float(overlap_warning)
         self.bonds = None
         self.nlist = None
+        self.contacts = None
+        self.walls = {w.label: WallState(w) for w in self.scene.walls}
+        self._wall_hold = {}          # BondedWall label -> (ids, x0) of held particles
+        self._e_damp = 0.0            # kinetic energy removed by damping (LSMVerlet)
+        self._tags = None
         self.nsteps = 0
         self.energy_released = 0.0     # elastic energy removed by committed breaks
         self.nevaluations = 0
@@ -126,6 +140,11 @@ class LatticeSolid(Calculator):
         if self.scene.needs_velocities and not np.array_equal(
                 s["momenta"], atoms.arrays.get("momenta")):
             changes.append("momenta")
+        if self.scene.uses_tags and not np.array_equal(s["tags"], atoms.get_tags()):
+            changes.append("tags")
+        if self.walls and any(not np.array_equal(s["walls"][k], w.origin)
+                              for k, w in self.walls.items()):
+            changes.append("walls")
         return changes
 
     def _snapshot(self, atoms):
@@ -138,30 +157,36 @@ class LatticeSolid(Calculator):
             "radius": a[RADIUS].copy(), "ids": a[ID].copy(),
             "masses": None if m is None else m.copy(),
             "momenta": None if (p is None or not self.scene.needs_velocities)
-            else p.copy()}
+            else p.copy(),
+            "tags": atoms.get_tags().copy() if self.scene.uses_tags else None,
+            "walls": {k: w.origin.copy() for k, w in self.walls.items()}}
 
     def calculate(self, atoms=None, properties=("energy",),
                   system_changes=all_changes):
         if atoms is None:
             raise ValueError("LatticeSolid.calculate needs the Atoms")
-        if self._f is None or set(system_changes) - {"positions", "momenta"}:
+        if self._f is None or set(system_changes) - _STEP_CHANGES:
             self._prepare(atoms, system_changes)
         want_e_atom = "energies" in properties
         want_vir = "stress" in properties
         self._maybe_autocommit(atoms, properties)
+        moved_walls = self._moved_walls(system_changes)
         energy, parts, e_atom, vir = self._evaluate(atoms, want_e_atom, want_vir)
+        self._book_wall_work(moved_walls, system_changes)
         self.results = {"energy": energy, "free_energy": energy,
                         "forces": self._f, "energy_contributions": parts}
         if want_e_atom:
             self.results["energies"] = e_atom
         if want_vir:
             self.results["stress"] = self._stress(atoms, vir)
-        if self._snap is None or set(system_changes) - {"positions", "momenta"}:
+        if self._snap is None or set(system_changes) - _STEP_CHANGES:
             self._snapshot(atoms)
-        else:   # the per-step path: only positions (and momenta) moved
+        else:   # the per-step path: only positions (momenta, walls) moved
             np.copyto(self._snap["positions"], atoms.arrays["positions"])
             if self._snap["momenta"] is not None:
                 np.copyto(self._snap["momenta"], atoms.arrays["momenta"])
+            for k, w in self.walls.items():
+                np.copyto(self._snap["walls"][k], w.origin)
 
     # ------------------------------------------------------------- preparation
     def _prepare(self, atoms, system_changes):
@@ -175,12 +200,37 @@ class LatticeSolid(Calculator):
             if self.bonds.localize(a[ID]):
                 self._nlist_bonds_stale = True
             self._check_periodic_bonds()
-        if self.scene.repulsion is not None and self.nlist is None:
+        if self.scene.pair_laws and self.nlist is None:
             self.nlist = NeighborList(self._default_skin(float(a[RADIUS].min())))
+            if self.scene.friction is not None:
+                self.contacts = ContactTable()
         if self.nlist is not None:
             self.nlist.x_build = None   # cell, radii or particles changed: rebuild
+            self._nlist_bonds_stale = True
         if self._f is None or self._f.shape != (n, 3):
             self._f = np.zeros((n, 3))
+        self._prepare_groups(atoms)
+
+    def _prepare_groups(self, atoms):
+        """Tag selections of body forces, walls and contact laws."""
+        a = atoms.arrays
+        tags = atoms.get_tags()
+        self._tags = tags
+        self._body_masks = [mask_of(e.tags, tags) for e in self.scene.body_forces]
+        self._wall_masks = {}
+        for w in self.scene.walls:
+            if w.name == "ElasticWall":
+                self._wall_masks[w.label] = mask_of(w.tags, tags)
+                continue
+            if w.label not in self._wall_hold:
+                held = np.flatnonzero(mask_of(w.tags, tags))
+                if len(held) == 0:
+                    raise ValueError(f"BondedWall {w.label!r} holds no particle: no "
+                                     f"particle has a tag in {w.tags}")
+                self._wall_hold[w.label] = (a[ID][held].copy(), a["positions"][held].copy()
+                                            - self.walls[w.label].displacement)
+            self._wall_masks[w.label] = _indices_of(a[ID], self._wall_hold[w.label][0],
+                                                    w.label)
 
     def _default_skin(self, r_min):
         return self._skin_arg if self._skin_arg is not None else 0.3 * r_min
@@ -243,13 +293,24 @@ class LatticeSolid(Calculator):
 
     def _make_bonds(self, atoms):
         a = atoms.arrays
-        self._build_bond_table(a["positions"], a[RADIUS], a[ID], len(atoms))
+        self._build_bond_table(a["positions"], a[RADIUS], a[ID], len(atoms),
+                               atoms.get_tags())
 
-    def _build_bond_table(self, x, r, ids, n_local):
+    def _build_bond_table(self, x, r, ids, n_local, tags=None):
         """The bond table of the rows of x; with ghost rows (n_local < len(x)) only
         bonds with at least one end in the first n_local rows are kept."""
         if self._bonds_arg is None:
             pairs = touching_pairs(x, r, self.box, self.per, self.bond_tol)
+            within = self.scene.bond.within
+            if within is not None and len(pairs):
+                if tags is None:
+                    raise ValueError("ElasticBond(within=...) needs particle tags")
+                group = np.full(int(max(tags.max(), 0)) + 1, -1)
+                for g, members in enumerate(within):
+                    group[[t for t in members if t <= tags.max()]] = g
+                gt = np.where(tags >= 0, group[np.maximum(tags, 0)], -1)
+                gi, gj = gt[pairs[:, 0]], gt[pairs[:, 1]]
+                pairs = pairs[(gi == gj) & (gi >= 0)]
             if n_local < len(x) and len(pairs):
                 pairs = pairs[np.minimum(pairs[:, 0], pairs[:, 1]) < n_local]
             id_pairs = np.stack([ids[pairs[:, 0]], ids[pairs[:, 1]]], axis=1) \
@@ -299,6 +360,11 @@ class LatticeSolid(Calculator):
         a system without motion (optimisers) never commit.
         """
         if self._autocommit_wanted(atoms, properties):
+            if self.scene.damping:
+                raise LSMError(
+                    f"{self.scene.damping[0].name} is applied by the integrator: run "
+                    "this scene with ase_lsm.md.LSMVerlet (plain ASE dynamics would "
+                    "silently ignore the damping)")
             self.commit()
 
     def _autocommit_wanted(self, atoms, properties):
@@ -313,10 +379,71 @@ class LatticeSolid(Calculator):
     def _evaluate(self, atoms, want_e_atom=False, want_vir=False):
         """Forces at atoms' positions into self._f; returns energies and virial."""
         a = atoms.arrays
-        out = self._evaluate_arrays(a["positions"], a.get(RADIUS), a[ID], self._f,
-                                    len(atoms), want_e_atom, want_vir)
+        energy, parts, e_atom, vir = self._evaluate_arrays(
+            a["positions"], a.get(RADIUS), a[ID], self._f, len(atoms), want_e_atom,
+            want_vir)
+        energy += self._particle_effects(atoms, e_atom, parts)
+        if not np.isfinite(energy):
+            raise LSMError("the energy is not finite: the run has gone unstable "
+                           "(time step too large for the stiffness?)")
         self._record_momenta(atoms)
+        return energy, parts, e_atom, vir
+
+    def _moved_walls(self, system_changes):
+        """Walls moved since the last evaluation: {label: (old energy, old force,
+        displacement)}."""
+        if "walls" not in system_changes or self._snap is None:
+            return {}
+        out = {}
+        for k, w in self.walls.items():
+            d = w.origin - self._snap["walls"][k]
+            if np.any(d != 0):
+                out[k] = (w.energy, w.force.copy(), d)
         return out
+
+    def _book_wall_work(self, moved, system_changes):
+        """Work of moved walls on the particles (exact when the particles stood still:
+        the change of the wall's potential energy; otherwise -F . displacement)."""
+        still = "positions" not in system_changes
+        for k, (e_old, f_old, d) in moved.items():
+            w = self.walls[k]
+            w.work += (w.energy - e_old) if still else float(-f_old @ d)
+
+    def _particle_effects(self, atoms, e_atom, parts):
+        """Body forces and walls (serial: rows = atoms)."""
+        if not (self.scene.body_forces or self.scene.walls):
+            return 0.0
+        x = atoms.arrays["positions"]
+        f = self._f
+        want = e_atom is not None
+        ea = e_atom if want else np.zeros(1)
+        energy = 0.0
+        for eff, sel in zip(self.scene.body_forces, self._body_masks):
+            m = atoms.arrays["masses"] if "masses" in atoms.arrays else atoms.get_masses()
+            if eff.name == "Gravity":
+                acc, use_mass = np.asarray(eff.g), True
+            else:
+                acc, use_mass = np.asarray(eff.force), False
+            e = body_force(x, m, sel, acc, use_mass, f, ea, want)
+            parts[eff.name] = parts.get(eff.name, 0.0) + e
+            energy += e
+        for w in self.scene.walls:
+            st = self.walls[w.label]
+            fw = np.zeros(3)
+            if w.name == "ElasticWall":
+                e = elastic_wall(x, atoms.arrays[RADIUS], self._wall_masks[w.label],
+                                 st.origin, st.normal, w.k, f, ea, want, fw)
+            else:
+                x0 = self._wall_hold[w.label][1]
+                e = bonded_wall(x, self._wall_masks[w.label], x0, st.displacement,
+                                st.normal, w.k, w.k_shear, f, ea, want, fw)
+            st.force = fw
+            st.energy = e
+            parts[f"wall:{w.label}"] = e
+            energy += e
+        if self.dim == 2:
+            f[:, 2] = 0.0
+        return energy
 
     def _record_momenta(self, atoms):
         p = atoms.arrays.get("momenta")
@@ -348,7 +475,7 @@ class LatticeSolid(Calculator):
             broken = np.empty(len(t), dtype=np.int64)
             e, nb, bad = bond_loop(x, t.i, t.j, t.r0, t.k, t.r_break, t.intact,
                                    self.box, self.per, f, e_atom, want_e_atom, vir,
-                                   want_vir, broken, n_local)
+                                   want_vir, broken, n_local, t.r_now)
             if bad >= 0:
                 raise LSMError(f"bonded particles {t.id_i[bad]} and {t.id_j[bad]} "
                                "(global ids) are at the same position: the run has "
@@ -357,31 +484,8 @@ class LatticeSolid(Calculator):
             parts["ElasticBond"] = e
             energy += e
         if self.nlist is not None:
-            nl = self.nlist
-            if nl.needs_rebuild(x) if rebuild is None else rebuild:
-                nl.build(x, r, self.box, self.per)
-                self._pairs_built(n_local)
-                self._nlist_bonds_stale = True
-            if self._nlist_bonds_stale:
-                self._pb = self._bond_index_of_pairs(n)
-                self._nlist_bonds_stale = False
-            intact = self._intact_after_staging(staged)
-            e, worst, bad = repulsion_loop(x, r, nl.pi, nl.pj, self._pb, nl.npairs,
-                                           intact, self.scene.repulsion.k, self.box,
-                                           self.per, f, e_atom, want_e_atom, vir,
-                                           want_vir, n_local)
-            if bad >= 0:
-                raise LSMError(f"particles {ids[nl.pi[bad]]} and {ids[nl.pj[bad]]} "
-                               "(global ids) are at the same position (r = 0): the "
-                               "contact normal is undefined; move them apart")
-            if worst > self.overlap_warning and not self._warned_overlap:
-                self._warned_overlap = True
-                warnings.warn(f"an overlap of {worst:.3g} x (R_i + R_j) between unbonded "
-                              "particles: linear repulsion saturates and fast particles "
-                              "can pass through each other; use a smaller time step, "
-                              "damping, or a less overlapping start", RuntimeWarning)
-            parts["Repulsion"] = e
-            energy += e
+            energy += self._contacts(x, r, ids, staged, f, n_local, e_atom, want_e_atom,
+                                     vir, want_vir, parts, rebuild)
         if self.dim == 2:
             f[:, 2] = 0.0
         if not np.isfinite(energy):
@@ -392,12 +496,10 @@ class LatticeSolid(Calculator):
         if len(staged):
             t = self.bonds
             si, sj = t.i[staged], t.j[staged]
-            lengths = np.empty(len(staged))
-            bond_lengths(x, si, sj, self.box, self.per, lengths)
-            s = lengths - t.r0[staged]
             # weight 1/2 for a bond with a ghost end: it is staged on both ranks
             w = np.where((si < n_local) & (sj < n_local), 1.0, 0.5)
-            self._staged_energy = float(np.sum(w * (0.5 * t.k[staged] * s * s)))
+            self._staged_each = self._break_energy(staged)
+            self._staged_energy = float(np.sum(w * self._staged_each))
             if n_local < n:
                 self._staged_count = float(w.sum())
         else:
@@ -405,6 +507,84 @@ class LatticeSolid(Calculator):
         self._pending = True
         self.nevaluations += 1
         return energy, parts, e_atom if want_e_atom else None, vir
+
+    def _contacts(self, x, r, ids, staged, f, n_local, e_atom, want_e_atom, vir,
+                  want_vir, parts, rebuild=None):
+        """Contact laws over the Verlet pair list (rebuilt by the half-skin test)."""
+        nl = self.nlist
+        n = len(x)
+        if nl.needs_rebuild(x) if rebuild is None else rebuild:
+            nl.build(x, r, self.box, self.per)
+            self._pairs_built(n_local)
+            self._nlist_bonds_stale = True
+            if self.contacts is not None:
+                self.contacts.remap(ids[nl.pi[:nl.npairs]], ids[nl.pj[:nl.npairs]])
+        if self._nlist_bonds_stale:
+            self._pb = self._bond_index_of_pairs(n)
+            self._nlist_bonds_stale = False
+            self._law_masks = self._pair_law_masks()
+        intact = self._intact_after_staging(staged)
+        energy = 0.0
+        worst = 0.0
+        for law, mask in zip(self.scene.pair_laws, self._law_masks):
+            if law.name == "Repulsion":
+                e, w, bad = repulsion_loop(x, r, nl.pi, nl.pj, self._pb, mask,
+                                           nl.npairs, intact, law.k, self.box,
+                                           self.per, f, e_atom, want_e_atom, vir,
+                                           want_vir, n_local)
+                worst = max(worst, w)
+            else:
+                c = self.contacts
+                e, e_diss, bad = friction_loop(
+                    x, r, nl.pi, nl.pj, self._pb, mask, nl.npairs, intact, law.k_n,
+                    law.k_s, law.mu_s, law.mu_d, self.box, self.per, c.ft, c.d0,
+                    c.slip, c.active, c.new_ft, c.new_d0, c.new_slip, c.new_active,
+                    f, e_atom, want_e_atom, vir, want_vir, n_local)
+                c.stage(e_diss)
+            if bad >= 0:
+                raise LSMError(f"particles {ids[nl.pi[bad]]} and {ids[nl.pj[bad]]} "
+                               "(global ids) are at the same position (r = 0): the "
+                               "contact normal is undefined; move them apart")
+            parts[law.name] = parts.get(law.name, 0.0) + e
+            energy += e
+        if worst > self.overlap_warning and not self._warned_overlap:
+            self._warned_overlap = True
+            warnings.warn(f"an overlap of {worst:.3g} x (R_i + R_j) between unbonded "
+                          "particles: linear repulsion saturates and fast particles "
+                          "can pass through each other; use a smaller time step, "
+                          "damping, or a less overlapping start", RuntimeWarning)
+        return energy
+
+    def _pair_law_masks(self):
+        """Per contact law, which pair rows it governs (both tags selected)."""
+        nl = self.nlist
+        m = max(nl.npairs, 1)
+        out = []
+        for law in self.scene.pair_laws:
+            mk = np.ones(m, dtype=np.bool_)
+            if law.tags is not None:
+                sel = mask_of(law.tags, self._tags)
+                mk[:nl.npairs] = sel[nl.pi[:nl.npairs]] & sel[nl.pj[:nl.npairs]]
+            out.append(mk)
+        return out
+
+    def _break_energy(self, staged):
+        """Elastic energy breaking bonds hand over, as velocity Verlet sees it (per bond).
+
+        A bond that acted at the previous step (stretch s_p = r_p - r0) and is gone at
+        this one (stretch s = r - r0) gave the particles only half a kick of its last
+        force, so the energy leaving the elastic reservoir is
+        k/2 s_p^2 + k/2 s_p (r - r_p) = k/2 s_p s; counting it so keeps the energy
+        budget at O(dt^2) (counting k/2 s^2 leaves an O(dt) error per break).
+        Without a previous step, k/2 s^2.
+        """
+        t = self.bonds
+        k = t.k[staged]
+        r = t.r_now[staged]
+        rp = t.r_prev[staged]
+        s = r - t.r0[staged]
+        sp = rp - t.r0[staged]
+        return np.where(np.isfinite(rp), 0.5 * k * sp * s, 0.5 * k * s * s)
 
     def _pairs_built(self, n_local):
         """Hook after a pair-list build (the parallel subclass drops ghost-ghost pairs)."""
@@ -444,10 +624,16 @@ class LatticeSolid(Calculator):
     # ----------------------------------------------------------------- stepping
     def commit(self):
         """Make the last evaluation's proposals permanent and count one step."""
+        if self.bonds is not None:
+            t = self.bonds
+            t.r_prev, t.r_now = t.r_now, t.r_prev
+        if self.contacts is not None:
+            self.contacts.commit()
         if len(self._staged):
             t = self.bonds
             t.intact[self._staged] = False
             t.break_step[self._staged] = self.nsteps
+            t.e_released[self._staged] = self._staged_each
         # (under MPI the staged energy is the global sum, also on ranks staging none)
         self.energy_released += self._staged_energy
         self._staged = np.zeros(0, dtype=np.int64)
@@ -464,7 +650,37 @@ class LatticeSolid(Calculator):
             out.add("bond_table")
         if self.nlist is not None:
             out.add("neighbor_list")
+        if self.contacts is not None:
+            out.add("contact_table")
+        if self.scene.body_forces and self._tags is not None:
+            out.add("body_forces")
+        if self.walls:
+            out.add("walls")
+        if self.scene.damping:
+            out.add("damping")
         return frozenset(out)
+
+    @property
+    def energy_dissipated(self):
+        """Energy removed by friction (slip, lost contacts) and damping [energy]."""
+        fric = self.contacts.e_dissipated if self.contacts is not None else 0.0
+        return fric + self._e_damp
+
+    def energy_budget(self, atoms):
+        """Energy terms of the run; ``total`` is conserved by the dynamics.
+
+        ``kinetic + potential + released + dissipated - wall_work``: potential includes
+        elastic (bonds, contacts, walls) and body-force potentials, ``released`` the
+        elastic energy handed over by broken bonds, ``wall_work`` the work done on the
+        particles by moving walls.
+        """
+        ek = atoms.get_kinetic_energy()
+        ep = atoms.get_potential_energy()
+        work = sum(w.work for w in self.walls.values())
+        out = {"kinetic": ek, "potential": ep, "released": self.energy_released,
+               "dissipated": self.energy_dissipated, "wall_work": work}
+        out["total"] = ek + ep + self.energy_released + self.energy_dissipated - work
+        return out
 
     def critical_timestep(self, atoms):
         """Provably stable time step 2 / omega_max for the current bonds and contacts.
@@ -488,18 +704,28 @@ class LatticeSolid(Calculator):
         """Gershgorin row sums sum_j k_ij (1/m_i + 1/sqrt(m_i m_j)) per row of m."""
         load = np.zeros(len(m))
         ii, jj, kk = [], [], []
-        k_rep = self.scene.repulsion.k if self.scene.repulsion is not None else 0.0
+        k_law = [max(getattr(law, "k", 0.0), getattr(law, "k_n", 0.0),
+                     getattr(law, "k_s", 0.0)) for law in self.scene.pair_laws]
+        k_contact = max(k_law, default=0.0)
         if self.bonds is not None:
             t = self.bonds
             ok = t.intact
             ii.append(t.i[ok]); jj.append(t.j[ok])
-            kk.append(np.maximum(t.k[ok], k_rep))
+            kk.append(np.maximum(t.k[ok], k_contact))   # the bond, or its contact
         if self.nlist is not None:
             nl = self.nlist
             n = nl.npairs
-            unb = self._pb[:n] < 0    # a bonded pair is counted once, above
+            kp = np.zeros(n)
+            for kl, mask in zip(k_law, self._law_masks):
+                kp += kl * mask[:n]
+            unb = (self._pb[:n] < 0) & (kp > 0)   # a bonded pair is counted above
             ii.append(nl.pi[:n][unb]); jj.append(nl.pj[:n][unb])
-            kk.append(np.full(int(unb.sum()), k_rep))
+            kk.append(kp[unb])
+        for w in self.scene.walls:
+            sel = self._wall_masks[w.label]
+            idx = np.flatnonzero(sel) if sel.dtype == np.bool_ else sel
+            kw = max(w.k, getattr(w, "k_shear", 0.0))
+            np.add.at(load, idx, kw / m[idx])
         if not ii:
             return load
         i = np.concatenate(ii); j = np.concatenate(jj); k = np.concatenate(kk)
@@ -513,8 +739,11 @@ class LatticeSolid(Calculator):
 
         (Collective in the parallel subclass: every rank gets the same answer.)
         """
-        return self._snap is None or not same_positions(atoms.arrays["positions"],
-                                                        self._snap["positions"])
+        s = self._snap
+        if s is None or not same_positions(atoms.arrays["positions"], s["positions"]):
+            return True
+        return any(not np.array_equal(s["walls"][k], w.origin)
+                   for k, w in self.walls.items())
 
 
 def touching_pairs(x, radius, box, per, tol):
@@ -534,3 +763,14 @@ def touching_pairs(x, radius, box, per, tol):
     r = np.sqrt((d * d).sum(axis=1))
     keep = r <= (1.0 + tol) * (radius[pi] + radius[pj])
     return np.stack([pi[keep], pj[keep]], axis=1)
+
+
+def _indices_of(ids, wanted, label):
+    """Local indices of the global ids ``wanted`` in ``ids`` (all must be present)."""
+    order = np.argsort(ids)
+    pos = np.minimum(np.searchsorted(ids[order], wanted), len(ids) - 1)
+    found = ids[order][pos] == wanted
+    if not found.all():
+        raise ValueError(f"particles {wanted[~found][:5].tolist()} held by wall "
+                         f"{label!r} are missing from the Atoms")
+    return order[pos].astype(np.int64)

@@ -7,9 +7,13 @@ as ``VelocityVerlet``'s. Two differences:
 * it checks the time step against the calculator's provable stability bound at start
   (``LatticeSolid.critical_timestep``) and refuses an unstable dt unless
   ``allow_unstable_dt=True``;
-* when the atoms have no ASE constraints it takes a fast path: the kicks and the drift
-  run in numba directly on ``atoms.arrays`` and the calculator evaluates in place, which
-  removes ASE's per-step array copies; with constraints it delegates to ASE's step.
+* it takes a fast path: the kicks and the drift run in numba directly on
+  ``atoms.arrays`` and the calculator evaluates in place, which removes ASE's per-step
+  array copies. ``FixAtoms`` is handled there (fixed particles keep p = 0 and do not
+  move); other ASE constraints delegate to ASE's own step;
+* it applies the scene's damping effects (ASE's dynamics cannot): viscous damping
+  exactly, ``p <- p exp(-nu dt)`` after each step, and local (Cundall) damping inside
+  both kicks; the kinetic energy they remove is added to ``calc.energy_dissipated``.
 
 Velocity-dependent effects see half-step momenta (as in ASE's VelocityVerlet).
 
@@ -22,7 +26,9 @@ import numpy as np
 from ase.md.verlet import VelocityVerlet
 
 from ..calculator import LSMError
-from ..kernels.integrate import kick_drift, kick
+from ..effects.selection import mask_of
+from ..kernels.integrate import kick_drift, kick, damped_kick, drift
+from ..kernels.particle_loop import viscous_damping
 
 
 class LSMVerlet(VelocityVerlet):
@@ -55,33 +61,82 @@ class LSMVerlet(VelocityVerlet):
 
     def _refresh_properties(self):
         # The fast step leaves the calculator's results valid for the new positions.
-        if self.atoms.constraints:
+        if self._generic():
             super()._refresh_properties()
+
+    def _generic(self):
+        """True when a constraint other than FixAtoms needs ASE's own step."""
+        return any(type(c).__name__ != "FixAtoms" for c in self.atoms.constraints)
+
+    def _masks(self, calc):
+        n = len(self.atoms)
+        fixed = np.zeros(n, dtype=np.bool_)
+        for c in self.atoms.constraints:
+            fixed[c.get_indices()] = True
+        damped = np.zeros(n, dtype=np.bool_)
+        alpha = 0.0
+        viscous = []
+        tags = self.atoms.get_tags()
+        for e in calc.scene.damping:
+            sel = mask_of(e.tags, tags)
+            if e.name == "LocalDamping":
+                damped |= sel
+                alpha = e.alpha
+            else:
+                viscous.append((e.nu, sel & ~fixed))
+        return fixed, damped, alpha, viscous
 
     def step(self, forces=None):
         atoms = self.atoms
         calc = atoms.calc
-        if atoms.constraints or forces is not None:
+        if forces is not None or self._generic():
+            if any(e.name == "LocalDamping" for e in calc.scene.damping):
+                raise NotImplementedError(
+                    "LocalDamping with ASE constraints other than FixAtoms is not "
+                    "supported; fix particles with FixAtoms")
             f = super().step(forces)
+            self._viscous(calc, self._masks(calc)[3])
             calc.commit()
             return f
         a = atoms.arrays
         x = a["positions"]
         if "momenta" not in a:
             atoms.set_momenta(np.zeros_like(x))
-        if calc.needs_forces(atoms):    # an observer moved particles
+        if calc.needs_forces(atoms):    # an observer moved particles or walls
             atoms.get_forces(md=True)
+        if calc._pending:
+            # proposals of the evaluation at the start positions belong to this step
+            # (as under ASE's VelocityVerlet, which commits them at its next call)
+            calc.commit()
         p = a["momenta"]
-        f = calc._f
         m = a["masses"] if "masses" in a else atoms.get_masses()
         dim = calc.dim
-        kick_drift(x, p, f, m, self.dt, dim)
-        calc.calculate(atoms, ["forces"], [])
-        # Under MPI the force call may migrate particles (len(atoms) changes and every
-        # array of atoms.arrays is replaced): fetch the momenta again.
-        p = a["momenta"]
-        if not kick(p, calc._f, self.dt, dim):
+        if not atoms.constraints and not calc.scene.damping:
+            # bit-for-bit ASE VelocityVerlet
+            kick_drift(x, p, calc._f, m, self.dt, dim)
+            calc.calculate(atoms, ["forces"], [])
+            # Under MPI the force call may migrate particles (len(atoms) changes and
+            # every array of atoms.arrays is replaced): fetch the momenta again.
+            p = a["momenta"]
+            ok = kick(p, calc._f, self.dt, dim)
+        else:
+            fixed, damped, alpha, viscous = self._masks(calc)
+            h = 0.5 * self.dt
+            e1, _ = damped_kick(p, calc._f, m, h, alpha, damped, fixed, dim)
+            drift(x, p, m, self.dt, fixed, dim)
+            calc.calculate(atoms, ["forces"], [])
+            e2, ok = damped_kick(p, calc._f, m, h, alpha, damped, fixed, dim)
+            calc._e_damp += e1 + e2
+            self._viscous(calc, viscous)
+        if not ok:
             raise LSMError(f"non-finite forces at step {calc.nsteps}: the run has gone "
                            "unstable")
         calc.commit()
         return calc._f
+
+    def _viscous(self, calc, viscous):
+        """Exact viscous damping p <- p exp(-nu dt); the removed energy is counted."""
+        a = self.atoms.arrays
+        m = a["masses"] if "masses" in a else self.atoms.get_masses()
+        for nu, sel in viscous:
+            calc._e_damp += viscous_damping(a["momenta"], m, sel, np.exp(-nu * self.dt))

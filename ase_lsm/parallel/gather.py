@@ -96,8 +96,12 @@ def gather_bonds(calc, root=0):
     for c in COLUMNS:
         v = g[c]
         dup = np.flatnonzero(same)
-        if len(dup) and not np.array_equal(v[dup], v[dup - 1]):
-            k = dup[np.flatnonzero(v[dup] != v[dup - 1])[0]]
+        nan_ok = v.dtype.kind == "f"     # r_prev is NaN before the first step
+        if len(dup) and not np.array_equal(v[dup], v[dup - 1], equal_nan=nan_ok):
+            bad = (v[dup] != v[dup - 1])
+            if nan_ok:
+                bad &= ~(np.isnan(v[dup]) & np.isnan(v[dup - 1]))
+            k = dup[np.flatnonzero(bad)[0]]
             raise RuntimeError(f"bond ({g['id_i'][k]}, {g['id_j'][k]}) differs between "
                                f"the two ranks holding it in column {c!r}: "
                                f"{v[k - 1]} vs {v[k]}")
