@@ -14,6 +14,7 @@ every rank; only rank 0 receives the merged data (other ranks get None).
 import numpy as np
 
 from ..lattice.particles import ID
+from ..state.bonds import BondTable
 from ..state.bonds import COLUMNS as BOND_COLUMNS   # one definition of the persistent columns
 
 
@@ -99,9 +100,8 @@ def gather_by_id(fields, comm=None):
 def bond_rows(table):
     """The bond table's columns as a dict (copies), or an empty table for None."""
     if table is None:
-        return {"id_i": np.zeros(0, np.int64), "id_j": np.zeros(0, np.int64),
-                "r0": np.zeros(0), "k": np.zeros(0), "r_break": np.zeros(0),
-                "intact": np.zeros(0, bool), "break_step": np.zeros(0, np.int64)}
+        return BondTable(np.zeros(0, np.int64), np.zeros(0, np.int64), 0.0, 0.0,
+                         0.0).as_dict()
     return table.as_dict()
 
 
