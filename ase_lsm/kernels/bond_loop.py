@@ -31,7 +31,12 @@ def bond_loop(x, bi, bj, r0, k, r_break, intact, box, per,
     ``r_now[b]`` receives the length of every intact bond (the energy accounting of
     breaks needs the length at the previous step).
     """
+    # periodic lengths and flags, and the virial sums, live in scalars: numba cannot
+    # prove that the force stores leave them unchanged, so array reads would repeat
+    px, py, pz = per[0], per[1], per[2]
+    lx, ly, lz = box[0], box[1], box[2]
     e_tot = 0.0
+    v0 = v1 = v2 = v3 = v4 = v5 = 0.0
     nb = 0
     bad = -1
     for b in range(bi.shape[0]):
@@ -39,7 +44,15 @@ def bond_loop(x, bi, bj, r0, k, r_break, intact, box, per,
             continue
         i = bi[b]
         j = bj[b]
-        dx, dy, dz = separation(x, i, j, box, per)
+        dx = x[j, 0] - x[i, 0]
+        dy = x[j, 1] - x[i, 1]
+        dz = x[j, 2] - x[i, 2]
+        if px:
+            dx -= lx * np.rint(dx / lx)
+        if py:
+            dy -= ly * np.rint(dy / ly)
+        if pz:
+            dz -= lz * np.rint(dz / lz)
         r = np.sqrt(dx * dx + dy * dy + dz * dz)
         r_now[b] = r
         if r > r_break[b]:
@@ -68,12 +81,19 @@ def bond_loop(x, bi, bj, r0, k, r_break, intact, box, per,
             e_atom[j] += 0.5 * e
         if want_vir:
             fw = w * fr
-            vir[0] += fw * dx * dx
-            vir[1] += fw * dy * dy
-            vir[2] += fw * dz * dz
-            vir[3] += fw * dy * dz
-            vir[4] += fw * dx * dz
-            vir[5] += fw * dx * dy
+            v0 += fw * dx * dx
+            v1 += fw * dy * dy
+            v2 += fw * dz * dz
+            v3 += fw * dy * dz
+            v4 += fw * dx * dz
+            v5 += fw * dx * dy
+    if want_vir:
+        vir[0] += v0
+        vir[1] += v1
+        vir[2] += v2
+        vir[3] += v3
+        vir[4] += v4
+        vir[5] += v5
     return e_tot, nb, bad
 
 
