@@ -734,6 +734,11 @@ class LatticeSolid(Calculator):
         np.add.at(load, j, k * (1.0 / m[j] + cross))
         return load
 
+    def _global_sum(self, value):
+        """Sum of a per-process scalar over all processes (the parallel subclass
+        all-reduces; serially the value itself)."""
+        return value
+
     def needs_forces(self, atoms):
         """True if the cached forces are not those of the atoms' current positions.
 

@@ -95,7 +95,7 @@ class LSMVerlet(VelocityVerlet):
                     "LocalDamping with ASE constraints other than FixAtoms is not "
                     "supported; fix particles with FixAtoms")
             f = super().step(forces)
-            self._viscous(calc, self._masks(calc)[3])
+            calc._e_damp += self._viscous(calc, self._masks(calc)[3])
             calc.commit()
             return f
         a = atoms.arrays
@@ -124,10 +124,16 @@ class LSMVerlet(VelocityVerlet):
             h = 0.5 * self.dt
             e1, _ = damped_kick(p, calc._f, m, h, alpha, damped, fixed, dim)
             drift(x, p, m, self.dt, fixed, dim)
+            n = len(atoms)
             calc.calculate(atoms, ["forces"], [])
+            p = a["momenta"]             # (MPI: migration replaces the arrays)
+            if len(atoms) != n or not np.shares_memory(m, a.get("masses", m)):
+                m = a["masses"] if "masses" in a else atoms.get_masses()
+                fixed, damped, alpha, viscous = self._masks(calc)
             e2, ok = damped_kick(p, calc._f, m, h, alpha, damped, fixed, dim)
-            calc._e_damp += e1 + e2
-            self._viscous(calc, viscous)
+            e_v = self._viscous(calc, viscous)
+            # (MPI: the removed energy is summed over ranks, one reduction per step)
+            calc._e_damp += calc._global_sum(e1 + e2 + e_v)
         if not ok:
             raise LSMError(f"non-finite forces at step {calc.nsteps}: the run has gone "
                            "unstable")
@@ -135,8 +141,10 @@ class LSMVerlet(VelocityVerlet):
         return calc._f
 
     def _viscous(self, calc, viscous):
-        """Exact viscous damping p <- p exp(-nu dt); the removed energy is counted."""
+        """Exact viscous damping p <- p exp(-nu dt); returns the kinetic energy removed."""
         a = self.atoms.arrays
         m = a["masses"] if "masses" in a else self.atoms.get_masses()
+        e = 0.0
         for nu, sel in viscous:
-            calc._e_damp += viscous_damping(a["momenta"], m, sel, np.exp(-nu * self.dt))
+            e += viscous_damping(a["momenta"], m, sel, np.exp(-nu * self.dt))
+        return e

@@ -51,6 +51,7 @@ from ..kernels.bond_loop import bond_lengths
 from ..kernels.neighbors import max_displacement2
 from ..lattice.particles import ID, RADIUS
 from ..state import BondTable, NeighborList
+from ..state.contacts import ContactTable
 from ..state.bonds import COLUMNS
 from .comm import allreduce, world
 from .exchange import Exchanger, layout_of
@@ -65,7 +66,12 @@ _BOND_LAYOUT = [("break_step", np.dtype(np.int64), (), 8),
                 ("r_now", np.dtype(np.float64), (), 8),
                 ("r_prev", np.dtype(np.float64), (), 8),
                 ("e_released", np.dtype(np.float64), (), 8)]
-_GHOST_NAMES = ("ids", "mass", "positions", "radius")
+_CONTACT_LAYOUT = [("active", np.dtype(np.bool_), (), 1),
+                   ("d0", np.dtype(np.float64), (3,), 24),
+                   ("ft", np.dtype(np.float64), (3,), 24),
+                   ("hi", np.dtype(np.int64), (), 8),
+                   ("lo", np.dtype(np.int64), (), 8),
+                   ("slip", np.dtype(np.bool_), (), 1)]
 
 
 class ParallelLatticeSolid(LatticeSolid):
@@ -158,23 +164,32 @@ class ParallelLatticeSolid(LatticeSolid):
         e, parts, e_atom, vir = self._evaluate_arrays(
             self._x_all, self._r_all, self._ids_all, self._f_all, n, want_e_atom,
             want_vir, rebuild=rebuilt)
+        self._particle_effects(atoms, e_atom, parts)     # body forces: local rows
         self._record_momenta(atoms)
         names = list(parts)
-        vec = np.zeros(len(names) + 8)
-        vec[:len(names)] = [parts[k] for k in names]
-        vec[len(names)] = self._staged_energy
-        vec[len(names) + 1] = self._staged_count
-        vec[len(names) + 2:] = vir
+        c = self.contacts
+        k = len(names)
+        vec = np.zeros(k + 9)
+        vec[:k] = [parts[nm] for nm in names]
+        vec[k] = self._staged_energy
+        vec[k + 1] = self._staged_count
+        vec[k + 2] = c._staged_diss if c is not None else 0.0
+        vec[k + 3:] = vir
         t0 = time.perf_counter()
         tot = allreduce(self.comm, vec, "sum")
         self.t_comm += time.perf_counter() - t0
-        parts = {k: float(tot[i]) for i, k in enumerate(names)}
+        parts = {nm: float(tot[i]) for i, nm in enumerate(names)}
         energy = 0.0
-        for k in names:
-            energy += parts[k]
-        self._staged_energy = float(tot[len(names)])
-        self._staged_count = float(tot[len(names) + 1])
-        vir = tot[len(names) + 2:]
+        for nm in names:
+            energy += parts[nm]
+        if not np.isfinite(energy):
+            raise LSMError("the energy is not finite: the run has gone unstable "
+                           "(time step too large for the stiffness?)")
+        self._staged_energy = float(tot[k])
+        self._staged_count = float(tot[k + 1])
+        if c is not None:
+            c._staged_diss = float(tot[k + 2])     # global: commit adds it everywhere
+        vir = tot[k + 3:]
         self.results = {"energy": energy, "free_energy": energy, "forces": self._f,
                         "energy_contributions": parts}
         if want_e_atom:
@@ -218,6 +233,11 @@ class ParallelLatticeSolid(LatticeSolid):
         if self.domain is None:
             raise TypeError("ParallelLatticeSolid needs a ParallelAtoms: "
                             "atoms = ase_lsm.parallel.distribute(atoms)")
+        if self.scene.walls:
+            raise NotImplementedError(
+                "walls (ElasticWall, BondedWall) are not supported under MPI yet: their "
+                "force and work need global reductions and BondedWall's held set would "
+                "have to migrate; run wall-loaded scenes serially")
         if self.exchanger is None:
             self.exchanger = Exchanger(self.comm, self.domain.neighbours)
         self._validate(atoms)
@@ -239,15 +259,18 @@ class ParallelLatticeSolid(LatticeSolid):
             self._decorate(atoms, self._check_halo(halo0))
             try:
                 self._build_bond_table(self._x_all, self._r_all, self._ids_all,
-                                       self.n_local)
+                                       self.n_local, self._tags_all)
             except ValueError as err:
                 raise LSMError(f"{err} (rank {self.comm.Get_rank()}: with explicit "
                                "bonds, both ends must lie within the initial halo "
                                f"{halo0:.6g} of each other's subdomain)") from None
             self._update_inf_len()
-        if self.scene.repulsion is not None and self.nlist is None:
+        if self.scene.pair_laws and self.nlist is None:
             self.nlist = NeighborList(self.skin)
+            if self.scene.friction is not None:
+                self.contacts = ContactTable()
         self._decorate(atoms, self._halo())
+        self._groups(atoms)
         if self.bonds is not None:
             self._check_periodic_bonds()
             self._n_broken_global = allreduce(self.comm, [self._bond_weights(
@@ -256,6 +279,12 @@ class ParallelLatticeSolid(LatticeSolid):
     def _rebuild(self, atoms):
         self._migrate(atoms)
         self._decorate(atoms, self._halo())
+        self._groups(atoms)
+
+    def _groups(self, atoms):
+        """Tag selections for the new local set; contact-law masks need ghost tags."""
+        self._prepare_groups(atoms)       # body-force masks over the local rows
+        self._tags = self._tags_all       # pair rows index local + ghost rows
 
     def _bond_weights(self, rows):
         t = self.bonds
@@ -315,17 +344,25 @@ class ParallelLatticeSolid(LatticeSolid):
                            "atoms.set_momenta on all ranks, not only on rank 0")
         t = self.bonds
         cols = t.as_dict() if t is not None else None
+        ccols = self._contact_rows()
+        none = ({}, np.zeros(0, np.int64))
         blocks = {}
         for q in nbrs:
             prow = np.flatnonzero(own == q)
+            gone = ids[prow]
+            blocks[q] = [(a, prow), none, none]
             if cols is not None:
-                gone = ids[prow]
                 brow = np.flatnonzero(np.isin(cols["id_i"], gone)
                                       | np.isin(cols["id_j"], gone))
-                blocks[q] = [(a, prow), (cols, brow)]
-            else:
-                blocks[q] = [(a, prow), ({}, np.zeros(0, np.int64))]
-        got = self.exchanger.rows(blocks, [lay_p, _BOND_LAYOUT if cols else []])
+                blocks[q][1] = (cols, brow)
+            if ccols is not None:
+                crow = np.flatnonzero(np.isin(ccols["lo"], gone)
+                                      | np.isin(ccols["hi"], gone))
+                blocks[q][2] = (ccols, crow)
+        got = self.exchanger.rows(blocks, [lay_p, _BOND_LAYOUT if cols else [],
+                                           _CONTACT_LAYOUT if ccols is not None else []])
+        if ccols is not None:
+            self._merge_contacts([got[q][2] for q in nbrs])
         stay = ~leave
         if leave.any() or any(len(got[q][0].get(ID, ())) for q in nbrs):
             for name in list(a):
@@ -346,6 +383,40 @@ class ParallelLatticeSolid(LatticeSolid):
             self.bonds = BondTable.from_columns({c: merged[c][rows] for c in COLUMNS})
         self.n_local = len(atoms)
 
+    def _contact_rows(self):
+        """Active contact history in canonical orientation (lower id -> higher id)."""
+        c = self.contacts
+        if c is None:
+            return None
+        act = np.flatnonzero(c.active)
+        sg = c.sign[act][:, None] if len(c.sign) else np.ones((len(act), 1))
+        keys = c.keys[act] if len(c.keys) else np.zeros((0, 2), dtype=np.int64)
+        return {"active": np.ones(len(act), dtype=np.bool_),
+                "d0": np.ascontiguousarray(c.d0[act] * sg),
+                "ft": np.ascontiguousarray(c.ft[act] * sg),
+                "hi": np.ascontiguousarray(keys[:, 1]),
+                "lo": np.ascontiguousarray(keys[:, 0]),
+                "slip": c.slip[act].copy()}
+
+    def _merge_contacts(self, received):
+        """Append received history rows; the pair-list rebuild re-attaches them by id
+        pair (ContactTable.remap), rows for pairs this rank no longer holds vanish."""
+        rows = [r for r in received if len(r["lo"])]
+        if not rows:
+            return
+        c = self.contacts
+        n_old = len(c.keys)
+        keys = np.concatenate([c.keys.reshape(-1, 2)]
+                              + [np.stack([r["lo"], r["hi"]], axis=1) for r in rows])
+        sign = np.concatenate([c.sign[:n_old]] + [np.ones(len(r["lo"])) for r in rows])
+        ft = np.concatenate([c.ft[:n_old]] + [r["ft"] for r in rows])
+        d0 = np.concatenate([c.d0[:n_old]] + [r["d0"] for r in rows])
+        slip = np.concatenate([c.slip[:n_old]] + [r["slip"] for r in rows])
+        active = np.concatenate([c.active[:n_old]] + [r["active"] for r in rows])
+        c._alloc(len(keys))
+        c.keys, c.sign = keys, sign
+        c.ft[:], c.d0[:], c.slip[:], c.active[:] = ft, d0, slip, active
+
     # --------------------------------------------------------------------- ghosts
     def _decorate(self, atoms, halo):
         """Rebuild the ghost layer of width ``halo``; reset buffers and lists."""
@@ -357,10 +428,10 @@ class ParallelLatticeSolid(LatticeSolid):
         h2 = halo * halo
         export = {q: np.flatnonzero(dom.distance2_to(q, xw) < h2) for q in dom.neighbours}
         mine = {"ids": a[ID], "mass": atoms.get_masses(), "positions": xl,
-                "radius": a[RADIUS]}
+                "radius": a[RADIUS], "tags": atoms.get_tags().astype(np.int64)}
         lay = layout_of(mine)
         got = self.exchanger.rows({q: [(mine, export[q])] for q in dom.neighbours}, [lay])
-        xs, rs, ids, ms = [xl], [a[RADIUS]], [a[ID]], [mine["mass"]]
+        xs, rs, ids, ms, ts = [xl], [a[RADIUS]], [a[ID]], [mine["mass"]], [mine["tags"]]
         slices = {}
         off = n
         for q in dom.neighbours:
@@ -372,10 +443,12 @@ class ParallelLatticeSolid(LatticeSolid):
             rs.append(gq["radius"])
             ids.append(gq["ids"])
             ms.append(gq["mass"])
+            ts.append(gq["tags"])
         self._x_all = np.ascontiguousarray(np.concatenate(xs))
         self._r_all = np.ascontiguousarray(np.concatenate(rs))
         self._ids_all = np.ascontiguousarray(np.concatenate(ids), dtype=np.int64)
         self._m_all = np.ascontiguousarray(np.concatenate(ms))
+        self._tags_all = np.ascontiguousarray(np.concatenate(ts))
         a["positions"] = self._x_all[:n]
         self.n_local, self.n_ghost = n, off - n
         self._export = export
@@ -442,6 +515,10 @@ class ParallelLatticeSolid(LatticeSolid):
         if not best[0] > 0:
             return np.inf, -1
         return 2.0 / np.sqrt(best[0]), int(best[1])
+
+    def _global_sum(self, value):
+        """Sum of a local scalar over all ranks (collective)."""
+        return float(allreduce(self.comm, [value], "sum")[0])
 
     def get_number_of_broken_bonds(self):
         """Broken bonds in the whole system (no communication: kept by commit)."""

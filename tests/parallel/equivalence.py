@@ -40,7 +40,8 @@ def perturb(atoms, amp, seed, dim=2):
 
 def compare(name, make_atoms, make_effects, steps=100, dt=0.05, amp=0.02, sigma=0.0,
             dyn="lsm", grid=None, setup=None, calc_kw=None, expect_broken=None,
-            expect_migration=False, pos_tol=1e-9, expect_cross=False, dim=None):
+            expect_migration=False, pos_tol=1e-9, expect_cross=False, dim=None,
+            expect_dissipation=False):
     comm = world()
     rank = comm.Get_rank()
     calc_kw = calc_kw or {}
@@ -53,15 +54,15 @@ def compare(name, make_atoms, make_effects, steps=100, dt=0.05, amp=0.02, sigma=
         atoms.calc = lsm.LatticeSolid(make_effects(), **calc_kw)
         atoms.get_forces()                   # bonds are made at the lattice positions
         perturb(atoms, amp, 1, dim)
+        f0 = atoms.get_forces()
+        e0 = atoms.get_potential_energy()
+        s0 = atoms.get_stress()
         if sigma:
             thermal(atoms, sigma, 2, dim)
         else:
             atoms.set_momenta(np.zeros((len(atoms), 3)))
         if setup is not None:
             setup(atoms)
-        f0 = atoms.get_forces()
-        e0 = atoms.get_potential_energy()
-        s0 = atoms.get_stress()
         ids0 = atoms.arrays["lsm_id"].copy()
         if mode == "parallel":
             fg = gather_forces(atoms)
@@ -82,13 +83,15 @@ def compare(name, make_atoms, make_effects, steps=100, dt=0.05, amp=0.02, sigma=
                               n_local=len(atoms), n_ghost=atoms.calc.n_ghost,
                               grid=tuple(int(g) for g in atoms.domain.grid),
                               domain=atoms.domain,
-                              released=atoms.calc.energy_released)
+                              released=atoms.calc.energy_released,
+                              dissipated=atoms.calc.energy_dissipated)
         else:
             b = atoms.calc.bonds
             runs[mode] = dict(f=fg, e0=e0, s0=s0, e1=e1, atoms=atoms,
                               bonds=b.as_dict() if b is not None else None,
                               nbroken=b.n_broken if b is not None else 0,
-                              released=atoms.calc.energy_released)
+                              released=atoms.calc.energy_released,
+                              dissipated=atoms.calc.energy_dissipated)
     counts = comm.gather((runs["parallel"]["n_local"], runs["parallel"]["n_ghost"]))
     if rank != 0:
         return
@@ -132,11 +135,16 @@ def compare(name, make_atoms, make_effects, steps=100, dt=0.05, amp=0.02, sigma=
         assert cross.all() and br.any(), f"{name}: broken bonds not on the rank boundary"
     if expect_migration:
         assert p["moved"] > 0, f"{name}: no particle migrated"
+    derr = abs(p["dissipated"] - s["dissipated"]) / max(abs(s["dissipated"]), 1e-300)
+    assert derr <= 1e-10, f"{name}: energy_dissipated differs by {derr:.3g}"
+    if expect_dissipation:
+        assert s["dissipated"] > 0, f"{name}: nothing was dissipated"
     eerr1 = abs(p["e1"] - s["e1"]) / max(abs(s["e1"]), 1e-300)
     assert eerr1 <= 1e-10, f"{name}: final energy differs by {eerr1:.3g}"
     print(f"RESULT {name} ranks={comm.Get_size()} grid={p['grid']} "
           f"N={len(fs)} force_err={ferr:.3g} energy_err={eerr:.3g} stress_err={serr:.3g}"
           f" steps={steps} pos_err={xerr:.3g} broken={nb} migrated={p['moved']} "
+          f"dissipated={s['dissipated']:.4g} "
           f"rebuilds={p['nrebuilds']} local_ghost={counts}", flush=True)
 
 
@@ -205,6 +213,20 @@ CASES = {
                                       bonds_rep(1.05), steps=150, amp=0.005,
                                       setup=pull_apart, grid=(2, 1, 1),
                                       expect_broken=(8, 40), expect_cross=True),
+    "friction": lambda: compare(
+        "friction", random_gas,
+        lambda: [lsm.effects.Friction(k_n=1.0, k_s=0.8, mu_s=0.6, mu_d=0.5),
+                 lsm.effects.Gravity(g=(0.0, -0.02, 0.0))],
+        steps=150, amp=0.0, sigma=0.1, expect_migration=True, pos_tol=1e-8,
+        expect_dissipation=True),
+    "damping": lambda: compare(
+        "damping", lambda: lsm.lattice.triangular(32, 16, pbc=True),
+        lambda: [lsm.effects.ElasticBond(k=1.0, r_cut=1.03),
+                 lsm.effects.Repulsion(k=1.0),
+                 lsm.effects.LocalDamping(alpha=0.05),
+                 lsm.effects.ViscousDamping(nu=0.02)],
+        steps=120, amp=0.005, setup=block, expect_migration=True, pos_tol=1e-8,
+        expect_dissipation=True),
     "grid2x2": lambda: compare("grid2x2",
                                lambda: lsm.lattice.triangular(32, 36, pbc=True),
                                bonds_rep(1.02), steps=80, sigma=0.02, amp=0.004,

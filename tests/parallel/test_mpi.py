@@ -54,13 +54,14 @@ def result_line(p, case):
 
 @pytest.mark.mpi
 @pytest.mark.parametrize("case", ["bonded2d", "bonded3d", "periodic3d", "repulsion",
-                                  "periodic", "migration", "boundary_break"])
+                                  "periodic", "migration", "boundary_break",
+                                  "friction", "damping"])
 def test_two_ranks_match_serial_by_global_id(case):
     p, _ = run([case])
     line = result_line(p, case)
     fields = dict(kv.split("=", 1) for kv in line.split()[2:] if "=" in kv)
     assert float(fields["force_err"]) <= 1e-12
-    if case in ("repulsion", "migration"):
+    if case in ("repulsion", "migration", "friction", "damping"):
         assert int(fields["migrated"]) > 0
     if case in ("periodic", "periodic3d", "boundary_break"):
         assert int(fields["broken"]) > 0
