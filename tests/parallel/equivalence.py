@@ -262,6 +262,17 @@ def mismatch_case():
     print("RESULT mismatch NOT_REFUSED", flush=True)
 
 
+def walls_case():
+    """Walls are not supported under MPI yet: refused, never silently ignored."""
+    atoms = distribute(lsm.lattice.triangular(16, 8))
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0),
+                                   lsm.effects.ElasticWall(label="floor",
+                                                           origin=(0, -1, 0),
+                                                           normal=(0, 1, 0), k=1.0)])
+    atoms.get_forces()
+    print("RESULT walls NOT_REFUSED", flush=True)
+
+
 def warm():
     """Compile every kernel once, serially (no MPI launcher needed)."""
     a = lsm.lattice.triangular(8, 8, pbc=True)
@@ -284,5 +295,7 @@ if __name__ == "__main__":
         halo_case()
     elif case == "mismatch":
         mismatch_case()
+    elif case == "walls":
+        walls_case()
     else:
         CASES[case]()

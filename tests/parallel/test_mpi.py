@@ -98,6 +98,13 @@ def test_array_set_on_one_rank_only_is_refused():
 
 
 @pytest.mark.mpi
+def test_walls_are_refused_under_mpi():
+    p, _ = run(["walls"], timeout=60)
+    assert p.returncode not in (0, 124)
+    assert "walls (ElasticWall, BondedWall) are not supported under MPI" in p.stderr
+
+
+@pytest.mark.mpi
 def test_parallel_wave_example_prints_the_serial_wave_speeds(tmp_path):
     from ase_lsm.verification import wave_test
     out = tmp_path / "wave_parallel.png"
