@@ -11,8 +11,15 @@ to continue exactly where the run stopped:
 ``pairs/``        the Verlet pair list in its order (ids), positions at its build:
                   contact forces are summed in list order, so a rebuilt list would
                   change the last bits
+``contacts/``     friction history of touching pairs by id pair (lo < hi): ft, d0 in
+                  the lo -> hi orientation, slip
+``walls/<label>`` origin, velocity, work, force, energy, evaluated_at (the wall
+                  position at the last evaluation); hold_id, hold_x0 of a BondedWall
+``forces``        the forces the integrator holds (of the last evaluation: an
+                  observer may have moved a wall since), id order
 attrs             calc_params (JSON: effects, bond_tol, skin, overlap_warning),
-                  nsteps, energy_released, nevaluations, pending,
+                  nsteps, energy_released, nevaluations, pending, e_damp,
+                  e_dissipated,
                   dyn_nsteps, timestep, dynamics (class name)
 
 Writing goes to a temporary file that replaces ``path`` only when complete
@@ -34,6 +41,8 @@ from ..calculator import LatticeSolid
 from ..effects.base import Effect
 from ..lattice.particles import ID
 from ..state import BondTable
+from ._calc import (contact_rows, current_pair_ids, install_contacts, reevaluate,
+                    restore_after, restore_walls_before, wall_state)
 from ._calc import (ensure_evaluated, install_pairs, is_pending, pair_list_by_id,
                     set_pending)
 from ._files import LSMFileError, atomic_path, check_new_path_on_root
@@ -88,7 +97,7 @@ def write_checkpoint(path, atoms, dyn=None, overwrite=False, comm=None):
     calc = ensure_evaluated(atoms)
     n = n_owned(atoms)
     ids = np.asarray(atoms.arrays[ID], dtype=np.int64)
-    fields = {"id": ids[:n]}
+    fields = {"id": ids[:n], "forces": np.array(calc._f[:n], dtype=float)}
     for name, arr in atoms.arrays.items():
         if name != ID:
             fields["a:" + name] = arr[:n].copy()
@@ -101,6 +110,8 @@ def write_checkpoint(path, atoms, dyn=None, overwrite=False, comm=None):
     data = gather_by_id(fields, comm)
     bonds = gather_bonds(calc.bonds, comm) if calc.bonds is not None else None
     pairs = pair_list_by_id(calc, ids) if _serial(comm) else None
+    contacts = contact_rows(calc, comm)
+    walls = wall_state(calc, comm)
     info = _jsonable_info(atoms.info)
     if not root:
         w = H5MDWriter(None, atoms, dyn=dyn, comm=comm, energies=False)
@@ -112,7 +123,8 @@ def write_checkpoint(path, atoms, dyn=None, overwrite=False, comm=None):
                        energies=False)
         try:
             w.write()
-            _write_state(w._f, atoms, calc, dyn, data, bonds, pairs, info, cons)
+            _write_state(w._f, atoms, calc, dyn, data, bonds, pairs, info, cons,
+                         contacts, walls)
         finally:
             w.close()
     return path
@@ -126,7 +138,8 @@ def _np_json(o):
     raise TypeError(f"cannot store {o!r} in a checkpoint")
 
 
-def _write_state(f, atoms, calc, dyn, data, bonds, pairs, info, cons):
+def _write_state(f, atoms, calc, dyn, data, bonds, pairs, info, cons, contacts=None,
+                 walls=None):
     f["parameters/ase_lsm"].attrs["kind"] = "checkpoint"
     g = f.create_group(GROUP)
     g.attrs["calc_params"] = _calc_params(calc)
@@ -144,6 +157,7 @@ def _write_state(f, atoms, calc, dyn, data, bonds, pairs, info, cons):
     if cons is not None:
         a.attrs["constraints"] = cons
     a.create_dataset(ID, data=data["id"])
+    g.create_dataset("forces", data=data["forces"])
     for k, v in data.items():
         if k.startswith("a:"):
             a.create_dataset(k[2:], data=v)
@@ -156,6 +170,26 @@ def _write_state(f, atoms, calc, dyn, data, bonds, pairs, info, cons):
         p.attrs["nbuilds"] = int(pairs["nbuilds"])
         for k in ("pair_i", "pair_j", "x_build"):
             p.create_dataset(k, data=pairs[k])
+    if contacts is not None:
+        c = g.create_group("contacts")
+        for k, v in contacts.items():
+            c.create_dataset(k, data=v)
+    if walls is not None:
+        g.attrs["e_damp"] = walls["e_damp"]
+        g.attrs["e_dissipated"] = walls["e_dissipated"]
+        wg = g.create_group("walls")
+        for label, st in walls["walls"].items():
+            x = wg.create_group(label)
+            x.create_dataset("origin", data=st["origin"])
+            x.create_dataset("velocity", data=st["velocity"])
+            x.attrs["work"] = st["work"]
+            x.attrs["energy"] = st["energy"]
+            x.create_dataset("force", data=st["force"])
+            x.create_dataset("evaluated_at", data=st["evaluated_at"])
+            h = walls["hold"].get(label)
+            if h is not None:
+                x.create_dataset("hold_id", data=h["id"])
+                x.create_dataset("hold_x0", data=h["x0"])
     f.flush()
 
 
@@ -280,18 +314,54 @@ def _read_state(f, path, comm=None):
         calc.bonds = t
     calc.nsteps = int(g.attrs["nsteps"])
     calc.energy_released = float(g.attrs["energy_released"])
+    walls = _read_walls(g, path, calc)
+    contacts = ({k: g["contacts"][k][()] for k in ("lo", "hi", "ft", "d0", "slip")}
+                if "contacts" in g else None)
+    restore_walls_before(calc, walls, atoms.arrays[ID] if comm is not None else None)
     if comm is None:
         atoms.calc = calc
     atoms.get_forces()      # builds the neighbour list (a fresh calc never commits)
+    has_contacts = contacts is not None and calc.contacts is not None
     if "pairs" in g and calc.nlist is not None and comm is None:
         p = g["pairs"]
         install_pairs(atoms, {"pair_i": p["pair_i"][()], "pair_j": p["pair_j"][()],
                               "x_build": p["x_build"][()],
-                              "nbuilds": p.attrs["nbuilds"]})
+                              "nbuilds": p.attrs["nbuilds"]},
+                      contacts=contacts if has_contacts else None)
+    elif has_contacts:       # no saved list (MPI): attach history by id pair
+        install_contacts(calc, contacts, current_pair_ids(atoms))
+        reevaluate(atoms)
     set_pending(calc, bool(g.attrs["pending"]))
+    forces = g["forces"][()]
+    if len(forces) != n:
+        raise LSMFileError(path, f"forces has {len(forces)} rows for {n} particles")
+    local = np.searchsorted(ids, atoms.arrays[ID])      # ids are sorted in the file
+    restore_after(calc, walls, forces[local])
     calc.nevaluations = int(g.attrs["nevaluations"])
     return Restart(atoms, int(g.attrs["dyn_nsteps"]), float(g.attrs["timestep"]),
                    str(g.attrs["dynamics"]))
+
+
+def _read_walls(g, path, calc):
+    """Wall states, held particles and dissipated energies stored in ``g``."""
+    out = {"walls": {}, "hold": {}, "e_damp": float(g.attrs.get("e_damp", 0.0)),
+           "e_dissipated": float(g.attrs.get("e_dissipated", 0.0))}
+    labels = set(getattr(calc, "walls", {}))
+    stored = set(g["walls"].keys()) if "walls" in g else set()
+    if labels != stored:
+        raise LSMFileError(path, f"walls {sorted(stored)} stored for a scene with walls "
+                           f"{sorted(labels)}")
+    for label in stored:
+        x = g["walls"][label]
+        out["walls"][label] = {"origin": x["origin"][()],
+                               "velocity": x["velocity"][()],
+                               "work": float(x.attrs["work"]),
+                               "force": x["force"][()],
+                               "energy": float(x.attrs["energy"]),
+                               "evaluated_at": x["evaluated_at"][()]}
+        if "hold_id" in x:
+            out["hold"][label] = {"id": x["hold_id"][()], "x0": x["hold_x0"][()]}
+    return out
 
 
 def _subset(t, keep):

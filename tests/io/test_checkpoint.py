@@ -235,3 +235,69 @@ def test_repulsion_only_scene_round_trips(tmp_path):
     r = read_checkpoint(tmp_path / "c.h5")
     assert r.atoms.calc.bonds is None
     assert np.array_equal(r.atoms.positions, a.positions)
+
+
+def test_restart_bit_for_bit_with_friction_walls_servo_and_damping(tmp_path):
+    """Contact history, wall positions/forces/work, held particles and damping survive:
+    a sheared gouge (bonded blocks, frictional contacts, a servo-controlled top wall
+    dragged sideways, viscous damping) continues exactly."""
+    import ase_lsm as lsm
+    from ase_lsm.loading import WallMover, WallServo
+    from ase_lsm.md import LSMVerlet
+    LOWER, UPPER, GOUGE, BOTTOM, TOP = 1, 2, 3, 4, 5
+    lx, ly = 16.0, 12.0
+
+    def build():
+        a = lsm.lattice.random_packing((lx, ly), 0.4, 0.6, dim=2, seed=3, mass=1.0)
+        a.pbc = (True, False, False)
+        y = a.positions[:, 1]
+        tags = np.full(len(a), GOUGE)
+        tags[y < ly / 3] = LOWER
+        tags[y > 2 * ly / 3] = UPPER
+        tags[y < 1.0] = BOTTOM
+        tags[y > ly - 1.0] = TOP
+        a.set_tags(tags)
+        e = lsm.effects
+        a.calc = lsm.LatticeSolid([
+            e.ElasticBond(k=1.0, r_cut=1.05, within=((LOWER, BOTTOM), (UPPER, TOP))),
+            e.Friction(k_n=1.0, k_s=0.5, mu_s=0.35, mu_d=0.3),
+            e.BondedWall("bottom", origin=(0, 0, 0), normal=(0, 1, 0), k=5.0,
+                         tags=(BOTTOM,)),
+            e.BondedWall("top", origin=(0, ly, 0), normal=(0, -1, 0), k=5.0,
+                         tags=(TOP,)),
+            e.ViscousDamping(nu=0.01)], bond_tol=0.3)
+        a.set_momenta(np.zeros((len(a), 3)))
+        return a
+
+    def loading(dyn):
+        dyn.attach(WallServo(dyn, "top", target=0.01 * lx, gain=0.02, max_speed=0.02),
+                   interval=1)
+        dyn.attach(WallMover(dyn, "top", velocity=(0.02, 0, 0)), interval=1)
+
+    a = build()
+    d = LSMVerlet(a, 0.1)
+    loading(d)
+    d.run(300)
+    b = build()
+    d2 = LSMVerlet(b, 0.1)
+    loading(d2)
+    w = H5MDWriter(tmp_path / "t.h5", b, dyn=d2)     # energies: must not perturb
+    d2.attach(w, interval=7)
+    d2.run(150)
+    w.close()
+    write_checkpoint(tmp_path / "c.h5", b, d2)
+    r = read_checkpoint(tmp_path / "c.h5")
+    d3 = r.dynamics()
+    loading(d3)
+    d3.run(150)
+    c = r.atoms
+    assert np.array_equal(c.positions, a.positions)
+    assert np.array_equal(c.get_momenta(), a.get_momenta())
+    assert a.calc.contacts.n_active > 50
+    for k in ("ft", "slip", "active", "keys"):
+        assert np.array_equal(getattr(c.calc.contacts, k), getattr(a.calc.contacts, k))
+    assert c.calc.energy_dissipated == a.calc.energy_dissipated > 0
+    for k in ("top", "bottom"):
+        wa, wc = a.calc.walls[k], c.calc.walls[k]
+        assert np.array_equal(wa.origin, wc.origin) and wa.work == wc.work
+        assert np.array_equal(wa.force, wc.force)
