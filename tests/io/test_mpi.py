@@ -51,7 +51,31 @@ SCRIPT = textwrap.dedent("""
         d.run(30)
         with H5MDWriter(out + "/end_" + name, r.atoms, dyn=d, comm=comm) as e:
             e.write()
+    # friction history across a restart at 2 ranks
+    def friction_run():
+        a = lsm.lattice.triangular(16, 16)
+        p = np.random.default_rng(1).normal(0.0, 0.05, (len(a), 3)); p[:, 2] = 0.0
+        a.set_momenta(p)
+        a = lsm.parallel.distribute(a, comm)
+        a.calc = lsm.LatticeSolid([
+            lsm.effects.ElasticBond(k=1.0, r_cut=1.02),
+            lsm.effects.Friction(k_n=1.0, k_s=0.5, mu_s=0.4, mu_d=0.3)])
+        return a
+    a = friction_run()
+    d = LSMVerlet(a, timestep=0.1)
+    d.run(30)
+    write_checkpoint(out + "/fric30.h5", a, dyn=d, comm=comm)
+    d.run(30)
+    with H5MDWriter(out + "/fric_straight.h5", a, dyn=d, comm=comm) as e:
+        e.write()
+    r = read_checkpoint(out + "/fric30.h5", comm=comm)
+    d = r.dynamics()
+    d.run(30)
+    with H5MDWriter(out + "/fric_restart.h5", r.atoms, dyn=d, comm=comm) as e:
+        e.write()
     if comm.rank == 0:
+        print("contacts", a.calc.contacts.n_active, "dissipated",
+              repr(a.calc.energy_dissipated), repr(r.atoms.calc.energy_dissipated))
         print("OK", comm.size)
 """)
 
@@ -113,3 +137,11 @@ def test_two_ranks_write_the_serial_file_and_restart_across_rank_counts(
         assert np.allclose(a.get_momenta(), final.get_momenta(), rtol=0, atol=1e-15)
     assert np.array_equal(r.atoms.calc.bonds.break_step, final.calc.bonds.break_step)
     assert r.atoms.calc.nsteps == final.calc.nsteps
+    # frictional contacts: a 2-rank restart continues the 2-rank run exactly
+    fs = read_frames(tmp_path / "fric_straight.h5", -1)
+    fr = read_frames(tmp_path / "fric_restart.h5", -1)
+    assert np.array_equal(fs.positions, fr.positions)
+    assert np.array_equal(fs.get_momenta(), fr.get_momenta())
+    line = [ln for ln in run.stdout.splitlines() if ln.startswith("contacts")][0]
+    _, n_active, _, e_a, e_b = line.split()
+    assert int(n_active) > 20 and float(e_a) == float(e_b) > 0
