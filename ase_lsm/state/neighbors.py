@@ -5,6 +5,8 @@ at positions X_b holds every pair with |d| < R_i + R_j + skin; it stays valid wh
 particle has moved more than skin / 2 from X_b, which is tested before every force
 evaluation, however far particles move in one step.
 """
+import math
+
 import numpy as np
 
 from ..kernels.neighbors import (bin_particles, build_pairs, max_displacement2)
@@ -75,16 +77,24 @@ class NeighborList:
         if n:
             lo = x.min(axis=0)
             hi = x.max(axis=0)
+            # per axis at most `cap` cells (also keeps tiny radii from overflowing the
+            # cell count); larger cells are always valid, only slower
+            cap = 2 * n + 27
             for d in range(3):
                 if per[d]:
-                    ncell[d] = max(1, int(box[d] // h_min))
+                    ncell[d] = int(max(1.0, min(box[d] // h_min, cap)))
                     h[d] = box[d] / ncell[d]
                 else:
                     origin[d] = lo[d]
-                    ncell[d] = max(1, int((hi[d] - lo[d]) // h_min) + 1)
-                    h[d] = h_min
+                    span = hi[d] - lo[d]
+                    if span // h_min < cap - 1:
+                        ncell[d] = int(span // h_min) + 1
+                        h[d] = h_min
+                    else:                      # capped: cells of span / (cap - 1)
+                        ncell[d] = cap
+                        h[d] = max(h_min, span / (cap - 1))
             # A sparse open domain must not allocate a huge dense grid: at most ~2N cells.
-            while ncell.prod() > 2 * n + 27:
+            while math.prod(int(c) for c in ncell) > cap:
                 grow = ~per & (ncell > 1)
                 if not grow.any():
                     break
