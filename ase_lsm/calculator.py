@@ -98,6 +98,9 @@ class LatticeSolid(Calculator):
         self._staged_energy = 0.0
         self._staged_count = 0.0
         self._pending = False
+        # the current positions' proposals were committed: re-evaluating them (an
+        # observer asking for energies, a moved wall) proposes nothing new
+        self._positions_committed = False
         self._p_eval = None
         self._snap = None
         self._f = None
@@ -170,6 +173,7 @@ class LatticeSolid(Calculator):
         want_e_atom = "energies" in properties
         want_vir = "stress" in properties
         self._maybe_autocommit(atoms, properties)
+        self._note_positions(system_changes)
         moved_walls = self._moved_walls(system_changes)
         energy, parts, e_atom, vir = self._evaluate(atoms, want_e_atom, want_vir)
         self._book_wall_work(moved_walls, system_changes)
@@ -367,6 +371,11 @@ class LatticeSolid(Calculator):
                     "silently ignore the damping)")
             self.commit()
 
+    def _note_positions(self, system_changes):
+        """After any auto-commit: new positions carry proposals not yet committed."""
+        if "positions" in system_changes or self._snap is None:
+            self._positions_committed = False
+
     def _autocommit_wanted(self, atoms, properties):
         if not self._pending or "forces" not in properties:
             return False
@@ -504,7 +513,7 @@ class LatticeSolid(Calculator):
                 self._staged_count = float(w.sum())
         else:
             self._staged_energy = 0.0
-        self._pending = True
+        self._pending = not self._positions_committed
         self.nevaluations += 1
         return energy, parts, e_atom if want_e_atom else None, vir
 
@@ -622,8 +631,12 @@ class LatticeSolid(Calculator):
         return vir / vol
 
     # ----------------------------------------------------------------- stepping
-    def commit(self):
-        """Make the last evaluation's proposals permanent and count one step."""
+    def commit(self, count=True):
+        """Make the last evaluation's proposals permanent and count one step.
+
+        ``count=False`` commits without counting a step (LSMVerlet uses it for the
+        proposals at positions an observer set between two steps).
+        """
         if self.bonds is not None:
             t = self.bonds
             t.r_prev, t.r_now = t.r_now, t.r_prev
@@ -640,7 +653,9 @@ class LatticeSolid(Calculator):
         self._staged_energy = 0.0
         self._staged_count = 0.0
         self._pending = False
-        self.nsteps += 1
+        self._positions_committed = True
+        if count:
+            self.nsteps += 1
 
     @property
     def built(self):

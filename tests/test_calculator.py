@@ -186,3 +186,38 @@ def test_2d_run_stays_exactly_in_plane():
     lsm.md.LSMVerlet(atoms, timestep=0.05).run(200)
     assert np.all(atoms.positions[:, 2] == 3.25)
     assert np.all(atoms.get_forces()[:, 2] == 0.0)
+
+
+def test_observer_energy_requests_do_not_change_the_run():
+    # an observer asking for per-particle energies re-evaluates committed positions:
+    # that proposes nothing, so steps and break steps are those of an unobserved run
+    def run(observe):
+        atoms = lsm.lattice.triangular(12, 12)
+        atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=1.02),
+                                       lsm.effects.Repulsion(k=1.0)])
+        rng = np.random.default_rng(7)
+        atoms.set_momenta(rng.normal(0, 0.05, (len(atoms), 3)) * [1, 1, 0])
+        dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
+        if observe:
+            dyn.attach(lambda: atoms.get_potential_energies(), interval=3)
+        dyn.run(120)
+        return atoms
+    a, b = run(False), run(True)
+    assert a.calc.bonds.n_broken > 10
+    assert a.calc.nsteps == b.calc.nsteps
+    assert np.array_equal(a.calc.bonds.break_step, b.calc.bonds.break_step)
+    assert np.array_equal(a.positions, b.positions)
+
+
+def test_moving_wall_with_damping_and_initial_motion_starts_cleanly():
+    from ase_lsm.loading import WallMover
+    atoms = lsm.lattice.triangular(6, 6)
+    atoms.calc = lsm.LatticeSolid([
+        lsm.effects.ElasticBond(k=1.0), lsm.effects.ViscousDamping(nu=0.1),
+        lsm.effects.ElasticWall("w", (0, -0.6, 0), (0, 1, 0), k=5.0)])
+    atoms.set_momenta(np.full((len(atoms), 3), 0.01) * [1, 1, 0])
+    dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
+    dyn.attach(WallMover(dyn, "w", velocity=(0, 0.01, 0)), interval=1)
+    dyn.run(20)
+    assert atoms.calc.nsteps == 21         # the initial evaluation + 20 steps
+    assert atoms.calc.walls["w"].displacement[1] == pytest.approx(0.01 * 0.05 * 21)

@@ -137,6 +137,8 @@ def is_pending(calc):
 
 def set_pending(calc, pending):
     calc._pending = bool(pending)
+    # no proposals pending <=> the current positions' proposals were committed
+    calc._positions_committed = not bool(pending)
 
 
 def install_pairs(atoms, saved, contacts=None):
@@ -172,8 +174,11 @@ def install_pairs(atoms, saved, contacts=None):
 def reevaluate(atoms):
     """Evaluate again at the same positions (restored history), without a commit."""
     calc = atoms.calc
+    committed = getattr(calc, "_positions_committed", False)
     calc._pending = False     # re-evaluating the same positions is not a new step
     calc.calculate(atoms, ["forces"], ["positions"])
+    calc._positions_committed = committed
+    calc._pending = False
 
 
 # ------------------------------------------------------ history beyond the bonds

@@ -102,12 +102,15 @@ class LSMVerlet(VelocityVerlet):
         x = a["positions"]
         if "momenta" not in a:
             atoms.set_momenta(np.zeros_like(x))
+        if calc._pending:
+            # the first evaluation's proposals (ASE's VelocityVerlet commits them at
+            # its first force call: the same step numbering)
+            calc.commit()
         if calc.needs_forces(atoms):    # an observer moved particles or walls
             atoms.get_forces(md=True)
-        if calc._pending:
-            # proposals of the evaluation at the start positions belong to this step
-            # (as under ASE's VelocityVerlet, which commits them at its next call)
-            calc.commit()
+            if calc._pending:
+                # proposals at the positions an observer set: part of this step
+                calc.commit(count=False)
         p = a["momenta"]
         m = a["masses"] if "masses" in a else atoms.get_masses()
         dim = calc.dim

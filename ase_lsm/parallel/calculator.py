@@ -146,6 +146,7 @@ class ParallelLatticeSolid(LatticeSolid):
         self.t_comm += time.perf_counter() - t0
         if flags[2]:
             self.commit()
+        self._note_positions(system_changes)
         if flags[0]:
             self._prepare_parallel(atoms)
             rebuilt = True
@@ -204,9 +205,9 @@ class ParallelLatticeSolid(LatticeSolid):
             if self._snap["momenta"] is not None:
                 np.copyto(self._snap["momenta"], atoms.arrays["momenta"])
 
-    def commit(self):
+    def commit(self, count=True):
         self._n_broken_global += self._staged_count   # global: reduced in calculate
-        super().commit()
+        super().commit(count)
 
     def _sync_view(self, atoms):
         """Keep atoms.arrays['positions'] a view of the local rows of the buffer."""
