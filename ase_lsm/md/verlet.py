@@ -26,6 +26,7 @@ import numpy as np
 from ase.md.verlet import VelocityVerlet
 
 from ..calculator import LSMError
+from .guard import StabilityGuard
 from ..effects.selection import mask_of
 from ..kernels.integrate import kick_drift, kick, damped_kick, drift
 from ..kernels.particle_loop import viscous_damping
@@ -40,10 +41,20 @@ class LSMVerlet(VelocityVerlet):
     timestep : float [time]
     allow_unstable_dt : bool
         Run even if ``timestep`` exceeds the provable stability bound.
+    guard : bool
+        Watch for numerical blow-up (``ase_lsm.md.guard``): non-finite forces, a
+        particle moving more than half its radius in a step, energy growing without a
+        source; on failure the last good state is restored and written to ``rescue``.
+    check_interval : int
+        Steps between the guard's energy checks and in-memory good-state snapshots.
+    rescue : str or None
+        Checkpoint file for the last good state on failure (never overwritten: a
+        numeric suffix is added if it exists).
     **kwargs : passed to ase.md.verlet.VelocityVerlet (trajectory, logfile, ...)
     """
 
-    def __init__(self, atoms, timestep, allow_unstable_dt=False, **kwargs):
+    def __init__(self, atoms, timestep, allow_unstable_dt=False, guard=True,
+                 check_interval=10, rescue="lsm_rescue.h5", **kwargs):
         super().__init__(atoms, timestep=timestep, **kwargs)
         calc = atoms.calc
         if calc is None or not hasattr(calc, "commit"):
@@ -58,6 +69,16 @@ class LSMVerlet(VelocityVerlet):
                 f"global id {culprit}: its stiffest springs and mass). Use "
                 f"timestep <= {self.dt_crit:.6g} (0.1-0.3 x dt_crit for accurate waves), "
                 "or pass allow_unstable_dt=True if you know the bound is too strict")
+        self.guard = StabilityGuard(self, every=check_interval, rescue=rescue) \
+            if guard else None
+        if self.guard is not None:
+            self.guard._check_energy()     # reference energy and the first good state
+
+    def irun(self, steps=50):
+        if self.guard is not None:
+            # the user may have changed the state between runs: new reference
+            self.guard.rebase()
+        yield from super().irun(steps)
 
     def _refresh_properties(self):
         # The fast step leaves the calculator's results valid for the new positions.
@@ -106,6 +127,8 @@ class LSMVerlet(VelocityVerlet):
             # the first evaluation's proposals (ASE's VelocityVerlet commits them at
             # its first force call: the same step numbering)
             calc.commit()
+        if self.guard is not None:
+            self.guard.note_observers(x)
         if calc.needs_forces(atoms):    # an observer moved particles or walls
             atoms.get_forces(md=True)
             if calc._pending:
@@ -116,8 +139,8 @@ class LSMVerlet(VelocityVerlet):
         dim = calc.dim
         if not atoms.constraints and not calc.scene.damping:
             # bit-for-bit ASE VelocityVerlet
-            kick_drift(x, p, calc._f, m, self.dt, dim)
-            calc.calculate(atoms, ["forces"], [])
+            vmax = kick_drift(x, p, calc._f, m, self.dt, dim)
+            self._forces(calc)
             # Under MPI the force call may migrate particles (len(atoms) changes and
             # every array of atoms.arrays is replaced): fetch the momenta again.
             p = a["momenta"]
@@ -126,9 +149,9 @@ class LSMVerlet(VelocityVerlet):
             fixed, damped, alpha, viscous = self._masks(calc)
             h = 0.5 * self.dt
             e1, _ = damped_kick(p, calc._f, m, h, alpha, damped, fixed, dim)
-            drift(x, p, m, self.dt, fixed, dim)
+            vmax = drift(x, p, m, self.dt, fixed, dim)
             n = len(atoms)
-            calc.calculate(atoms, ["forces"], [])
+            self._forces(calc)
             p = a["momenta"]             # (MPI: migration replaces the arrays)
             if len(atoms) != n or not np.shares_memory(m, a.get("masses", m)):
                 m = a["masses"] if "masses" in a else atoms.get_masses()
@@ -137,11 +160,24 @@ class LSMVerlet(VelocityVerlet):
             e_v = self._viscous(calc, viscous)
             # (MPI: the removed energy is summed over ranks, one reduction per step)
             calc._e_damp += calc._global_sum(e1 + e2 + e_v)
-        if not ok:
+        if self.guard is not None:
+            calc.commit()
+            self.guard.after_step(ok, vmax)
+        elif not ok:
             raise LSMError(f"non-finite forces at step {calc.nsteps}: the run has gone "
                            "unstable")
-        calc.commit()
+        else:
+            calc.commit()
         return calc._f
+
+    def _forces(self, calc):
+        """The in-place force evaluation; a blow-up it detects goes to the guard."""
+        try:
+            calc.calculate(self.atoms, ["forces"], [])
+        except LSMError as err:
+            if self.guard is None:
+                raise
+            self.guard.fail(str(err))
 
     def _viscous(self, calc, viscous):
         """Exact viscous damping p <- p exp(-nu dt); returns the kinetic energy removed."""

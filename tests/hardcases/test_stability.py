@@ -23,7 +23,8 @@ def thermal_lattice(seed=0, n=8):
 
 def energy_trace(atoms, dt, steps, every):
     out = []
-    dyn = lsm.md.LSMVerlet(atoms, timestep=dt, allow_unstable_dt=True)
+    # guard off: these tests measure the (in)stability itself
+    dyn = lsm.md.LSMVerlet(atoms, timestep=dt, allow_unstable_dt=True, guard=False)
     dyn.attach(lambda: out.append(atoms.get_potential_energy()
                                   + atoms.get_kinetic_energy()), interval=every)
     dyn.run(steps)
@@ -93,25 +94,38 @@ def test_large_absolute_coordinates_do_not_change_dynamics():
 
 
 def test_polydispersity_1_to_100_radius_pairs_and_stability():
-    # radii 0.01..1 (masses ~ R^3 span 1e6): neighbour list equals brute force and a
-    # run at 0.5 x the provable bound conserves energy
+    # radii 0.01..1 (log-uniform; masses ~ R^3 span 1e6), placed without overlap,
+    # moving towards each other: the neighbour list equals brute force and a run at
+    # dt = 0.2 sqrt(m_min / k) conserves energy through the collisions
     rng = np.random.default_rng(4)
-    atoms = random_polydisperse(300, [8.0, 8.0, 8.0], 0.01, 1.0, seed=4)
-    r = atoms.arrays["radius"]
-    atoms.set_masses(r ** 3)
+    box = 9.0
+    pos, rad = [], []
+    while len(pos) < 250:
+        r = float(np.exp(rng.uniform(np.log(0.01), np.log(1.0))))
+        x = rng.uniform(r, box - r, 3)
+        if all(np.linalg.norm(x - y) > r + q for y, q in zip(pos, rad)):
+            pos.append(x)
+            rad.append(r)
+    r = np.array(rad)
+    atoms = lsm.lattice.make_particles(np.array(pos), r, r ** 3)
     atoms.calc = lsm.LatticeSolid([lsm.effects.Repulsion(k=1.0)], skin=0.005)
-    atoms.set_momenta(rng.normal(0, 1e-4, (len(atoms), 3)) * r[:, None] ** 3)
-    with pytest.warns(RuntimeWarning, match="overlap"):   # random centres overlap
-        atoms.get_forces()
+    centre = np.full(3, box / 2)
+    atoms.set_momenta(-0.05 * (atoms.positions - centre) * (r ** 3)[:, None])
+    atoms.get_forces()
     nl = atoms.calc.nlist
     x = atoms.positions
     d = np.linalg.norm(x[:, None] - x[None], axis=-1)
     brute = {(i, j) for i, j in zip(*np.nonzero(np.triu(d < r[:, None] + r[None] + 0.005, 1)))}
     assert set(zip(nl.pi[:nl.npairs].tolist(), nl.pj[:nl.npairs].tolist())) == brute
-    dt, _ = atoms.calc.critical_timestep(atoms)
+    # no contact yet, so the provable bound is unlimited: take 0.2 sqrt(m_min / k)
+    dt = 0.2 * np.sqrt((r ** 3).min() / 1.0)
     e0 = atoms.get_potential_energy() + atoms.get_kinetic_energy()
-    lsm.md.LSMVerlet(atoms, timestep=0.5 * dt).run(500)
+    contacts = []
+    dyn = lsm.md.LSMVerlet(atoms, timestep=dt)
+    dyn.attach(lambda: contacts.append(atoms.get_potential_energy() > 0), interval=50)
+    dyn.run(4000)
     e1 = atoms.get_potential_energy() + atoms.get_kinetic_energy()
+    assert sum(contacts) > 5                     # collisions did happen
     assert abs(e1 - e0) <= 0.02 * e0
 
 
@@ -168,7 +182,9 @@ def test_particle_leaving_open_domain_is_kept_and_counted():
     p = np.zeros((len(atoms), 3))
     p[0] = [-1e3, 0, 0]         # flies 5000 units away in 100 steps
     atoms.set_momenta(p)
-    lsm.md.LSMVerlet(atoms, timestep=0.05).run(100)
+    # guard off: it would (rightly) refuse 50 radii per step as a tunnelling risk;
+    # this test is about the open domain: nothing lost, no dense grid
+    lsm.md.LSMVerlet(atoms, timestep=0.05, guard=False).run(100)
     assert len(atoms) == 32
     assert atoms.positions[0, 0] < -4000
     assert atoms.calc.nlist.npairs >= 0      # grid over a sparse domain: no blow-up
