@@ -749,6 +749,11 @@ class LatticeSolid(Calculator):
         np.add.at(load, j, k * (1.0 / m[j] + cross))
         return load
 
+    def _global_sums(self, values):
+        """Element-wise sums of per-process scalars over all processes (serial: the
+        values themselves; the parallel subclass all-reduces once)."""
+        return np.asarray(values, dtype=float)
+
     def _global_sum(self, value):
         """Sum of a per-process scalar over all processes (the parallel subclass
         all-reduces; serially the value itself)."""

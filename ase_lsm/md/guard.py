@@ -73,6 +73,7 @@ class StabilityGuard:
         self.scale0 = 0.0
         self.scale = 0.0
         self.driven = False
+        self._moved = False
         self.checks = 0
 
     # ------------------------------------------------------------------ checks
@@ -94,11 +95,17 @@ class StabilityGuard:
                 bad = (f"particle {a[ID][k]} (global id) moves {frac[k]:.3g} x its "
                        f"radius in one step (|v| = {v[k]:.3g}): particles would pass "
                        "through each other")
-        if self.parallel:
-            if calc._global_sum(1.0 if bad else 0.0) > 0:
+        moved = self._moved
+        self._moved = False
+        if self.parallel:      # one reduction per step for both flags
+            flags = calc._global_sums([1.0 if bad else 0.0, float(moved)])
+            bad_any, moved = flags[0] > 0, flags[1] > 0
+            if bad_any:
                 self.fail(bad or "another rank detected a blow-up")
         elif bad:
             self.fail(bad)
+        if moved:
+            self.driven = True
         if calc.nsteps % self.every == 0:
             self._check_energy()
 
@@ -110,14 +117,12 @@ class StabilityGuard:
     def note_observers(self, x):
         """Before a step: did an observer move particles since the last evaluation?
         That is an energy source the budget cannot see (e.g. a prescribed source): the
-        next energy check then re-bases instead of testing."""
+        next energy check then re-bases instead of testing. (Local; reduced with the
+        step's other flags in :meth:`after_step`.)"""
         from ..kernels.integrate import same_positions
         snap = self.dyn.atoms.calc._snap
-        moved = float(snap is None or not same_positions(x, snap["positions"]))
-        if self.parallel:
-            moved = self.dyn.atoms.calc._global_sum(moved)
-        if moved > 0:
-            self.driven = True
+        if snap is None or not same_positions(x, snap["positions"]):
+            self._moved = True
 
     def _check_energy(self):
         atoms = self.dyn.atoms

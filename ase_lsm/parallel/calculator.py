@@ -521,6 +521,10 @@ class ParallelLatticeSolid(LatticeSolid):
         """Sum of a local scalar over all ranks (collective)."""
         return float(allreduce(self.comm, [value], "sum")[0])
 
+    def _global_sums(self, values):
+        """Element-wise sums of local scalars over all ranks (one collective)."""
+        return np.asarray(allreduce(self.comm, list(values), "sum"), dtype=float)
+
     def get_number_of_broken_bonds(self):
         """Broken bonds in the whole system (no communication: kept by commit)."""
         return int(round(self._n_broken_global))
