@@ -81,8 +81,17 @@ class NeighborList:
                     h[d] = box[d] / ncell[d]
                 else:
                     origin[d] = lo[d]
-                    ncell[d] = max(1, int((hi[d] - lo[d]) // h_min) + 1)
-                    h[d] = h_min
+                    # in floats first: a huge extent (1e19 x h_min) overflows int64;
+                    # beyond ~2N cells the grid is coarsened below anyway, so start
+                    # at that size with cells still covering the whole extent
+                    cells = (hi[d] - lo[d]) // h_min + 1.0
+                    cap = 2 * n + 27
+                    if cells > cap:
+                        ncell[d] = cap
+                        h[d] = max(h_min, (hi[d] - lo[d]) / (cap - 1))
+                    else:
+                        ncell[d] = max(1, int(cells))
+                        h[d] = h_min
             # A sparse open domain must not allocate a huge dense grid: at most ~2N cells.
             while ncell.prod() > 2 * n + 27:
                 grow = ~per & (ncell > 1)
