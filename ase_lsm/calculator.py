@@ -25,13 +25,14 @@ from ase.calculators.calculator import (Calculator, all_changes,
                                         PropertyNotImplementedError)
 
 from .effects.selection import mask_of
-from .kernels.bond_loop import bond_loop, bond_lengths
-from .kernels.contact_loop import friction_loop
+from .kernels.bond_loop import (bond_loop, bond_lengths, rot_bond_loop,
+                                rot_bond_frames)
+from .kernels.contact_loop import friction_loop, rot_friction_loop
 from .kernels.pair_loop import repulsion_loop
 from .kernels.particle_loop import body_force, elastic_wall, bonded_wall
 from .kernels.neighbors import bond_csr, mark_bonded_pairs
-from .kernels.integrate import same_positions
-from .lattice.particles import ID, RADIUS, DIM
+from .kernels.integrate import same_positions, rotational_kinetic
+from .lattice.particles import ID, RADIUS, DIM, QUAT, OMEGA, moment_of_inertia
 from .loading import WallState
 from .scene import Scene
 from .state import BondTable, NeighborList, geometry_of
@@ -39,7 +40,7 @@ from .state.contacts import ContactTable
 
 
 # evaluations at changed positions (momenta, moved walls) that need no re-preparation
-_STEP_CHANGES = {"positions", "momenta", "walls"}
+_STEP_CHANGES = {"positions", "momenta", "walls", "orientations"}
 
 
 class LSMError(RuntimeError):
@@ -66,7 +67,7 @@ class LatticeSolid(Calculator):
     """
 
     implemented_properties = ["energy", "free_energy", "forces", "stress",
-                              "energies"]
+                              "energies", "torques"]
     default_parameters = {}
 
     def __init__(self, effects, bonds=None, bond_tol=0.01, skin=None,
@@ -103,6 +104,17 @@ class LatticeSolid(Calculator):
         self._f = None
         self._nlist_bonds_stale = True
         self._warned_overlap = False
+        # rotation (only with a rotational effect): torque buffer, orientations of the
+        # last evaluation and of the last committed step (rotational friction)
+        self._tq = None
+        self._q_rows = None
+        self._q_eval = None
+        self._q_ref = None
+        if self.scene.rotational and type(self).calculate is not LatticeSolid.calculate:
+            raise NotImplementedError(
+                f"{type(self).__name__} does not support rotational effects yet; "
+                "run RotationalBond / RotationalFriction scenes with the serial "
+                "LatticeSolid")
 
     # ------------------------------------------------------------------ ASE glue
     def reset(self):
@@ -145,6 +157,12 @@ class LatticeSolid(Calculator):
         if self.walls and any(not np.array_equal(s["walls"][k], w.origin)
                               for k, w in self.walls.items()):
             changes.append("walls")
+        if self.scene.rotational:
+            q = atoms.arrays.get(QUAT)
+            if q is None or q.shape != s["quat"].shape:
+                changes.append("rotation_arrays")     # re-validate (clear error)
+            elif not np.array_equal(s["quat"], q):
+                changes.append("orientations")
         return changes
 
     def _snapshot(self, atoms):
@@ -159,7 +177,8 @@ class LatticeSolid(Calculator):
             "momenta": None if (p is None or not self.scene.needs_velocities)
             else p.copy(),
             "tags": atoms.get_tags().copy() if self.scene.uses_tags else None,
-            "walls": {k: w.origin.copy() for k, w in self.walls.items()}}
+            "walls": {k: w.origin.copy() for k, w in self.walls.items()},
+            "quat": a[QUAT].copy() if self.scene.rotational else None}
 
     def calculate(self, atoms=None, properties=("energy",),
                   system_changes=all_changes):
@@ -179,6 +198,8 @@ class LatticeSolid(Calculator):
             self.results["energies"] = e_atom
         if want_vir:
             self.results["stress"] = self._stress(atoms, vir)
+        if self._tq is not None:
+            self.results["torques"] = self._tq
         if self._snap is None or set(system_changes) - _STEP_CHANGES:
             self._snapshot(atoms)
         else:   # the per-step path: only positions (momenta, walls) moved
@@ -187,6 +208,8 @@ class LatticeSolid(Calculator):
                 np.copyto(self._snap["momenta"], atoms.arrays["momenta"])
             for k, w in self.walls.items():
                 np.copyto(self._snap["walls"][k], w.origin)
+            if self._snap["quat"] is not None:
+                np.copyto(self._snap["quat"], atoms.arrays[QUAT])
 
     # ------------------------------------------------------------- preparation
     def _prepare(self, atoms, system_changes):
@@ -195,11 +218,22 @@ class LatticeSolid(Calculator):
         a = atoms.arrays
         n = len(atoms)
         if self.scene.bond is not None:
-            if self.bonds is None:
+            fresh = self.bonds is None
+            if fresh:
                 self._make_bonds(atoms)
             if self.bonds.localize(a[ID]):
                 self._nlist_bonds_stale = True
             self._check_periodic_bonds()
+            if self.scene.bond.rotational and not hasattr(self.bonds, "frame"):
+                if not fresh:
+                    # e.g. a table restored from a checkpoint: its body-frame
+                    # references are not stored, and remaking them here would
+                    # silently make every deformed bond stress-free
+                    raise LSMError("this bond table has no RotationalBond reference "
+                                   "frames (checkpoints do not store them yet); "
+                                   "RotationalBond tables must be made by the "
+                                   "calculator")
+                self._make_bond_frames(atoms)
         if self.scene.pair_laws and self.nlist is None:
             self.nlist = NeighborList(self._default_skin(float(a[RADIUS].min())))
             if self.scene.friction is not None:
@@ -209,6 +243,13 @@ class LatticeSolid(Calculator):
             self._nlist_bonds_stale = True
         if self._f is None or self._f.shape != (n, 3):
             self._f = np.zeros((n, 3))
+        if self.scene.rotational:
+            if self._tq is None or self._tq.shape != (n, 3):
+                self._tq = np.zeros((n, 3))
+            if self._q_ref is not None and (self._q_ref.shape != (n, 4)
+                                            or "ids" in system_changes):
+                # particles changed: the rotation since the last step is unknown
+                self._q_ref = None
         self._prepare_groups(atoms)
 
     def _prepare_groups(self, atoms):
@@ -263,11 +304,42 @@ class LatticeSolid(Calculator):
                              "<= 0; every particle needs a positive mass (hold a particle "
                              "fixed with a constraint instead)")
         self.dim = int(atoms.info.get(DIM, 3))
+        if self.scene.rotational:
+            self._validate_rotation(atoms)
         if self.dim == 2 and n and np.ptp(x[:, 2]) != 0.0:
             raise ValueError("a 2D model (atoms.info['lsm_dim'] = 2) needs every particle "
                              "at the same z; got z in "
                              f"[{x[:, 2].min()}, {x[:, 2].max()}]")
         self.box, self.per = geometry_of(atoms)
+
+    def _validate_rotation(self, atoms):
+        a = atoms.arrays
+        n = len(atoms)
+        names = [e.name for e in self.scene.effects if e.rotational]
+        if QUAT not in a or OMEGA not in a:
+            raise ValueError(f"{', '.join(names)} need rotational particles: call "
+                             "ase_lsm.lattice.add_rotation(atoms) (orientations "
+                             "'lsm_quat' and angular velocities 'lsm_omega')")
+        q = a[QUAT]
+        if q.shape != (n, 4) or a[OMEGA].shape != (n, 3):
+            raise ValueError(f"atoms.arrays['lsm_quat'] must be (N, 4) and 'lsm_omega' "
+                             f"(N, 3); got {q.shape} and {a[OMEGA].shape}")
+        norm = np.sqrt((q * q).sum(axis=1))
+        if not np.all(np.abs(norm - 1.0) < 1e-6):
+            bad = np.flatnonzero(~(np.abs(norm - 1.0) < 1e-6))[:5]
+            raise ValueError(f"orientations of particles {a[ID][bad].tolist()} (global "
+                             "ids) are not unit quaternions")
+
+    def _make_bond_frames(self, atoms):
+        """Bond directions in each particle's body frame at creation (stress-free)."""
+        t = self.bonds
+        frame = np.zeros((len(t), 12))
+        rot_bond_frames(atoms.arrays["positions"], atoms.arrays[QUAT], t.i, t.j,
+                        self.box, self.per, self.dim == 2, frame)
+        t.frame = frame
+        t.load = np.zeros((len(t), 4))     # (Fn, Fs, Mt, Mb) at the last evaluation
+        t.e_now = np.full(len(t), np.nan)
+        t.e_prev = np.full(len(t), np.nan)
 
     @staticmethod
     def _check_bond_pairs(bonds):
@@ -360,6 +432,12 @@ class LatticeSolid(Calculator):
         a system without motion (optimisers) never commit.
         """
         if self._autocommit_wanted(atoms, properties):
+            if self.scene.rotational:
+                names = ", ".join(e.name for e in self.scene.effects if e.rotational)
+                raise LSMError(
+                    f"{names} exert torques: run this scene with "
+                    "ase_lsm.md.RotationalVerlet (plain ASE dynamics would silently "
+                    "ignore the rotations)")
             if self.scene.damping:
                 raise LSMError(
                     f"{self.scene.damping[0].name} is applied by the integrator: run "
@@ -379,6 +457,10 @@ class LatticeSolid(Calculator):
     def _evaluate(self, atoms, want_e_atom=False, want_vir=False):
         """Forces at atoms' positions into self._f; returns energies and virial."""
         a = atoms.arrays
+        if self.scene.rotational:
+            self._q_rows = a[QUAT]
+            if self._q_ref is None:
+                self._q_ref = a[QUAT].copy()
         energy, parts, e_atom, vir = self._evaluate_arrays(
             a["positions"], a.get(RADIUS), a[ID], self._f, len(atoms), want_e_atom,
             want_vir)
@@ -387,6 +469,13 @@ class LatticeSolid(Calculator):
             raise LSMError("the energy is not finite: the run has gone unstable "
                            "(time step too large for the stiffness?)")
         self._record_momenta(atoms)
+        if self.scene.rotational:
+            if self._q_eval is None or self._q_eval.shape != a[QUAT].shape:
+                self._q_eval = a[QUAT].copy()
+            else:
+                self._q_eval[:] = a[QUAT]
+            if self.dim == 2:
+                self._tq[:, :2] = 0.0
         return energy, parts, e_atom, vir
 
     def _moved_walls(self, system_changes):
@@ -465,12 +554,34 @@ class LatticeSolid(Calculator):
         """
         n = len(x)
         f[:] = 0.0
+        rot = self.scene.rotational
+        if rot:
+            if self._q_rows is None or len(self._q_rows) != n or n_local != n:
+                raise NotImplementedError("rotational effects need the serial "
+                                          "LatticeSolid (no ghost particles)")
+            self._tq[:] = 0.0
         e_atom = np.zeros(n) if want_e_atom else np.zeros(1)
         vir = np.zeros(6)
         parts = {}
         energy = 0.0
         staged = np.zeros(0, dtype=np.int64)
-        if self.bonds is not None:
+        if self.bonds is not None and self.scene.bond.rotational:
+            t = self.bonds
+            b = self.scene.bond
+            broken = np.empty(len(t), dtype=np.int64)
+            e, nb, bad = rot_bond_loop(
+                x, self._q_rows, t.i, t.j, t.r0, t.k, b.ks, b.kb, b.kt,
+                np.asarray(b.inv_strengths), t.frame, t.intact, self.box, self.per,
+                f, self._tq, e_atom, want_e_atom, vir, want_vir, broken, n_local,
+                t.e_now, t.load, t.r_now)
+            if bad >= 0:
+                raise LSMError(f"bonded particles {t.id_i[bad]} and {t.id_j[bad]} "
+                               "(global ids) are at the same position: the run has "
+                               "collapsed; reduce the time step or check the setup")
+            staged = broken[:nb].copy()
+            parts[b.name] = e
+            energy += e
+        elif self.bonds is not None:
             t = self.bonds
             broken = np.empty(len(t), dtype=np.int64)
             e, nb, bad = bond_loop(x, t.i, t.j, t.r0, t.k, t.r_break, t.intact,
@@ -498,7 +609,7 @@ class LatticeSolid(Calculator):
             si, sj = t.i[staged], t.j[staged]
             # weight 1/2 for a bond with a ghost end: it is staged on both ranks
             w = np.where((si < n_local) & (sj < n_local), 1.0, 0.5)
-            self._staged_each = self._break_energy(staged)
+            self._staged_each = self._break_energy(staged, r)
             self._staged_energy = float(np.sum(w * self._staged_each))
             if n_local < n:
                 self._staged_count = float(w.sum())
@@ -533,6 +644,15 @@ class LatticeSolid(Calculator):
                                            self.per, f, e_atom, want_e_atom, vir,
                                            want_vir, n_local)
                 worst = max(worst, w)
+            elif law.rotational:
+                c = self.contacts
+                e, e_diss, bad = rot_friction_loop(
+                    x, self._q_rows, self._q_ref, r, nl.pi, nl.pj, self._pb, mask,
+                    nl.npairs, intact, law.k_n, law.k_s, law.mu_s, law.mu_d, self.box,
+                    self.per, c.ft, c.d0, c.slip, c.active, c.new_ft, c.new_d0,
+                    c.new_slip, c.new_active, f, self._tq, e_atom, want_e_atom, vir,
+                    want_vir, n_local)
+                c.stage(e_diss)
             else:
                 c = self.contacts
                 e, e_diss, bad = friction_loop(
@@ -568,7 +688,7 @@ class LatticeSolid(Calculator):
             out.append(mk)
         return out
 
-    def _break_energy(self, staged):
+    def _break_energy(self, staged, radius=None):
         """Elastic energy breaking bonds hand over, as velocity Verlet sees it (per bond).
 
         A bond that acted at the previous step (stretch s_p = r_p - r0) and is gone at
@@ -579,12 +699,43 @@ class LatticeSolid(Calculator):
         Without a previous step, k/2 s^2.
         """
         t = self.bonds
+        if self.scene.bond.rotational:
+            return self._rot_break_energy(staged, radius)
         k = t.k[staged]
         r = t.r_now[staged]
         rp = t.r_prev[staged]
         s = r - t.r0[staged]
         sp = rp - t.r0[staged]
         return np.where(np.isfinite(rp), 0.5 * k * sp * s, 0.5 * k * s * s)
+
+    def _rot_break_energy(self, staged, radius):
+        """Energy a breaking RotationalBond hands over (per bond), to O(dt^2).
+
+        Over the step from the last committed evaluation (p) to the breaking one (n)
+        the kicks transfer the trapezoidal work of the bond's force at p and of the
+        contact law that replaces it at n, so the budget closes with
+        ``(E_b(p) + E_b(n))/2 - (E_c(p) + E_c(n))/2``: E_b the bond's energy, E_c
+        the energy the pair's contact law (Repulsion or a friction law: normal
+        spring; a new contact has no shear spring) has at the same lengths. A bond
+        breaking in compression thus keeps the normal energy the contact takes over
+        (nothing is released when kn equals the contact stiffness).
+        """
+        t = self.bonds
+        e, ep = t.e_now[staged], t.e_prev[staged]
+        known = np.isfinite(ep)
+        out = np.where(known, 0.5 * (e + ep), e)
+        if not self.scene.pair_laws or radius is None:
+            return out
+        i, j = t.i[staged], t.j[staged]
+        kc = np.zeros(len(staged))
+        for law in self.scene.pair_laws:
+            k = law.k if law.name == "Repulsion" else law.k_n
+            sel = mask_of(law.tags, self._tags)
+            kc = np.where((kc == 0) & sel[i] & sel[j], k, kc)
+        rs = radius[i] + radius[j]
+        ec_n = 0.5 * kc * np.maximum(rs - t.r_now[staged], 0.0) ** 2
+        ec_p = 0.5 * kc * np.maximum(rs - t.r_prev[staged], 0.0) ** 2
+        return out - np.where(known, 0.5 * (ec_n + ec_p), ec_n)
 
     def _pairs_built(self, n_local):
         """Hook after a pair-list build (the parallel subclass drops ghost-ghost pairs)."""
@@ -627,8 +778,13 @@ class LatticeSolid(Calculator):
         if self.bonds is not None:
             t = self.bonds
             t.r_prev, t.r_now = t.r_now, t.r_prev
+            if hasattr(t, "e_now"):
+                t.e_prev, t.e_now = t.e_now, t.e_prev
         if self.contacts is not None:
             self.contacts.commit()
+        if self._q_eval is not None:
+            # rotational friction measures rotations from the committed orientations
+            self._q_ref, self._q_eval = self._q_eval, self._q_ref
         if len(self._staged):
             t = self.bonds
             t.intact[self._staged] = False
@@ -658,6 +814,8 @@ class LatticeSolid(Calculator):
             out.add("walls")
         if self.scene.damping:
             out.add("damping")
+        if self._tq is not None:
+            out.add("rotation")
         return frozenset(out)
 
     @property
@@ -672,15 +830,28 @@ class LatticeSolid(Calculator):
         ``kinetic + potential + released + dissipated - wall_work``: potential includes
         elastic (bonds, contacts, walls) and body-force potentials, ``released`` the
         elastic energy handed over by broken bonds, ``wall_work`` the work done on the
-        particles by moving walls.
+        particles by moving walls. With rotational particles (``lsm_omega``),
+        ``kinetic_rotational`` = sum I |omega|^2 / 2 is listed and included in
+        ``total``.
         """
         ek = atoms.get_kinetic_energy()
         ep = atoms.get_potential_energy()
         work = sum(w.work for w in self.walls.values())
         out = {"kinetic": ek, "potential": ep, "released": self.energy_released,
                "dissipated": self.energy_dissipated, "wall_work": work}
+        if OMEGA in atoms.arrays:
+            out["kinetic_rotational"] = rotational_kinetic(
+                atoms.arrays[OMEGA], moment_of_inertia(atoms))
+            ek = ek + out["kinetic_rotational"]
         out["total"] = ek + ep + self.energy_released + self.energy_dissipated - work
         return out
+
+    def get_torques(self, atoms=None):
+        """Torques [force length] (N, 3), world frame (rotational scenes only)."""
+        if not self.scene.rotational:
+            raise PropertyNotImplementedError(
+                "torques exist only in scenes with a rotational effect")
+        return self.get_property("torques", atoms).copy()
 
     def critical_timestep(self, atoms):
         """Provably stable time step 2 / omega_max for the current bonds and contacts.
@@ -692,13 +863,75 @@ class LatticeSolid(Calculator):
         """
         if self._snap is None:
             self.get_forces(atoms)
-        load = self._stiffness_load(atoms.get_masses())
+        if self.scene.rotational:
+            load = self._rotational_load(atoms)
+        else:
+            load = self._stiffness_load(atoms.get_masses())
         if not len(load):
             return np.inf, -1
         a = int(np.argmax(load))
         if load[a] <= 0:
             return np.inf, -1
         return 2.0 / np.sqrt(load[a]), int(atoms.arrays[ID][a])
+
+    def _rotational_load(self, atoms):
+        """Gershgorin row sums with rotational degrees of freedom (lsm-physics.md 2.4).
+
+        To first order each bond or contact couples the generalised coordinates
+        (u_i, u_j, theta_i, theta_j) through a normal spring kn (c = [1, -1, 0, 0]), a
+        shear spring ks on the contact-point displacement (c = [1, -1, l_i, l_j], lever
+        arms l; r0/2 for a RotationalBond, R for a contact) and bending/twist springs
+        (c = [0, 0, 1, -1]). A rank-one term k c c^T adds k |c_a| sum_b |c_b| to row a
+        of M^-1/2 K M^-1/2 (c mass-weighted by 1/sqrt(m) or 1/sqrt(I)); the bound is
+        the largest translational or rotational row, per particle.
+        """
+        m = atoms.get_masses()
+        inertia = moment_of_inertia(atoms)
+        r = atoms.arrays[RADIUS]
+        n = len(m)
+        sm = 1.0 / np.sqrt(m)
+        si = 1.0 / np.sqrt(inertia)
+        lt = np.zeros(n)
+        lr = np.zeros(n)
+        rows = []      # (i, j, kn, ks, kbt, l_i, l_j)
+        k_n = max([getattr(law, "k", 0.0) if law.name == "Repulsion" else law.k_n
+                   for law in self.scene.pair_laws], default=0.0)
+        k_s = max([getattr(law, "k_s", 0.0) for law in self.scene.pair_laws],
+                  default=0.0)
+        if self.bonds is not None:
+            t = self.bonds
+            ok = t.intact
+            b = self.scene.bond
+            i, j = t.i[ok], t.j[ok]
+            if b.rotational:
+                ks = max(b.ks, k_s)
+                rows.append((i, j, np.maximum(t.k[ok], k_n), ks,
+                             max(b.kb, b.kt), 0.5 * t.r0[ok], 0.5 * t.r0[ok]))
+            else:
+                rows.append((i, j, np.maximum(t.k[ok], k_n), k_s, 0.0, r[i], r[j]))
+        if self.nlist is not None:
+            nl = self.nlist
+            p = nl.npairs
+            kn = np.zeros(p)
+            ks = np.zeros(p)
+            for law, mask in zip(self.scene.pair_laws, self._law_masks):
+                kn += (law.k if law.name == "Repulsion" else law.k_n) * mask[:p]
+                ks += getattr(law, "k_s", 0.0) * mask[:p]
+            unb = (self._pb[:p] < 0) & (kn > 0)
+            i, j = nl.pi[:p][unb], nl.pj[:p][unb]
+            rows.append((i, j, kn[unb], ks[unb], 0.0, r[i], r[j]))
+        for i, j, kn, ks, kbt, li, lj in rows:
+            tot = sm[i] + sm[j] + li * si[i] + lj * si[j]
+            np.add.at(lt, i, kn * sm[i] * (sm[i] + sm[j]) + ks * sm[i] * tot)
+            np.add.at(lt, j, kn * sm[j] * (sm[i] + sm[j]) + ks * sm[j] * tot)
+            np.add.at(lr, i, ks * li * si[i] * tot + kbt * si[i] * (si[i] + si[j]))
+            np.add.at(lr, j, ks * lj * si[j] * tot + kbt * si[j] * (si[i] + si[j]))
+        for w in self.scene.walls:
+            sel = self._wall_masks[w.label]
+            idx = np.flatnonzero(sel) if sel.dtype == np.bool_ else sel
+            kw = max(w.k, getattr(w, "k_shear", 0.0))
+            np.add.at(lt, idx, kw / m[idx])
+        return np.maximum(lt, lr)
 
     def _stiffness_load(self, m):
         """Gershgorin row sums sum_j k_ij (1/m_i + 1/sqrt(m_i m_j)) per row of m."""

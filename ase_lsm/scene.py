@@ -11,6 +11,8 @@ contact_table  a pair effect with history (Friction)
 body_forces    a ``particle`` effect (Gravity, ExternalForce)
 walls          a ``wall`` effect (ElasticWall, BondedWall)
 damping        an ``integrator`` effect (ViscousDamping, LocalDamping)
+rotation       a rotational effect (RotationalBond, RotationalFriction): a torque
+               buffer, orientations in the cache check, RotationalVerlet required
 ============== ==============================================================
 """
 from .effects.base import Effect
@@ -34,8 +36,9 @@ class Scene:
         self.effects = tuple(effects)
         bonds = self.of_kind("bond")
         if len(bonds) > 1:
-            raise ValueError("list one ElasticBond; give groups different stiffness "
-                             "with separate scenes or an explicit bonds= table")
+            raise ValueError("list one bond effect (ElasticBond or RotationalBond); "
+                             "give groups different stiffness with separate scenes "
+                             "or an explicit bonds= table")
         self.bond = bonds[0] if bonds else None
         self.pair_laws = self.of_kind("pair")
         for a in range(len(self.pair_laws)):
@@ -46,7 +49,8 @@ class Scene:
                         f"{lb.name}(tags={lb.tags}) and {la.name}(tags={la.tags}) would "
                         "both act on the same pairs; give each contact law its own tags")
         self.repulsion = next((e for e in self.pair_laws if e.name == "Repulsion"), None)
-        self.friction = next((e for e in self.pair_laws if e.name == "Friction"), None)
+        self.friction = next((e for e in self.pair_laws
+                              if getattr(e, "history", False)), None)
         self.body_forces = self.of_kind("particle")
         self.walls = self.of_kind("wall")
         labels = [w.label for w in self.walls]
@@ -54,6 +58,7 @@ class Scene:
             raise ValueError(f"wall labels must be unique, got {labels}")
         self.damping = self.of_kind("integrator")
         self.needs_velocities = any(e.needs_velocities for e in effects)
+        self.rotational = any(e.rotational for e in effects)
         req = set()
         if self.bond is not None:
             req.add("bond_table")
@@ -67,6 +72,8 @@ class Scene:
             req.add("walls")
         if self.damping:
             req.add("damping")
+        if self.rotational:
+            req.add("rotation")
         self.requires = frozenset(req)
         self.uses_tags = any(getattr(e, "tags", None) is not None
                              or getattr(e, "within", None) is not None for e in effects)

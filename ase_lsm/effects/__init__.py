@@ -2,11 +2,12 @@
 from .base import Effect
 from .bond import ElasticBond
 from .repulsion import Repulsion
-from .friction import Friction
+from .friction import Friction, RotationalFriction
+from .rotational_bond import RotationalBond
 from .body import Gravity, ExternalForce
 from .damping import ViscousDamping, LocalDamping
 from .walls import ElasticWall, BondedWall
 
 __all__ = ["Effect", "ElasticBond", "Repulsion", "Friction", "Gravity",
            "ExternalForce", "ViscousDamping", "LocalDamping", "ElasticWall",
-           "BondedWall"]
+           "BondedWall", "RotationalBond", "RotationalFriction"]

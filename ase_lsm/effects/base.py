@@ -28,6 +28,7 @@ def positive(name, value, allow_inf=False):
 class Effect:
     kind: ClassVar[str] = ""
     needs_velocities: ClassVar[bool] = False
+    rotational: ClassVar[bool] = False      # exerts torques: needs rotational particles
     registry: ClassVar[dict] = {}
 
     def __init_subclass__(cls, **kw):

@@ -47,3 +47,18 @@ class Friction(Effect):
             raise ValueError(f"Friction.mu_d = {self.mu_d} exceeds mu_s = {self.mu_s}: the "
                              "dynamic coefficient cannot be above the static one")
         object.__setattr__(self, "tags", as_tags(self.tags, "Friction.tags"))
+
+
+@dataclass(frozen=True)
+class RotationalFriction(Friction):
+    """:class:`Friction` between rotational particles (ESyS RotFriction, lsm-physics.md
+    1.5): the shear spring follows the relative motion of the two material points at the
+    contact point ``x_c = x_i + R_i/(R_i + R_j) d``, i.e. translation plus the rotation of
+    each particle (``phi x lever``, from the change of its quaternion since the last
+    committed step), and the tangential force exerts the torques ``l_i x F_t`` and
+    ``l_j x (-F_t)``. Sliding moves the contact points apart (spring, Coulomb limit,
+    dissipation); pure rolling moves them together and exerts nothing (no rolling
+    resistance). Needs rotational particles (``lattice.add_rotation``) and
+    ``ase_lsm.md.RotationalVerlet``. Parameters as :class:`Friction`.
+    """
+    rotational: ClassVar[bool] = True

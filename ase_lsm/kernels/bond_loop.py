@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit
 
 from .geometry import separation
+from .quaternion import rotate, rotate_t
 
 
 @njit(cache=True)
@@ -103,3 +104,198 @@ def bond_lengths(x, bi, bj, box, per, out):
     for b in range(bi.shape[0]):
         dx, dy, dz = separation(x, bi[b], bj[b], box, per)
         out[b] = np.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@njit(cache=True)
+def rot_bond_loop(x, q, bi, bj, r0, kn, ks, kb, kt, inv_strength, frame, intact,
+                  box, per, f, tq, e_atom, want_e_atom, vir, want_vir, broken,
+                  n_local, e_now, load, r_now):
+    """Rotational bonds (see ``effects/rotational_bond.py`` for the model).
+
+    ``frame[b]`` (12,): body-frame unit vectors stored when the bond was made: the bond
+    direction seen from i (``n_i``, 0:3) and from j (``n_j``, 3:6), and one common
+    world direction perpendicular to the bond (``c_i`` 6:9, ``c_j`` 9:12). With the
+    world images ``a_i = R_i n_i``, ``a_j = R_j n_j``, ``c_i = R_i c_i``, ...,
+    ``e = d / r``, ``m = (a_i - a_j) / 2``, ``g = m - (m.e) e``, ``h = a_i + a_j``,
+    ``tau = m . (c_i x c_j)``:
+
+    E = kn/2 (r - r0)^2 + ks/2 r0^2 |g|^2 + kb/2 |h|^2 + kt/2 tau^2.
+
+    Forces are -dE/dx, torques -sum_v v x dE/dv over each particle's body vectors v
+    (exact gradients: E is invariant under a rigid rotation, so the pair's forces and
+    torques conserve angular momentum exactly). Loads ``load[b] = (Fn, Fs, Mt, Mb)``
+    = (kn (r - r0), ks r0 |g|, kt |tau|, kb |h|); ``inv_strength`` (4,) = 1 / strengths
+    (0: unlimited); a bond whose criterion max(Fn, 0)/Fn0 + Fs/Fs0 + Mt/Mt0 + Mb/Mb0
+    exceeds 1 exerts nothing and is written to ``broken``. ``e_now[b]``, ``r_now[b]``:
+    its energy and length (the energy accounting of breaks).
+    Returns (energy, n_broken, bad_bond).
+    """
+    px, py, pz = per[0], per[1], per[2]
+    lx, ly, lz = box[0], box[1], box[2]
+    e_tot = 0.0
+    nb = 0
+    bad = -1
+    v0 = v1 = v2 = v3 = v4 = v5 = 0.0
+    for b in range(bi.shape[0]):
+        if not intact[b]:
+            continue
+        i = bi[b]
+        j = bj[b]
+        dx = x[j, 0] - x[i, 0]
+        dy = x[j, 1] - x[i, 1]
+        dz = x[j, 2] - x[i, 2]
+        if px:
+            dx -= lx * np.rint(dx / lx)
+        if py:
+            dy -= ly * np.rint(dy / ly)
+        if pz:
+            dz -= lz * np.rint(dz / lz)
+        r = np.sqrt(dx * dx + dy * dy + dz * dz)
+        r_now[b] = r
+        if r == 0.0:
+            bad = b
+            continue
+        ex = dx / r
+        ey = dy / r
+        ez = dz / r
+        # (indexing frame[b, k] directly: a row view would cost a reference count
+        # per bond)
+        aix, aiy, aiz = rotate(q, i, frame[b, 0], frame[b, 1], frame[b, 2])
+        ajx, ajy, ajz = rotate(q, j, frame[b, 3], frame[b, 4], frame[b, 5])
+        cix, ciy, ciz = rotate(q, i, frame[b, 6], frame[b, 7], frame[b, 8])
+        cjx, cjy, cjz = rotate(q, j, frame[b, 9], frame[b, 10], frame[b, 11])
+        mx = 0.5 * (aix - ajx)
+        my = 0.5 * (aiy - ajy)
+        mz = 0.5 * (aiz - ajz)
+        me = mx * ex + my * ey + mz * ez
+        gx = mx - me * ex
+        gy = my - me * ey
+        gz = mz - me * ez
+        hx = aix + ajx
+        hy = aiy + ajy
+        hz = aiz + ajz
+        wx = ciy * cjz - ciz * cjy
+        wy = ciz * cjx - cix * cjz
+        wz = cix * cjy - ciy * cjx
+        tau = mx * wx + my * wy + mz * wz
+        s = r - r0[b]
+        g2 = gx * gx + gy * gy + gz * gz
+        h2 = hx * hx + hy * hy + hz * hz
+        ksr2 = ks * r0[b] * r0[b]
+        fn = kn[b] * s
+        fs = ks * r0[b] * np.sqrt(g2)
+        mt = kt * abs(tau)
+        mb = kb * np.sqrt(h2)
+        load[b, 0] = fn
+        load[b, 1] = fs
+        load[b, 2] = mt
+        load[b, 3] = mb
+        e = 0.5 * kn[b] * s * s + 0.5 * ksr2 * g2 + 0.5 * kb * h2 + 0.5 * kt * tau * tau
+        e_now[b] = e
+        crit = (max(fn, 0.0) * inv_strength[0] + fs * inv_strength[1]
+                + mt * inv_strength[2] + mb * inv_strength[3])
+        if crit > 1.0:
+            broken[nb] = b
+            nb += 1
+            continue
+        # dE/dm, dE/de, dE/dh
+        kt_tau = kt * tau
+        dmx = ksr2 * gx + kt_tau * wx
+        dmy = ksr2 * gy + kt_tau * wy
+        dmz = ksr2 * gz + kt_tau * wz
+        dex = -ksr2 * me * mx
+        dey = -ksr2 * me * my
+        dez = -ksr2 * me * mz
+        dhx = kb * hx
+        dhy = kb * hy
+        dhz = kb * hz
+        # force on i = dE/dd = kn s e + (I - e e) dE/de / r
+        dee = dex * ex + dey * ey + dez * ez
+        fx = fn * ex + (dex - dee * ex) / r
+        fy = fn * ey + (dey - dee * ey) / r
+        fz = fn * ez + (dez - dee * ez) / r
+        f[i, 0] += fx
+        f[i, 1] += fy
+        f[i, 2] += fz
+        f[j, 0] -= fx
+        f[j, 1] -= fy
+        f[j, 2] -= fz
+        # dE/da_i = dE/dm / 2 + dE/dh, dE/da_j = -dE/dm / 2 + dE/dh
+        pix = 0.5 * dmx + dhx
+        piy = 0.5 * dmy + dhy
+        piz = 0.5 * dmz + dhz
+        pjx = -0.5 * dmx + dhx
+        pjy = -0.5 * dmy + dhy
+        pjz = -0.5 * dmz + dhz
+        # dE/dc_i = kt tau (c_j x m), dE/dc_j = kt tau (m x c_i)
+        uix = kt_tau * (cjy * mz - cjz * my)
+        uiy = kt_tau * (cjz * mx - cjx * mz)
+        uiz = kt_tau * (cjx * my - cjy * mx)
+        ujx = kt_tau * (my * ciz - mz * ciy)
+        ujy = kt_tau * (mz * cix - mx * ciz)
+        ujz = kt_tau * (mx * ciy - my * cix)
+        tq[i, 0] -= (aiy * piz - aiz * piy) + (ciy * uiz - ciz * uiy)
+        tq[i, 1] -= (aiz * pix - aix * piz) + (ciz * uix - cix * uiz)
+        tq[i, 2] -= (aix * piy - aiy * pix) + (cix * uiy - ciy * uix)
+        tq[j, 0] -= (ajy * pjz - ajz * pjy) + (cjy * ujz - cjz * ujy)
+        tq[j, 1] -= (ajz * pjx - ajx * pjz) + (cjz * ujx - cjx * ujz)
+        tq[j, 2] -= (ajx * pjy - ajy * pjx) + (cjx * ujy - cjy * ujx)
+        w = 1.0 if (i < n_local and j < n_local) else 0.5
+        e_tot += w * e
+        if want_e_atom:
+            e_atom[i] += 0.5 * e
+            e_atom[j] += 0.5 * e
+        if want_vir:
+            v0 += w * dx * fx
+            v1 += w * dy * fy
+            v2 += w * dz * fz
+            v3 += w * dy * fz
+            v4 += w * dx * fz
+            v5 += w * dx * fy
+    if want_vir:
+        vir[0] += v0
+        vir[1] += v1
+        vir[2] += v2
+        vir[3] += v3
+        vir[4] += v4
+        vir[5] += v5
+    return e_tot, nb, bad
+
+
+@njit(cache=True)
+def rot_bond_frames(x, q, bi, bj, box, per, planar, frame):
+    """Body-frame reference vectors of each bond at its creation (see rot_bond_loop).
+
+    The common perpendicular direction is z in 2D (``planar``: twist then vanishes
+    identically), otherwise e x (the axis least aligned with e), normalised.
+    """
+    for b in range(bi.shape[0]):
+        i = bi[b]
+        j = bj[b]
+        dx, dy, dz = separation(x, i, j, box, per)
+        r = np.sqrt(dx * dx + dy * dy + dz * dz)
+        ex = dx / r
+        ey = dy / r
+        ez = dz / r
+        if planar:
+            cx, cy, cz = 0.0, 0.0, 1.0
+        else:
+            ax, ay, az = abs(ex), abs(ey), abs(ez)
+            if ax <= ay and ax <= az:
+                cx, cy, cz = 0.0, ez, -ey
+            elif ay <= az:
+                cx, cy, cz = -ez, 0.0, ex
+            else:
+                cx, cy, cz = ey, -ex, 0.0
+            cn = np.sqrt(cx * cx + cy * cy + cz * cz)
+            cx /= cn
+            cy /= cn
+            cz /= cn
+        v = rotate_t(q, i, ex, ey, ez)
+        frame[b, 0], frame[b, 1], frame[b, 2] = v[0], v[1], v[2]
+        v = rotate_t(q, j, -ex, -ey, -ez)
+        frame[b, 3], frame[b, 4], frame[b, 5] = v[0], v[1], v[2]
+        v = rotate_t(q, i, cx, cy, cz)
+        frame[b, 6], frame[b, 7], frame[b, 8] = v[0], v[1], v[2]
+        v = rotate_t(q, j, cx, cy, cz)
+        frame[b, 9], frame[b, 10], frame[b, 11] = v[0], v[1], v[2]

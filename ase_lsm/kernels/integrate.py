@@ -98,3 +98,77 @@ def drift(x, p, m, dt, fixed, dim):
         if v2 > vmax2:
             vmax2 = v2
     return np.sqrt(vmax2)
+
+
+@njit(cache=True)
+def rot_kick(w, tq, inv_inertia, h, alpha, damped, fixed, dim):
+    """omega += h tq / I (spheres: no gyroscopic term); on damped particles the torque
+    is reduced by local damping, tq - alpha |tq| sign(omega) per component; omega = 0
+    on fixed particles. In 2D only the z component. Returns (rotational kinetic energy
+    removed by the damping relative to the plain kick, True if every torque is finite).
+    """
+    removed = 0.0
+    ok = True
+    d0 = 2 if dim == 2 else 0
+    for a in range(w.shape[0]):
+        if fixed[a]:
+            for d in range(3):
+                w[a, d] = 0.0
+            continue
+        c = h * inv_inertia[a]
+        for d in range(d0, 3):
+            td = tq[a, d]
+            if not np.isfinite(td):
+                ok = False
+            if damped[a] and w[a, d] != 0.0:
+                plain = w[a, d] + c * td
+                td -= alpha * abs(td) * np.sign(w[a, d])
+                new = w[a, d] + c * td
+                removed += 0.5 * (plain * plain - new * new) / inv_inertia[a]
+                w[a, d] = new
+            else:
+                w[a, d] += c * td
+    return removed, ok
+
+
+@njit(cache=True)
+def rotate_drift(q, w, dt, fixed):
+    """q <- exp(omega dt) q: exact rotation by the angle |omega| dt about omega (world
+    frame, left multiplication), then q <- q / |q| (removes rounding drift)."""
+    for a in range(q.shape[0]):
+        if fixed[a]:
+            continue
+        wx = w[a, 0]
+        wy = w[a, 1]
+        wz = w[a, 2]
+        wn = np.sqrt(wx * wx + wy * wy + wz * wz)
+        if wn == 0.0:
+            continue
+        half = 0.5 * wn * dt
+        c = np.cos(half)
+        s = np.sin(half) / wn
+        ux = s * wx
+        uy = s * wy
+        uz = s * wz
+        qw = q[a, 0]
+        qx = q[a, 1]
+        qy = q[a, 2]
+        qz = q[a, 3]
+        nw = c * qw - ux * qx - uy * qy - uz * qz
+        nx = c * qx + ux * qw + uy * qz - uz * qy
+        ny = c * qy - ux * qz + uy * qw + uz * qx
+        nz = c * qz + ux * qy - uy * qx + uz * qw
+        inv = 1.0 / np.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+        q[a, 0] = nw * inv
+        q[a, 1] = nx * inv
+        q[a, 2] = ny * inv
+        q[a, 3] = nz * inv
+
+
+@njit(cache=True)
+def rotational_kinetic(w, inertia):
+    """sum 1/2 I |omega|^2."""
+    e = 0.0
+    for a in range(w.shape[0]):
+        e += 0.5 * inertia[a] * (w[a, 0] ** 2 + w[a, 1] ** 2 + w[a, 2] ** 2)
+    return e

@@ -1,6 +1,8 @@
 """Sample builders: regular lattices and polydisperse random packings."""
-from .particles import make_particles, ID, RADIUS, DIM
+from .particles import (make_particles, add_rotation, moment_of_inertia, ID,
+                        RADIUS, DIM, QUAT, OMEGA)
 from .regular import triangular, fcc
 from .random_pack import random_packing
 
-__all__ = ["make_particles", "triangular", "fcc", "random_packing", "ID", "RADIUS", "DIM"]
+__all__ = ["make_particles", "add_rotation", "moment_of_inertia", "triangular", "fcc",
+           "random_packing", "ID", "RADIUS", "DIM", "QUAT", "OMEGA"]

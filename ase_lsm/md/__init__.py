@@ -1,4 +1,4 @@
 """Dynamics: ASE-compatible integrators that commit the calculator's state once per step."""
-from .verlet import LSMVerlet
+from .verlet import LSMVerlet, RotationalVerlet
 
-__all__ = ["LSMVerlet"]
+__all__ = ["LSMVerlet", "RotationalVerlet"]

@@ -27,7 +27,9 @@ from ase.md.verlet import VelocityVerlet
 
 from ..calculator import LSMError
 from ..effects.selection import mask_of
-from ..kernels.integrate import kick_drift, kick, damped_kick, drift
+from ..kernels.integrate import (kick_drift, kick, damped_kick, drift, rot_kick,
+                                 rotate_drift)
+from ..lattice.particles import QUAT, OMEGA, moment_of_inertia
 from ..kernels.particle_loop import viscous_damping
 
 
@@ -43,11 +45,18 @@ class LSMVerlet(VelocityVerlet):
     **kwargs : passed to ase.md.verlet.VelocityVerlet (trajectory, logfile, ...)
     """
 
+    #: whether step() integrates orientations and angular velocities
+    integrates_rotation = False
+
     def __init__(self, atoms, timestep, allow_unstable_dt=False, **kwargs):
         super().__init__(atoms, timestep=timestep, **kwargs)
         calc = atoms.calc
         if calc is None or not hasattr(calc, "commit"):
             raise TypeError("LSMVerlet needs atoms.calc to be an ase_lsm.LatticeSolid")
+        if calc.scene.rotational and not self.integrates_rotation:
+            names = ", ".join(e.name for e in calc.scene.effects if e.rotational)
+            raise LSMError(f"{names} exert torques, which {type(self).__name__} would "
+                           "ignore: use ase_lsm.md.RotationalVerlet")
         if not (timestep > 0 and np.isfinite(timestep)):
             raise ValueError(f"timestep must be positive and finite, got {timestep!r}")
         self.dt_crit, culprit = calc.critical_timestep(atoms)
@@ -140,3 +149,81 @@ class LSMVerlet(VelocityVerlet):
         m = a["masses"] if "masses" in a else self.atoms.get_masses()
         for nu, sel in viscous:
             calc._e_damp += viscous_damping(a["momenta"], m, sel, np.exp(-nu * self.dt))
+
+
+class RotationalVerlet(LSMVerlet):
+    """Velocity Verlet for translations and rotations of spherical particles.
+
+    Splitting (symmetric, hence time-reversible and symplectic; Dullweber, Leimkuhler &
+    McLachlan 1997 for the rotational free flow, exact here because a sphere's inertia
+    tensor is isotropic and so free rotation is at constant omega)::
+
+        p += dt/2 F;  omega += dt/2 T / I                     (half kicks)
+        x += dt p / m;  q <- exp(omega dt) q, q <- q / |q|    (exact free flows)
+        F, T at (x, q)                                        (one force call)
+        p += dt/2 F;  omega += dt/2 T / I                     (half kicks)
+        calc.commit()
+
+    ``exp(omega dt)`` is the unit quaternion ``(cos(|omega| dt/2),
+    sin(|omega| dt/2) omega/|omega|)`` applied on the left (omega in the world frame),
+    so a free particle turns by exactly |omega| dt per step (ESyS's first-order update
+    turns by 2 atan(|omega| dt / 2): lsm-physics.md 2.3). No gyroscopic term: for a
+    sphere L = I omega is parallel to omega. State: ``atoms.arrays["lsm_quat"]``
+    (N, 4) and ``atoms.arrays["lsm_omega"]`` (N, 3), angular *velocity* in the world
+    frame (for spheres L = I omega, so storing omega loses nothing);
+    I = 2/5 m R^2 (3D) or 1/2 m R^2 (2D), ``lattice.moment_of_inertia``.
+
+    ``FixAtoms`` particles hold both position and orientation (a clamp); viscous
+    damping also damps omega (``omega <- omega exp(-nu dt)``) and local damping also
+    the torques, each counted in ``calc.energy_dissipated``. The time-step check uses
+    the rotational Gershgorin bound (``LatticeSolid.critical_timestep``). Other ASE
+    constraints are not supported.
+    """
+    integrates_rotation = True
+
+    def __init__(self, atoms, timestep, allow_unstable_dt=False, **kwargs):
+        if QUAT not in atoms.arrays or OMEGA not in atoms.arrays:
+            raise ValueError("RotationalVerlet needs rotational particles: call "
+                             "ase_lsm.lattice.add_rotation(atoms) first")
+        super().__init__(atoms, timestep, allow_unstable_dt=allow_unstable_dt,
+                         **kwargs)
+
+    def step(self, forces=None):
+        atoms = self.atoms
+        calc = atoms.calc
+        if forces is not None or self._generic():
+            raise NotImplementedError("RotationalVerlet supports FixAtoms only (other "
+                                      "ASE constraints do not know about rotations)")
+        a = atoms.arrays
+        if "momenta" not in a:
+            atoms.set_momenta(np.zeros_like(a["positions"]))
+        if (calc.needs_forces(atoms) or calc._snap.get("quat") is None
+                or not np.array_equal(calc._snap["quat"], a[QUAT])):
+            atoms.get_forces(md=True)     # an observer moved or turned particles
+        if calc._pending:
+            calc.commit()
+        x, p, q, w = a["positions"], a["momenta"], a[QUAT], a[OMEGA]
+        m = a["masses"] if "masses" in a else atoms.get_masses()
+        inv_i = 1.0 / moment_of_inertia(atoms)
+        dim = calc.dim
+        fixed, damped, alpha, viscous = self._masks(calc)
+        h = 0.5 * self.dt
+        e1, _ = damped_kick(p, calc._f, m, h, alpha, damped, fixed, dim)
+        r1, _ = rot_kick(w, calc._tq, inv_i, h, alpha, damped, fixed, dim)
+        drift(x, p, m, self.dt, fixed, dim)
+        rotate_drift(q, w, self.dt, fixed)
+        calc.calculate(atoms, ["forces"], [])
+        e2, ok = damped_kick(p, calc._f, m, h, alpha, damped, fixed, dim)
+        r2, ok_t = rot_kick(w, calc._tq, inv_i, h, alpha, damped, fixed, dim)
+        calc._e_damp += e1 + e2 + r1 + r2
+        self._viscous(calc, viscous)
+        for nu, sel in viscous:
+            f = np.exp(-nu * self.dt)
+            before = 0.5 * np.sum((w[sel] ** 2).sum(axis=1) / inv_i[sel])
+            w[sel] *= f
+            calc._e_damp += before * (1.0 - f * f)
+        if not (ok and ok_t):
+            raise LSMError(f"non-finite forces or torques at step {calc.nsteps}: the "
+                           "run has gone unstable")
+        calc.commit()
+        return calc._f

@@ -1,0 +1,128 @@
+"""Rotational bond: normal, shear, bending and torsion stiffness between rotational
+particles (Wang, Abe, Latham & Mora 2006, "Implementation of particle-scale rotation in
+the 3-D lattice solid model", Pure Appl. Geophys. 163, 1769-1785; ESyS-Particle
+RotBond / BrittleBeam, lsm-physics.md 1.6).
+
+Model (total, finite-rotation form). When the bond is made, the bond direction is
+stored in the *body frame* of each particle (``n_i``, ``n_j``) together with one common
+direction perpendicular to the bond (``c``, also per body frame), so particles that
+are already rotated start stress-free (ESyS stores the world-frame direction and so
+assumes identity orientations: lsm-physics.md 5.18). With their current world images
+``a_i = R(q_i) n_i``, ``a_j = R(q_j) n_j``, ``c_i``, ``c_j``, the unit bond vector
+``e = d / r`` (``d = x_j - x_i``) and ``m = (a_i - a_j) / 2``:
+
+.. math::
+
+    E = \\tfrac12 k_n (r - r_0)^2 + \\tfrac12 k_s r_0^2 |m - (m\\cdot e) e|^2
+        + \\tfrac12 k_b |a_i + a_j|^2 + \\tfrac12 k_t (m \\cdot (c_i \\times c_j))^2
+
+* normal: ``F_n = k_n (r - r0)`` (tension positive); r0 = length at creation;
+* shear: ``g = m - (m.e) e`` is, to first order, the rotation of the chord relative to
+  the mean rotation of the two particles, ``(theta_i + theta_j)/2 - psi``; the shear
+  displacement at the contact is ``r0 |g|`` and ``F_s = k_s r0 |g|`` (Wang et al.'s
+  ``F_st + F_sr``: ``k_s (R1 + R2)`` times the chord angle minus half the bending);
+* bending: ``h = a_i + a_j`` is the relative rotation about axes perpendicular to the
+  bond, ``|h| = 2 sin(theta / 2)``; ``M_b = k_b |h|``;
+* torsion: ``m . (c_i x c_j) = sin(psi)`` for a relative twist psi about the bond;
+  ``M_t = k_t |sin psi|``.
+
+Forces and torques are the exact gradients of E (``kernels/bond_loop.py``): the energy
+is conserved by the integrator, and since E is invariant under rigid rotations each
+bond's forces and torques conserve angular momentum exactly. For small deformations
+this is a two-node beam element: with ``k_b = E I / L`` and ``k_s = 12 k_b / L^2`` it is
+the exact (cubic Hermite) Euler-Bernoulli element, otherwise a Timoshenko-like element
+with shear compliance (tests/effects/test_rotation.py, cantilever). Differences from
+ESyS (deliberate): the rest length is the length at creation (ESyS: R1 + R2); the
+bending moment per radian is ``k_b`` (ESyS applies ``k_b theta / 2`` to each
+particle, i.e. ESyS's ``kb`` is twice this one); energies are consistent with the
+forces (ESyS's ``M_b^2 / 2 k_b`` is not).
+
+Breaking (Wang et al. 2006, eq. 20; the criterion ESyS keeps in
+``RotBondedInteraction.cpp`` and returns from ``getCriterion``)::
+
+    max(F_n, 0) / fn_max + F_s / fs_max + M_t / mt_max + M_b / mb_max > 1
+
+evaluated from the loads of one evaluation; ``None`` strengths do not contribute. A bond
+found beyond it exerts nothing at that evaluation and is staged; ``commit()`` makes the
+break permanent (as for ElasticBond).
+
+2D (``lsm_dim = 2``): particles rotate about z only and ``c = z`` for every bond, so
+the twist term vanishes identically; ``F_n``, ``F_s`` (in-plane) and ``M_b`` (about z)
+remain: the 2D beam of Wang et al. The moment of inertia is ``m R^2 / 2`` in 2D (disc,
+as ESyS) and ``2/5 m R^2`` in 3D (``lattice.moment_of_inertia``).
+"""
+import math
+from dataclasses import dataclass
+from typing import ClassVar, Optional
+
+from .base import Effect, positive
+from .bond import _groups
+
+
+def _strength(name, v):
+    if v is None:
+        return None
+    return positive(name, v, allow_inf=True)
+
+
+def _stiffness(name, v):
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a number, got {v!r}") from None
+    if not (x >= 0 and math.isfinite(x)):
+        raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+    return x
+
+
+@dataclass(frozen=True)
+class RotationalBond(Effect):
+    """Bond with normal, shear, bending and torsion stiffness (Wang et al. 2006).
+
+    Parameters
+    ----------
+    kn : float [force / length]    normal stiffness (> 0)
+    ks : float [force / length]    shear stiffness (>= 0)
+    kb : float [force length]      bending stiffness, moment per radian (>= 0)
+    kt : float [force length]      torsion stiffness, moment per radian (>= 0)
+    fn_max, fs_max : float or None [force]           tensile and shear strength
+    mt_max, mb_max : float or None [force length]    torsional and bending strength
+    within : as ``ElasticBond.within`` (default bond search only)
+    """
+    kn: float
+    ks: float
+    kb: float
+    kt: float
+    fn_max: Optional[float] = None
+    fs_max: Optional[float] = None
+    mt_max: Optional[float] = None
+    mb_max: Optional[float] = None
+    within: Optional[tuple] = None
+    kind: ClassVar[str] = "bond"
+    rotational: ClassVar[bool] = True
+
+    def __post_init__(self):
+        object.__setattr__(self, "kn", positive("RotationalBond.kn", self.kn))
+        for name in ("ks", "kb", "kt"):
+            object.__setattr__(self, name,
+                               _stiffness(f"RotationalBond.{name}", getattr(self, name)))
+        for name in ("fn_max", "fs_max", "mt_max", "mb_max"):
+            object.__setattr__(self, name,
+                               _strength(f"RotationalBond.{name}", getattr(self, name)))
+        object.__setattr__(self, "within", _groups(self.within))
+
+    @property
+    def k(self):
+        """Normal stiffness (the bond table's ``k`` column)."""
+        return self.kn
+
+    @property
+    def r_cut(self):
+        """None: a rotational bond breaks by its force/moment criterion, not a length."""
+        return None
+
+    @property
+    def inv_strengths(self):
+        """(1/fn_max, 1/fs_max, 1/mt_max, 1/mb_max), 0 for an unlimited strength."""
+        return tuple(0.0 if v is None or math.isinf(v) else 1.0 / v
+                     for v in (self.fn_max, self.fs_max, self.mt_max, self.mb_max))

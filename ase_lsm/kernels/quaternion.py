@@ -1,0 +1,57 @@
+"""Unit quaternions q = (w, x, y, z) = (cos a/2, sin a/2 axis): body -> world rotation.
+
+Inline helpers shared by the rotational kernels (bond_loop, contact_loop, integrate).
+``rotate(q, v)`` is R(q) v; ``rotate_t`` is R(q)^T v (world -> body).
+"""
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, inline="always")
+def rotate(q, a, vx, vy, vz):
+    """R(q[a]) (vx, vy, vz): a body-frame vector of particle a in the world frame."""
+    w = q[a, 0]
+    x = q[a, 1]
+    y = q[a, 2]
+    z = q[a, 3]
+    # v + 2 w (u x v) + 2 u x (u x v), u = (x, y, z)
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (vx + w * tx + (y * tz - z * ty),
+            vy + w * ty + (z * tx - x * tz),
+            vz + w * tz + (x * ty - y * tx))
+
+
+@njit(cache=True, inline="always")
+def rotate_t(q, a, vx, vy, vz):
+    """R(q[a])^T (vx, vy, vz): a world vector in the body frame of particle a."""
+    w = q[a, 0]
+    x = -q[a, 1]
+    y = -q[a, 2]
+    z = -q[a, 3]
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (vx + w * tx + (y * tz - z * ty),
+            vy + w * ty + (z * tx - x * tz),
+            vz + w * tz + (x * ty - y * tx))
+
+
+@njit(cache=True, inline="always")
+def turned_minus_identity(q, q_ref, a, vx, vy, vz, inverse):
+    """(Q - I) v, or (Q^T - I) v if ``inverse``, with Q = R(q[a]) R(q_ref[a])^T the
+    rotation of particle a since q_ref (world frame)."""
+    w1, x1, y1, z1 = q[a, 0], q[a, 1], q[a, 2], q[a, 3]
+    w2, x2, y2, z2 = q_ref[a, 0], -q_ref[a, 1], -q_ref[a, 2], -q_ref[a, 3]
+    w = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
+    x = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
+    y = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
+    z = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+    if inverse:
+        x, y, z = -x, -y, -z
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (w * tx + (y * tz - z * ty), w * ty + (z * tx - x * tz),
+            w * tz + (x * ty - y * tx))
