@@ -177,11 +177,20 @@ def skin_missed(skins, intervals, steps=400, dt=0.02):
 
 # ------------------------------------------------------------------- effects
 def effect_cost(steps=200):
+    """ms per step of each scene; the last two rows are rotation off and on (the same
+    bonded solid with friction, non-rotational vs rotational laws and integrator)."""
+    fric = dict(k_n=1.0, k_s=0.5, mu_s=0.6, mu_d=0.6)
     scenes = {
         "ElasticBond": [lsm.effects.ElasticBond(k=1.0, r_cut=1.05)],
         "ElasticBond + Repulsion": [lsm.effects.ElasticBond(k=1.0, r_cut=1.05),
                                     lsm.effects.Repulsion(k=1.0)],
         "Repulsion": [lsm.effects.Repulsion(k=1.0)],
+        "rotation off: ElasticBond + Friction": [
+            lsm.effects.ElasticBond(k=1.0, r_cut=1.05), lsm.effects.Friction(**fric)],
+        "rotation on: RotationalBond + RotationalFriction": [
+            lsm.effects.RotationalBond(kn=1.0, ks=0.5, kb=0.05, kt=0.05,
+                                       fn_max=0.05),
+            lsm.effects.RotationalFriction(**fric)],
     }
     rows = []
     for name, eff in scenes.items():
@@ -191,12 +200,17 @@ def effect_cost(steps=200):
         p = rng.normal(0, 0.002, (len(atoms), 3))
         p[:, 2] = 0
         atoms.set_momenta(p)
-        dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
+        if atoms.calc.scene.rotational:
+            lsm.lattice.add_rotation(atoms)
+            dyn = lsm.md.RotationalVerlet(atoms, timestep=0.05)
+        else:
+            dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
         dyn.run(2)
         t0 = time.perf_counter()
         dyn.run(steps)
         wall = time.perf_counter() - t0
         rows.append({"scene": name, "ms_per_step": 1e3 * wall / steps,
+                     "dt_crit": dyn.dt_crit,
                      "built": ", ".join(sorted(atoms.calc.built))})
     return rows
 
@@ -319,6 +333,7 @@ def run(args):
                     "triangular lattice (65536 particles), LSMVerlet, and what the scene "
                     "built:\n\n" + _md_table(eff, [("scene", "scene", "{}"),
                                                    ("ms/step", "ms_per_step", "{:.2f}"),
+                                                   ("dt_crit", "dt_crit", "{:.3f}"),
                                                    ("built", "built", "{}")]))
 
     print("scale ...", flush=True)
