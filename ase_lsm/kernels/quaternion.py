@@ -1,9 +1,8 @@
 """Unit quaternions q = (w, x, y, z) = (cos a/2, sin a/2 axis): body -> world rotation.
 
-Inline helpers shared by the rotational kernels (bond_loop, contact_loop, integrate).
+Inline helpers shared by the rotational kernels (bond_loop, contact_loop).
 ``rotate(q, v)`` is R(q) v; ``rotate_t`` is R(q)^T v (world -> body).
 """
-import numpy as np
 from numba import njit
 
 
