@@ -133,7 +133,9 @@ class StabilityGuard:
         if self.e_ref is None or self.driven:
             self.driven = False
             self.e_ref = total - self._flows(b)
-            self.scale0 = max(self.scale0, abs(b["kinetic"]) + abs(b["potential"]))
+            self.scale0 = max(self.scale0, sum(abs(v) for k, v in b.items()
+                                               if k not in ("total", "released",
+                                                            "dissipated", "wall_work")))
         # energy may legitimately flow in (walls) and out (breaks, friction, damping);
         # the total is conserved, so growth is measured against the start scale plus
         # those flows
@@ -157,6 +159,7 @@ class StabilityGuard:
         calc = atoms.calc
         a = atoms.arrays
         g = {"positions": a["positions"].copy(), "momenta": a["momenta"].copy(),
+             "rot": {k: a[k].copy() for k in ("lsm_quat", "lsm_omega") if k in a},
              "nsteps": calc.nsteps, "dyn_nsteps": self.dyn.nsteps,
              "energy_released": calc.energy_released, "e_damp": calc._e_damp,
              "n": len(atoms)}
@@ -189,6 +192,10 @@ class StabilityGuard:
         a = atoms.arrays
         a["positions"][:] = g["positions"]
         a["momenta"][:] = g["momenta"]
+        for k, v in g["rot"].items():
+            a[k][:] = v
+        if g["rot"] and hasattr(calc, "_q_ref"):
+            calc._q_ref = None      # rotation increments restart from here
         calc.nsteps = g["nsteps"]
         self.dyn.nsteps = g["dyn_nsteps"]
         calc.energy_released = g["energy_released"]
@@ -236,9 +243,14 @@ class StabilityGuard:
                 from ..io import write_checkpoint
                 comm = getattr(calc, "comm", None)
                 path = _fresh_path(os.fspath(self.rescue))
-                write_checkpoint(path, dyn.atoms, dyn, comm=comm)
-                where = (f"; the last good state (step {calc.nsteps}) is in the Atoms "
-                         f"and in {path} (ase_lsm.io.read_checkpoint resumes it)")
+                try:
+                    write_checkpoint(path, dyn.atoms, dyn, comm=comm)
+                    where = (f"; the last good state (step {calc.nsteps}) is in the "
+                             f"Atoms and in {path} (ase_lsm.io.read_checkpoint resumes "
+                             "it)")
+                except (LSMError, NotImplementedError, ValueError, TypeError) as err:
+                    where = (f"; the last good state (step {calc.nsteps}) is back in "
+                             f"the Atoms (it could not be written to {path}: {err})")
             else:
                 where = f"; the last good state (step {calc.nsteps}) is back in the Atoms"
         else:
