@@ -12,6 +12,7 @@ imports mpi4py.
   communicator: ``export ASE_PARALLEL_WORLD_HOOK=ase_lsm.parallel.comm``.
 """
 import sys
+import time
 import traceback
 
 import numpy as np
@@ -45,6 +46,9 @@ def install_abort_hook(comm=None):
         except Exception:   # pragma: no cover - the abort matters more than the message
             previous(etype, value, tb)
         finally:
+            # give the launcher's output forwarding a moment to drain this rank's
+            # message: MPI_Abort tears the job down at once (seen losing stderr)
+            time.sleep(0.5)
             comm.Abort(1)
 
     sys.excepthook = abort_on_error
