@@ -188,3 +188,30 @@ def test_particle_leaving_open_domain_is_kept_and_counted():
     assert len(atoms) == 32
     assert atoms.positions[0, 0] < -4000
     assert atoms.calc.nlist.npairs >= 0      # grid over a sparse domain: no blow-up
+
+
+def test_stiff_and_soft_bonds_side_by_side_at_the_provable_bound():
+    # k = 1e6 and k = 1 bonds in one chain-bonded lattice (per-bond stiffness in the
+    # bond table): the Gershgorin bound follows the stiffest bond and lightest
+    # particle, and a run at 0.5 x that bound conserves energy (VV error ~ (w dt)^2/4)
+    atoms = lsm.lattice.triangular(8, 8)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
+    atoms.get_forces()
+    t = atoms.calc.bonds
+    stiff = (atoms.positions[t.i, 1] == atoms.positions[t.j, 1])   # the x bonds
+    t.k[stiff] = 1e6
+    rng = np.random.default_rng(5)
+    p = rng.normal(0, 1e-3, (len(atoms), 3))
+    p[:, 2] = 0
+    atoms.set_momenta(p)
+    dt, _ = atoms.calc.critical_timestep(atoms)
+    # exact bound for the stiffest pair alone is 2 / sqrt(2e6) = 1.41e-3; Gershgorin
+    # counts two stiff bonds per interior particle
+    assert dt == pytest.approx(2 / np.sqrt(2e6 * 2 + 4 * 2), rel=1e-3)
+    e0 = atoms.get_potential_energy() + atoms.get_kinetic_energy()
+    es = []
+    dyn = lsm.md.LSMVerlet(atoms, timestep=0.5 * dt)
+    dyn.attach(lambda: es.append(atoms.get_potential_energy()
+                                 + atoms.get_kinetic_energy()), interval=100)
+    dyn.run(20000)
+    assert np.abs(np.array(es) - e0).max() < 0.1 * e0

@@ -41,7 +41,7 @@ def perturb(atoms, amp, seed, dim=2):
 def compare(name, make_atoms, make_effects, steps=100, dt=0.05, amp=0.02, sigma=0.0,
             dyn="lsm", grid=None, setup=None, calc_kw=None, expect_broken=None,
             expect_migration=False, pos_tol=1e-9, expect_cross=False, dim=None,
-            expect_dissipation=False):
+            expect_dissipation=False, perturb_fn=None):
     comm = world()
     rank = comm.Get_rank()
     calc_kw = calc_kw or {}
@@ -53,7 +53,7 @@ def compare(name, make_atoms, make_effects, steps=100, dt=0.05, amp=0.02, sigma=
             atoms = distribute(atoms, grid=grid)
         atoms.calc = lsm.LatticeSolid(make_effects(), **calc_kw)
         atoms.get_forces()                   # bonds are made at the lattice positions
-        perturb(atoms, amp, 1, dim)
+        (perturb_fn or perturb)(atoms, amp, 1, dim)
         f0 = atoms.get_forces()
         e0 = atoms.get_potential_energy()
         s0 = atoms.get_stress()
@@ -227,11 +227,33 @@ CASES = {
                  lsm.effects.ViscousDamping(nu=0.02)],
         steps=120, amp=0.005, setup=block, expect_migration=True, pos_tol=1e-8,
         expect_dissipation=True),
+    # particles exactly on the periodic cell face (x = 0) and on the subdomain
+    # boundary (x = L/2 = 16) at the first evaluation (hard case: cell and subdomain
+    # boundaries, lsm-physics.md 5.3)
+    "on_boundary": lambda: compare("on_boundary", on_boundary_lattice, bonds_rep(1.02),
+                                   steps=100, amp=0.01, sigma=0.02, grid=(2, 1, 1),
+                                   perturb_fn=perturb_y, expect_broken=(1, 1000)),
     "grid2x2": lambda: compare("grid2x2",
                                lambda: lsm.lattice.triangular(32, 36, pbc=True),
                                bonds_rep(1.02), steps=80, sigma=0.02, amp=0.004,
                                grid=(2, 2, 1), expect_broken=(5, 2000)),
 }
+
+
+def perturb_y(atoms, amp, seed, dim=2):
+    """Like perturb, but y only: x stays exactly on the boundaries."""
+    n = atoms.get_global_number_of_atoms() if hasattr(atoms, "parallel") else len(atoms)
+    d = np.random.default_rng(seed).uniform(-amp, amp, n)
+    pos = atoms.positions
+    pos[:, 1] += d[atoms.arrays["lsm_id"]]
+    atoms.positions = pos
+
+
+def on_boundary_lattice():
+    a = lsm.lattice.triangular(32, 8, pbc=True)
+    a.positions[:, 0] -= 0.25          # sites at x = 0.0, 0.5, ..., 16.0, ...
+    assert np.sum(a.positions[:, 0] == 16.0) == 4 and np.sum(a.positions[:, 0] == 0.0) == 4
+    return a
 
 
 def abort_case():

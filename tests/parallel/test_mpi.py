@@ -55,7 +55,7 @@ def result_line(p, case):
 @pytest.mark.mpi
 @pytest.mark.parametrize("case", ["bonded2d", "bonded3d", "periodic3d", "repulsion",
                                   "periodic", "migration", "boundary_break",
-                                  "friction", "damping"])
+                                  "friction", "damping", "on_boundary"])
 def test_two_ranks_match_serial_by_global_id(case):
     p, _ = run([case])
     line = result_line(p, case)
@@ -63,7 +63,7 @@ def test_two_ranks_match_serial_by_global_id(case):
     assert float(fields["force_err"]) <= 1e-12
     if case in ("repulsion", "migration", "friction", "damping"):
         assert int(fields["migrated"]) > 0
-    if case in ("periodic", "periodic3d", "boundary_break"):
+    if case in ("periodic", "periodic3d", "boundary_break", "on_boundary"):
         assert int(fields["broken"]) > 0
 
 
