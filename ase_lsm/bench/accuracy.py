@@ -36,6 +36,7 @@ WAVE_LIMIT = np.sqrt(2.0 / 3.0)     # exact limit of the triangular lattice, k =
 
 
 def timestep_wave(fractions):
+    wave_test(n=16, dt=0.1, t_end=2.0)      # compile and warm before timing
     rows = []
     for fr in fractions:
         dt = fr * WAVE_LIMIT
