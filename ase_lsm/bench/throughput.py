@@ -52,8 +52,24 @@ def run_case(case, repulsion, driver, steps, dt=0.05):
     return {"case": case, "repulsion": repulsion, "driver": driver, "n": n,
             "steps": steps, "wall": wall, "pss": n * steps / wall,
             "bytes_per_particle": peak / n,
+            "state_per_particle": state_bytes(atoms) / n,
             "rebuilds": calc.nlist.nbuilds if calc.nlist is not None else 0,
             "broken": calc.bonds.n_broken}
+
+
+def state_bytes(atoms):
+    """Bytes held between steps: atoms.arrays plus the calculator's arrays."""
+    calc = atoms.calc
+    total = sum(a.nbytes for a in atoms.arrays.values())
+    if calc.bonds is not None:
+        total += calc.bonds.nbytes
+    if calc.nlist is not None:
+        total += calc.nlist.nbytes + getattr(calc, "_pb", np.zeros(0)).nbytes
+    if calc.contacts is not None:
+        total += calc.contacts.nbytes
+    total += calc._f.nbytes
+    total += sum(v.nbytes for v in calc._snap.values() if isinstance(v, np.ndarray))
+    return total
 
 
 def warm():
@@ -71,13 +87,14 @@ def warm():
 
 def table(rows):
     out = ["| scene | N | Repulsion | driver | steps | wall [s] | particle-steps/s "
-           "| bytes/particle | rebuilds |",
-           "|---|---|---|---|---|---|---|---|---|"]
+           "| peak bytes/particle | held bytes/particle | rebuilds |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         out.append(f"| {CASES[r['case']][0]} | {r['n']} | {'yes' if r['repulsion'] else 'no'}"
                    f" | {'ASE VelocityVerlet' if r['driver'] == 'ase' else 'LSMVerlet'}"
                    f" | {r['steps']} | {r['wall']:.2f} | {r['pss']:.3g} "
-                   f"| {r['bytes_per_particle']:.0f} | {r['rebuilds']} |")
+                   f"| {r['bytes_per_particle']:.0f} | {r['state_per_particle']:.0f} "
+                   f"| {r['rebuilds']} |")
     return "\n".join(out)
 
 
@@ -107,8 +124,10 @@ def run(args):
                      f"({platform.processor() or platform.machine()}, one core, numba "
                      "serial kernels; the machine is shared, so compare rows of one run). "
                      "Bond breaking at r_cut = 1.05, thermal speeds 0.002, dt = 0.05. "
-                     "Bytes per particle: peak traced allocation / N (ASE arrays, "
-                     "calculator state, ASE's copies).\n\n" + tab + "\n")
+                     "Peak bytes per particle: peak traced allocation / N while building and "
+                     "stepping (ASE arrays, calculator state, ASE's copies, build-time "
+                     "temporaries); held bytes: what stays allocated between steps "
+                     "(atoms.arrays + calculator arrays).\n\n" + tab + "\n")
         print(f"wrote {args.out}")
     return 0
 
