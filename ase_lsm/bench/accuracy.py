@@ -19,7 +19,6 @@ import tracemalloc
 import numpy as np
 
 import ase_lsm as lsm
-from ase_lsm.stability import exact_critical_timestep
 from ase_lsm.verification import wave_test, V_P, V_S
 
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import ase_lsm as lsm
-from ase_lsm.loading import WallMover, WallServo
+from ase_lsm.loading import WallServo
 
 
 def test_free_particle_viscous_damping_is_exact_exponential():

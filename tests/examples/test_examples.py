@@ -2,7 +2,6 @@
 import importlib.util
 import os
 
-import numpy as np
 import pytest
 
 HERE = os.path.dirname(__file__)

@@ -7,7 +7,6 @@ import pytest
 
 import ase_lsm as lsm
 from ase_lsm.stability import exact_critical_timestep
-from tests.conftest import random_polydisperse
 
 
 def thermal_lattice(seed=0, n=8):
