@@ -234,7 +234,7 @@ class LatticeSolid(Calculator):
                     # references are not stored, and remaking them here would
                     # silently make every deformed bond stress-free
                     raise LSMError("this bond table has no RotationalBond reference "
-                                   "frames (checkpoints do not store them yet); "
+                                   "frames (a checkpoint written before frames were stored?); "
                                    "RotationalBond tables must be made by the "
                                    "calculator")
                 self._make_bond_frames(atoms)

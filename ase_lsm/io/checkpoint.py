@@ -112,6 +112,7 @@ def write_checkpoint(path, atoms, dyn=None, overwrite=False, comm=None):
     pairs = pair_list_by_id(calc, ids) if _serial(comm) else None
     contacts = contact_rows(calc, comm)
     walls = wall_state(calc, comm)
+    rotation = _rotation_state(calc, ids, comm)
     info = _jsonable_info(atoms.info)
     if not root:
         w = H5MDWriter(None, atoms, dyn=dyn, comm=comm, energies=False)
@@ -124,7 +125,7 @@ def write_checkpoint(path, atoms, dyn=None, overwrite=False, comm=None):
         try:
             w.write()
             _write_state(w._f, atoms, calc, dyn, data, bonds, pairs, info, cons,
-                         contacts, walls)
+                         contacts, walls, rotation)
         finally:
             w.close()
     return path
@@ -138,8 +139,32 @@ def _np_json(o):
     raise TypeError(f"cannot store {o!r} in a checkpoint")
 
 
+def _rotation_state(calc, ids, comm):
+    """RotationalBond body frames and loads (bond rows in (id_i, id_j) order) and the
+    orientations the rotational laws measure increments from (id order); serial."""
+    t = calc.bonds
+    has_frames = t is not None and hasattr(t, "frame")
+    q_ref = getattr(calc, "_q_ref", None)
+    if not has_frames and q_ref is None:
+        return None
+    if not _serial(comm):
+        raise NotImplementedError("rotational scenes run serially only (MPI refuses "
+                                  "them), so their checkpoints are serial too")
+    out = {}
+    if has_frames:
+        order = np.lexsort((t.id_j, t.id_i))
+        for k in ("frame", "load", "e_now", "e_prev"):
+            out["bond_" + k] = np.asarray(getattr(t, k))[order]
+    by_id = np.argsort(ids)
+    for k in ("_q_ref", "_q_eval"):
+        v = getattr(calc, k, None)
+        if v is not None:
+            out[k.lstrip("_")] = np.asarray(v)[by_id]
+    return out
+
+
 def _write_state(f, atoms, calc, dyn, data, bonds, pairs, info, cons, contacts=None,
-                 walls=None):
+                 walls=None, rotation=None):
     f["parameters/ase_lsm"].attrs["kind"] = "checkpoint"
     g = f.create_group(GROUP)
     g.attrs["calc_params"] = _calc_params(calc)
@@ -170,6 +195,10 @@ def _write_state(f, atoms, calc, dyn, data, bonds, pairs, info, cons, contacts=N
         p.attrs["nbuilds"] = int(pairs["nbuilds"])
         for k in ("pair_i", "pair_j", "x_build"):
             p.create_dataset(k, data=pairs[k])
+    if rotation is not None:
+        r = g.create_group("rotation")
+        for k, v in rotation.items():
+            r.create_dataset(k, data=v)
     if contacts is not None:
         c = g.create_group("contacts")
         for k, v in contacts.items():
@@ -216,8 +245,9 @@ class Restart:
     def dynamics(self, timestep=None, **kwargs):
         """A new dynamics of the checkpointed class, continuing its step count."""
         from ase.md.verlet import VelocityVerlet
-        from ..md import LSMVerlet
-        classes = {"LSMVerlet": LSMVerlet, "VelocityVerlet": VelocityVerlet}
+        from ..md import LSMVerlet, RotationalVerlet
+        classes = {"LSMVerlet": LSMVerlet, "VelocityVerlet": VelocityVerlet,
+                   "RotationalVerlet": RotationalVerlet}
         cls = classes.get(self.dynamics_name or "LSMVerlet")
         if cls is None:
             raise ValueError(f"the checkpoint was written by {self.dynamics_name}; "
@@ -312,6 +342,14 @@ def _read_state(f, path, comm=None):
             keep = np.isin(t.id_i, mine) | np.isin(t.id_j, mine)
             t = _subset(t, keep)
         calc.bonds = t
+    if "rotation" in g:      # serial only (see _rotation_state); table and atoms are
+        r = g["rotation"]    # both in id order here
+        if "bond_frame" in r and calc.bonds is not None:
+            for k in ("frame", "load", "e_now", "e_prev"):
+                setattr(calc.bonds, k, r["bond_" + k][()])
+        for k in ("q_ref", "q_eval"):
+            if k in r:
+                setattr(calc, "_" + k, r[k][()])
     calc.nsteps = int(g.attrs["nsteps"])
     calc.energy_released = float(g.attrs["energy_released"])
     walls = _read_walls(g, path, calc)

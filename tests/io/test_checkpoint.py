@@ -3,6 +3,8 @@ import os
 
 import numpy as np
 import pytest
+
+import ase_lsm as lsm
 from ase.md.verlet import VelocityVerlet
 
 import ase_lsm.io.checkpoint as ckpt
@@ -301,3 +303,43 @@ def test_restart_bit_for_bit_with_friction_walls_servo_and_damping(tmp_path):
         wa, wc = a.calc.walls[k], c.calc.walls[k]
         assert np.array_equal(wa.origin, wc.origin) and wa.work == wc.work
         assert np.array_equal(wa.force, wc.force)
+
+
+def test_rotational_restart_is_bit_for_bit(tmp_path):
+    # RotationalBond frames/loads and the reference orientations of RotationalFriction
+    # are part of the checkpoint: N steps == N/2 + restart + N/2, to the bit
+    from ase_lsm.io import read_checkpoint, write_checkpoint
+    from ase_lsm.lattice import add_rotation
+
+    def make():
+        atoms = lsm.lattice.triangular(8, 8)
+        rng = np.random.default_rng(3)
+        add_rotation(atoms, omega=np.c_[np.zeros((64, 2)), rng.normal(0, 0.2, 64)])
+        atoms.calc = lsm.LatticeSolid([
+            lsm.effects.RotationalBond(kn=1.0, ks=0.5, kb=0.05, kt=0.05,
+                                       fn_max=0.004, fs_max=0.004, mt_max=1.0,
+                                       mb_max=0.01),
+            lsm.effects.RotationalFriction(k_n=1.0, k_s=0.5, mu_s=0.6, mu_d=0.5)])
+        p = rng.normal(0, 0.03, (64, 3))
+        p[:, 2] = 0
+        atoms.set_momenta(p)
+        return atoms
+
+    n = 200
+    a = make()
+    lsm.md.RotationalVerlet(a, timestep=0.05).run(n)
+    b = make()
+    d = lsm.md.RotationalVerlet(b, timestep=0.05)
+    d.run(n // 2)
+    write_checkpoint(tmp_path / "rot.h5", b, dyn=d)
+    r = read_checkpoint(tmp_path / "rot.h5")
+    d2 = r.dynamics()
+    assert type(d2).__name__ == "RotationalVerlet"
+    d2.run(n // 2)
+    c = r.atoms
+    assert a.calc.bonds.n_broken > 0
+    assert np.array_equal(a.positions, c.positions)
+    assert np.array_equal(a.arrays["lsm_quat"], c.arrays["lsm_quat"])
+    assert np.array_equal(a.arrays["lsm_omega"], c.arrays["lsm_omega"])
+    assert np.array_equal(a.calc.bonds.intact, c.calc.bonds.intact)
+    assert np.array_equal(a.calc.bonds.break_step, c.calc.bonds.break_step)
