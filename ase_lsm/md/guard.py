@@ -2,7 +2,8 @@
 
 :class:`ase_lsm.md.LSMVerlet` runs one by default. It checks
 
-* every step: all forces finite (NaN/inf), and no particle moving more than
+* every step (under MPI the flags are reduced every second step): all forces finite
+  (NaN/inf), and no particle moving more than
   ``max_step_fraction`` x its radius in one step (``|v| dt``; beyond ~R particles tunnel
   through each other, lsm-physics.md 5.9; moving more than the skin is fine, the
   neighbour list is checked before every evaluation);
@@ -74,6 +75,7 @@ class StabilityGuard:
         self.scale = 0.0
         self.driven = False
         self._moved = False
+        self._bad = None
         self.checks = 0
 
     # ------------------------------------------------------------------ checks
@@ -95,17 +97,24 @@ class StabilityGuard:
                 bad = (f"particle {a[ID][k]} (global id) moves {frac[k]:.3g} x its "
                        f"radius in one step (|v| = {v[k]:.3g}): particles would pass "
                        "through each other")
-        moved = self._moved
-        self._moved = False
-        if self.parallel:      # one reduction per step for both flags
-            flags = calc._global_sums([1.0 if bad else 0.0, float(moved)])
-            bad_any, moved = flags[0] > 0, flags[1] > 0
-            if bad_any:
-                self.fail(bad or "another rank detected a blow-up")
-        elif bad:
-            self.fail(bad)
-        if moved:
-            self.driven = True
+        if self.parallel:
+            # one reduction every second step for both flags (a non-finite energy is
+            # already seen by every rank through the calculator's own reduction)
+            self._bad = self._bad or bad
+            if calc.nsteps % 2 == 0 or calc.nsteps % self.every == 0:
+                flags = calc._global_sums([1.0 if self._bad else 0.0,
+                                           float(self._moved)])
+                bad_local, self._bad, self._moved = self._bad, None, False
+                if flags[0] > 0:
+                    self.fail(bad_local or "another rank detected a blow-up")
+                if flags[1] > 0:
+                    self.driven = True
+        else:
+            if bad:
+                self.fail(bad)
+            if self._moved:
+                self.driven = True
+                self._moved = False
         if calc.nsteps % self.every == 0:
             self._check_energy()
 
@@ -164,7 +173,12 @@ class StabilityGuard:
              "energy_released": calc.energy_released, "e_damp": calc._e_damp,
              "n": len(atoms)}
         t = calc.bonds
-        if t is not None:
+        if self.parallel:
+            # particles and bond rows migrate between ranks: keep this rank's whole
+            # share (every array, every bond column) so a restore is consistent
+            g["arrays"] = {k: v.copy() for k, v in a.items()}
+            g["bond_all"] = t.as_dict() if t is not None else None
+        elif t is not None:
             prev = self.good.get("bond_cols") if self.good else None
             if prev is not None and prev[0] == t.n_broken and len(prev[1]) == len(t):
                 g["bond_cols"] = prev              # unchanged since: no copy
@@ -187,7 +201,11 @@ class StabilityGuard:
         g = self.good
         atoms = self.dyn.atoms
         calc = atoms.calc
-        if g is None or len(atoms) != g["n"]:
+        if g is None:
+            return False
+        if self.parallel:
+            return self._restore_parallel(g)
+        if len(atoms) != g["n"]:
             return False
         a = atoms.arrays
         a["positions"][:] = g["positions"]
@@ -228,6 +246,41 @@ class StabilityGuard:
         calc.results = {}
         # the forces the integrator holds are those of the good state again; it was
         # committed, so this evaluation proposes nothing
+        calc.get_forces(atoms)
+        calc._pending = False
+        calc._positions_committed = True
+        return True
+
+    def _restore_parallel(self, g):
+        """Every rank puts back its whole share as it was (collective: the failure
+        decision is); the calculator then re-prepares (migration, ghosts, pairs)."""
+        from ..state import BondTable
+        atoms = self.dyn.atoms
+        calc = atoms.calc
+        atoms.arrays.clear()
+        atoms.arrays.update({k: v.copy() for k, v in g["arrays"].items()})
+        if g["bond_all"] is not None:
+            calc.bonds = BondTable.from_columns(g["bond_all"])
+        if calc.contacts is not None and "contacts" in g:
+            c = calc.contacts
+            for k, v in g["contacts"].items():
+                setattr(c, k, v.copy())
+            for k in ("ft", "d0", "slip", "active"):
+                setattr(c, "new_" + k, np.zeros_like(getattr(c, k)))
+            c.e_dissipated = g["e_fric"]
+            c._staged_diss = 0.0
+        calc.nsteps = g["nsteps"]
+        self.dyn.nsteps = g["dyn_nsteps"]
+        calc.energy_released = g["energy_released"]
+        calc._e_damp = g["e_damp"]
+        for k, (origin, work) in g["walls"].items():
+            calc.walls[k].origin[:] = origin
+            calc.walls[k].work = work
+        calc._staged = np.zeros(0, dtype=np.int64)
+        calc._staged_energy = 0.0
+        calc._f_all = None          # full re-preparation at the next evaluation
+        calc._snap = None
+        calc.results = {}
         calc.get_forces(atoms)
         calc._pending = False
         calc._positions_committed = True

@@ -256,6 +256,33 @@ def on_boundary_lattice():
     return a
 
 
+def guard_case(rescue):
+    """An unstable run under MPI: every rank stops with the same LSMError, one rescue
+    checkpoint is written (rank 0) and reads back."""
+    atoms = distribute(lsm.lattice.triangular(16, 8, pbc=True))
+    atoms.calc = lsm.LatticeSolid(bonds_only()())
+    thermal(atoms, 0.01, 4)
+    dyn = lsm.md.LSMVerlet(atoms, timestep=1.05 * np.sqrt(2 / 3), allow_unstable_dt=True,
+                           rescue=rescue)
+    try:
+        dyn.run(2000)
+    except lsm.LSMError as err:
+        msg = str(err)
+    else:
+        msg = "NOT_CAUGHT"
+    caught = float("unstable at step" in msg)
+    every = comm_sum(caught)
+    if world().Get_rank() == 0:
+        from ase_lsm.io import read_checkpoint
+        r = read_checkpoint(rescue)
+        print(f"RESULT guard caught_on={int(every)} nsteps={r.atoms.calc.nsteps} "
+              f"n={len(r.atoms)}", flush=True)
+
+
+def comm_sum(v):
+    return float(world().allreduce(v))
+
+
 def abort_case():
     """Rank 1 raises while rank 0 waits in a collective: the job must end, not hang."""
     atoms = distribute(lsm.lattice.triangular(16, 8))
@@ -319,5 +346,7 @@ if __name__ == "__main__":
         mismatch_case()
     elif case == "walls":
         walls_case()
+    elif case == "guard":
+        guard_case(sys.argv[2])
     else:
         CASES[case]()

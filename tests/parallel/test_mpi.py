@@ -121,3 +121,12 @@ def test_parallel_wave_example_prints_the_serial_wave_speeds(tmp_path):
     assert v_p == float(serial["v_p"]) and v_s == float(serial["v_s"])
     assert out.stat().st_size > 10000
     assert "on 2 ranks" in p.stdout
+
+
+@pytest.mark.mpi
+def test_unstable_run_is_stopped_on_every_rank_with_one_rescue_file(tmp_path):
+    rescue = str(tmp_path / "rescue.h5")
+    p, _ = run(["guard", rescue], timeout=120)
+    line = result_line(p, "guard")
+    assert "caught_on=2" in line and "n=128" in line
+    assert os.listdir(tmp_path) == ["rescue.h5"]
