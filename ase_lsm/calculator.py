@@ -268,8 +268,10 @@ class LatticeSolid(Calculator):
                 self._wall_masks[w.label] = mask_of(w.tags, tags)
                 continue
             if w.label not in self._wall_hold:
+                # (under MPI every rank takes this branch at the same evaluation and
+                # holds its own particles; the count is global)
                 held = np.flatnonzero(mask_of(w.tags, tags))
-                if len(held) == 0:
+                if self._global_sum(len(held)) == 0:
                     raise ValueError(f"BondedWall {w.label!r} holds no particle: no "
                                      f"particle has a tag in {w.tags}")
                 self._wall_hold[w.label] = (a[ID][held].copy(), a["positions"][held].copy()

@@ -19,10 +19,17 @@ Every rank runs the same script and the same ASE dynamics on the particles it ow
    carry the owner's raw coordinates; the kernels apply the minimum image as in
    serial), so both ranks stage the same breaks at the same evaluation; ghost forces
    are discarded (LAMMPS "newton off"), and such bonds and pairs count half their
-   energy and virial on each side;
+   energy and virial on each side; body forces and walls act on the local rows;
 5. one ``Allreduce(SUM)`` of [energies per effect, staged break energy and count,
-   virial]: energy, stress, ``energy_released`` and the broken-bond count are global
-   on every rank.
+   virial, force of each wall]: energy, stress, ``energy_released``, the broken-bond
+   count and every wall's force and energy (``calc.walls``) are global on every rank,
+   so loaders move the walls identically everywhere and the wall work booked from
+   them agrees.
+
+Walls: the origins ride in the ``Allreduce(MAX)`` of step 1 (a wall at different
+positions on different ranks is refused); a BondedWall's held particles (global id,
+reference position x0: ``_wall_hold``) are this rank's own, their rows travel with
+leaving particles at a migration and the local index list is rebuilt after it.
 
 Ghosts never enter ``atoms.arrays``: ``len(atoms)`` and ``get_forces()`` are the
 rank's own particles. ``atoms.arrays["positions"]`` is a view of the first rows of the
@@ -66,6 +73,8 @@ _BOND_LAYOUT = [("break_step", np.dtype(np.int64), (), 8),
                 ("r_now", np.dtype(np.float64), (), 8),
                 ("r_prev", np.dtype(np.float64), (), 8),
                 ("e_released", np.dtype(np.float64), (), 8)]
+_HOLD_LAYOUT = [("id", np.dtype(np.int64), (), 8),
+                ("x0", np.dtype(np.float64), (3,), 24)]
 _CONTACT_LAYOUT = [("active", np.dtype(np.bool_), (), 1),
                    ("d0", np.dtype(np.float64), (3,), 24),
                    ("ft", np.dtype(np.float64), (3,), 24),
@@ -115,8 +124,15 @@ class ParallelLatticeSolid(LatticeSolid):
     # ------------------------------------------------------------- collective ASE glue
     def check_state(self, atoms, tol=1e-15):
         changes = super().check_state(atoms, tol)
-        flag = allreduce(self.comm, [1.0 if changes else 0.0], "max")[0]
-        if flag and not changes:
+        flags = allreduce(self.comm, [1.0 if changes else 0.0,
+                                      1.0 if "positions" in changes else 0.0,
+                                      1.0 if "walls" in changes else 0.0], "max")
+        # "positions" and "walls" are global: the wall work booking (exact when no
+        # particle moved anywhere) and the committed-positions flag agree on all ranks
+        for name, flag in (("positions", flags[1]), ("walls", flags[2])):
+            if flag and name not in changes:
+                changes.append(name)
+        if flags[0] and not changes:
             changes = ["positions"]   # another rank changed: evaluate together
         return changes
 
@@ -136,14 +152,24 @@ class ParallelLatticeSolid(LatticeSolid):
         if self.comm is None:
             self.comm = getattr(atoms, "comm", None) or world()
         full = self._f_all is None or bool(set(system_changes)
-                                            - {"positions", "momenta"})
+                                            - {"positions", "momenta", "walls"})
         if not full:
             self._sync_view(atoms)
         moved = full or self._moved_half_skin(atoms)
         commit = self._autocommit_wanted(atoms, properties)
+        walls = list(self.walls.values())
+        vec = [float(full), float(moved), float(commit)]
+        for st in walls:          # max(o) == -max(-o): the same wall on every rank
+            vec += list(st.origin) + list(-st.origin)
         t0 = time.perf_counter()
-        flags = allreduce(self.comm, [float(full), float(moved), float(commit)], "max")
+        flags = allreduce(self.comm, vec, "max")
         self.t_comm += time.perf_counter() - t0
+        for i, st in enumerate(walls):
+            o = flags[3 + 6 * i:9 + 6 * i]
+            if np.any(o[:3] != -o[3:]):
+                raise LSMError(f"wall {st.effect.label!r} is at different positions on "
+                               "different ranks: move walls on every rank (attach the "
+                               "loaders on every rank, they then move it identically)")
         if flags[2]:
             self.commit()
         self._note_positions(system_changes)
@@ -162,20 +188,23 @@ class ParallelLatticeSolid(LatticeSolid):
         want_e_atom = "energies" in properties
         want_vir = "stress" in properties
         n = self.n_local
+        moved_walls = self._moved_walls(system_changes)   # global force and energy
         e, parts, e_atom, vir = self._evaluate_arrays(
             self._x_all, self._r_all, self._ids_all, self._f_all, n, want_e_atom,
             want_vir, rebuild=rebuilt)
-        self._particle_effects(atoms, e_atom, parts)     # body forces: local rows
+        self._particle_effects(atoms, e_atom, parts)  # body forces, walls: local rows
         self._record_momenta(atoms)
         names = list(parts)
         c = self.contacts
         k = len(names)
-        vec = np.zeros(k + 9)
+        vec = np.zeros(k + 9 + 3 * len(walls))
         vec[:k] = [parts[nm] for nm in names]
         vec[k] = self._staged_energy
         vec[k + 1] = self._staged_count
         vec[k + 2] = c._staged_diss if c is not None else 0.0
-        vec[k + 3:] = vir
+        vec[k + 3:k + 9] = vir
+        for i, st in enumerate(walls):
+            vec[k + 9 + 3 * i:k + 12 + 3 * i] = st.force     # this rank's particles
         t0 = time.perf_counter()
         tot = allreduce(self.comm, vec, "sum")
         self.t_comm += time.perf_counter() - t0
@@ -190,7 +219,13 @@ class ParallelLatticeSolid(LatticeSolid):
         self._staged_count = float(tot[k + 1])
         if c is not None:
             c._staged_diss = float(tot[k + 2])     # global: commit adds it everywhere
-        vir = tot[k + 3:]
+        vir = tot[k + 3:k + 9]
+        for i, st in enumerate(walls):
+            # global force and energy of the wall: the same on every rank, so a servo
+            # moves it identically everywhere and the work booking agrees
+            st.force = np.array(tot[k + 9 + 3 * i:k + 12 + 3 * i])
+            st.energy = parts[f"wall:{st.effect.label}"]
+        self._book_wall_work(moved_walls, system_changes)
         self.results = {"energy": energy, "free_energy": energy, "forces": self._f,
                         "energy_contributions": parts}
         if want_e_atom:
@@ -204,6 +239,8 @@ class ParallelLatticeSolid(LatticeSolid):
             np.copyto(self._snap["positions"], atoms.arrays["positions"])
             if self._snap["momenta"] is not None:
                 np.copyto(self._snap["momenta"], atoms.arrays["momenta"])
+            for lb, st in self.walls.items():
+                np.copyto(self._snap["walls"][lb], st.origin)
 
     def commit(self, count=True):
         self._n_broken_global += self._staged_count   # global: reduced in calculate
@@ -234,11 +271,6 @@ class ParallelLatticeSolid(LatticeSolid):
         if self.domain is None:
             raise TypeError("ParallelLatticeSolid needs a ParallelAtoms: "
                             "atoms = ase_lsm.parallel.distribute(atoms)")
-        if self.scene.walls:
-            raise NotImplementedError(
-                "walls (ElasticWall, BondedWall) are not supported under MPI yet: their "
-                "force and work need global reductions and BondedWall's held set would "
-                "have to migrate; run wall-loaded scenes serially")
         if self.exchanger is None:
             self.exchanger = Exchanger(self.comm, self.domain.neighbours)
         self._validate(atoms)
@@ -347,11 +379,18 @@ class ParallelLatticeSolid(LatticeSolid):
         cols = t.as_dict() if t is not None else None
         ccols = self._contact_rows()
         none = ({}, np.zeros(0, np.int64))
+        # BondedWall held particles (global id, reference position x0) of this rank:
+        # the rows of leaving particles travel with them (labels in scene order, the
+        # same on every rank: all ranks make the held sets at the same evaluation)
+        holds = [(w.label, {"id": np.asarray(self._wall_hold[w.label][0], np.int64),
+                            "x0": np.ascontiguousarray(self._wall_hold[w.label][1])})
+                 for w in self.scene.walls if w.label in self._wall_hold]
         blocks = {}
         for q in nbrs:
             prow = np.flatnonzero(own == q)
             gone = ids[prow]
-            blocks[q] = [(a, prow), none, none]
+            blocks[q] = [(a, prow), none, none] + [
+                (h, np.flatnonzero(np.isin(h["id"], gone))) for _, h in holds]
             if cols is not None:
                 brow = np.flatnonzero(np.isin(cols["id_i"], gone)
                                       | np.isin(cols["id_j"], gone))
@@ -361,7 +400,16 @@ class ParallelLatticeSolid(LatticeSolid):
                                       | np.isin(ccols["hi"], gone))
                 blocks[q][2] = (ccols, crow)
         got = self.exchanger.rows(blocks, [lay_p, _BOND_LAYOUT if cols else [],
-                                           _CONTACT_LAYOUT if ccols is not None else []])
+                                           _CONTACT_LAYOUT if ccols is not None else []]
+                                  + [_HOLD_LAYOUT] * len(holds))
+        if holds:
+            left = ids[leave]
+            for h, (label, cur) in enumerate(holds):
+                keep = ~np.isin(cur["id"], left)
+                parts = [got[q][3 + h] for q in nbrs]
+                self._wall_hold[label] = (
+                    np.concatenate([cur["id"][keep]] + [g["id"] for g in parts]),
+                    np.concatenate([cur["x0"][keep]] + [g["x0"] for g in parts]))
         if ccols is not None:
             self._merge_contacts([got[q][2] for q in nbrs])
         stay = ~leave

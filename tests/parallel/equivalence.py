@@ -8,12 +8,14 @@ A failed check raises, which (abort hook) ends the whole job with a non-zero cod
 ``python tests/parallel/equivalence.py warm`` (one process, no mpiexec) compiles the
 numba kernels before ranks start, so that two ranks never cold-compile at once.
 """
+import json
 import sys
 
 import numpy as np
 from ase.md.verlet import VelocityVerlet
 
 import ase_lsm as lsm
+from ase_lsm.loading import WallMover, WallServo
 from ase_lsm.parallel import (distribute, gather_atoms, gather_bonds, gather_forces,
                               world)
 
@@ -41,7 +43,11 @@ def perturb(atoms, amp, seed, dim=2):
 def compare(name, make_atoms, make_effects, steps=100, dt=0.05, amp=0.02, sigma=0.0,
             dyn="lsm", grid=None, setup=None, calc_kw=None, expect_broken=None,
             expect_migration=False, pos_tol=1e-9, expect_cross=False, dim=None,
-            expect_dissipation=False, perturb_fn=None):
+            expect_dissipation=False, perturb_fn=None, loaders=None,
+            expect_held_migration=False):
+    """...; ``loaders(dyn)`` attaches wall loaders (WallMover, WallServo): then the
+    history of every wall (force, energy, work, origin after each step) is recorded
+    on every rank and must be the same on all ranks (bitwise) and match serial."""
     comm = world()
     rank = comm.Get_rank()
     calc_kw = calc_kw or {}
@@ -70,13 +76,30 @@ def compare(name, make_atoms, make_effects, steps=100, dt=0.05, amp=0.02, sigma=
             fg = (ids0, f0)
         d = lsm.md.LSMVerlet(atoms, timestep=dt) if dyn == "lsm" else \
             VelocityVerlet(atoms, timestep=dt)
+        hist = []
+        if loaders is not None:
+            loaders(d)
+            calc = atoms.calc
+
+            def record():
+                hist.append([np.concatenate([w.force, [w.energy, w.work], w.origin])
+                             for w in calc.walls.values()])
+            d.attach(record, interval=1)
         d.run(steps)
+        hist = np.array(hist)
         e1 = atoms.get_potential_energy() + atoms.get_kinetic_energy()
         if mode == "parallel":
             final = gather_atoms(atoms)
             bonds = gather_bonds(atoms.calc) if atoms.calc.bonds is not None else None
             moved = np.setdiff1d(atoms.arrays["lsm_id"], ids0).size
             moved = int(comm.allreduce(moved))     # setup-free summary, after the run
+            came = ~np.isin(atoms.arrays["lsm_id"], ids0)
+            moved_held = int(comm.allreduce(int((came & (atoms.get_tags() != 0)).sum())))
+            hists = comm.gather(hist)
+            if rank == 0:
+                for r, h in enumerate(hists):
+                    assert np.array_equal(h, hist), \
+                        f"{name}: wall history of rank {r} differs from rank 0's"
             runs[mode] = dict(f=fg, e0=e0, s0=s0, e1=e1, atoms=final, bonds=bonds,
                               moved=moved, nrebuilds=atoms.calc.nrebuilds,
                               nbroken=atoms.calc.get_number_of_broken_bonds(),
@@ -84,14 +107,15 @@ def compare(name, make_atoms, make_effects, steps=100, dt=0.05, amp=0.02, sigma=
                               grid=tuple(int(g) for g in atoms.domain.grid),
                               domain=atoms.domain,
                               released=atoms.calc.energy_released,
-                              dissipated=atoms.calc.energy_dissipated)
+                              dissipated=atoms.calc.energy_dissipated,
+                              hist=hist, moved_held=moved_held)
         else:
             b = atoms.calc.bonds
             runs[mode] = dict(f=fg, e0=e0, s0=s0, e1=e1, atoms=atoms,
                               bonds=b.as_dict() if b is not None else None,
                               nbroken=b.n_broken if b is not None else 0,
                               released=atoms.calc.energy_released,
-                              dissipated=atoms.calc.energy_dissipated)
+                              dissipated=atoms.calc.energy_dissipated, hist=hist)
     counts = comm.gather((runs["parallel"]["n_local"], runs["parallel"]["n_ghost"]))
     if rank != 0:
         return
@@ -141,11 +165,31 @@ def compare(name, make_atoms, make_effects, steps=100, dt=0.05, amp=0.02, sigma=
         assert s["dissipated"] > 0, f"{name}: nothing was dissipated"
     eerr1 = abs(p["e1"] - s["e1"]) / max(abs(s["e1"]), 1e-300)
     assert eerr1 <= 1e-10, f"{name}: final energy differs by {eerr1:.3g}"
+    walls = ""
+    if loaders is not None:
+        hs, hp = s["hist"], p["hist"]
+        assert hs.shape == hp.shape and len(hs) >= steps, (hs.shape, hp.shape)
+        fs_w, fp_w = hs[..., :3], hp[..., :3]
+        ws, wp = hs[..., 4], hp[..., 4]
+        fw_err = np.abs(fp_w - fs_w).max() / max(np.abs(fs_w).max(), 1e-300)
+        ww_err = np.abs(wp - ws).max() / max(np.abs(ws).max(), 1e-300)
+        ow_err = np.abs(hp[..., 5:] - hs[..., 5:]).max()
+        assert np.abs(fs_w).max() > 0 and np.abs(ws).max() > 0, \
+            f"{name}: the walls did no work"
+        assert fw_err <= 1e-9 and ww_err <= 1e-9 and ow_err <= pos_tol, \
+            f"{name}: wall force history differs by {fw_err:.3g}, work {ww_err:.3g}, " \
+            f"origin {ow_err:.3g}"
+        walls = (f" wall_force_err={fw_err:.3g} wall_work_err={ww_err:.3g} "
+                 f"wall_origin_err={ow_err:.3g} moved_held={p['moved_held']} "
+                 f"final_wall_force={json.dumps(hs[-1, :, :3].tolist())} "
+                 f"wall_work={json.dumps(hs[-1, :, 4].tolist())}").replace(", ", ",")
+    if expect_held_migration:
+        assert p["moved_held"] > 0, f"{name}: no held (tagged) particle migrated"
     print(f"RESULT {name} ranks={comm.Get_size()} grid={p['grid']} "
           f"N={len(fs)} force_err={ferr:.3g} energy_err={eerr:.3g} stress_err={serr:.3g}"
           f" steps={steps} pos_err={xerr:.3g} broken={nb} migrated={p['moved']} "
           f"dissipated={s['dissipated']:.4g} "
-          f"rebuilds={p['nrebuilds']} local_ghost={counts}", flush=True)
+          f"rebuilds={p['nrebuilds']} local_ghost={counts}{walls}", flush=True)
 
 
 def bonds_only(r_cut=None):
@@ -240,6 +284,74 @@ CASES = {
 }
 
 
+def wall_block():
+    """32 x 8 bonded bar; tag 1 = bottom row, tag 2 = top row."""
+    a = lsm.lattice.triangular(32, 8)
+    y = a.positions[:, 1]
+    a.set_tags(np.where(y < 0.1, 1, np.where(y > y.max() - 0.1, 2, 0)))
+    return a
+
+
+def compress_effects():
+    """Bonded bar between two elastic walls; the left one is pushed in (WallMover)."""
+    return [lsm.effects.ElasticBond(k=1.0, r_cut=1.05), lsm.effects.Repulsion(k=1.0),
+            lsm.effects.ElasticWall("left", origin=(-0.5, 0, 0), normal=(1, 0, 0),
+                                    k=10.0),
+            lsm.effects.ElasticWall("right", origin=(32.0, 0, 0), normal=(-1, 0, 0),
+                                    k=10.0)]
+
+
+def compress_loaders(dyn):
+    dyn.attach(WallMover(dyn, "left", velocity=(0.1, 0, 0), ramp=10), interval=1)
+
+
+def pull_effects():
+    """The bottom row is held by a BondedWall dragged along +x (and down) across the
+    rank boundary; the top row by a fixed one."""
+    return [lsm.effects.ElasticBond(k=1.0), lsm.effects.Repulsion(k=1.0),
+            lsm.effects.BondedWall("bottom", (0, 0, 0), (0, 1, 0), k=5.0, k_shear=5.0,
+                                   tags=(1,)),
+            lsm.effects.BondedWall("top", (0, 6.0, 0), (0, -1, 0), k=5.0, k_shear=1.0,
+                                   tags=(2,))]
+
+
+def pull_loaders(dyn):
+    dyn.attach(WallMover(dyn, "bottom", velocity=(0.5, -0.02, 0), ramp=5), interval=1)
+
+
+def servo_effects():
+    """Bar on an elastic floor, squeezed by a servo-controlled elastic lid."""
+    return [lsm.effects.ElasticBond(k=1.0), lsm.effects.Repulsion(k=1.0),
+            lsm.effects.ElasticWall("floor", (0, -0.5, 0), (0, 1, 0), k=10.0),
+            lsm.effects.ElasticWall("lid", (0, 6.5622, 0), (0, -1, 0), k=10.0),
+            lsm.effects.ViscousDamping(nu=0.5)]
+
+
+SERVO_TARGET = 2.0
+
+
+def servo_loaders(dyn):
+    dyn.attach(WallServo(dyn, "lid", target=SERVO_TARGET, gain=0.1, max_speed=0.1),
+               interval=1)
+
+
+CASES.update({
+    # rank boundary along y: both walls touch particles of both ranks
+    "wall_compress": lambda: compare("wall_compress", wall_block, compress_effects,
+                                     steps=100, grid=(1, 2, 1), loaders=compress_loaders),
+    "wall_pull": lambda: compare("wall_pull", wall_block, pull_effects, steps=100,
+                                 grid=(2, 1, 1), loaders=pull_loaders,
+                                 expect_migration=True, expect_held_migration=True),
+    # plain ASE VelocityVerlet (auto-commit path; its step starts with a cached force
+    # call, which evaluates the moved wall at unchanged positions: exact work booking)
+    "wall_pull_ase": lambda: compare("wall_pull_ase", wall_block, pull_effects,
+                                     steps=100, grid=(2, 1, 1), loaders=pull_loaders,
+                                     dyn="ase", expect_held_migration=True),
+    "wall_servo": lambda: compare("wall_servo", wall_block, servo_effects, steps=400,
+                                  grid=(2, 1, 1), loaders=servo_loaders),
+})
+
+
 def perturb_y(atoms, amp, seed, dim=2):
     """Like perturb, but y only: x stays exactly on the boundaries."""
     n = atoms.get_global_number_of_atoms() if hasattr(atoms, "parallel") else len(atoms)
@@ -284,15 +396,15 @@ def mismatch_case():
     print("RESULT mismatch NOT_REFUSED", flush=True)
 
 
-def walls_case():
-    """Walls are not supported under MPI yet: refused, never silently ignored."""
-    atoms = distribute(lsm.lattice.triangular(16, 8))
-    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0),
-                                   lsm.effects.ElasticWall(label="floor",
-                                                           origin=(0, -1, 0),
-                                                           normal=(0, 1, 0), k=1.0)])
+def wall_mismatch_case():
+    """A wall moved on one rank only is refused (the ranks would disagree on it)."""
+    atoms = distribute(wall_block(), grid=(2, 1, 1))
+    atoms.calc = lsm.LatticeSolid(compress_effects())
     atoms.get_forces()
-    print("RESULT walls NOT_REFUSED", flush=True)
+    if world().Get_rank() == 0:
+        atoms.calc.walls["left"].move_by([0.1, 0.0, 0.0])
+    atoms.get_forces()
+    print("RESULT wall_mismatch NOT_REFUSED", flush=True)
 
 
 def warm():
@@ -317,7 +429,7 @@ if __name__ == "__main__":
         halo_case()
     elif case == "mismatch":
         mismatch_case()
-    elif case == "walls":
-        walls_case()
+    elif case == "wall_mismatch":
+        wall_mismatch_case()
     else:
         CASES[case]()

@@ -7,6 +7,7 @@ positions and momenta after a run, and the bond table (same broken bonds, same b
 steps) with a serial run of the same system. The numba kernels are compiled serially
 first, so that ranks never cold-compile concurrently.
 """
+import json
 import os
 import subprocess
 import sys
@@ -99,10 +100,31 @@ def test_array_set_on_one_rank_only_is_refused():
 
 
 @pytest.mark.mpi
-def test_walls_are_refused_under_mpi():
-    p, _ = run(["walls"], timeout=60)
+@pytest.mark.parametrize("case", ["wall_compress", "wall_pull", "wall_pull_ase",
+                                  "wall_servo"])
+def test_walls_and_loaders_on_two_ranks_match_serial(case):
+    # ElasticWall pushed by a WallMover; BondedWall dragged so that held particles
+    # change rank; WallServo: the wall force is a global sum, so every rank moves the
+    # wall identically (checked bitwise in the script) and as in serial
+    p, _ = run([case], timeout=200)
+    line = result_line(p, case)
+    fields = dict(kv.split("=", 1) for kv in line.split()[2:] if "=" in kv)
+    assert float(fields["force_err"]) <= 1e-12
+    assert float(fields["pos_err"]) <= 1e-9
+    assert float(fields["wall_force_err"]) <= 1e-12
+    assert float(fields["wall_work_err"]) <= 1e-12
+    if case.startswith("wall_pull"):
+        assert int(fields["moved_held"]) > 0
+    if case == "wall_servo":
+        lid = json.loads(fields["final_wall_force"])[1]
+        assert lid[1] == pytest.approx(2.0, rel=0.05)   # F_n = -F . n, n = -y
+
+
+@pytest.mark.mpi
+def test_wall_moved_on_one_rank_only_is_refused():
+    p, _ = run(["wall_mismatch"], timeout=60)
     assert p.returncode not in (0, 124)
-    assert "walls (ElasticWall, BondedWall) are not supported under MPI" in p.stderr
+    assert "is at different positions on different ranks" in p.stderr
 
 
 @pytest.mark.mpi
