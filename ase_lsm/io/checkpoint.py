@@ -40,7 +40,8 @@ from ase import Atoms
 from ..calculator import LatticeSolid
 from ..effects.base import Effect
 from ..lattice.particles import ID
-from ..state import BondTable
+from ..kernels.bond_loop import bond_lengths
+from ..state import BondTable, geometry_of
 from ._calc import (contact_rows, current_pair_ids, install_contacts, reevaluate,
                     restore_after, restore_walls_before, wall_state)
 from ._calc import (ensure_evaluated, install_pairs, is_pending, pair_list_by_id,
@@ -259,6 +260,18 @@ def read_checkpoint(path, comm=None):
         f.close()
 
 
+def _longest_unbreakable(t, ids, x, atoms):
+    """Length of the longest intact bond with r_break = inf (0 if none)."""
+    sel = t.intact & ~np.isfinite(t.r_break)
+    if not sel.any():
+        return 0.0
+    box, per = geometry_of(atoms)
+    ln = np.empty(int(sel.sum()))
+    bond_lengths(x, np.searchsorted(ids, t.id_i[sel]), np.searchsorted(ids, t.id_j[sel]),
+                 box, per, ln)
+    return float(ln.max())
+
+
 def _read_state(f, path, comm=None):
     if f["parameters/ase_lsm"].attrs.get("kind") != "checkpoint" or GROUP not in f:
         raise LSMFileError(path, "an ase_lsm trajectory, not a checkpoint (no "
@@ -291,6 +304,7 @@ def _read_state(f, path, comm=None):
         raise LSMFileError(path, f"unreadable calculator parameters ({err})") from None
     calc = LatticeSolid(effects, bond_tol=prm["bond_tol"], skin=prm["skin"],
                         overlap_warning=prm["overlap_warning"])
+    x_file = atoms.positions.copy()       # every particle, rows in file (id) order
     if comm is not None:
         from ..parallel import distribute
         atoms = distribute(atoms, comm)
@@ -308,6 +322,10 @@ def _read_state(f, path, comm=None):
             raise LSMFileError(path, f"bonds refer to particle ids "
                                f"{missing[:5].tolist()} that are not in atoms/")
         if comm is not None:     # a rank holds every bond with an end it owns
+            # the first ghost halo must reach the longest intact unbreakable bond
+            # (the parallel calculator measures it at each rebuild, from the previous
+            # one; a restored table has none): measured here from the file
+            calc._inf_len = _longest_unbreakable(t, ids, x_file, atoms)
             mine = atoms.arrays[ID]
             keep = np.isin(t.id_i, mine) | np.isin(t.id_j, mine)
             t = _subset(t, keep)

@@ -145,3 +145,84 @@ def test_two_ranks_write_the_serial_file_and_restart_across_rank_counts(
     line = [ln for ln in run.stdout.splitlines() if ln.startswith("contacts")][0]
     _, n_active, _, e_a, e_b = line.split()
     assert int(n_active) > 20 and float(e_a) == float(e_b) > 0
+
+
+WALL_SCRIPT = textwrap.dedent("""
+    import sys
+    import numpy as np
+    from mpi4py import MPI
+    import ase_lsm as lsm
+    from ase_lsm.io import read_checkpoint, write_checkpoint
+    from ase_lsm.loading import WallMover
+    from ase_lsm.md import LSMVerlet
+    from ase_lsm.parallel import gather_atoms
+
+    out = sys.argv[1]
+    comm = MPI.COMM_WORLD
+
+    def build():
+        a = lsm.lattice.triangular(32, 8)
+        y = a.positions[:, 1]
+        a.set_tags(np.where(y < 0.1, 1, np.where(y > y.max() - 0.1, 2, 0)))
+        a = lsm.parallel.distribute(a, comm, grid=(2, 1, 1))
+        e = lsm.effects
+        # unbreakable bonds stretched by the drag: longer than the default halo
+        a.calc = lsm.LatticeSolid([
+            e.ElasticBond(k=1.0), e.Repulsion(k=1.0),
+            e.BondedWall("bottom", (0, 0, 0), (0, 1, 0), k=5.0, k_shear=5.0, tags=(1,)),
+            e.BondedWall("top", (0, 6.0, 0), (0, -1, 0), k=5.0, k_shear=1.0,
+                         tags=(2,))])
+        a.set_momenta(np.zeros((len(a), 3)))
+        return a
+
+    def mover(dyn, calls=0):
+        m = WallMover(dyn, "bottom", velocity=(0.5, -0.02, 0), ramp=5)
+        m.calls = calls
+        dyn.attach(m, interval=1)
+
+    a = build()
+    d = LSMVerlet(a, 0.05)
+    mover(d)
+    d.run(80)
+    b = build()
+    d2 = LSMVerlet(b, 0.05)
+    mover(d2)
+    d2.run(40)
+    write_checkpoint(out + "/walls40.h5", b, dyn=d2, comm=comm)
+    r = read_checkpoint(out + "/walls40.h5", comm=comm)
+    d3 = r.dynamics()
+    mover(d3, calls=41)
+    d3.run(40)
+    held = comm.gather({k: v[0] for k, v in r.atoms.calc._wall_hold.items()})
+    ga, gr = gather_atoms(a), gather_atoms(r.atoms)
+    if comm.rank == 0:
+        np.savez(out + "/walls.npz", x=ga.positions, p=ga.get_momenta(),
+                 xr=gr.positions, pr=gr.get_momenta(),
+                 work=[a.calc.walls[k].work for k in ("bottom", "top")],
+                 work_r=[r.atoms.calc.walls[k].work for k in ("bottom", "top")],
+                 origin=a.calc.walls["bottom"].origin,
+                 origin_r=r.atoms.calc.walls["bottom"].origin,
+                 held=np.sort(np.concatenate([h["bottom"] for h in held])))
+        print("OK", comm.size)
+""")
+
+
+@pytest.mark.mpi
+def test_two_rank_checkpoint_with_bonded_walls_and_unbreakable_bonds(tmp_path):
+    # held particles are saved by id and handed back to their owners; the first halo
+    # after a restart reaches the longest (stretched) unbreakable bond
+    script = tmp_path / "walls.py"
+    script.write_text(WALL_SCRIPT)
+    mpiexec = os.path.join(os.path.dirname(sys.executable), "mpiexec")
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", MPIR_CVAR_ENABLE_HEAVY_YIELD="1")
+    run = subprocess.run(["timeout", "120", mpiexec, "-n", "2", sys.executable,
+                          "-W", "ignore::FutureWarning", str(script), str(tmp_path)],
+                         capture_output=True, text=True, env=env)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert "OK 2" in run.stdout
+    z = np.load(tmp_path / "walls.npz")
+    assert np.array_equal(z["x"], z["xr"]) and np.array_equal(z["p"], z["pr"])
+    assert np.array_equal(z["origin"], z["origin_r"])
+    # (the held rows are summed in another order after the restart: work to rounding)
+    assert np.allclose(z["work"], z["work_r"], rtol=1e-12, atol=0) and z["work"][0] > 1
+    assert np.array_equal(z["held"], np.arange(32))        # the bottom row, once each
