@@ -214,10 +214,6 @@ class StabilityGuard:
             a[k][:] = v
         if g["rot"] and hasattr(calc, "_q_ref"):
             calc._q_ref = None      # rotation increments restart from here
-        calc.nsteps = g["nsteps"]
-        self.dyn.nsteps = g["dyn_nsteps"]
-        calc.energy_released = g["energy_released"]
-        calc._e_damp = g["e_damp"]
         t = calc.bonds
         if t is not None and "bond_cols" in g:
             _, intact, step, e_rel = g["bond_cols"]
@@ -226,29 +222,11 @@ class StabilityGuard:
             t.e_released[:] = e_rel
             t.r_now[:] = np.nan
             t.r_prev[:] = np.nan
-        if calc.contacts is not None and "contacts" in g:
-            c = calc.contacts
-            for k, v in g["contacts"].items():
-                setattr(c, k, v.copy())
-            for k in ("ft", "d0", "slip", "active"):
-                setattr(c, "new_" + k, np.zeros_like(getattr(c, k)))
-            c.e_dissipated = g["e_fric"]
-            c._staged_diss = 0.0
+        if self._restore_contacts(g):
             nl = calc.nlist
             nl.pi, nl.pj, nl.npairs, nl.x_build = g["pairs"]
             calc._nlist_bonds_stale = True
-        for k, (origin, work) in g["walls"].items():
-            calc.walls[k].origin[:] = origin
-            calc.walls[k].work = work
-        calc._staged = np.zeros(0, dtype=np.int64)
-        calc._staged_energy = 0.0
-        calc._snap = None
-        calc.results = {}
-        # the forces the integrator holds are those of the good state again; it was
-        # committed, so this evaluation proposes nothing
-        calc.get_forces(atoms)
-        calc._pending = False
-        calc._positions_committed = True
+        self._finish_restore(g)
         return True
 
     def _restore_parallel(self, g):
@@ -261,14 +239,29 @@ class StabilityGuard:
         atoms.arrays.update({k: v.copy() for k, v in g["arrays"].items()})
         if g["bond_all"] is not None:
             calc.bonds = BondTable.from_columns(g["bond_all"])
-        if calc.contacts is not None and "contacts" in g:
-            c = calc.contacts
-            for k, v in g["contacts"].items():
-                setattr(c, k, v.copy())
-            for k in ("ft", "d0", "slip", "active"):
-                setattr(c, "new_" + k, np.zeros_like(getattr(c, k)))
-            c.e_dissipated = g["e_fric"]
-            c._staged_diss = 0.0
+        self._restore_contacts(g)
+        calc._f_all = None          # full re-preparation at the next evaluation
+        self._finish_restore(g)
+        return True
+
+    def _restore_contacts(self, g):
+        calc = self.dyn.atoms.calc
+        if calc.contacts is None or "contacts" not in g:
+            return False
+        c = calc.contacts
+        for k, v in g["contacts"].items():
+            setattr(c, k, v.copy())
+        for k in ("ft", "d0", "slip", "active"):
+            setattr(c, "new_" + k, np.zeros_like(getattr(c, k)))
+        c.e_dissipated = g["e_fric"]
+        c._staged_diss = 0.0
+        return True
+
+    def _finish_restore(self, g):
+        """Counters and walls back; re-evaluate the good state (committed: this
+        evaluation proposes nothing, and the integrator's forces are its forces)."""
+        atoms = self.dyn.atoms
+        calc = atoms.calc
         calc.nsteps = g["nsteps"]
         self.dyn.nsteps = g["dyn_nsteps"]
         calc.energy_released = g["energy_released"]
@@ -278,13 +271,11 @@ class StabilityGuard:
             calc.walls[k].work = work
         calc._staged = np.zeros(0, dtype=np.int64)
         calc._staged_energy = 0.0
-        calc._f_all = None          # full re-preparation at the next evaluation
         calc._snap = None
         calc.results = {}
         calc.get_forces(atoms)
         calc._pending = False
         calc._positions_committed = True
-        return True
 
     def fail(self, what):
         dyn = self.dyn
