@@ -119,6 +119,7 @@ def write_checkpoint(path, atoms, dyn=None, overwrite=False, comm=None):
         w = H5MDWriter(None, atoms, dyn=dyn, comm=comm, energies=False)
         w.write()
         w.close()
+        _written(comm)
         return None
     with atomic_path(path) as tmp:
         w = H5MDWriter(tmp, atoms, dyn=dyn, overwrite=True, comm=comm,
@@ -129,7 +130,15 @@ def write_checkpoint(path, atoms, dyn=None, overwrite=False, comm=None):
                          contacts, walls, rotation)
         finally:
             w.close()
+    _written(comm)
     return path
+
+
+def _written(comm):
+    """Collective end of a write: no rank returns (and reads the file, as a restart
+    does) before rank 0 has renamed it into place."""
+    if not _serial(comm):
+        comm.Barrier()
 
 
 def _np_json(o):
