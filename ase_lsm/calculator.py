@@ -110,10 +110,12 @@ class LatticeSolid(Calculator):
         # rotation (only with a rotational effect): torque buffer, orientations of the
         # last evaluation and of the last committed step (rotational friction)
         self._tq = None
+        self._tq_all = None     # torques of every evaluated row (MPI: local + ghost)
         self._q_rows = None
         self._q_eval = None
         self._q_ref = None
-        if self.scene.rotational and type(self).calculate is not LatticeSolid.calculate:
+        if (self.scene.rotational and type(self).calculate is not LatticeSolid.calculate
+                and not getattr(type(self), "routes_rotation", False)):
             raise NotImplementedError(
                 f"{type(self).__name__} does not support rotational effects yet; "
                 "run RotationalBond / RotationalFriction scenes with the serial "
@@ -237,7 +239,7 @@ class LatticeSolid(Calculator):
                                    "frames (a checkpoint written before frames were stored?); "
                                    "RotationalBond tables must be made by the "
                                    "calculator")
-                self._make_bond_frames(atoms)
+                self._make_bond_frames(a["positions"], a[QUAT])
         if self.scene.pair_laws and self.nlist is None:
             self.nlist = NeighborList(self._default_skin(float(a[RADIUS].min())))
             if self.scene.friction is not None:
@@ -250,6 +252,7 @@ class LatticeSolid(Calculator):
         if self.scene.rotational:
             if self._tq is None or self._tq.shape != (n, 3):
                 self._tq = np.zeros((n, 3))
+            self._tq_all = self._tq
             if self._q_ref is not None and (self._q_ref.shape != (n, 4)
                                             or "ids" in system_changes):
                 # particles changed: the rotation since the last step is unknown
@@ -336,12 +339,14 @@ class LatticeSolid(Calculator):
             raise ValueError(f"orientations of particles {a[ID][bad].tolist()} (global "
                              "ids) are not unit quaternions")
 
-    def _make_bond_frames(self, atoms):
-        """Bond directions in each particle's body frame at creation (stress-free)."""
+    def _make_bond_frames(self, x, q):
+        """Bond directions in each particle's body frame at creation (stress-free).
+
+        ``x``, ``q``: positions and orientations of the rows the bond table's local
+        indices point at (under MPI: local + ghost rows)."""
         t = self.bonds
         frame = np.zeros((len(t), 12))
-        rot_bond_frames(atoms.arrays["positions"], atoms.arrays[QUAT], t.i, t.j,
-                        self.box, self.per, self.dim == 2, frame)
+        rot_bond_frames(x, q, t.i, t.j, self.box, self.per, self.dim == 2, frame)
         t.frame = frame
         t.load = np.zeros((len(t), 4))     # (Fn, Fs, Mt, Mb) at the last evaluation
         t.e_now = np.full(len(t), np.nan)
@@ -438,18 +443,22 @@ class LatticeSolid(Calculator):
         a system without motion (optimisers) never commit.
         """
         if self._autocommit_wanted(atoms, properties):
-            if self.scene.rotational:
-                names = ", ".join(e.name for e in self.scene.effects if e.rotational)
-                raise LSMError(
-                    f"{names} exert torques: run this scene with "
-                    "ase_lsm.md.RotationalVerlet (plain ASE dynamics would silently "
-                    "ignore the rotations)")
-            if self.scene.damping:
-                raise LSMError(
-                    f"{self.scene.damping[0].name} is applied by the integrator: run "
-                    "this scene with ase_lsm.md.LSMVerlet (plain ASE dynamics would "
-                    "silently ignore the damping)")
+            self._refuse_autocommit()
             self.commit()
+
+    def _refuse_autocommit(self):
+        """Scenes a plain ASE dynamics would integrate wrongly (rotation, damping)."""
+        if self.scene.rotational:
+            names = ", ".join(e.name for e in self.scene.effects if e.rotational)
+            raise LSMError(
+                f"{names} exert torques: run this scene with "
+                "ase_lsm.md.RotationalVerlet (plain ASE dynamics would silently "
+                "ignore the rotations)")
+        if self.scene.damping:
+            raise LSMError(
+                f"{self.scene.damping[0].name} is applied by the integrator: run "
+                "this scene with ase_lsm.md.LSMVerlet (plain ASE dynamics would "
+                "silently ignore the damping)")
 
     def _note_positions(self, system_changes):
         """After any auto-commit: new positions carry proposals not yet committed."""
@@ -567,10 +576,12 @@ class LatticeSolid(Calculator):
         f[:] = 0.0
         rot = self.scene.rotational
         if rot:
-            if self._q_rows is None or len(self._q_rows) != n or n_local != n:
-                raise NotImplementedError("rotational effects need the serial "
-                                          "LatticeSolid (no ghost particles)")
-            self._tq[:] = 0.0
+            if (self._q_rows is None or len(self._q_rows) != n
+                    or self._tq_all is None or len(self._tq_all) != n
+                    or self._q_ref is None or len(self._q_ref) != n):
+                raise LSMError("internal: the orientation and torque buffers do not "
+                               "match the evaluated rows")
+            self._tq_all[:] = 0.0
         e_atom = np.zeros(n) if want_e_atom else np.zeros(1)
         vir = np.zeros(6)
         parts = {}
@@ -583,7 +594,7 @@ class LatticeSolid(Calculator):
             e, nb, bad = rot_bond_loop(
                 x, self._q_rows, t.i, t.j, t.r0, t.k, b.ks, b.kb, b.kt,
                 np.asarray(b.inv_strengths), t.frame, t.intact, self.box, self.per,
-                f, self._tq, e_atom, want_e_atom, vir, want_vir, broken, n_local,
+                f, self._tq_all, e_atom, want_e_atom, vir, want_vir, broken, n_local,
                 t.e_now, t.load, t.r_now)
             if bad >= 0:
                 raise LSMError(f"bonded particles {t.id_i[bad]} and {t.id_j[bad]} "
@@ -661,7 +672,7 @@ class LatticeSolid(Calculator):
                     x, self._q_rows, self._q_ref, r, nl.pi, nl.pj, self._pb, mask,
                     nl.npairs, intact, law.k_n, law.k_s, law.mu_s, law.mu_d, self.box,
                     self.per, c.ft, c.d0, c.slip, c.active, c.new_ft, c.new_d0,
-                    c.new_slip, c.new_active, f, self._tq, e_atom, want_e_atom, vir,
+                    c.new_slip, c.new_active, f, self._tq_all, e_atom, want_e_atom, vir,
                     want_vir, n_local)
                 c.stage(e_diss)
             else:
@@ -857,8 +868,9 @@ class LatticeSolid(Calculator):
         out = {"kinetic": ek, "potential": ep, "released": self.energy_released,
                "dissipated": self.energy_dissipated, "wall_work": work}
         if OMEGA in atoms.arrays:
-            out["kinetic_rotational"] = rotational_kinetic(
-                atoms.arrays[OMEGA], moment_of_inertia(atoms))
+            # (under MPI the sum over all ranks, like atoms.get_kinetic_energy())
+            out["kinetic_rotational"] = self._global_sum(rotational_kinetic(
+                atoms.arrays[OMEGA], moment_of_inertia(atoms)))
             ek = ek + out["kinetic_rotational"]
         out["total"] = ek + ep + self.energy_released + self.energy_dissipated - work
         return out
@@ -881,7 +893,8 @@ class LatticeSolid(Calculator):
         if self._snap is None:
             self.get_forces(atoms)
         if self.scene.rotational:
-            load = self._rotational_load(atoms)
+            load = self._rotational_load(atoms.get_masses(), moment_of_inertia(atoms),
+                                         atoms.arrays[RADIUS])
         else:
             load = self._stiffness_load(atoms.get_masses())
         if not len(load):
@@ -891,7 +904,7 @@ class LatticeSolid(Calculator):
             return np.inf, -1
         return 2.0 / np.sqrt(load[a]), int(atoms.arrays[ID][a])
 
-    def _rotational_load(self, atoms):
+    def _rotational_load(self, m, inertia, r):
         """Gershgorin row sums with rotational degrees of freedom (lsm-physics.md 2.4).
 
         To first order each bond or contact couples the generalised coordinates
@@ -900,11 +913,9 @@ class LatticeSolid(Calculator):
         arms l; r0/2 for a RotationalBond, R for a contact) and bending/twist springs
         (c = [0, 0, 1, -1]). A rank-one term k c c^T adds k |c_a| sum_b |c_b| to row a
         of M^-1/2 K M^-1/2 (c mass-weighted by 1/sqrt(m) or 1/sqrt(I)); the bound is
-        the largest translational or rotational row, per particle.
+        the largest translational or rotational row, per particle. ``m``, ``inertia``,
+        ``r``: per row the bond and pair indices point at (MPI: local + ghost rows).
         """
-        m = atoms.get_masses()
-        inertia = moment_of_inertia(atoms)
-        r = atoms.arrays[RADIUS]
         n = len(m)
         sm = 1.0 / np.sqrt(m)
         si = 1.0 / np.sqrt(inertia)
@@ -1002,6 +1013,9 @@ class LatticeSolid(Calculator):
         s = self._snap
         if s is None or not same_positions(atoms.arrays["positions"], s["positions"]):
             return True
+        if s.get("quat") is not None and not np.array_equal(s["quat"],
+                                                            atoms.arrays.get(QUAT)):
+            return True         # an observer turned particles
         return any(not np.array_equal(s["walls"][k], w.origin)
                    for k, w in self.walls.items())
 

@@ -149,8 +149,9 @@ def _rotation_state(calc, ids, comm):
     if not has_frames and q_ref is None:
         return None
     if not _serial(comm):
-        raise NotImplementedError("rotational scenes run serially only (MPI refuses "
-                                  "them), so their checkpoints are serial too")
+        raise NotImplementedError("checkpoints of rotational scenes are serial only "
+                                  "(the per-rank frames and reference orientations "
+                                  "are not gathered yet)")
     out = {}
     if has_frames:
         order = np.lexsort((t.id_j, t.id_i))

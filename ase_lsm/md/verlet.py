@@ -245,8 +245,8 @@ class RotationalVerlet(LSMVerlet):
             atoms.set_momenta(np.zeros_like(a["positions"]))
         if self.guard is not None:
             self.guard.note_observers(a["positions"])
-        if (calc.needs_forces(atoms) or calc._snap.get("quat") is None
-                or not np.array_equal(calc._snap["quat"], a[QUAT])):
+        # (needs_forces also compares the orientations; collective under MPI)
+        if calc.needs_forces(atoms) or calc._snap.get("quat") is None:
             atoms.get_forces(md=True)     # an observer moved or turned particles
         if calc._pending:
             calc.commit()
@@ -260,16 +260,26 @@ class RotationalVerlet(LSMVerlet):
         r1, _ = rot_kick(w, calc._tq, inv_i, h, alpha, damped, fixed, dim)
         vmax = drift(x, p, m, self.dt, fixed, dim)
         rotate_drift(q, w, self.dt, fixed)
+        n = len(atoms)
         calc.calculate(atoms, ["forces"], [])
+        # Under MPI the force call may migrate particles (len(atoms) changes and every
+        # array of atoms.arrays is replaced): fetch the state again
+        if len(atoms) != n or not np.shares_memory(p, a["momenta"]):
+            p, w = a["momenta"], a[OMEGA]
+            m = a["masses"] if "masses" in a else atoms.get_masses()
+            inv_i = 1.0 / moment_of_inertia(atoms)
+            fixed, damped, alpha, viscous = self._masks(calc)
         e2, ok = damped_kick(p, calc._f, m, h, alpha, damped, fixed, dim)
         r2, ok_t = rot_kick(w, calc._tq, inv_i, h, alpha, damped, fixed, dim)
-        calc._e_damp += e1 + e2 + r1 + r2
-        calc._e_damp += self._viscous(calc, viscous)
+        e_d = e1 + e2 + r1 + r2 + self._viscous(calc, viscous)
         for nu, sel in viscous:
             f = np.exp(-nu * self.dt)
             before = 0.5 * np.sum((w[sel] ** 2).sum(axis=1) / inv_i[sel])
             w[sel] *= f
-            calc._e_damp += before * (1.0 - f * f)
+            e_d += before * (1.0 - f * f)
+        if calc.scene.damping:
+            # (MPI: the removed energy is summed over ranks, one reduction per step)
+            calc._e_damp += calc._global_sum(e_d)
         if self.guard is not None:
             calc.commit()
             self.guard.after_step(ok and ok_t, vmax)

@@ -31,6 +31,13 @@ positions on different ranks is refused); a BondedWall's held particles (global 
 reference position x0: ``_wall_hold``) are this rank's own, their rows travel with
 leaving particles at a migration and the local index list is rebuilt after it.
 
+Rotation (RotationalBond, RotationalFriction, RotationalVerlet): ghosts also carry the
+orientation (refreshed with the positions, in the same message) and the committed
+reference orientation ``_q_ref`` (at rebuilds; between them commit() swaps in the
+orientations of the evaluation, the owner's for a ghost); torques of ghost rows are
+discarded; the RotationalBond attributes ``frame``, ``load``, ``e_now``, ``e_prev``
+and a leaving particle's ``_q_ref`` travel with its rows at a migration.
+
 Ghosts never enter ``atoms.arrays``: ``len(atoms)`` and ``get_forces()`` are the
 rank's own particles. ``atoms.arrays["positions"]`` is a view of the first rows of the
 calculator's local + ghost position buffer, so the per-step path copies nothing but
@@ -56,7 +63,7 @@ import numpy as np
 from ..calculator import LatticeSolid, LSMError
 from ..kernels.bond_loop import bond_lengths
 from ..kernels.neighbors import max_displacement2
-from ..lattice.particles import ID, RADIUS
+from ..lattice.particles import ID, RADIUS, QUAT, INERTIA_FACTOR
 from ..state import BondTable, NeighborList
 from ..state.contacts import ContactTable
 from ..state.bonds import COLUMNS
@@ -73,6 +80,15 @@ _BOND_LAYOUT = [("break_step", np.dtype(np.int64), (), 8),
                 ("r_now", np.dtype(np.float64), (), 8),
                 ("r_prev", np.dtype(np.float64), (), 8),
                 ("e_released", np.dtype(np.float64), (), 8)]
+# RotationalBond per-bond attributes (not in COLUMNS) travel with the bond rows
+_ROT_BOND_LAYOUT = [("e_now", np.dtype(np.float64), (), 8),
+                    ("e_prev", np.dtype(np.float64), (), 8),
+                    ("frame", np.dtype(np.float64), (12,), 96),
+                    ("load", np.dtype(np.float64), (4,), 32)]
+_ROT_BOND_ATTRS = [lay[0] for lay in _ROT_BOND_LAYOUT]
+# the committed reference orientation of a migrating particle (RotationalFriction
+# increments), sent with its atoms.arrays rows
+_QREF = "__lsm_q_ref"
 _HOLD_LAYOUT = [("id", np.dtype(np.int64), (), 8),
                 ("x0", np.dtype(np.float64), (3,), 24)]
 _CONTACT_LAYOUT = [("active", np.dtype(np.bool_), (), 1),
@@ -102,6 +118,8 @@ class ParallelLatticeSolid(LatticeSolid):
         Its ``bytes_sent`` counts this rank's communication (benchmarks).
     """
 
+    routes_rotation = True     # orientations ride with the ghosts (see _decorate)
+
     def __init__(self, effects, comm=None, **kwargs):
         super().__init__(effects, **kwargs)
         self._init_parallel(comm)
@@ -116,6 +134,8 @@ class ParallelLatticeSolid(LatticeSolid):
         self.nrebuilds = 0
         self._x_all = None
         self._f_all = None
+        self._q_all = None      # orientations of local + ghost rows (rotational scenes)
+        self._recvbuf = None
         self._x_build_local = None
         self._inf_len = 0.0
         self._n_broken_global = 0.0
@@ -152,7 +172,8 @@ class ParallelLatticeSolid(LatticeSolid):
         if self.comm is None:
             self.comm = getattr(atoms, "comm", None) or world()
         full = self._f_all is None or bool(set(system_changes)
-                                            - {"positions", "momenta", "walls"})
+                                            - {"positions", "momenta", "walls",
+                                               "orientations"})
         if not full:
             self._sync_view(atoms)
         moved = full or self._moved_half_skin(atoms)
@@ -171,6 +192,7 @@ class ParallelLatticeSolid(LatticeSolid):
                                "different ranks: move walls on every rank (attach the "
                                "loaders on every rank, they then move it identically)")
         if flags[2]:
+            self._refuse_autocommit()      # the same on every rank (global flag)
             self.commit()
         self._note_positions(system_changes)
         if flags[0]:
@@ -180,11 +202,25 @@ class ParallelLatticeSolid(LatticeSolid):
             self._rebuild(atoms)
             rebuilt = True
         else:
+            rot = self.scene.rotational
+            if rot:
+                self._q_all[:self.n_local] = atoms.arrays[QUAT]
             t0 = time.perf_counter()
-            self.exchanger.ghost_positions(self._x_all, self._export, self._ghost_slices,
-                                           self._sendbuf)
+            if rot:     # orientations in the same message as the positions
+                self.exchanger.ghost_state(self._x_all, self._q_all, self._export,
+                                           self._ghost_slices, self._sendbuf,
+                                           self._recvbuf)
+            else:
+                self.exchanger.ghost_positions(self._x_all, self._export,
+                                               self._ghost_slices, self._sendbuf)
             self.t_comm += time.perf_counter() - t0
             rebuilt = False
+        if self.scene.rotational:
+            self._q_rows = self._q_all
+            if self._q_ref is None or len(self._q_ref) != len(self._q_all):
+                # (e.g. after a guard restore) rotations are measured from here, as
+                # serially; every rank does this at the same evaluation
+                self._q_ref = self._q_all.copy()
         want_e_atom = "energies" in properties
         want_vir = "stress" in properties
         n = self.n_local
@@ -194,6 +230,15 @@ class ParallelLatticeSolid(LatticeSolid):
             want_vir, rebuild=rebuilt)
         self._particle_effects(atoms, e_atom, parts)  # body forces, walls: local rows
         self._record_momenta(atoms)
+        if self.scene.rotational:
+            # orientations of every row at this evaluation: commit() makes them the
+            # reference (local rows and ghost rows alike: ghost rows are the owner's)
+            if self._q_eval is None or self._q_eval.shape != self._q_all.shape:
+                self._q_eval = self._q_all.copy()
+            else:
+                self._q_eval[:] = self._q_all
+            if self.dim == 2:
+                self._tq[:, :2] = 0.0     # ghost torques are discarded (never read)
         names = list(parts)
         c = self.contacts
         k = len(names)
@@ -228,12 +273,14 @@ class ParallelLatticeSolid(LatticeSolid):
         self._book_wall_work(moved_walls, system_changes)
         self.results = {"energy": energy, "free_energy": energy, "forces": self._f,
                         "energy_contributions": parts}
+        if self._tq is not None:
+            self.results["torques"] = self._tq
         if want_e_atom:
             self.results["energies"] = e_atom[:n]
         if want_vir:
             self.results["stress"] = self._stress(atoms, vir)
-        if self._snap is None or rebuilt or set(system_changes) - {"positions",
-                                                                    "momenta"}:
+        if self._snap is None or rebuilt or set(system_changes) - {
+                "positions", "momenta", "orientations"}:
             self._snapshot(atoms)
         else:
             np.copyto(self._snap["positions"], atoms.arrays["positions"])
@@ -241,6 +288,8 @@ class ParallelLatticeSolid(LatticeSolid):
                 np.copyto(self._snap["momenta"], atoms.arrays["momenta"])
             for lb, st in self.walls.items():
                 np.copyto(self._snap["walls"][lb], st.origin)
+            if self._snap["quat"] is not None:
+                np.copyto(self._snap["quat"], atoms.arrays[QUAT])
 
     def commit(self, count=True):
         self._n_broken_global += self._staged_count   # global: reduced in calculate
@@ -297,7 +346,15 @@ class ParallelLatticeSolid(LatticeSolid):
                 raise LSMError(f"{err} (rank {self.comm.Get_rank()}: with explicit "
                                "bonds, both ends must lie within the initial halo "
                                f"{halo0:.6g} of each other's subdomain)") from None
+            if self.scene.bond.rotational:
+                # from local + ghost rows: both holders of a boundary bond compute its
+                # frame from bit-identical positions and orientations
+                self._make_bond_frames(self._x_all, self._q_all)
             self._update_inf_len()
+        elif (self.bonds is not None and self.scene.bond.rotational
+              and not hasattr(self.bonds, "frame")):
+            raise LSMError("this bond table has no RotationalBond reference frames "
+                           "(RotationalBond tables must be made by the calculator)")
         if self.scene.pair_laws and self.nlist is None:
             self.nlist = NeighborList(self.skin)
             if self.scene.friction is not None:
@@ -375,8 +432,24 @@ class ParallelLatticeSolid(LatticeSolid):
             raise LSMError("ranks hold different per-particle arrays (here: "
                            f"{sorted(a)}): set arrays on every rank, e.g. call "
                            "atoms.set_momenta on all ranks, not only on rank 0")
+        rot = self.scene.rotational
+        pa = a
+        if rot:
+            # committed reference orientations of the local rows travel with them
+            n0 = len(ids)
+            qr = self._q_ref
+            qr = (qr[:n0].copy() if qr is not None and len(qr) >= n0
+                  and self._x_all is not None and len(qr) == len(self._x_all)
+                  else a[QUAT].copy())
+            pa = dict(a)
+            pa[_QREF] = qr
+            lay_p = layout_of(pa)
         t = self.bonds
         cols = t.as_dict() if t is not None else None
+        rot_bond = cols is not None and self.scene.bond.rotational
+        if rot_bond:
+            for c in _ROT_BOND_ATTRS:
+                cols[c] = getattr(t, c)
         ccols = self._contact_rows()
         none = ({}, np.zeros(0, np.int64))
         # BondedWall held particles (global id, reference position x0) of this rank:
@@ -389,7 +462,7 @@ class ParallelLatticeSolid(LatticeSolid):
         for q in nbrs:
             prow = np.flatnonzero(own == q)
             gone = ids[prow]
-            blocks[q] = [(a, prow), none, none] + [
+            blocks[q] = [(pa, prow), none, none] + [
                 (h, np.flatnonzero(np.isin(h["id"], gone))) for _, h in holds]
             if cols is not None:
                 brow = np.flatnonzero(np.isin(cols["id_i"], gone)
@@ -399,7 +472,8 @@ class ParallelLatticeSolid(LatticeSolid):
                 crow = np.flatnonzero(np.isin(ccols["lo"], gone)
                                       | np.isin(ccols["hi"], gone))
                 blocks[q][2] = (ccols, crow)
-        got = self.exchanger.rows(blocks, [lay_p, _BOND_LAYOUT if cols else [],
+        bond_lay = (_BOND_LAYOUT + (_ROT_BOND_LAYOUT if rot_bond else [])) if cols else []
+        got = self.exchanger.rows(blocks, [lay_p, bond_lay,
                                            _CONTACT_LAYOUT if ccols is not None else []]
                                   + [_HOLD_LAYOUT] * len(holds))
         if holds:
@@ -414,12 +488,19 @@ class ParallelLatticeSolid(LatticeSolid):
             self._merge_contacts([got[q][2] for q in nbrs])
         stay = ~leave
         if leave.any() or any(len(got[q][0].get(ID, ())) for q in nbrs):
-            for name in list(a):
-                parts = [a[name][stay]] + [got[q][0][name] for q in nbrs]
-                a[name] = np.ascontiguousarray(np.concatenate(parts))
+            for name in list(pa):
+                parts = [pa[name][stay]] + [got[q][0][name] for q in nbrs]
+                merged_p = np.ascontiguousarray(np.concatenate(parts))
+                if name == _QREF:
+                    qr = merged_p
+                else:
+                    a[name] = merged_p
+        if rot:
+            self._q_ref = qr           # local rows only until _decorate adds ghosts
         if cols is not None:
+            cnames = list(COLUMNS) + (_ROT_BOND_ATTRS if rot_bond else [])
             merged = {c: np.concatenate([cols[c]] + [got[q][1][c] for q in nbrs])
-                      for c in COLUMNS}
+                      for c in cnames}
             order = np.lexsort((merged["id_j"], merged["id_i"]))
             mi, mj = merged["id_i"][order], merged["id_j"][order]
             keep = np.ones(len(order), dtype=bool)
@@ -430,6 +511,9 @@ class ParallelLatticeSolid(LatticeSolid):
                                                                   mine)
             rows = rows[held]
             self.bonds = BondTable.from_columns({c: merged[c][rows] for c in COLUMNS})
+            if rot_bond:
+                for c in _ROT_BOND_ATTRS:
+                    setattr(self.bonds, c, np.ascontiguousarray(merged[c][rows]))
         self.n_local = len(atoms)
 
     def _contact_rows(self):
@@ -478,9 +562,19 @@ class ParallelLatticeSolid(LatticeSolid):
         export = {q: np.flatnonzero(dom.distance2_to(q, xw) < h2) for q in dom.neighbours}
         mine = {"ids": a[ID], "mass": atoms.get_masses(), "positions": xl,
                 "radius": a[RADIUS], "tags": atoms.get_tags().astype(np.int64)}
+        rot = self.scene.rotational
+        if rot:
+            # ghosts carry the orientation and the committed reference orientation
+            # (rotational friction increments); the latter changes only at commit(),
+            # where every holder swaps in the orientations it evaluated
+            qr = self._q_ref
+            mine["quat"] = np.ascontiguousarray(a[QUAT])
+            mine["q_ref"] = (np.ascontiguousarray(qr[:n]) if qr is not None
+                             and len(qr) >= n else mine["quat"].copy())
         lay = layout_of(mine)
         got = self.exchanger.rows({q: [(mine, export[q])] for q in dom.neighbours}, [lay])
         xs, rs, ids, ms, ts = [xl], [a[RADIUS]], [a[ID]], [mine["mass"]], [mine["tags"]]
+        qs, qrs = ([mine["quat"]], [mine["q_ref"]]) if rot else ([], [])
         slices = {}
         off = n
         for q in dom.neighbours:
@@ -493,6 +587,9 @@ class ParallelLatticeSolid(LatticeSolid):
             ids.append(gq["ids"])
             ms.append(gq["mass"])
             ts.append(gq["tags"])
+            if rot:
+                qs.append(gq["quat"])
+                qrs.append(gq["q_ref"])
         self._x_all = np.ascontiguousarray(np.concatenate(xs))
         self._r_all = np.ascontiguousarray(np.concatenate(rs))
         self._ids_all = np.ascontiguousarray(np.concatenate(ids), dtype=np.int64)
@@ -505,6 +602,15 @@ class ParallelLatticeSolid(LatticeSolid):
         self._sendbuf = {q: np.empty((len(export[q]), 3)) for q in dom.neighbours}
         self._f_all = np.zeros((off, 3))
         self._f = self._f_all[:n]
+        if rot:
+            self._q_all = np.ascontiguousarray(np.concatenate(qs))
+            self._q_ref = np.ascontiguousarray(np.concatenate(qrs))
+            self._q_rows = self._q_all
+            self._tq_all = np.zeros((off, 3))
+            self._tq = self._tq_all[:n]
+            self._sendbuf = {q: np.empty((len(export[q]), 7)) for q in dom.neighbours}
+            self._recvbuf = {q: np.empty((slices[q].stop - slices[q].start, 7))
+                             for q in dom.neighbours}
         self._x_build_local = xl.copy()
         self.halo = halo
         self.nrebuilds += 1
@@ -551,7 +657,13 @@ class ParallelLatticeSolid(LatticeSolid):
         """Global Gershgorin time step bound (collective); (dt, global id)."""
         if self._snap is None or self._f_all is None:
             self.get_forces(atoms)
-        load = self._stiffness_load(self._m_all)[:self.n_local]
+        if self.scene.rotational:
+            c = INERTIA_FACTOR[self.dim]
+            inertia = c * self._m_all * self._r_all ** 2
+            load = self._rotational_load(self._m_all, inertia,
+                                         self._r_all)[:self.n_local]
+        else:
+            load = self._stiffness_load(self._m_all)[:self.n_local]
         if len(load):
             k = int(np.argmax(load))
             mine = np.array([load[k], float(self._ids_all[k])])

@@ -143,3 +143,32 @@ class Exchanger:
                 self.bytes_sent += b.nbytes
                 self.messages_sent += 1
         MPI.Request.Waitall(reqs)
+
+    def ghost_state(self, x_all, q_all, export, recv_slices, sendbuf, recvbuf):
+        """Per-step refresh of positions *and* orientations (rotational scenes): one
+        message per neighbour, rows ``[x (3), q (4)]``; the received rows are copied
+        into the ghost rows of ``x_all`` and ``q_all``.
+
+        sendbuf / recvbuf : dict q -> preallocated (rows, 7) float64 buffers.
+        """
+        reqs = []
+        for q in self.neighbours:
+            sl = recv_slices[q]
+            if sl.stop > sl.start:
+                reqs.append(self.comm.Irecv(recvbuf[q], source=q, tag=TAG_GHOST_X))
+        for q in self.neighbours:
+            e = export[q]
+            if len(e):
+                b = sendbuf[q]
+                b[:, :3] = x_all[e]
+                b[:, 3:] = q_all[e]
+                reqs.append(self.comm.Isend(b, dest=q, tag=TAG_GHOST_X))
+                self.bytes_sent += b.nbytes
+                self.messages_sent += 1
+        MPI.Request.Waitall(reqs)
+        for q in self.neighbours:
+            sl = recv_slices[q]
+            if sl.stop > sl.start:
+                rb = recvbuf[q]
+                x_all[sl] = rb[:, :3]
+                q_all[sl] = rb[:, 3:]

@@ -481,7 +481,8 @@ def test_viscous_damping_damps_spin_and_counts_the_energy():
 
 
 def test_calculators_that_bypass_the_serial_rotation_path_refuse_rotation():
-    # e.g. the parallel backend (its calculate() does not route orientations yet)
+    # a subclass with its own calculate() must declare routes_rotation = True
+    # (ParallelLatticeSolid does: its ghosts carry orientations)
     class Other(lsm.LatticeSolid):
         def calculate(self, *args, **kwargs):
             super().calculate(*args, **kwargs)

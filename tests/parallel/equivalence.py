@@ -18,6 +18,7 @@ import ase_lsm as lsm
 from ase_lsm.loading import WallMover, WallServo
 from ase_lsm.parallel import (distribute, gather_atoms, gather_bonds, gather_forces,
                               world)
+from ase_lsm.parallel.gather import _gather_rows
 
 FORCE_TOL = 1e-12
 
@@ -74,8 +75,15 @@ def compare(name, make_atoms, make_effects, steps=100, dt=0.05, amp=0.02, sigma=
             fg = gather_forces(atoms)
         else:
             fg = (ids0, f0)
-        d = lsm.md.LSMVerlet(atoms, timestep=dt) if dyn == "lsm" else \
-            VelocityVerlet(atoms, timestep=dt)
+        rot = "lsm_quat" in atoms.arrays
+        if rot:
+            tg = torques_by_id(atoms, mode)
+        if dyn == "rot":
+            d = lsm.md.RotationalVerlet(atoms, timestep=dt)
+        elif dyn == "lsm":
+            d = lsm.md.LSMVerlet(atoms, timestep=dt)
+        else:
+            d = VelocityVerlet(atoms, timestep=dt)
         hist = []
         if loaders is not None:
             loaders(d)
@@ -88,6 +96,11 @@ def compare(name, make_atoms, make_effects, steps=100, dt=0.05, amp=0.02, sigma=
         d.run(steps)
         hist = np.array(hist)
         e1 = atoms.get_potential_energy() + atoms.get_kinetic_energy()
+        erot = budget = None
+        if rot:   # global values (collective): rotational kinetic energy, budget total
+            b = atoms.calc.energy_budget(atoms)
+            erot, budget = b["kinetic_rotational"], b["total"]
+            tg = (tg, torques_by_id(atoms, mode))    # first evaluation, last step
         if mode == "parallel":
             final = gather_atoms(atoms)
             bonds = gather_bonds(atoms.calc) if atoms.calc.bonds is not None else None
@@ -108,14 +121,16 @@ def compare(name, make_atoms, make_effects, steps=100, dt=0.05, amp=0.02, sigma=
                               domain=atoms.domain,
                               released=atoms.calc.energy_released,
                               dissipated=atoms.calc.energy_dissipated,
-                              hist=hist, moved_held=moved_held)
+                              hist=hist, moved_held=moved_held, t=tg if rot else None,
+                              erot=erot, budget=budget)
         else:
             b = atoms.calc.bonds
             runs[mode] = dict(f=fg, e0=e0, s0=s0, e1=e1, atoms=atoms,
                               bonds=b.as_dict() if b is not None else None,
                               nbroken=b.n_broken if b is not None else 0,
                               released=atoms.calc.energy_released,
-                              dissipated=atoms.calc.energy_dissipated, hist=hist)
+                              dissipated=atoms.calc.energy_dissipated, hist=hist,
+                              t=tg if rot else None, erot=erot, budget=budget)
     counts = comm.gather((runs["parallel"]["n_local"], runs["parallel"]["n_ghost"]))
     if rank != 0:
         return
@@ -136,6 +151,29 @@ def compare(name, make_atoms, make_effects, steps=100, dt=0.05, amp=0.02, sigma=
     perr = np.abs(pa.get_momenta() - sa.get_momenta()).max()
     assert xerr <= pos_tol and perr <= pos_tol, \
         f"{name}: after {steps} steps positions differ by {xerr:.3g}, momenta {perr:.3g}"
+    rot_msg = ""
+    if s["t"] is not None:
+        terrs = []
+        for ts, tp in zip(s["t"], p["t"]):
+            tscale = np.abs(ts).max()
+            terrs.append(np.abs(tp - ts).max() / tscale if tscale > 0
+                         else float(np.abs(tp).max()))
+        terr, terr_n = terrs
+        # (a fresh friction contact has no shear spring: torques may start at zero)
+        assert np.abs(s["t"][1]).max() > 0, f"{name}: the test needs non-zero torques"
+        assert terr <= FORCE_TOL and terr_n <= FORCE_TOL, \
+            f"{name}: torques differ by {terr:.3g} (first) {terr_n:.3g} (last step)"
+        qerr = np.abs(pa.arrays["lsm_quat"] - sa.arrays["lsm_quat"]).max()
+        werr = np.abs(pa.arrays["lsm_omega"] - sa.arrays["lsm_omega"]).max()
+        assert qerr <= pos_tol and werr <= pos_tol, \
+            f"{name}: after {steps} steps quaternions differ by {qerr:.3g}, omega {werr:.3g}"
+        assert np.abs(sa.arrays["lsm_omega"]).max() > 0, f"{name}: nothing rotated"
+        rerr = abs(p["erot"] - s["erot"]) / max(abs(s["erot"]), 1e-300)
+        berr = abs(p["budget"] - s["budget"]) / max(abs(s["budget"]), 1e-300)
+        assert rerr <= 1e-10 and berr <= 1e-10, \
+            f"{name}: rotational kinetic energy differs by {rerr:.3g}, budget {berr:.3g}"
+        rot_msg = (f" torque_err={terr:.3g} torque_err_last={terr_n:.3g} quat_err={qerr:.3g} omega_err={werr:.3g}"
+                   f" erot_err={rerr:.3g} budget_err={berr:.3g}")
     nb = 0
     if s["bonds"] is not None:
         sb, pb = s["bonds"], p["bonds"]
@@ -189,7 +227,17 @@ def compare(name, make_atoms, make_effects, steps=100, dt=0.05, amp=0.02, sigma=
           f"N={len(fs)} force_err={ferr:.3g} energy_err={eerr:.3g} stress_err={serr:.3g}"
           f" steps={steps} pos_err={xerr:.3g} broken={nb} migrated={p['moved']} "
           f"dissipated={s['dissipated']:.4g} "
-          f"rebuilds={p['nrebuilds']} local_ghost={counts}{walls}", flush=True)
+          f"rebuilds={p['nrebuilds']} local_ghost={counts}{walls}{rot_msg}", flush=True)
+
+
+def torques_by_id(atoms, mode):
+    """Torques of the last evaluation in global id order (on rank 0 under MPI)."""
+    t = atoms.calc.results["torques"]
+    ids = atoms.arrays["lsm_id"]
+    if mode != "parallel":
+        return t[np.argsort(ids)].copy()
+    got = _gather_rows(world(), {"t": t, "lsm_id": ids})
+    return None if got is None else got["t"][np.argsort(got["lsm_id"])]
 
 
 def bonds_only(r_cut=None):
@@ -282,6 +330,58 @@ CASES = {
                                bonds_rep(1.02), steps=80, sigma=0.02, amp=0.004,
                                grid=(2, 2, 1), expect_broken=(5, 2000)),
 }
+
+
+def spin(atoms):
+    """Random angular velocities by global id (2D: about z only)."""
+    n = atoms.get_global_number_of_atoms() if hasattr(atoms, "parallel") else len(atoms)
+    w = np.zeros((n, 3))
+    w[:, 2] = np.random.default_rng(3).normal(0.0, 0.05, n)
+    atoms.arrays["lsm_omega"][:] = w[atoms.arrays["lsm_id"]]
+
+
+def pull_apart_spin(atoms):
+    pull_apart(atoms)
+    spin(atoms)
+
+
+def block_spin(atoms):
+    block(atoms)
+    spin(atoms)
+
+
+def rotational(make):
+    return lambda: lsm.lattice.add_rotation(make())
+
+
+CASES.update({
+    # RotationalBond lattice pulled apart across the rank boundary x = 16: boundary
+    # bonds (frames, loads, energies travel with the bond rows) break on both ranks
+    "rot_boundary_break": lambda: compare(
+        "rot_boundary_break", rotational(lambda: lsm.lattice.triangular(32, 8)),
+        lambda: [lsm.effects.RotationalBond(kn=1.0, ks=0.5, kb=0.05, kt=0.05,
+                                            fn_max=0.05, fs_max=0.1),
+                 lsm.effects.Repulsion(k=1.0)],
+        steps=150, amp=0.005, setup=pull_apart_spin, grid=(2, 1, 1), dyn="rot",
+        expect_broken=(8, 60), expect_cross=True),
+    # the whole RotationalBond lattice drifts through the periodic rank boundaries
+    # (bond rows with their frames migrate), the faster strip tears off at x = 0
+    "rot_migration": lambda: compare(
+        "rot_migration", rotational(lambda: lsm.lattice.triangular(32, 16, pbc=True)),
+        lambda: [lsm.effects.RotationalBond(kn=1.0, ks=0.5, kb=0.05, kt=0.05,
+                                            fn_max=0.03, fs_max=0.1),
+                 lsm.effects.Repulsion(k=1.0)],
+        steps=120, amp=0.005, setup=block_spin, dyn="rot", expect_migration=True,
+        expect_broken=(5, 2000), pos_tol=1e-8),
+    # RotationalFriction in a migrating gas: ghosts carry orientations and the
+    # committed reference orientations; contact history migrates
+    "rot_friction": lambda: compare(
+        "rot_friction", rotational(random_gas),
+        lambda: [lsm.effects.RotationalFriction(k_n=1.0, k_s=0.8, mu_s=0.6, mu_d=0.5),
+                 lsm.effects.Gravity(g=(0.0, -0.02, 0.0))],
+        steps=100, amp=0.0, sigma=0.1, setup=spin, dyn="rot", expect_migration=True,
+        pos_tol=1e-8, expect_dissipation=True),
+})
 
 
 def wall_block():
@@ -443,6 +543,13 @@ def warm():
     a.get_stress()
     lsm.md.LSMVerlet(a, timestep=0.05).run(2)
     VelocityVerlet(a, timestep=0.05).run(2)
+    for eff in ([lsm.effects.RotationalBond(kn=1.0, ks=0.5, kb=0.05, kt=0.05,
+                                            fn_max=0.05), lsm.effects.Repulsion(k=1.0)],
+                [lsm.effects.RotationalFriction(k_n=1.0, k_s=0.8, mu_s=0.6, mu_d=0.5)]):
+        a = distribute(lsm.lattice.add_rotation(lsm.lattice.triangular(8, 8, pbc=True)))
+        a.calc = lsm.LatticeSolid(eff)
+        a.get_forces()
+        lsm.md.RotationalVerlet(a, timestep=0.05).run(2)
     print("RESULT warm ok")
 
 

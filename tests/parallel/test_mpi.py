@@ -69,6 +69,27 @@ def test_two_ranks_match_serial_by_global_id(case):
 
 
 @pytest.mark.mpi
+@pytest.mark.parametrize("case", ["rot_boundary_break", "rot_migration", "rot_friction"])
+def test_rotational_scenes_on_two_ranks_match_serial(case):
+    # RotationalVerlet under MPI: ghosts carry orientations (refreshed with the
+    # positions) and committed reference orientations; RotationalBond frames, loads
+    # and energies travel with the bond rows. The script asserts first-evaluation and
+    # last-step torques <= 1e-12 (rel), quaternions and omega after the run, the
+    # broken-bond set and break steps, the global rotational kinetic energy
+    p, _ = run([case], timeout=200)
+    line = result_line(p, case)
+    fields = dict(kv.split("=", 1) for kv in line.split()[2:] if "=" in kv)
+    assert float(fields["force_err"]) <= 1e-12
+    assert float(fields["torque_err"]) <= 1e-12
+    assert float(fields["torque_err_last"]) <= 1e-12
+    assert float(fields["quat_err"]) <= 1e-9 and float(fields["omega_err"]) <= 1e-9
+    if case != "rot_friction":
+        assert int(fields["broken"]) > 0
+    if case != "rot_boundary_break":
+        assert int(fields["migrated"]) > 0
+
+
+@pytest.mark.mpi
 def test_four_ranks_2d_grid_with_diagonal_neighbours_match_serial():
     p, _ = run(["grid2x2"], n=4, heavy_yield=True)
     line = result_line(p, "grid2x2")
