@@ -178,6 +178,9 @@ class StabilityGuard:
             # share (every array, every bond column) so a restore is consistent
             g["arrays"] = {k: v.copy() for k, v in a.items()}
             g["bond_all"] = t.as_dict() if t is not None else None
+            g["bond_rot"] = {k: getattr(t, k).copy() for k in
+                             ("frame", "load", "e_now", "e_prev")
+                             if t is not None and hasattr(t, k)}
         elif t is not None:
             prev = self.good.get("bond_cols") if self.good else None
             if prev is not None and prev[0] == t.n_broken and len(prev[1]) == len(t):
@@ -239,6 +242,10 @@ class StabilityGuard:
         atoms.arrays.update({k: v.copy() for k, v in g["arrays"].items()})
         if g["bond_all"] is not None:
             calc.bonds = BondTable.from_columns(g["bond_all"])
+            for k, v in g["bond_rot"].items():      # RotationalBond attributes
+                setattr(calc.bonds, k, v.copy())
+        if hasattr(calc, "_q_ref"):
+            calc._q_ref = None      # rotation increments restart from here
         self._restore_contacts(g)
         calc._f_all = None          # full re-preparation at the next evaluation
         self._finish_restore(g)

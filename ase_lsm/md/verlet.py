@@ -184,7 +184,9 @@ class LSMVerlet(VelocityVerlet):
         try:
             calc.calculate(self.atoms, ["forces"], [])
         except LSMError as err:
-            if self.guard is None:
+            # under MPI such an error may be one rank's only: a collective rescue
+            # would hang, so it propagates (the abort hook ends the job with it)
+            if self.guard is None or self.guard.parallel:
                 raise
             self.guard.fail(str(err))
 
@@ -261,7 +263,7 @@ class RotationalVerlet(LSMVerlet):
         vmax = drift(x, p, m, self.dt, fixed, dim)
         rotate_drift(q, w, self.dt, fixed)
         n = len(atoms)
-        calc.calculate(atoms, ["forces"], [])
+        self._forces(calc)
         # Under MPI the force call may migrate particles (len(atoms) changes and every
         # array of atoms.arrays is replaced): fetch the state again
         if len(atoms) != n or not np.shares_memory(p, a["momenta"]):
