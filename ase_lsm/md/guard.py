@@ -119,9 +119,16 @@ class StabilityGuard:
             self._check_energy()
 
     def rebase(self):
-        """Take the current state as the new energy reference (and good state)."""
-        self.e_ref = None
-        self._check_energy()
+        """Take the current energy as the new reference (the user may have changed the
+        state between runs); the last good state is kept (no copy here)."""
+        if self.good is None:
+            self._check_energy()
+            return
+        b = self.dyn.atoms.calc.energy_budget(self.dyn.atoms)
+        self.e_ref = b["total"]
+        self.scale0 = max(self.scale0, sum(abs(v) for k, v in b.items()
+                                           if k not in ("total", "released",
+                                                        "dissipated", "wall_work")))
 
     def note_observers(self, x):
         """Before a step: did an observer move particles since the last evaluation?
@@ -175,12 +182,27 @@ class StabilityGuard:
         t = calc.bonds
         if self.parallel:
             # particles and bond rows migrate between ranks: keep this rank's whole
-            # share (every array, every bond column) so a restore is consistent
-            g["arrays"] = {k: v.copy() for k, v in a.items()}
-            g["bond_all"] = t.as_dict() if t is not None else None
-            g["bond_rot"] = {k: getattr(t, k).copy() for k in
-                             ("frame", "load", "e_now", "e_prev")
-                             if t is not None and hasattr(t, k)}
+            # share (every array, every bond column) so a restore is consistent. The
+            # full copy is made only when rows changed (a rebuild, a break) since the
+            # last snapshot; otherwise positions and momenta are the only new copies
+            key = (getattr(calc, "nrebuilds", None), len(atoms),
+                   t.n_broken if t is not None else None)
+            prev = self.good if self.good is not None and \
+                self.good.get("key") == key else None
+            g["key"] = key
+            if prev is None:
+                g["arrays"] = {k: v.copy() for k, v in a.items()}
+                g["bond_all"] = t.as_dict() if t is not None else None
+                g["bond_rot"] = {k: getattr(t, k).copy() for k in
+                                 ("frame", "load", "e_now", "e_prev")
+                                 if t is not None and hasattr(t, k)}
+            else:
+                g["arrays"] = dict(prev["arrays"])
+                for k in ("positions", "momenta", "lsm_quat", "lsm_omega"):
+                    if k in a:
+                        g["arrays"][k] = a[k].copy()
+                g["bond_all"] = prev["bond_all"]
+                g["bond_rot"] = prev["bond_rot"]
         elif t is not None:
             prev = self.good.get("bond_cols") if self.good else None
             if prev is not None and prev[0] == t.n_broken and len(prev[1]) == len(t):
@@ -242,6 +264,8 @@ class StabilityGuard:
         atoms.arrays.update({k: v.copy() for k, v in g["arrays"].items()})
         if g["bond_all"] is not None:
             calc.bonds = BondTable.from_columns(g["bond_all"])
+            calc.bonds.r_now[:] = np.nan        # the break accounting restarts
+            calc.bonds.r_prev[:] = np.nan
             for k, v in g["bond_rot"].items():      # RotationalBond attributes
                 setattr(calc.bonds, k, v.copy())
         if hasattr(calc, "_q_ref"):

@@ -47,8 +47,9 @@ class LSMVerlet(VelocityVerlet):
         Watch for numerical blow-up (``ase_lsm.md.guard``): non-finite forces, a
         particle moving more than half its radius in a step, energy growing without a
         source; on failure the last good state is restored and written to ``rescue``.
-    check_interval : int
-        Steps between the guard's energy checks and in-memory good-state snapshots.
+    check_interval : int or None
+        Steps between the guard's energy checks and in-memory good-state snapshots
+        (default 10; 100 under MPI, where they cost collectives and copies).
     rescue : str or None
         Checkpoint file for the last good state on failure (never overwritten: a
         numeric suffix is added if it exists).
@@ -59,7 +60,7 @@ class LSMVerlet(VelocityVerlet):
     integrates_rotation = False
 
     def __init__(self, atoms, timestep, allow_unstable_dt=False, guard=True,
-                 check_interval=10, rescue="lsm_rescue.h5", **kwargs):
+                 check_interval=None, rescue="lsm_rescue.h5", **kwargs):
         super().__init__(atoms, timestep=timestep, **kwargs)
         calc = atoms.calc
         if calc is None or not hasattr(calc, "commit"):
@@ -78,6 +79,11 @@ class LSMVerlet(VelocityVerlet):
                 f"global id {culprit}: its stiffest springs and mass). Use "
                 f"timestep <= {self.dt_crit:.6g} (0.1-0.3 x dt_crit for accurate waves), "
                 "or pass allow_unstable_dt=True if you know the bound is too strict")
+        if guard and check_interval is None:
+            # under MPI an energy check and snapshot cost collectives and copies of the
+            # rank's share: less often there
+            comm = getattr(calc, "comm", None)
+            check_interval = 100 if comm is not None and comm.Get_size() > 1 else 10
         self.guard = StabilityGuard(self, every=check_interval, rescue=rescue) \
             if guard else None
         if self.guard is not None:

@@ -60,8 +60,8 @@ def test_stable_run_passes_every_check_and_writes_nothing(tmp_path):
     atoms = thermal()
     dyn = lsm.md.LSMVerlet(atoms, timestep=0.1, rescue=str(tmp_path / "r.h5"))
     dyn.run(200)
-    # one check at construction, one at the start of run(), then every 10 steps
-    assert dyn.guard.checks == 22 and dyn.guard.good is not None
+    # one check at construction, then every 10 steps (run() only re-bases)
+    assert dyn.guard.checks == 21 and dyn.guard.good is not None
     assert not os.listdir(tmp_path)
 
 
