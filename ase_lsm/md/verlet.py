@@ -79,6 +79,7 @@ class LSMVerlet(VelocityVerlet):
                 f"global id {culprit}: its stiffest springs and mass). Use "
                 f"timestep <= {self.dt_crit:.6g} (0.1-0.3 x dt_crit for accurate waves), "
                 "or pass allow_unstable_dt=True if you know the bound is too strict")
+        self._outside_change = True
         if guard and check_interval is None:
             # under MPI an energy check and snapshot cost collectives and copies of the
             # rank's share: less often there
@@ -93,7 +94,16 @@ class LSMVerlet(VelocityVerlet):
         if self.guard is not None:
             # the user may have changed the state between runs: new reference
             self.guard.rebase()
+        self._outside_change = True     # positions may have been changed since
         yield from super().irun(steps)
+
+    def _may_have_moved(self):
+        """Could anything have moved particles or walls since our last evaluation?
+        Only observers (called between steps) or the user between two run() calls;
+        without observers the (collective under MPI) check is skipped."""
+        changed = self._outside_change or bool(self.observers)
+        self._outside_change = False
+        return changed
 
     def _refresh_properties(self):
         # The fast step leaves the calculator's results valid for the new positions.
@@ -144,7 +154,8 @@ class LSMVerlet(VelocityVerlet):
             calc.commit()
         if self.guard is not None:
             self.guard.note_observers(x)
-        if calc.needs_forces(atoms):    # an observer moved particles or walls
+        if self._may_have_moved() and calc.needs_forces(atoms):
+            # an observer moved particles or walls
             atoms.get_forces(md=True)
             if calc._pending:
                 # proposals at the positions an observer set: part of this step
