@@ -34,6 +34,15 @@ def _unit(v, name):
     return tuple(a / n)
 
 
+def _check_plane(wall):
+    """Validate and normalise what every wall has: label, origin, unit normal, k."""
+    if not isinstance(wall.label, str) or not wall.label:
+        raise ValueError("a wall needs a non-empty string label")
+    object.__setattr__(wall, "origin", _vector(wall.origin, "wall origin"))
+    object.__setattr__(wall, "normal", _unit(wall.normal, "wall normal"))
+    object.__setattr__(wall, "k", positive(f"{type(wall).__name__}.k", wall.k))
+
+
 @dataclass(frozen=True)
 class ElasticWall(Effect):
     """Repulsive plane. label: unique name; origin [length]; normal; k [force/length]."""
@@ -45,11 +54,7 @@ class ElasticWall(Effect):
     kind: ClassVar[str] = "wall"
 
     def __post_init__(self):
-        if not isinstance(self.label, str) or not self.label:
-            raise ValueError("a wall needs a non-empty string label")
-        object.__setattr__(self, "origin", _vector(self.origin, "wall origin"))
-        object.__setattr__(self, "normal", _unit(self.normal, "wall normal"))
-        object.__setattr__(self, "k", positive("ElasticWall.k", self.k))
+        _check_plane(self)
         object.__setattr__(self, "tags", as_tags(self.tags, "ElasticWall.tags"))
 
 
@@ -69,11 +74,7 @@ class BondedWall(Effect):
     kind: ClassVar[str] = "wall"
 
     def __post_init__(self):
-        if not isinstance(self.label, str) or not self.label:
-            raise ValueError("a wall needs a non-empty string label")
-        object.__setattr__(self, "origin", _vector(self.origin, "wall origin"))
-        object.__setattr__(self, "normal", _unit(self.normal, "wall normal"))
-        object.__setattr__(self, "k", positive("BondedWall.k", self.k))
+        _check_plane(self)
         ks = self.k if self.k_shear is None else float(self.k_shear)
         if not (ks >= 0 and np.isfinite(ks)):
             raise ValueError(f"BondedWall.k_shear must be >= 0, got {self.k_shear!r}")

@@ -18,7 +18,7 @@ rows. Serial callers pass ``n_local = len(x)``: every weight is exactly 1.0.
 import numpy as np
 from numba import njit
 
-from .geometry import separation
+from .geometry import separation, separation_hoisted
 from .quaternion import rotate, rotate_t
 
 
@@ -45,15 +45,7 @@ def bond_loop(x, bi, bj, r0, k, r_break, intact, box, per,
             continue
         i = bi[b]
         j = bj[b]
-        dx = x[j, 0] - x[i, 0]
-        dy = x[j, 1] - x[i, 1]
-        dz = x[j, 2] - x[i, 2]
-        if px:
-            dx -= lx * np.rint(dx / lx)
-        if py:
-            dy -= ly * np.rint(dy / ly)
-        if pz:
-            dz -= lz * np.rint(dz / lz)
+        dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
         r = np.sqrt(dx * dx + dy * dy + dz * dz)
         r_now[b] = r
         if r > r_break[b]:
@@ -141,15 +133,7 @@ def rot_bond_loop(x, q, bi, bj, r0, kn, ks, kb, kt, inv_strength, frame, intact,
             continue
         i = bi[b]
         j = bj[b]
-        dx = x[j, 0] - x[i, 0]
-        dy = x[j, 1] - x[i, 1]
-        dz = x[j, 2] - x[i, 2]
-        if px:
-            dx -= lx * np.rint(dx / lx)
-        if py:
-            dy -= ly * np.rint(dy / ly)
-        if pz:
-            dz -= lz * np.rint(dz / lz)
+        dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
         r = np.sqrt(dx * dx + dy * dy + dz * dz)
         r_now[b] = r
         if r == 0.0:

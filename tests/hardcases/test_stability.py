@@ -186,7 +186,18 @@ def test_particle_leaving_open_domain_is_kept_and_counted():
     lsm.md.LSMVerlet(atoms, timestep=0.05, guard=False).run(100)
     assert len(atoms) == 32
     assert atoms.positions[0, 0] < -4000
-    assert atoms.calc.nlist.npairs >= 0      # grid over a sparse domain: no blow-up
+    # the list was rebuilt as it flew (half-skin rule) and, over a domain 5000 wide,
+    # still holds exactly the brute-force pairs of the block left behind
+    nl = atoms.calc.nlist
+    assert nl.nbuilds > 10
+    x, r = atoms.positions, atoms.arrays["radius"]
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1)
+    brute = set(zip(*np.nonzero(np.triu(d < r[:, None] + r[None] + nl.skin, 1))))
+    nl.build(x, r, atoms.calc.box, atoms.calc.per)
+    assert set(zip(nl.pi[:nl.npairs].tolist(), nl.pj[:nl.npairs].tolist())) == \
+        {(int(a), int(b)) for a, b in brute}
+    # (that the cell grid stays ~2N cells over such a domain is tested in
+    # tests/kernels/test_neighbors.py::test_sparse_open_domain_does_not_allocate_dense_grid)
 
 
 def test_stiff_and_soft_bonds_side_by_side_at_the_provable_bound():
