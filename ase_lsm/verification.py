@@ -144,3 +144,29 @@ def wave_test(n=64, dt=0.05, t_end=45.0, receivers=(8, 12, 16, 20), k=1.0, mass=
             "v_s_theory": V_S * theory, "t_p": t_p, "t_s": t_s, "distances": dist,
             "times": times, "ux": ux, "uy": uy, "snapshot": snap, "atoms": atoms,
             "source": src, "receivers": rec}
+
+
+def print_report(r):
+    """Receiver arrivals and wave speeds against theory (the examples' printout)."""
+    print("receiver distance  P arrival  S arrival")
+    for d, tp, ts in zip(r["distances"], r["t_p"], r["t_s"]):
+        print(f"{d:17.1f}  {tp:9.2f}  {ts:9.2f}")
+    for w in ("p", "s"):
+        v, th = r[f"v_{w}"], r[f"v_{w}_theory"]
+        print(f"v_{w} = {v:.4f}   theory {th:.4f}   ratio {v / th:.3f}")
+
+
+def draw_displacement(fig, axes, r):
+    """u_x and u_y at the snapshot time on two matplotlib axes, receivers marked."""
+    import numpy as np
+    snap = r["snapshot"]
+    x, u = snap["positions"], snap["displacement"]
+    for a, comp, name in ((axes[0], 0, "u_x (P along x)"),
+                          (axes[1], 1, "u_y (S along x)")):
+        lim = np.abs(u[:, comp]).max()
+        sc = a.scatter(x[:, 0], x[:, 1], c=u[:, comp], s=6, cmap="seismic",
+                       vmin=-lim, vmax=lim)
+        a.plot(x[r["receivers"], 0], x[r["receivers"], 1], "k^", ms=6)
+        a.set_aspect("equal")
+        a.set_title(f"{name} at t = {snap['time']:.0f}")
+        fig.colorbar(sc, ax=a, shrink=0.8)

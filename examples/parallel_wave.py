@@ -21,7 +21,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import ase_lsm as lsm  # noqa: E402
-from ase_lsm.verification import wave_test  # noqa: E402
+from ase_lsm.verification import wave_test, print_report, draw_displacement  # noqa: E402,E501
 
 
 def main(argv=None):
@@ -42,25 +42,13 @@ def main(argv=None):
           f"{sum(counts)} particles on "
           f"{comm.Get_size()} ranks (grid {grid}, particles per rank {counts}), "
           f"{len(r['times']) - 1} steps in {wall:.2f} s")
-    print("receiver distance  P arrival  S arrival")
-    for d, tp, ts in zip(r["distances"], r["t_p"], r["t_s"]):
-        print(f"{d:17.1f}  {tp:9.2f}  {ts:9.2f}")
-    for w in ("p", "s"):
-        v, th = r[f"v_{w}"], r[f"v_{w}_theory"]
-        print(f"v_{w} = {v:.4f}   theory {th:.4f}   ratio {v / th:.3f}")
+    print_report(r)
     print(f"exact: v_p = {float(r['v_p'])!r} v_s = {float(r['v_s'])!r}")
 
     snap = r["snapshot"]
     x, u, rank = snap["positions"], snap["displacement"], snap["rank"]
     fig, ax = plt.subplots(1, 3, figsize=(16, 5))
-    for a, comp, name in ((ax[0], 0, "u_x (P along x)"), (ax[1], 1, "u_y (S along x)")):
-        lim = np.abs(u[:, comp]).max()
-        sc = a.scatter(x[:, 0], x[:, 1], c=u[:, comp], s=6, cmap="seismic",
-                       vmin=-lim, vmax=lim)
-        a.plot(x[r["receivers"], 0], x[r["receivers"], 1], "k^", ms=6)
-        a.set_aspect("equal")
-        a.set_title(f"{name} at t = {snap['time']:.0f}")
-        fig.colorbar(sc, ax=a, shrink=0.8)
+    draw_displacement(fig, ax[:2], r)
     # the paper's Figure 4: each rank's part in its own colour, shaded by |u|
     amp = np.linalg.norm(u[:, :2], axis=1)
     strength = np.sqrt(amp / amp.max())          # pale at rest, saturated in the wave

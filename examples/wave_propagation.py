@@ -13,9 +13,8 @@ import time
 import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
 
-from ase_lsm.verification import wave_test  # noqa: E402
+from ase_lsm.verification import wave_test, print_report, draw_displacement  # noqa: E402,E501
 
 
 def main(argv=None):
@@ -28,25 +27,11 @@ def main(argv=None):
     wall = time.perf_counter() - t0
     print(f"64 x 64 triangular lattice, dt = {args.dt}, {len(r['atoms'])} particles, "
           f"{len(r['times']) - 1} steps in {wall:.2f} s")
-    print("receiver distance  P arrival  S arrival")
-    for d, tp, ts in zip(r["distances"], r["t_p"], r["t_s"]):
-        print(f"{d:17.1f}  {tp:9.2f}  {ts:9.2f}")
-    for w in ("p", "s"):
-        v, th = r[f"v_{w}"], r[f"v_{w}_theory"]
-        print(f"v_{w} = {v:.4f}   theory {th:.4f}   ratio {v / th:.3f}")
+    print_report(r)
     print("(paper: v_p = 1.04 +- 0.02, v_s = 0.59 +- 0.02; ESyS-Particle: 1.0336, 0.5984)")
 
-    snap = r["snapshot"]
-    x, u = snap["positions"], snap["displacement"]
     fig, ax = plt.subplots(1, 2, figsize=(11, 5))
-    for a, comp, name in ((ax[0], 0, "u_x (P along x)"), (ax[1], 1, "u_y (S along x)")):
-        lim = np.abs(u[:, comp]).max()
-        sc = a.scatter(x[:, 0], x[:, 1], c=u[:, comp], s=6, cmap="seismic",
-                       vmin=-lim, vmax=lim)
-        a.plot(x[r["receivers"], 0], x[r["receivers"], 1], "k^", ms=6)
-        a.set_aspect("equal")
-        a.set_title(f"{name} at t = {snap['time']:.0f}")
-        fig.colorbar(sc, ax=a, shrink=0.8)
+    draw_displacement(fig, ax, r)
     fig.suptitle(f"v_p = {r['v_p']:.3f} (theory {r['v_p_theory']:.3f}),  "
                  f"v_s = {r['v_s']:.3f} (theory {r['v_s_theory']:.3f})")
     fig.tight_layout()
