@@ -48,9 +48,6 @@ class Scene:
                     raise ValueError(
                         f"{lb.name}(tags={lb.tags}) and {la.name}(tags={la.tags}) would "
                         "both act on the same pairs; give each contact law its own tags")
-        self.repulsion = next((e for e in self.pair_laws if e.name == "Repulsion"), None)
-        self.friction = next((e for e in self.pair_laws
-                              if getattr(e, "history", False)), None)
         self.body_forces = self.of_kind("particle")
         self.walls = self.of_kind("wall")
         labels = [w.label for w in self.walls]
@@ -64,7 +61,7 @@ class Scene:
             req.add("bond_table")
         if self.pair_laws:
             req.add("neighbor_list")
-        if any(getattr(e, "history", False) for e in self.pair_laws):
+        if any(e.history for e in self.pair_laws):
             req.add("contact_table")
         if self.body_forces:
             req.add("body_forces")

@@ -13,9 +13,105 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import eigsh
 
-from .calculator import touching_pairs
-from .lattice.particles import RADIUS, DIM
+from .lattice.particles import DIM
 from .state import geometry_of
+
+
+def gershgorin_load(springs, m, inertia=None, pairs=None):
+    """Gershgorin row sums of the mass-weighted stiffness matrix, per row of ``m``.
+
+    ``springs``: the effects' :class:`~ase_lsm.effects.base.Springs`; ``m`` masses
+    of the rows they index (MPI: local + ghost rows); ``inertia`` moments of inertia
+    (rotational scenes: translational and rotational rows, the larger per particle),
+    ``pairs`` the pair list (dict ``pi, pj, npairs, pb, radius``; ``pb``: pair row ->
+    bond row, -1 unbonded) the contact springs refer to. A bonded pair counts as its bond or the
+    contact it becomes on breaking, whichever is stiffer; every other pair-list row
+    as a potential contact.
+
+    Translational: omega_max^2 <= max_i sum_j k_ij (1/m_i + 1/sqrt(m_i m_j)).
+    Rotational (lsm-physics.md 2.4): each spring couples (u_i, u_j, theta_i,
+    theta_j) through a normal spring kn (c = [1, -1, 0, 0]), a shear spring ks on the
+    contact-point displacement (c = [1, -1, l_i, l_j], lever arms l) and bending /
+    twist springs kbt (c = [0, 0, 1, -1]); a rank-one term k c c^T adds
+    k |c_a| sum_b |c_b| to row a of M^-1/2 K M^-1/2.
+    """
+    n = len(m)
+    contact = [s for s in springs if s.kind == "contact"]
+    pairwise = [s for s in springs if s.kind == "pairwise"]
+    sites = [s for s in springs if s.kind == "particle"]
+    if pairs is None:
+        contact = []
+    if inertia is None:
+        return _translational(n, m, contact, pairwise, sites, pairs)
+    return _rotational(n, m, inertia, contact, pairwise, sites, pairs)
+
+
+def _contact_rows(contact, p, normal_only):
+    """Per pair row: summed stiffness of the laws governing it."""
+    kn = np.zeros(p)
+    ks = np.zeros(p)
+    for s in contact:
+        mask = s.i[:p]
+        if normal_only:
+            kn += np.maximum(s.kn, s.ks) * mask
+        else:
+            kn += s.kn * mask
+            ks += s.ks * mask
+    return kn, ks
+
+
+def _translational(n, m, contact, pairwise, sites, pairs):
+    load = np.zeros(n)
+    ii, jj, kk = [], [], []
+    k_contact = max([float(np.max(np.maximum(s.kn, s.ks))) for s in contact],
+                    default=0.0)
+    for s in pairwise:
+        ii.append(s.i); jj.append(s.j)
+        kk.append(np.maximum(s.kn, k_contact))   # the bond, or its contact
+    if contact:
+        p = pairs["npairs"]
+        kp, _ = _contact_rows(contact, p, True)
+        unb = (pairs["pb"][:p] < 0) & (kp > 0)      # a bonded pair is counted above
+        ii.append(pairs["pi"][:p][unb]); jj.append(pairs["pj"][:p][unb])
+        kk.append(kp[unb])
+    for s in sites:
+        np.add.at(load, s.i, s.kn / m[s.i])
+    if not ii:
+        return load
+    i = np.concatenate(ii); j = np.concatenate(jj); k = np.concatenate(kk)
+    cross = 1.0 / np.sqrt(m[i] * m[j])
+    np.add.at(load, i, k * (1.0 / m[i] + cross))
+    np.add.at(load, j, k * (1.0 / m[j] + cross))
+    return load
+
+
+def _rotational(n, m, inertia, contact, pairwise, sites, pairs):
+    sm = 1.0 / np.sqrt(m)
+    si = 1.0 / np.sqrt(inertia)
+    lt = np.zeros(n)
+    lr = np.zeros(n)
+    rows = []      # (i, j, kn, ks, kbt, l_i, l_j)
+    k_n = max([float(np.max(s.kn)) for s in contact], default=0.0)
+    k_s = max([float(np.max(s.ks)) for s in contact], default=0.0)
+    for s in pairwise:
+        rows.append((s.i, s.j, np.maximum(s.kn, k_n), max(s.ks, k_s), s.kbt,
+                     s.li, s.lj))
+    if contact:
+        p = pairs["npairs"]
+        kn, ks = _contact_rows(contact, p, False)
+        unb = (pairs["pb"][:p] < 0) & (kn > 0)
+        i, j = pairs["pi"][:p][unb], pairs["pj"][:p][unb]
+        r = pairs["radius"]
+        rows.append((i, j, kn[unb], ks[unb], 0.0, r[i], r[j]))
+    for i, j, kn, ks, kbt, li, lj in rows:
+        tot = sm[i] + sm[j] + li * si[i] + lj * si[j]
+        np.add.at(lt, i, kn * sm[i] * (sm[i] + sm[j]) + ks * sm[i] * tot)
+        np.add.at(lt, j, kn * sm[j] * (sm[i] + sm[j]) + ks * sm[j] * tot)
+        np.add.at(lr, i, ks * li * si[i] * tot + kbt * si[i] * (si[i] + si[j]))
+        np.add.at(lr, j, ks * lj * si[j] * tot + kbt * si[j] * (si[i] + si[j]))
+    for s in sites:
+        np.add.at(lt, s.i, s.kn / m[s.i])
+    return np.maximum(lt, lr)
 
 
 def _pair_blocks(x, i, j, k, rest, box, per):
@@ -48,19 +144,15 @@ def hessian(atoms):
         blocks.append(_pair_blocks(x, t.i[ok], t.j[ok], t.k[ok], t.r0[ok], box, per))
         bonded = set(zip(np.minimum(t.i[ok], t.j[ok]).tolist(),
                          np.maximum(t.i[ok], t.j[ok]).tolist()))
-    if calc.scene.repulsion is not None:
-        r = atoms.arrays[RADIUS]
-        pairs = touching_pairs(x, r, box, per, 0.0)
-        keep = np.array([(a, b) not in bonded for a, b in pairs.tolist()], dtype=bool)
-        pairs = pairs[keep] if len(pairs) else pairs
-        if len(pairs):
-            pi, pj = pairs[:, 0], pairs[:, 1]
-            d = np.linalg.norm(x[pj] - x[pi], axis=1)
-            touching = d < r[pi] + r[pj]
-            pi, pj = pi[touching], pj[touching]
-            krep = np.full(len(pi), calc.scene.repulsion.k)
+    for pi, pj, kn, rest in calc.contact_springs(atoms):
+        # touching unbonded pairs with a linear normal law (its normal stiffness)
+        keep = np.array([(a, b) not in bonded for a, b in
+                         zip(np.minimum(pi, pj).tolist(), np.maximum(pi, pj).tolist())],
+                        dtype=bool)
+        if keep.any():
+            pi, pj, kn, rest = pi[keep], pj[keep], kn[keep], rest[keep]
             ii.append(pi); jj.append(pj)
-            blocks.append(_pair_blocks(x, pi, pj, krep, r[pi] + r[pj], box, per))
+            blocks.append(_pair_blocks(x, pi, pj, kn, rest, box, per))
     if not ii:
         return sp.csr_matrix((3 * n, 3 * n))
     i = np.concatenate(ii); j = np.concatenate(jj); B = np.concatenate(blocks)
@@ -73,6 +165,27 @@ def hessian(atoms):
     return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows),
                                                  np.concatenate(cols))),
                          shape=(3 * n, 3 * n))
+
+
+def numerical_hessian(atoms, h=1e-6):
+    """Dense (3N, 3N) Hessian by central differences of the forces (``calc.peek``:
+    history frozen, nothing staged or committed); for small scenes and tests."""
+    calc = atoms.calc
+    x0 = atoms.positions.copy()
+    n = len(atoms)
+    H = np.zeros((3 * n, 3 * n))
+    try:
+        for a in range(n):
+            for c in range(3):
+                for sgn in (1.0, -1.0):
+                    x = x0.copy()
+                    x[a, c] += sgn * h
+                    atoms.positions = x
+                    f = calc.peek(atoms, ["forces"])["forces"]
+                    H[3 * a + c] -= sgn * f.ravel() / (2 * h)
+    finally:
+        atoms.positions = x0
+    return 0.5 * (H + H.T)
 
 
 def exact_critical_timestep(atoms):

@@ -1,35 +1,248 @@
-"""The Effect protocol: a frozen dataclass of parameters that a scene lists.
+"""The effect protocol: parameters, and the runtime half that owns an effect's state.
 
-Each effect names its ``kind`` (``bond``: acts along the bond table; ``pair``: needs a
-neighbour list of touching particles; ``particle``: per-particle force; ``wall``) and
-what state it requires. The calculator derives everything it builds from the list of
-effects (see ``scene.py``): nothing that no listed effect needs is allocated or computed.
+An effect is two objects:
 
-Subclasses are filed in ``Effect.registry`` by class name (for ``todict()`` round trips,
-checkpoints and the contract tests).
+* the **effect** itself, a frozen dataclass of parameters that a scene lists
+  (``ElasticBond(k=1.0, r_cut=1.05)``). It is hashable, compared by value, saved in
+  checkpoints with :meth:`Effect.todict`, and knows its ``kind``;
+* its **runtime** (:class:`Runtime`, made by the calculator with
+  ``effect.runtime()``), which owns everything the effect keeps between evaluations
+  (a bond table, contact history, a wall's position, ...) and answers the hooks below.
+  The framework (calculator, parallel calculator, guard, checkpoints) iterates over
+  runtimes and never names an effect (the design of a LAMMPS fix's ``pack_exchange``
+  / ``pack_restart``, or a HOOMD force that owns its state).
+
+Kinds and evaluation order (kept fixed so sums do not change): ``bond`` (one per
+scene, owns the bond table), ``pair`` (contact laws over the shared Verlet pair list,
+in scene order), ``particle`` (body forces), ``wall``, and ``integrator`` (damping,
+applied by :mod:`ase_lsm.md`; no force).
+
+Runtime hooks (all optional except ``evaluate`` for force effects)
+------------------------------------------------------------------
+``prepare(ctx)``
+    particles, cell, radii, tags or ids changed: (re)build the state against them.
+``rows_changed(ctx)``
+    the rows the kernels see changed (serial: after ``prepare``; MPI: after every
+    ghost rebuild): re-derive local indices from global ids.
+``pairs_rebuilt(ctx)`` / ``relink(ctx)``
+    pair laws: the pair list was rebuilt (re-attach history by id pair) / the pair
+    list or the bond table changed (recompute which pair rows the law governs).
+``evaluate(ctx) -> float``
+    add forces (and torques) into ``ctx.f`` (``ctx.tq``), energy and virial where
+    asked, stage proposals (breaks, new contact history); returns the energy.
+    Never changes committed state: ASE evaluates at trial positions too.
+``finish(ctx)``
+    after the evaluation's reduction (MPI: global values): e.g. book wall work.
+``commit(step)`` / ``discard()``
+    make the staged proposals permanent (once per step) / drop them.
+``reach(ctx) -> float`` [length]
+    how far this effect's interactions reach: the halo and cell size take the maximum.
+``springs(ctx) -> list of Springs``
+    stiffness for the time-step bound (:mod:`ase_lsm.stability`); nonlinear laws give
+    a tangent stiffness, never 0.
+``reduce_local() -> list`` / ``reduce_set(values)``
+    per-evaluation scalars to be summed over ranks (serial: the values themselves).
+``agree() -> list``
+    values that must be identical on every rank (a wall's position).
+``inputs_changed() -> bool``
+    an input that is not in the Atoms changed since the last evaluation (a wall was
+    moved): the cache is stale ("walls" change).
+``state() -> dict`` / ``load_state(d)`` / ``loaded(d)``
+    the committed state as blocks keyed by global ids, exact round trip::
+
+        {"global": {name: value},                  # the same on every rank
+         "bond": {"id_i", "id_j", columns...},     # one row per bond
+         "pair": {"lo", "hi", columns...},         # one row per contact (lo < hi)
+         "particle": {"id", columns...}}           # one row per particle
+
+    Checkpoints store and gather these blocks, MPI migration sends the rows that
+    touch leaving particles, the guard snapshots them: ``state.rows`` merges and
+    filters blocks by key kind, whatever the effect.
+``transient``
+    names of attributes holding the last evaluation's outputs and staged proposals;
+    :meth:`Runtime.stash` / :meth:`Runtime.unstash` copy them for an evaluation that
+    must leave no trace (``calc.peek``).
+``energy_released``, ``energy_dissipated``, ``n_broken``
+    committed global counters (0 unless the effect has them).
+
+``Effect.example()`` returns a small scene (Atoms and effects) for the contract suite
+(tests/effects/test_contract.py): adding an effect's example is all it takes to have
+it checked.
+
+Subclasses are filed in ``Effect.registry`` by class name (for ``todict()`` round
+trips, checkpoints and the contract tests).
 """
 from dataclasses import dataclass, fields, asdict
 from typing import ClassVar
 import math
+import numbers
+
+import numpy as np
 
 
 def positive(name, value, allow_inf=False):
     """Validate a positive parameter and return it as float."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a number, got {value!r}") from None
+    v = number(name, value)
     if not (v > 0) or (math.isinf(v) and not allow_inf) or math.isnan(v):
         raise ValueError(f"{name} must be a positive finite number, got {value!r}")
     return v
 
 
+def number(name, value):
+    """A real number (Python or numpy scalar) as float; TypeError otherwise."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        if not (isinstance(value, np.ndarray) and value.ndim == 0
+                and np.issubdtype(value.dtype, np.number)):
+            raise TypeError(f"{name} must be a number, got {value!r}")
+    return float(value)
+
+
+class Springs:
+    """Linearised stiffness of an effect for the Gershgorin time-step bound.
+
+    ``kind`` ``"pairwise"``: rows (i, j) with normal ``kn``, shear ``ks`` [force /
+    length], rotational ``kbt`` [force length] stiffness and lever arms ``li``, ``lj``
+    [length] (the contact point's distance from each centre), indices into the
+    evaluated rows; ``"contact"``: the same over the pair list rows, for rows not
+    joined by an intact bond (a bonded row counts as the bond or its contact, the
+    stiffer); ``"particle"``: ``i`` with ``kn`` a spring to a fixed frame.
+    """
+    __slots__ = ("kind", "i", "j", "kn", "ks", "kbt", "li", "lj")
+
+    def __init__(self, kind, i, j=None, kn=0.0, ks=0.0, kbt=0.0, li=0.0, lj=0.0):
+        self.kind, self.i, self.j = kind, i, j
+        self.kn, self.ks, self.kbt, self.li, self.lj = kn, ks, kbt, li, lj
+
+
+class Context:
+    """What one evaluation hands to the effects.
+
+    Rows ``[:n_local]`` are the particles this process owns, further rows ghost copies
+    (domain decomposition); serially ``n_local`` is the number of particles.
+
+    Attributes: ``x`` (rows, 3) positions, ``radius``, ``ids`` (global), ``tags``,
+    ``masses`` (local rows), ``q`` orientations (rotational scenes) and ``q_ref``
+    (orientations at the last committed step), ``f``, ``tq`` (rows, 3) force and
+    torque buffers, ``e_atom`` (per-row energies, if ``want_e_atom``), ``vir`` (6,)
+    virial (if ``want_vir``), ``box``, ``per``, ``dim``, ``nlist`` and ``pb`` (pair
+    list, pair row -> bond row or -1), ``intact`` (bond rows intact after this
+    evaluation's staging), ``still`` (particles have not moved since the last
+    evaluation), ``calc`` (the calculator: its public parameters), and
+    ``reduce(values, op)`` (a collective sum/max over ranks; serial: identity).
+    """
+
+    def __init__(self, **kw):
+        self.__dict__.update(kw)
+
+
+def _serial_reduce(values, op="sum"):
+    return np.asarray(values, dtype=float)
+
+
+class Runtime:
+    """Base class of an effect's runtime half (see the module docstring)."""
+
+    #: attributes holding the last evaluation's outputs and staged proposals
+    transient = ()
+
+    def __init__(self, effect):
+        self.effect = effect
+
+    # the default hooks do nothing -------------------------------------------------
+    def prepare(self, ctx):
+        pass
+
+    def rows_changed(self, ctx):
+        pass
+
+    def pairs_rebuilt(self, ctx):
+        pass
+
+    def relink(self, ctx):
+        pass
+
+    def evaluate(self, ctx):
+        return 0.0
+
+    def finish(self, ctx):
+        pass
+
+    def commit(self, step):
+        pass
+
+    def discard(self):
+        pass
+
+    def reach(self, ctx):
+        return 0.0
+
+    def springs(self, ctx):
+        return []
+
+    def reduce_local(self):
+        return []
+
+    def reduce_set(self, values):
+        pass
+
+    def agree(self):
+        return []
+
+    def inputs_changed(self):
+        return False
+
+    def state(self):
+        return {}
+
+    def load_state(self, d):
+        pass
+
+    def loaded(self, d):
+        """After the framework re-evaluated a loaded state ``d``: put back the last
+        outputs it recorded that an evaluation now would not reproduce."""
+
+    @property
+    def part_name(self):
+        """Key of this effect's energy in ``results["energy_contributions"]``."""
+        return self.effect.name
+
+    energy_released = 0.0
+    energy_dissipated = 0.0
+    n_broken = 0
+
+    # peek support --------------------------------------------------------------
+    def stash(self):
+        """Copies of the ``transient`` attributes (arrays copied)."""
+        return {k: _copy(getattr(self, k)) for k in self.transient if hasattr(self, k)}
+
+    def unstash(self, saved):
+        for k, v in saved.items():
+            cur = getattr(self, k, None)
+            if (isinstance(v, np.ndarray) and isinstance(cur, np.ndarray)
+                    and cur.shape == v.shape and cur.dtype == v.dtype):
+                cur[...] = v        # in place: buffers may be shared views
+            else:
+                setattr(self, k, v)
+
+
+def _copy(v):
+    if isinstance(v, np.ndarray):
+        return v.copy()
+    if isinstance(v, dict):
+        return {k: _copy(x) for k, x in v.items()}
+    return v
+
+
 @dataclass(frozen=True)
 class Effect:
+    """Base class of every effect (a frozen dataclass of parameters)."""
     kind: ClassVar[str] = ""
     needs_velocities: ClassVar[bool] = False
     rotational: ClassVar[bool] = False      # exerts torques: needs rotational particles
+    history: ClassVar[bool] = False         # keeps per-contact state between steps
     registry: ClassVar[dict] = {}
+    #: the runtime class (a :class:`Runtime` subclass), made per calculator
+    Runtime: ClassVar[type] = Runtime
 
     def __init_subclass__(cls, **kw):
         super().__init_subclass__(**kw)
@@ -38,6 +251,17 @@ class Effect:
     @property
     def name(self):
         return type(self).__name__
+
+    def runtime(self):
+        """A fresh runtime half for one calculator."""
+        return type(self).Runtime(self)
+
+    @classmethod
+    def example(cls):
+        """A small scene exercising this effect: ``(atoms, effects)`` (contract suite).
+
+        Every concrete effect overrides it."""
+        raise NotImplementedError(f"{cls.__name__} provides no example scene")
 
     def todict(self):
         return {"name": self.name, **asdict(self)}
@@ -56,4 +280,11 @@ class Effect:
         if extra:
             raise TypeError(f"{name} has no parameter(s) {sorted(extra)}; "
                             f"its parameters are {sorted(known)}")
-        return sub(**d)
+        return sub(**{k: tuple(_tuples(v)) if isinstance(v, list) else v
+                      for k, v in d.items()})
+
+
+def _tuples(v):
+    """JSON lists back to (nested) tuples, as the dataclasses store them."""
+    for x in v:
+        yield tuple(_tuples(x)) if isinstance(x, list) else x

@@ -9,8 +9,30 @@ from typing import ClassVar, Optional
 
 import numpy as np
 
-from .base import Effect
-from .selection import as_tags
+from .base import Effect, Runtime
+from .selection import as_tags, mask_of
+from ..kernels.particle_loop import body_force
+
+
+class BodyForceRuntime(Runtime):
+    """No state: the mask of selected local particles (rebuilt when rows change)."""
+
+    def rows_changed(self, ctx):
+        self.sel = mask_of(self.effect.tags, ctx.tags[:ctx.n_local])
+
+    def evaluate(self, ctx):
+        n = ctx.n_local
+        acc, use_mass = self.effect.acceleration()
+        return body_force(ctx.x[:n], ctx.masses, self.sel, acc, use_mass, ctx.f[:n],
+                          ctx.e_atom, ctx.want_e_atom)
+
+
+def _example(effect):
+    from ..lattice import make_particles
+    x = np.array([[0.0, 0.0, 0.0], [2.0, 0.5, 0.0], [0.3, 1.8, 0.2]])
+    atoms = make_particles(x, 0.5, [1.0, 2.0, 1.5])
+    atoms.set_tags([0, 1, 1])
+    return atoms, [effect]
 
 
 def _vector(v, name):
@@ -29,10 +51,18 @@ class Gravity(Effect):
     g: tuple = (0.0, -9.81, 0.0)
     tags: Optional[tuple] = None
     kind: ClassVar[str] = "particle"
+    Runtime: ClassVar[type] = BodyForceRuntime
 
     def __post_init__(self):
         object.__setattr__(self, "g", _vector(self.g, "Gravity.g"))
         object.__setattr__(self, "tags", as_tags(self.tags, "Gravity.tags"))
+
+    def acceleration(self):
+        return np.asarray(self.g), True
+
+    @classmethod
+    def example(cls):
+        return _example(cls(g=(0.1, -1.0, 0.3), tags=(1,)))
 
 
 @dataclass(frozen=True)
@@ -41,7 +71,15 @@ class ExternalForce(Effect):
     force: tuple = (0.0, 0.0, 0.0)
     tags: Optional[tuple] = None
     kind: ClassVar[str] = "particle"
+    Runtime: ClassVar[type] = BodyForceRuntime
 
     def __post_init__(self):
         object.__setattr__(self, "force", _vector(self.force, "ExternalForce.force"))
         object.__setattr__(self, "tags", as_tags(self.tags, "ExternalForce.tags"))
+
+    def acceleration(self):
+        return np.asarray(self.force), False
+
+    @classmethod
+    def example(cls):
+        return _example(cls(force=(0.5, 0.0, -0.2)))

@@ -16,8 +16,302 @@ geometric "scaling"; ``r_cut`` is the breaking length as a multiple of r0 (ESyS'
 from dataclasses import dataclass
 from typing import ClassVar, Optional
 
-from .base import Effect, positive
+import numpy as np
+
+from .base import Effect, Runtime, Springs, positive
 from .selection import as_tags
+from ..kernels.bond_loop import bond_loop, bond_lengths
+from ..state.bonds import BondTable, COLUMNS
+from ..state.search import touching_pairs
+
+
+class BondRuntime(Runtime):
+    """The bond table and the breaks staged by the last evaluation (ElasticBond).
+
+    State: ``table`` (:class:`~ase_lsm.state.BondTable`, bond-keyed: COLUMNS);
+    global ``energy_released`` (elastic energy handed over by committed breaks) and
+    ``n_broken`` (broken bonds in the whole system; under MPI a boundary bond is held
+    by two ranks, so counts are kept globally, never summed from tables).
+    Staged (transient): ``staged`` (rows found beyond breaking), ``staged_each``
+    (their released energies), ``staged_energy``/``staged_count`` (weighted local
+    sums; global after the reduction).
+    """
+    transient = ("staged", "staged_each", "staged_energy", "staged_count")
+    #: extra per-bond columns a subclass keeps on the table (RotationalBond)
+    extra_columns = ()
+
+    def __init__(self, effect):
+        super().__init__(effect)
+        self.table = None
+        self.energy_released = 0.0
+        self.n_broken = 0
+        self.inf_len = 0.0        # longest intact unbreakable bond at the last rebuild
+        self._clear()
+
+    def _clear(self):
+        self.staged = np.zeros(0, dtype=np.int64)
+        self.staged_each = np.zeros(0)
+        self.staged_energy = 0.0
+        self.staged_count = 0.0
+
+    # ----------------------------------------------------------- preparation
+    def prepare(self, ctx):
+        if self.table is None:
+            self.table = self._build(ctx)
+            self.made_table(ctx)
+            self._measure(ctx)
+        else:
+            self.check_table()
+        self._check_periodic(ctx)
+
+    def made_table(self, ctx):
+        """Hook: a new table was made from the rows of ``ctx`` (frames, ...)."""
+
+    def check_table(self):
+        """Hook: an existing (restored) table is usable."""
+
+    def rows_changed(self, ctx):
+        t = self.table
+        if t is None:
+            return
+        if len(ctx.x) > ctx.n_local:
+            try:
+                t.localize(ctx.ids, allow_missing=~t.intact, force=True)
+            except ValueError as err:
+                raise ctx.error(
+                    f"an intact bond's far end is not within the ghost halo "
+                    f"{ctx.halo:.6g}: {err} A bond stretched beyond the halo between "
+                    "two rebuilds (time step too large or unstable run)") from None
+        else:
+            t.localize(ctx.ids)
+        self._measure(ctx)
+
+    def _measure(self, ctx):
+        """Longest intact unbreakable bond now (global): the next halo's bond reach."""
+        t = self.table
+        if self.effect.r_cut is None:
+            inf = t.intact & ~np.isfinite(t.r_break)
+            ln = np.empty(int(inf.sum()))
+            bond_lengths(ctx.x, t.i[inf], t.j[inf], ctx.box, ctx.per, ln)
+            self.inf_len = float(ctx.reduce([ln.max() if len(ln) else 0.0],
+                                            "max")[0])
+
+    def _build(self, ctx):
+        """The bond table of the rows of ctx.x; with ghost rows (n_local < rows) only
+        bonds with at least one end in the first n_local rows are kept."""
+        x, r, ids, n_local = ctx.x, ctx.radius, ctx.ids, ctx.n_local
+        calc = ctx.calc
+        if calc.bond_pairs is None:
+            pairs = touching_pairs(x, r, ctx.box, ctx.per, calc.bond_tol)
+            within = self.effect.within
+            if within is not None and len(pairs):
+                tags = ctx.tags
+                group = np.full(int(max(tags.max(), 0)) + 1, -1)
+                for g, members in enumerate(within):
+                    group[[t for t in members if t <= tags.max()]] = g
+                gt = np.where(tags >= 0, group[np.maximum(tags, 0)], -1)
+                gi, gj = gt[pairs[:, 0]], gt[pairs[:, 1]]
+                pairs = pairs[(gi == gj) & (gi >= 0)]
+            if n_local < len(x) and len(pairs):
+                pairs = pairs[np.minimum(pairs[:, 0], pairs[:, 1]) < n_local]
+            id_pairs = np.stack([ids[pairs[:, 0]], ids[pairs[:, 1]]], axis=1) \
+                if len(pairs) else np.zeros((0, 2), dtype=np.int64)
+        else:
+            id_pairs = calc.bond_pairs
+            if n_local < len(x):
+                mine = np.isin(id_pairs, ids[:n_local]).any(axis=1)
+                id_pairs = id_pairs[mine]
+        # rows sorted by (id_i, id_j): the bond loop then walks memory nearly in order
+        lo = np.minimum(id_pairs[:, 0], id_pairs[:, 1])
+        hi = np.maximum(id_pairs[:, 0], id_pairs[:, 1])
+        order = np.lexsort((hi, lo))
+        id_pairs = np.stack([lo[order], hi[order]], axis=1)
+        eff = self.effect
+        table = BondTable(id_pairs[:, 0], id_pairs[:, 1], 0.0, eff.k, np.inf)
+        try:
+            table.localize(ids)
+        except ValueError as err:
+            if n_local < len(x):
+                raise ValueError(
+                    f"{err} (with explicit bonds under MPI both ends must lie within "
+                    f"the initial ghost halo {ctx.halo:.6g} of each other's "
+                    "subdomain)") from None
+            raise
+        r0 = np.empty(len(table))
+        bond_lengths(x, table.i, table.j, ctx.box, ctx.per, r0)
+        if np.any(r0 == 0):
+            b = np.flatnonzero(r0 == 0)[0]
+            raise ValueError(f"bond ({table.id_i[b]}, {table.id_j[b]}) joins two "
+                             "coincident particles (distance 0): move them apart")
+        table.r0[:] = r0
+        table.r_break[:] = np.inf if eff.r_cut is None else eff.r_cut * r0
+        return table
+
+    def _check_periodic(self, ctx):
+        t = self.table
+        per = ctx.per
+        if not per.any() or len(t) == 0:
+            return
+        lmin = ctx.box[per].min()
+        reach = np.where(np.isfinite(t.r_break), t.r_break, t.r0).max()
+        if reach >= 0.5 * lmin:
+            raise ValueError(f"a bond can reach {reach:.6g}, at least half the periodic "
+                             f"cell length {lmin:.6g}: enlarge the periodic box")
+
+    # -------------------------------------------------------------- evaluation
+    def evaluate(self, ctx):
+        t = self.table
+        broken = np.empty(len(t), dtype=np.int64)
+        e, nb, bad = self._loop(ctx, t, broken)
+        if bad >= 0:
+            raise ctx.error(f"bonded particles {t.id_i[bad]} and {t.id_j[bad]} "
+                            "(global ids) are at the same position: the run has "
+                            "collapsed; reduce the time step or check the setup")
+        staged = broken[:nb].copy()
+        self.staged = staged
+        self.staged_count = float(len(staged))
+        if len(staged):
+            n_local = ctx.n_local
+            si, sj = t.i[staged], t.j[staged]
+            # weight 1/2 for a bond with a ghost end: it is staged on both ranks
+            w = np.where((si < n_local) & (sj < n_local), 1.0, 0.5)
+            self.staged_each = self.break_energy(ctx, staged)
+            self.staged_energy = float(np.sum(w * self.staged_each))
+            if n_local < len(ctx.x):
+                self.staged_count = float(w.sum())
+            intact = t.intact.copy()
+            intact[staged] = False
+            ctx.intact = intact
+        else:
+            self.staged_energy = 0.0
+            ctx.intact = t.intact
+        return e
+
+    def _loop(self, ctx, t, broken):
+        return bond_loop(ctx.x, t.i, t.j, t.r0, t.k, t.r_break, t.intact, ctx.box,
+                         ctx.per, ctx.f, ctx.e_atom, ctx.want_e_atom, ctx.vir,
+                         ctx.want_vir, broken, ctx.n_local, t.r_now)
+
+    def break_energy(self, ctx, staged):
+        """Elastic energy breaking bonds hand over, as velocity Verlet sees it.
+
+        A bond that acted at the previous step (stretch s_p = r_p - r0) and is gone at
+        this one (stretch s = r - r0) gave the particles only half a kick of its last
+        force, so the energy leaving the elastic reservoir is
+        k/2 s_p^2 + k/2 s_p (r - r_p) = k/2 s_p s; counting it so keeps the energy
+        budget at O(dt^2) (counting k/2 s^2 leaves an O(dt) error per break).
+        Without a previous step, k/2 s^2.
+        """
+        t = self.table
+        k = t.k[staged]
+        r = t.r_now[staged]
+        rp = t.r_prev[staged]
+        s = r - t.r0[staged]
+        sp = rp - t.r0[staged]
+        return np.where(np.isfinite(rp), 0.5 * k * sp * s, 0.5 * k * s * s)
+
+    def reduce_local(self):
+        return [self.staged_energy, self.staged_count]
+
+    def reduce_set(self, values):
+        self.staged_energy, self.staged_count = float(values[0]), float(values[1])
+
+    def commit(self, step):
+        t = self.table
+        t.r_prev, t.r_now = t.r_now, t.r_prev
+        self.swap_buffers(t)
+        if len(self.staged):
+            t.intact[self.staged] = False
+            t.break_step[self.staged] = step
+            t.e_released[self.staged] = self.staged_each
+        # (under MPI the staged energy and count are global sums, also on ranks
+        # staging none)
+        self.energy_released += self.staged_energy
+        self.n_broken += int(round(self.staged_count))
+        self._clear()
+
+    def swap_buffers(self, t):
+        """Hook: per-bond buffers swapped at commit (RotationalBond energies)."""
+
+    def discard(self):
+        self._clear()
+
+    def stash(self):
+        out = super().stash()
+        if self.table is not None:
+            out["_cols"] = {c: getattr(self.table, c).copy()
+                            for c in ("r_now",) + self.evaluated_columns}
+        return out
+
+    #: per-bond columns the kernel writes at every evaluation (besides r_now)
+    evaluated_columns = ()
+
+    def unstash(self, saved):
+        saved = dict(saved)
+        cols = saved.pop("_cols", None)
+        super().unstash(saved)
+        if cols is not None and self.table is not None:
+            for c, v in cols.items():
+                cur = getattr(self.table, c)
+                if cur.shape == v.shape:
+                    cur[...] = v
+
+    # -------------------------------------------------------------- protocol
+    def reach(self, ctx):
+        """Bond reach [length]: the largest breaking length of an intact breakable
+        bond, or for unbreakable bonds the longest one at the last rebuild plus a skin;
+        before the table exists, the bond search range 2 R_max (1 + bond_tol)."""
+        t = self.table
+        if t is None:
+            return 2.0 * ctx.r_max * (1.0 + ctx.calc.bond_tol)
+        reach = 0.0
+        if len(t):
+            ok = t.intact
+            fin = ok & np.isfinite(t.r_break)
+            if fin.any():
+                reach = float(t.r_break[fin].max())
+            if (ok & ~np.isfinite(t.r_break)).any():
+                reach = max(reach, self.inf_len + ctx.skin)
+        return reach
+
+    def springs(self, ctx):
+        t = self.table
+        ok = t.intact
+        i, j = t.i[ok], t.j[ok]
+        return [Springs("pairwise", i, j, kn=t.k[ok], ks=0.0, kbt=0.0,
+                        li=ctx.radius[i], lj=ctx.radius[j])]
+
+    def state(self):
+        t = self.table
+        if t is None:
+            return {"global": self._globals()}
+        cols = {c: getattr(t, c).copy() for c in COLUMNS + self.extra_columns}
+        return {"global": self._globals(), "bond": cols}
+
+    def _globals(self):
+        return {"energy_released": float(self.energy_released),
+                "n_broken": int(self.n_broken), "has_table": self.table is not None}
+
+    def load_state(self, d):
+        g = d.get("global", {})
+        self.energy_released = float(g.get("energy_released", 0.0))
+        self.n_broken = int(g.get("n_broken", 0))
+        self._clear()
+        cols = d.get("bond")
+        if cols is None or not g.get("has_table", True):
+            self.table = None
+            return
+        missing = [c for c in COLUMNS + self.extra_columns if c not in cols]
+        if missing:
+            raise ValueError(f"{self.effect.name} state lacks bond columns {missing}")
+        t = BondTable.from_columns(cols)
+        for c in self.extra_columns:
+            setattr(t, c, np.ascontiguousarray(cols[c]))
+        self.table = t
+        # the first ghost halo must reach the longest intact unbreakable bond: its
+        # length at the last evaluation (measured again at the next rebuild)
+        inf = t.intact & ~np.isfinite(t.r_break) & np.isfinite(t.r_now)
+        self.inf_len = float(t.r_now[inf].max()) if inf.any() else 0.0
 
 
 @dataclass(frozen=True)
@@ -40,6 +334,7 @@ class ElasticBond(Effect):
     r_cut: Optional[float] = None
     within: Optional[tuple] = None
     kind: ClassVar[str] = "bond"
+    Runtime: ClassVar[type] = BondRuntime
 
     def __post_init__(self):
         object.__setattr__(self, "k", positive("ElasticBond.k", self.k))
@@ -52,6 +347,14 @@ class ElasticBond(Effect):
                     "strain), so it must be >= 1")
             object.__setattr__(self, "r_cut", rc)
         object.__setattr__(self, "within", _groups(self.within))
+
+    @classmethod
+    def example(cls):
+        """A stretched and sheared bonded triangle (no bond near breaking)."""
+        from ..lattice import make_particles
+        x = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.87, 0.1]])
+        atoms = make_particles(x, 0.5, [1.0, 2.0, 1.5])
+        return atoms, [cls(k=3.0, r_cut=1.5)]
 
 
 def _groups(within):

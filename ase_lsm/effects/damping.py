@@ -12,6 +12,8 @@ apply it (the calculator raises rather than silently ignore it).
 from dataclasses import dataclass
 from typing import ClassVar, Optional
 
+import numpy as np
+
 from .base import Effect, positive
 from .selection import as_tags
 
@@ -22,10 +24,16 @@ class ViscousDamping(Effect):
     nu: float
     tags: Optional[tuple] = None
     kind: ClassVar[str] = "integrator"
+    #: how the integrator applies it: after the step, p <- p exp(-nu dt)
+    mode: ClassVar[str] = "viscous"
 
     def __post_init__(self):
         object.__setattr__(self, "nu", positive("ViscousDamping.nu", self.nu))
         object.__setattr__(self, "tags", as_tags(self.tags, "ViscousDamping.tags"))
+
+    @classmethod
+    def example(cls):
+        return _example(cls(nu=0.1))
 
 
 @dataclass(frozen=True)
@@ -34,6 +42,8 @@ class LocalDamping(Effect):
     alpha: float
     tags: Optional[tuple] = None
     kind: ClassVar[str] = "integrator"
+    #: how the integrator applies it: inside both kicks, F - alpha |F| sign(v)
+    mode: ClassVar[str] = "local"
 
     def __post_init__(self):
         a = positive("LocalDamping.alpha", self.alpha)
@@ -41,3 +51,14 @@ class LocalDamping(Effect):
             raise ValueError(f"LocalDamping.alpha must be below 1, got {a}")
         object.__setattr__(self, "alpha", a)
         object.__setattr__(self, "tags", as_tags(self.tags, "LocalDamping.tags"))
+
+    @classmethod
+    def example(cls):
+        return _example(cls(alpha=0.7))
+
+
+def _example(effect):
+    from ..lattice import make_particles
+    x = np.array([[0.0, 0.0, 0.0], [2.0, 0.5, 0.0]])
+    return make_particles(x, 0.5, [1.0, 2.0]), [effect]
+

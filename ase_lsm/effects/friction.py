@@ -11,8 +11,93 @@ and keyed by global particle ids. See ``kernels/contact_loop.py`` for the algori
 from dataclasses import dataclass
 from typing import ClassVar, Optional
 
-from .base import Effect, positive
+import numpy as np
+
+from .base import Effect, number, positive
+from .pair import PairRuntime
 from .selection import as_tags
+from ..kernels.contact_loop import friction_loop, rot_friction_loop
+from ..state.contacts import ContactTable
+
+
+class FrictionRuntime(PairRuntime):
+    """Contact history of this law's pairs: ``table`` (a
+    :class:`~ase_lsm.state.contacts.ContactTable` over the pair-list rows; committed
+    ``ft, d0, slip, active``, staged ``new_*``), pair-keyed by global id pair, and the
+    global ``energy_dissipated`` (slip work and the springs of lost contacts)."""
+
+    def __init__(self, effect):
+        super().__init__(effect)
+        self.table = ContactTable()
+
+    @property
+    def energy_dissipated(self):
+        return self.table.e_dissipated
+
+    def pairs_rebuilt(self, ctx):
+        nl = ctx.nlist
+        self.table.remap(ctx.ids[nl.pi[:nl.npairs]], ctx.ids[nl.pj[:nl.npairs]])
+
+    def evaluate(self, ctx):
+        nl = ctx.nlist
+        c = self.table
+        law = self.effect
+        if law.rotational:
+            e, e_diss, bad = rot_friction_loop(
+                ctx.x, ctx.q, ctx.q_ref, ctx.radius, nl.pi, nl.pj, ctx.pb, self.mask,
+                nl.npairs, ctx.intact, law.k_n, law.k_s, law.mu_s, law.mu_d, ctx.box,
+                ctx.per, c.ft, c.d0, c.slip, c.active, c.new_ft, c.new_d0,
+                c.new_slip, c.new_active, ctx.f, ctx.tq, ctx.e_atom,
+                ctx.want_e_atom, ctx.vir, ctx.want_vir, ctx.n_local)
+        else:
+            e, e_diss, bad = friction_loop(
+                ctx.x, ctx.radius, nl.pi, nl.pj, ctx.pb, self.mask, nl.npairs,
+                ctx.intact, law.k_n, law.k_s, law.mu_s, law.mu_d, ctx.box, ctx.per,
+                c.ft, c.d0, c.slip, c.active, c.new_ft, c.new_d0, c.new_slip,
+                c.new_active, ctx.f, ctx.e_atom, ctx.want_e_atom, ctx.vir,
+                ctx.want_vir, ctx.n_local)
+        c.stage(e_diss)
+        self.check_bad(ctx, bad)
+        return e
+
+    def reduce_local(self):
+        return [self.table.staged_diss]
+
+    def reduce_set(self, values):
+        self.table.staged_diss = float(values[0])
+
+    def commit(self, step):
+        self.table.commit()
+
+    def discard(self):
+        self.table.staged_diss = 0.0
+
+    def stash(self):
+        c = self.table
+        return {"new": [a.copy() for a in (c.new_ft, c.new_d0, c.new_slip,
+                                           c.new_active)],
+                "staged_diss": c.staged_diss, "rows": len(c.ft)}
+
+    def unstash(self, saved):
+        c = self.table
+        if saved["rows"] == len(c.ft):       # (a rebuild remapped the rows: keep)
+            for a, v in zip((c.new_ft, c.new_d0, c.new_slip, c.new_active),
+                            saved["new"]):
+                a[...] = v
+        c.staged_diss = saved["staged_diss"]
+
+    def state(self):
+        return {"global": {"e_dissipated": float(self.table.e_dissipated)},
+                "pair": self.table.canonical_rows()}
+
+    def load_state(self, d):
+        rows = d.get("pair")
+        if rows is None:
+            rows = {"lo": np.zeros(0, np.int64), "hi": np.zeros(0, np.int64),
+                    "ft": np.zeros((0, 3)), "d0": np.zeros((0, 3)),
+                    "slip": np.zeros(0, bool)}
+        self.table.install(rows)
+        self.table.e_dissipated = float(d.get("global", {}).get("e_dissipated", 0.0))
 
 
 @dataclass(frozen=True)
@@ -34,19 +119,33 @@ class Friction(Effect):
     tags: Optional[tuple] = None
     kind: ClassVar[str] = "pair"
     history: ClassVar[bool] = True
+    Runtime: ClassVar[type] = FrictionRuntime
 
     def __post_init__(self):
         object.__setattr__(self, "k_n", positive("Friction.k_n", self.k_n))
         object.__setattr__(self, "k_s", positive("Friction.k_s", self.k_s))
         for name in ("mu_s", "mu_d"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and v >= 0):
-                raise ValueError(f"Friction.{name} must be a number >= 0, got {v!r}")
-            object.__setattr__(self, name, float(v))
+            v = number(f"{self.name}.{name}", getattr(self, name))
+            if not (v >= 0 and np.isfinite(v)):
+                raise ValueError(f"{self.name}.{name} must be a finite number >= 0, "
+                                 f"got {v!r}")
+            object.__setattr__(self, name, v)
         if self.mu_d > self.mu_s:
             raise ValueError(f"Friction.mu_d = {self.mu_d} exceeds mu_s = {self.mu_s}: the "
                              "dynamic coefficient cannot be above the static one")
         object.__setattr__(self, "tags", as_tags(self.tags, "Friction.tags"))
+
+    @classmethod
+    def example(cls):
+        """Overlapping spheres of different sizes and masses (fresh contacts)."""
+        from ..lattice import make_particles
+        x = np.array([[0.0, 0.0, 0.0], [0.9, 0.1, 0.0], [0.3, 0.8, 0.2],
+                      [1.0, 0.9, -0.3]])
+        atoms = make_particles(x, [0.5, 0.45, 0.55, 0.5], [1.0, 2.0, 1.5, 0.7])
+        if cls.rotational:
+            from ..lattice import add_rotation
+            add_rotation(atoms)
+        return atoms, [cls(k_n=2.0, k_s=1.0, mu_s=0.6, mu_d=0.4)]
 
 
 @dataclass(frozen=True)

@@ -55,8 +55,81 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar, Optional
 
-from .base import Effect, positive
-from .bond import _groups
+import numpy as np
+
+from .base import Effect, Springs, positive
+from .bond import BondRuntime, _groups
+from ..kernels.bond_loop import rot_bond_loop, rot_bond_frames
+
+
+class RotationalBondRuntime(BondRuntime):
+    """BondRuntime with body-frame references: the table also carries ``frame`` (n, 12:
+    n_i, n_j, c_i, c_j body-frame vectors at creation), ``load`` (n, 4: Fn, Fs, Mt, Mb
+    at the last evaluation) and ``e_now``/``e_prev`` (bond energy at the last
+    evaluation / committed step, for the energy accounting of breaks)."""
+    extra_columns = ("frame", "load", "e_now", "e_prev")
+    evaluated_columns = ("e_now", "load")
+
+    def made_table(self, ctx):
+        t = self.table
+        frame = np.zeros((len(t), 12))
+        # (under MPI from local + ghost rows: both holders of a boundary bond compute
+        # its frame from bit-identical positions and orientations)
+        rot_bond_frames(ctx.x, ctx.q, t.i, t.j, ctx.box, ctx.per, ctx.dim == 2, frame)
+        t.frame = frame
+        t.load = np.zeros((len(t), 4))
+        t.e_now = np.full(len(t), np.nan)
+        t.e_prev = np.full(len(t), np.nan)
+
+    def check_table(self):
+        if not hasattr(self.table, "frame"):
+            # remaking frames would silently make every deformed bond stress-free
+            raise ValueError("this bond table has no RotationalBond reference frames; "
+                             "RotationalBond tables must be made by the calculator")
+
+    def _loop(self, ctx, t, broken):
+        b = self.effect
+        return rot_bond_loop(
+            ctx.x, ctx.q, t.i, t.j, t.r0, t.k, b.ks, b.kb, b.kt,
+            np.asarray(b.inv_strengths), t.frame, t.intact, ctx.box, ctx.per, ctx.f,
+            ctx.tq, ctx.e_atom, ctx.want_e_atom, ctx.vir, ctx.want_vir, broken,
+            ctx.n_local, t.e_now, t.load, t.r_now)
+
+    def swap_buffers(self, t):
+        t.e_prev, t.e_now = t.e_now, t.e_prev
+
+    def break_energy(self, ctx, staged):
+        """Energy a breaking RotationalBond hands over (per bond), to O(dt^2).
+
+        Over the step from the last committed evaluation (p) to the breaking one (n)
+        the kicks transfer the trapezoidal work of the bond's force at p and of the
+        contact law that replaces it at n, so the budget closes with
+        ``(E_b(p) + E_b(n))/2 - (E_c(p) + E_c(n))/2``: E_b the bond's energy, E_c
+        the energy the pair's contact law has at the same lengths (a new contact has
+        no shear spring). A bond breaking in compression thus keeps the normal energy
+        the contact takes over (nothing is released when kn equals the contact
+        stiffness).
+        """
+        t = self.table
+        e, ep = t.e_now[staged], t.e_prev[staged]
+        known = np.isfinite(ep)
+        out = np.where(known, 0.5 * (e + ep), e)
+        if not ctx.pair_runtimes or ctx.radius is None:
+            return out
+        i, j = t.i[staged], t.j[staged]
+        ec_n = np.zeros(len(staged))
+        ec_p = np.zeros(len(staged))
+        for rt in ctx.pair_runtimes:
+            ec_n = ec_n + rt.contact_energy(ctx, i, j, t.r_now[staged])
+            ec_p = ec_p + rt.contact_energy(ctx, i, j, t.r_prev[staged])
+        return out - np.where(known, 0.5 * (ec_n + ec_p), ec_n)
+
+    def springs(self, ctx):
+        t = self.table
+        b = self.effect
+        ok = t.intact
+        return [Springs("pairwise", t.i[ok], t.j[ok], kn=t.k[ok], ks=b.ks,
+                        kbt=max(b.kb, b.kt), li=0.5 * t.r0[ok], lj=0.5 * t.r0[ok])]
 
 
 def _strength(name, v):
@@ -100,6 +173,7 @@ class RotationalBond(Effect):
     within: Optional[tuple] = None
     kind: ClassVar[str] = "bond"
     rotational: ClassVar[bool] = True
+    Runtime: ClassVar[type] = RotationalBondRuntime
 
     def __post_init__(self):
         object.__setattr__(self, "kn", positive("RotationalBond.kn", self.kn))
@@ -110,6 +184,15 @@ class RotationalBond(Effect):
             object.__setattr__(self, name,
                                _strength(f"RotationalBond.{name}", getattr(self, name)))
         object.__setattr__(self, "within", _groups(self.within))
+
+    @classmethod
+    def example(cls):
+        """A bent, twisted and stretched bonded triangle of rotational particles."""
+        from ..lattice import make_particles, add_rotation
+        x = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.87, 0.1]])
+        atoms = make_particles(x, 0.5, [1.0, 2.0, 1.5])
+        add_rotation(atoms)
+        return atoms, [cls(kn=3.0, ks=1.0, kb=0.5, kt=0.3)]
 
     @property
     def k(self):

@@ -21,9 +21,198 @@ from typing import ClassVar, Optional
 
 import numpy as np
 
-from .base import Effect, positive
+from .base import Effect, Runtime, Springs, positive
 from .body import _vector
-from .selection import as_tags
+from .selection import as_tags, mask_of
+from ..kernels.particle_loop import elastic_wall, bonded_wall
+from ..loading import WallState
+
+
+class WallRuntime(Runtime):
+    """A wall's state: ``wall`` (:class:`~ase_lsm.loading.WallState`: origin, velocity,
+    force and energy of the last evaluation, work done on the particles; global, the
+    same on every rank) and ``evaluated_at``, the origin at the last evaluation (a
+    loader moves the wall between steps; the next evaluation books the work)."""
+
+    def __init__(self, effect):
+        super().__init__(effect)
+        self.wall = WallState(effect)
+        self.evaluated_at = None
+        self._moved = None
+
+    @property
+    def part_name(self):
+        return f"wall:{self.effect.label}"
+
+    def loaded(self, d):
+        g = d["global"]
+        w = self.wall
+        w.work = float(g["work"])
+        w.force = np.array(g["force"], dtype=float)
+        w.energy = float(g["energy"])
+        self.evaluated_at = np.array(g["evaluated_at"], dtype=float)
+        self._moved = None
+
+    def inputs_changed(self):
+        return self.evaluated_at is None or bool(np.any(self.wall.origin
+                                                        != self.evaluated_at))
+
+    def agree(self):
+        return list(self.wall.origin)
+
+    def evaluate(self, ctx):
+        w = self.wall
+        self._moved = None
+        if self.evaluated_at is not None:
+            d = w.origin - self.evaluated_at
+            if np.any(d != 0):
+                self._moved = (w.energy, w.force.copy(), d)
+        fw = np.zeros(3)
+        e = self._loop(ctx, fw)
+        w.force = fw
+        w.energy = e
+        return e
+
+    def reduce_local(self):
+        return list(self.wall.force) + [self.wall.energy]
+
+    def reduce_set(self, values):
+        # global force and energy: the same on every rank, so a servo moves the wall
+        # identically everywhere and the work booking agrees
+        self.wall.force = np.array(values[:3], dtype=float)
+        self.wall.energy = float(values[3])
+
+    def finish(self, ctx):
+        """Work of a moved wall on the particles: exact when the particles stood
+        still (the change of the wall's potential energy), otherwise -F . d."""
+        w = self.wall
+        if self._moved is not None:
+            e_old, f_old, d = self._moved
+            w.work += (w.energy - e_old) if ctx.still else float(-f_old @ d)
+            self._moved = None
+        if self.evaluated_at is None:
+            self.evaluated_at = w.origin.copy()
+        else:
+            self.evaluated_at[:] = w.origin
+
+    def springs(self, ctx):
+        k = max(self.effect.k, getattr(self.effect, "k_shear", 0.0))
+        return [Springs("particle", self.indices(), kn=k)]
+
+    def stash(self):
+        w = self.wall
+        return {"force": w.force.copy(), "energy": w.energy, "work": w.work,
+                "evaluated_at": None if self.evaluated_at is None
+                else self.evaluated_at.copy()}
+
+    def unstash(self, saved):
+        w = self.wall
+        w.force, w.energy, w.work = saved["force"], saved["energy"], saved["work"]
+        self.evaluated_at = saved["evaluated_at"]
+
+    def state(self):
+        w = self.wall
+        ev = w.origin if self.evaluated_at is None else self.evaluated_at
+        return {"global": {"origin": w.origin.copy(),
+                           "velocity": np.asarray(w.velocity, float).copy(),
+                           "work": float(w.work), "force": w.force.copy(),
+                           "energy": float(w.energy), "evaluated_at": ev.copy()}}
+
+    def load_state(self, d):
+        g = d["global"]
+        w = self.wall
+        w.origin[:] = g["origin"]
+        w.velocity = np.array(g["velocity"], dtype=float)
+        w.work = float(g["work"])
+        w.force = np.array(g["force"], dtype=float)
+        w.energy = float(g["energy"])
+        self.evaluated_at = np.array(g["evaluated_at"], dtype=float)
+
+
+class ElasticWallRuntime(WallRuntime):
+    def rows_changed(self, ctx):
+        self.sel = mask_of(self.effect.tags, ctx.tags[:ctx.n_local])
+
+    def indices(self):
+        return np.flatnonzero(self.sel)
+
+    def _loop(self, ctx, fw):
+        n = ctx.n_local
+        w = self.wall
+        return elastic_wall(ctx.x[:n], ctx.radius[:n], self.sel, w.origin, w.normal,
+                            self.effect.k, ctx.f[:n], ctx.e_atom, ctx.want_e_atom, fw)
+
+
+class BondedWallRuntime(WallRuntime):
+    """Also the particles the wall holds: ``hold_id`` (global ids) and ``hold_x0``
+    (their positions when tied, minus the wall's displacement then), particle-keyed
+    (under MPI each rank holds its own; the rows travel with migrating particles)."""
+
+    def __init__(self, effect):
+        super().__init__(effect)
+        self.hold_id = None
+        self.hold_x0 = None
+
+    def rows_changed(self, ctx):
+        n = ctx.n_local
+        ids = ctx.ids[:n]
+        if self.hold_id is None:
+            # (under MPI every rank takes this branch at the same evaluation and holds
+            # its own particles; the count is global)
+            held = np.flatnonzero(mask_of(self.effect.tags, ctx.tags[:n]))
+            if ctx.reduce([len(held)])[0] == 0:
+                raise ValueError(f"BondedWall {self.effect.label!r} holds no particle: "
+                                 f"no particle has a tag in {self.effect.tags}")
+            self.hold_id = ids[held].copy()
+            self.hold_x0 = ctx.x[held].copy() - self.wall.displacement
+        self.idx = _indices_of(ids, self.hold_id, self.effect.label)
+
+    def indices(self):
+        return self.idx
+
+    def _loop(self, ctx, fw):
+        n = ctx.n_local
+        w = self.wall
+        e = self.effect
+        return bonded_wall(ctx.x[:n], self.idx, self.hold_x0, w.displacement, w.normal,
+                           e.k, e.k_shear, ctx.f[:n], ctx.e_atom, ctx.want_e_atom, fw)
+
+    def state(self):
+        out = super().state()
+        if self.hold_id is not None:
+            out["particle"] = {"id": self.hold_id.copy(), "x0": self.hold_x0.copy()}
+        out["global"]["holds"] = self.hold_id is not None
+        return out
+
+    def load_state(self, d):
+        super().load_state(d)
+        p = d.get("particle")
+        if p is None or not d["global"].get("holds", True):
+            self.hold_id = self.hold_x0 = None
+        else:
+            self.hold_id = np.asarray(p["id"], dtype=np.int64).copy()
+            self.hold_x0 = np.asarray(p["x0"], dtype=float).reshape(-1, 3).copy()
+
+
+def _indices_of(ids, wanted, label):
+    """Local indices of the global ids ``wanted`` in ``ids`` (all must be present)."""
+    if len(wanted) == 0:
+        return np.zeros(0, dtype=np.int64)
+    order = np.argsort(ids)
+    pos = np.minimum(np.searchsorted(ids[order], wanted), len(ids) - 1)
+    found = ids[order][pos] == wanted
+    if not found.all():
+        raise ValueError(f"particles {wanted[~found][:5].tolist()} held by wall "
+                         f"{label!r} are missing from the Atoms")
+    return order[pos].astype(np.int64)
+
+
+def _example(wall):
+    from ..lattice import make_particles
+    x = np.array([[0.0, 0.4, 0.0], [1.2, 0.3, 0.1], [0.5, 1.5, -0.2]])
+    atoms = make_particles(x, 0.5, [1.0, 2.0, 1.5])
+    atoms.set_tags([1, 1, 0])
+    return atoms, [wall]
 
 
 def _unit(v, name):
@@ -52,10 +241,16 @@ class ElasticWall(Effect):
     k: float
     tags: Optional[tuple] = None
     kind: ClassVar[str] = "wall"
+    Runtime: ClassVar[type] = ElasticWallRuntime
 
     def __post_init__(self):
         _check_plane(self)
         object.__setattr__(self, "tags", as_tags(self.tags, "ElasticWall.tags"))
+
+    @classmethod
+    def example(cls):
+        """A floor at y = 0.5 that three spheres press into."""
+        return _example(cls("floor", (0.0, 0.5, 0.0), (0.0, 1.0, 0.0), k=3.0))
 
 
 @dataclass(frozen=True)
@@ -72,6 +267,13 @@ class BondedWall(Effect):
     tags: tuple = (0,)
     k_shear: Optional[float] = None
     kind: ClassVar[str] = "wall"
+    Runtime: ClassVar[type] = BondedWallRuntime
+
+    @classmethod
+    def example(cls):
+        """A plate tied to the two particles tagged 1."""
+        return _example(cls("plate", (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), k=3.0,
+                            tags=(1,), k_shear=1.5))
 
     def __post_init__(self):
         _check_plane(self)

@@ -6,30 +6,27 @@ to continue exactly where the run stopped:
 
 ``atoms/<name>``  every ``atoms.arrays`` entry (positions, momenta, masses, numbers,
                   radius, user arrays), rows in global-id order; attrs cell, pbc, info
-``bonds/<col>``   the whole bond table (state.bonds.COLUMNS: id_i, id_j, r0, k,
-                  r_break, intact, break_step, r_now, r_prev, e_released)
-``pairs/``        the Verlet pair list in its order (ids), positions at its build:
-                  contact forces are summed in list order, so a rebuilt list would
-                  change the last bits
-``contacts/``     friction history of touching pairs by id pair (lo < hi): ft, d0 in
-                  the lo -> hi orientation, slip
-``walls/<label>`` origin, velocity, work, force, energy, evaluated_at (the wall
-                  position at the last evaluation); hold_id, hold_x0 of a BondedWall
-``forces``        the forces the integrator holds (of the last evaluation: an
-                  observer may have moved a wall since), id order
+``calc/``         the calculator's :meth:`~ase_lsm.LatticeSolid.state_dict`, as an
+                  HDF5 tree (dicts are groups, arrays datasets, scalars attributes):
+                  ``particle/`` (forces the integrator holds, committed orientations,
+                  by id), ``pairs/`` (the Verlet list in its order: contact forces are
+                  summed in list order), ``effects/<k>_<Name>/`` per listed effect its
+                  ``global`` attributes and ``bond``, ``pair``, ``particle`` blocks,
+                  keyed by global ids (``state.rows``)
 attrs             calc_params (JSON: effects, bond_tol, skin, overlap_warning),
-                  nsteps, energy_released, nevaluations, pending, e_damp,
-                  e_dissipated,
-                  dyn_nsteps, timestep, dynamics (class name)
+                  state_format, dyn_nsteps, timestep, dynamics (module.class)
 
-Writing goes to a temporary file that replaces ``path`` only when complete
-(``os.replace``), so a crash leaves the previous checkpoint intact; an existing file
-is never replaced unless ``overwrite=True`` (or by the :class:`Checkpointer` that
-created it). Under MPI, rows are gathered to rank 0 in global-id order, so a
-checkpoint can be read at any rank count; the pair list is then not stored (it is
-per rank), and the first step after such a restart rebuilds it: equal to rounding,
-not bit for bit.
+Nothing here names an effect: whatever a runtime's ``state()`` holds is stored and
+given back to ``load_state()``. Writing goes to a temporary file that replaces
+``path`` only when complete (``os.replace``), so a crash leaves the previous
+checkpoint intact; an existing file is never replaced unless ``overwrite=True`` (or by
+the :class:`Checkpointer` that created it). Under MPI every block is gathered to rank 0
+by global id (``state.rows.merge``), so a checkpoint can be read at any rank count; the
+pair list is then not stored (it is per rank), and the first step after such a restart
+rebuilds it: equal to rounding, not bit for bit. Checkpoints of the first format
+(ase_lsm 0.1, no ``calc/``) are refused with a message saying so.
 """
+import importlib
 import json
 import os
 from dataclasses import dataclass
@@ -37,19 +34,14 @@ from dataclasses import dataclass
 import numpy as np
 from ase import Atoms
 
-from ..calculator import LatticeSolid
+from ..calculator import LatticeSolid, STATE_FORMAT
 from ..effects.base import Effect
 from ..lattice.particles import ID
-from ..kernels.bond_loop import bond_lengths
-from ..state import BondTable, geometry_of
-from ._calc import (contact_rows, current_pair_ids, install_contacts, reevaluate,
-                    restore_after, restore_walls_before, wall_state)
-from ._calc import (ensure_evaluated, install_pairs, is_pending, pair_list_by_id,
-                    set_pending)
+from ..state import rows as keyed
 from ._files import LSMFileError, atomic_path, check_new_path_on_root
-from ._gather import BOND_COLUMNS, _serial, gather_bonds, gather_by_id, is_root, \
-    n_owned
+from ._gather import _serial, gather_by_id, is_root, n_owned
 from .h5md import H5MDWriter, open_h5md
+from ._calc import ensure_evaluated
 
 GROUP = "ase_lsm/checkpoint"
 
@@ -98,7 +90,7 @@ def write_checkpoint(path, atoms, dyn=None, overwrite=False, comm=None):
     calc = ensure_evaluated(atoms)
     n = n_owned(atoms)
     ids = np.asarray(atoms.arrays[ID], dtype=np.int64)
-    fields = {"id": ids[:n], "forces": np.array(calc._f[:n], dtype=float)}
+    fields = {"id": ids[:n]}
     for name, arr in atoms.arrays.items():
         if name != ID:
             fields["a:" + name] = arr[:n].copy()
@@ -109,11 +101,7 @@ def write_checkpoint(path, atoms, dyn=None, overwrite=False, comm=None):
                              "whose particles are in global-id order")
         cons = json.dumps([c.todict() for c in atoms.constraints], default=_np_json)
     data = gather_by_id(fields, comm)
-    bonds = gather_bonds(calc.bonds, comm) if calc.bonds is not None else None
-    pairs = pair_list_by_id(calc, ids) if _serial(comm) else None
-    contacts = contact_rows(calc, comm)
-    walls = wall_state(calc, comm)
-    rotation = _rotation_state(calc, ids, comm)
+    state = gather_state(calc.state_dict(), comm)
     info = _jsonable_info(atoms.info)
     if not root:
         w = H5MDWriter(None, atoms, dyn=dyn, comm=comm, energies=False)
@@ -126,12 +114,35 @@ def write_checkpoint(path, atoms, dyn=None, overwrite=False, comm=None):
                        energies=False)
         try:
             w.write()
-            _write_state(w._f, atoms, calc, dyn, data, bonds, pairs, info, cons,
-                         contacts, walls, rotation)
+            _write_state(w._f, atoms, calc, dyn, data, state, info, cons)
         finally:
             w.close()
     _written(comm)
     return path
+
+
+def gather_state(state, comm=None):
+    """A calculator state_dict of the whole system on rank 0 (None elsewhere):
+    particle rows concatenated in id order, every effect's keyed blocks merged by key
+    (``state.rows.merge``: a boundary bond held by two ranks is kept once), globals
+    from rank 0 (they are the same on every rank); the per-rank pair list dropped."""
+    if _serial(comm):
+        return state
+    parts = comm.gather(state, root=0)
+    if comm.rank != 0:
+        return None
+    out = dict(parts[0])
+    out["pairs"] = None
+    out["particle"] = keyed.merge("particle", [p["particle"] for p in parts])
+    effects = []
+    for k, st in enumerate(parts[0]["effects"]):
+        e = dict(st)
+        for kind in ("bond", "pair", "particle"):
+            if kind in st:
+                e[kind] = keyed.merge(kind, [p["effects"][k][kind] for p in parts])
+        effects.append(e)
+    out["effects"] = effects
+    return out
 
 
 def _written(comm):
@@ -149,43 +160,49 @@ def _np_json(o):
     raise TypeError(f"cannot store {o!r} in a checkpoint")
 
 
-def _rotation_state(calc, ids, comm):
-    """RotationalBond body frames and loads (bond rows in (id_i, id_j) order) and the
-    orientations the rotational laws measure increments from (id order); serial."""
-    t = calc.bonds
-    has_frames = t is not None and hasattr(t, "frame")
-    q_ref = getattr(calc, "_q_ref", None)
-    if not has_frames and q_ref is None:
-        return None
-    if not _serial(comm):
-        raise NotImplementedError("checkpoints of rotational scenes are serial only "
-                                  "(the per-rank frames and reference orientations "
-                                  "are not gathered yet)")
+def _write_tree(g, d):
+    """A nested dict as HDF5: dicts are groups, arrays datasets, scalars attributes
+    (lists become groups with zero-padded keys, None an attribute ``<key>:none``)."""
+    for k, v in d.items():
+        if isinstance(v, dict):
+            _write_tree(g.create_group(k), v)
+        elif isinstance(v, list):
+            sub = g.create_group(k)
+            sub.attrs[":list"] = len(v)
+            for i, x in enumerate(v):
+                _write_tree(sub.create_group(f"{i:03d}"), x)
+        elif v is None:
+            g.attrs[f"{k}:none"] = True
+        elif isinstance(v, np.ndarray):
+            g.create_dataset(k, data=v)
+        else:
+            g.attrs[k] = v
+
+
+def _read_tree(g):
+    if ":list" in g.attrs:
+        return [_read_tree(g[f"{i:03d}"]) for i in range(int(g.attrs[":list"]))]
     out = {}
-    if has_frames:
-        order = np.lexsort((t.id_j, t.id_i))
-        for k in ("frame", "load", "e_now", "e_prev"):
-            out["bond_" + k] = np.asarray(getattr(t, k))[order]
-    by_id = np.argsort(ids)
-    for k in ("_q_ref", "_q_eval"):
-        v = getattr(calc, k, None)
-        if v is not None:
-            out[k.lstrip("_")] = np.asarray(v)[by_id]
+    for k, v in g.attrs.items():
+        if k.endswith(":none"):
+            out[k[:-5]] = None
+        else:
+            out[k] = v.item() if isinstance(v, np.generic) else v
+    for k in g.keys():
+        x = g[k]
+        out[k] = _read_tree(x) if hasattr(x, "keys") else x[()]
     return out
 
 
-def _write_state(f, atoms, calc, dyn, data, bonds, pairs, info, cons, contacts=None,
-                 walls=None, rotation=None):
+def _write_state(f, atoms, calc, dyn, data, state, info, cons):
     f["parameters/ase_lsm"].attrs["kind"] = "checkpoint"
     g = f.create_group(GROUP)
     g.attrs["calc_params"] = _calc_params(calc)
-    g.attrs["nsteps"] = int(calc.nsteps)
-    g.attrs["energy_released"] = float(calc.energy_released)
-    g.attrs["nevaluations"] = int(calc.nevaluations)
-    g.attrs["pending"] = is_pending(calc)
+    g.attrs["state_format"] = STATE_FORMAT
     g.attrs["dyn_nsteps"] = int(dyn.nsteps) if dyn is not None else -1
     g.attrs["timestep"] = float(dyn.dt) if dyn is not None else np.nan
-    g.attrs["dynamics"] = type(dyn).__name__ if dyn is not None else ""
+    g.attrs["dynamics"] = (f"{type(dyn).__module__}.{type(dyn).__qualname__}"
+                           if dyn is not None else "")
     a = g.create_group("atoms")
     a.attrs["cell"] = np.asarray(atoms.cell[:], dtype=float)
     a.attrs["pbc"] = np.asarray(atoms.pbc, dtype=bool)
@@ -193,43 +210,10 @@ def _write_state(f, atoms, calc, dyn, data, bonds, pairs, info, cons, contacts=N
     if cons is not None:
         a.attrs["constraints"] = cons
     a.create_dataset(ID, data=data["id"])
-    g.create_dataset("forces", data=data["forces"])
     for k, v in data.items():
         if k.startswith("a:"):
             a.create_dataset(k[2:], data=v)
-    if bonds is not None:
-        b = g.create_group("bonds")
-        for k in BOND_COLUMNS:
-            b.create_dataset(k, data=bonds[k])
-    if pairs is not None:
-        p = g.create_group("pairs")
-        p.attrs["nbuilds"] = int(pairs["nbuilds"])
-        for k in ("pair_i", "pair_j", "x_build"):
-            p.create_dataset(k, data=pairs[k])
-    if rotation is not None:
-        r = g.create_group("rotation")
-        for k, v in rotation.items():
-            r.create_dataset(k, data=v)
-    if contacts is not None:
-        c = g.create_group("contacts")
-        for k, v in contacts.items():
-            c.create_dataset(k, data=v)
-    if walls is not None:
-        g.attrs["e_damp"] = walls["e_damp"]
-        g.attrs["e_dissipated"] = walls["e_dissipated"]
-        wg = g.create_group("walls")
-        for label, st in walls["walls"].items():
-            x = wg.create_group(label)
-            x.create_dataset("origin", data=st["origin"])
-            x.create_dataset("velocity", data=st["velocity"])
-            x.attrs["work"] = st["work"]
-            x.attrs["energy"] = st["energy"]
-            x.create_dataset("force", data=st["force"])
-            x.create_dataset("evaluated_at", data=st["evaluated_at"])
-            h = walls["hold"].get(label)
-            if h is not None:
-                x.create_dataset("hold_id", data=h["id"])
-                x.create_dataset("hold_x0", data=h["x0"])
+    _write_tree(g.create_group("calc"), state)
     f.flush()
 
 
@@ -255,11 +239,7 @@ class Restart:
 
     def dynamics(self, timestep=None, **kwargs):
         """A new dynamics of the checkpointed class, continuing its step count."""
-        from ase.md.verlet import VelocityVerlet
-        from ..md import LSMVerlet, RotationalVerlet
-        classes = {"LSMVerlet": LSMVerlet, "VelocityVerlet": VelocityVerlet,
-                   "RotationalVerlet": RotationalVerlet}
-        cls = classes.get(self.dynamics_name or "LSMVerlet")
+        cls = _dynamics_class(self.dynamics_name or "ase_lsm.md.verlet.LSMVerlet")
         if cls is None:
             raise ValueError(f"the checkpoint was written by {self.dynamics_name}; "
                              "create that dynamics yourself and set dyn.nsteps = "
@@ -300,16 +280,14 @@ def read_checkpoint(path, comm=None):
         f.close()
 
 
-def _longest_unbreakable(t, ids, x, atoms):
-    """Length of the longest intact bond with r_break = inf (0 if none)."""
-    sel = t.intact & ~np.isfinite(t.r_break)
-    if not sel.any():
-        return 0.0
-    box, per = geometry_of(atoms)
-    ln = np.empty(int(sel.sum()))
-    bond_lengths(x, np.searchsorted(ids, t.id_i[sel]), np.searchsorted(ids, t.id_j[sel]),
-                 box, per, ln)
-    return float(ln.max())
+def _dynamics_class(name):
+    """The dynamics class stored as ``module.qualname`` (imported by name: io does
+    not depend on md), or None if it cannot be found."""
+    mod, _, cls = name.rpartition(".")
+    try:
+        return getattr(importlib.import_module(mod), cls)
+    except (ImportError, AttributeError, ValueError):
+        return None
 
 
 def _read_state(f, path, comm=None):
@@ -317,6 +295,11 @@ def _read_state(f, path, comm=None):
         raise LSMFileError(path, "an ase_lsm trajectory, not a checkpoint (no "
                            f"/{GROUP}); write one with write_checkpoint")
     g = f[GROUP]
+    if "calc" not in g or g.attrs.get("state_format") != STATE_FORMAT:
+        raise LSMFileError(path, "a checkpoint of an older format (ase_lsm 0.1, "
+                           f"state format {g.attrs.get('state_format', 1)}); this version "
+                           f"reads format {STATE_FORMAT}: restart the run from its "
+                           "input, or continue it with the version that wrote it")
     a = g["atoms"]
     ids = a[ID][()]
     n = len(ids)
@@ -344,94 +327,47 @@ def _read_state(f, path, comm=None):
         raise LSMFileError(path, f"unreadable calculator parameters ({err})") from None
     calc = LatticeSolid(effects, bond_tol=prm["bond_tol"], skin=prm["skin"],
                         overlap_warning=prm["overlap_warning"])
-    x_file = atoms.positions.copy()       # every particle, rows in file (id) order
+    state = _read_tree(g["calc"])
+    _check_state(path, state, ids)
     if comm is not None:
         from ..parallel import distribute
         atoms = distribute(atoms, comm)
         atoms.calc = calc          # becomes a ParallelLatticeSolid
         calc = atoms.calc
-    if "bonds" in g:
-        b = {k: g["bonds"][k][()] for k in BOND_COLUMNS}
-        nb = {len(v) for v in b.values()}
-        if len(nb) != 1:
-            raise LSMFileError(path, "bond columns of different lengths "
-                               f"{sorted(nb)}")
-        t = BondTable.from_columns(b)
-        missing = np.setdiff1d(np.concatenate([t.id_i, t.id_j]), ids)
-        if len(missing):
-            raise LSMFileError(path, f"bonds refer to particle ids "
-                               f"{missing[:5].tolist()} that are not in atoms/")
-        if comm is not None:     # a rank holds every bond with an end it owns
-            # the first ghost halo must reach the longest intact unbreakable bond
-            # (the parallel calculator measures it at each rebuild, from the previous
-            # one; a restored table has none): measured here from the file
-            calc._inf_len = _longest_unbreakable(t, ids, x_file, atoms)
-            mine = atoms.arrays[ID]
-            keep = np.isin(t.id_i, mine) | np.isin(t.id_j, mine)
-            t = _subset(t, keep)
-        calc.bonds = t
-    if "rotation" in g:      # serial only (see _rotation_state); table and atoms are
-        r = g["rotation"]    # both in id order here
-        if "bond_frame" in r and calc.bonds is not None:
-            for k in ("frame", "load", "e_now", "e_prev"):
-                setattr(calc.bonds, k, r["bond_" + k][()])
-        for k in ("q_ref", "q_eval"):
-            if k in r:
-                setattr(calc, "_" + k, r[k][()])
-    calc.nsteps = int(g.attrs["nsteps"])
-    calc.energy_released = float(g.attrs["energy_released"])
-    walls = _read_walls(g, path, calc)
-    contacts = ({k: g["contacts"][k][()] for k in ("lo", "hi", "ft", "d0", "slip")}
-                if "contacts" in g else None)
-    restore_walls_before(calc, walls, atoms.arrays[ID] if comm is not None else None)
-    if comm is None:
+    else:
         atoms.calc = calc
-    atoms.get_forces()      # builds the neighbour list (a fresh calc never commits)
-    has_contacts = contacts is not None and calc.contacts is not None
-    if "pairs" in g and calc.nlist is not None and comm is None:
-        p = g["pairs"]
-        install_pairs(atoms, {"pair_i": p["pair_i"][()], "pair_j": p["pair_j"][()],
-                              "x_build": p["x_build"][()],
-                              "nbuilds": p.attrs["nbuilds"]},
-                      contacts=contacts if has_contacts else None)
-    elif has_contacts:       # no saved list (MPI): attach history by id pair
-        install_contacts(calc, contacts, current_pair_ids(atoms))
-        reevaluate(atoms)
-    set_pending(calc, bool(g.attrs["pending"]))
-    forces = g["forces"][()]
-    if len(forces) != n:
-        raise LSMFileError(path, f"forces has {len(forces)} rows for {n} particles")
-    local = np.searchsorted(ids, atoms.arrays[ID])      # ids are sorted in the file
-    restore_after(calc, walls, forces[local])
-    calc.nevaluations = int(g.attrs["nevaluations"])
+    try:
+        calc.load_state_dict(state, atoms)
+    except ValueError as err:
+        raise LSMFileError(path, f"incomplete checkpoint, or one whose state does "
+                           f"not fit its particles: {err}") from None
     return Restart(atoms, int(g.attrs["dyn_nsteps"]), float(g.attrs["timestep"]),
                    str(g.attrs["dynamics"]))
 
 
-def _read_walls(g, path, calc):
-    """Wall states, held particles and dissipated energies stored in ``g``."""
-    out = {"walls": {}, "hold": {}, "e_damp": float(g.attrs.get("e_damp", 0.0)),
-           "e_dissipated": float(g.attrs.get("e_dissipated", 0.0))}
-    labels = set(getattr(calc, "walls", {}))
-    stored = set(g["walls"].keys()) if "walls" in g else set()
-    if labels != stored:
-        raise LSMFileError(path, f"walls {sorted(stored)} stored for a scene with walls "
-                           f"{sorted(labels)}")
-    for label in stored:
-        x = g["walls"][label]
-        out["walls"][label] = {"origin": x["origin"][()],
-                               "velocity": x["velocity"][()],
-                               "work": float(x.attrs["work"]),
-                               "force": x["force"][()],
-                               "energy": float(x.attrs["energy"]),
-                               "evaluated_at": x["evaluated_at"][()]}
-        if "hold_id" in x:
-            out["hold"][label] = {"id": x["hold_id"][()], "x0": x["hold_x0"][()]}
-    return out
-
-
-def _subset(t, keep):
-    return BondTable.from_columns({c: v[keep] for c, v in t.as_dict().items()})
+def _check_state(path, state, ids):
+    """Every keyed row of the stored state refers to a stored particle."""
+    part = state.get("particle", {})
+    if "id" in part and not np.array_equal(np.sort(part["id"]), np.sort(ids)):
+        raise LSMFileError(path, "calc/particle ids do not match atoms/lsm_id")
+    for e in state.get("effects", []):
+        for kind, cols in keyed.KEYS.items():
+            blk = e.get(kind)
+            if not blk:
+                continue
+            sizes = {len(v) for v in blk.values()}
+            if len(sizes) != 1:
+                raise LSMFileError(path, f"{e.get('name')} {kind} columns of different "
+                                   f"lengths {sorted(sizes)}")
+            for c in cols:
+                if c not in blk:
+                    raise LSMFileError(path, f"{e.get('name')} {kind} rows lack "
+                                       f"their key {c!r}")
+                missing = np.setdiff1d(blk[c], ids)
+                if len(missing):
+                    raise LSMFileError(path, f"{e.get('name')} {kind} rows refer to "
+                                       f"particle ids {missing[:5].tolist()} that are "
+                                       "not in atoms/")
 
 
 class Checkpointer:

@@ -23,7 +23,8 @@ import os
 
 import numpy as np
 
-from ..calculator import LSMError
+from ..errors import LSMError
+from ..io.checkpoint import write_checkpoint
 from ..lattice.particles import ID, RADIUS
 
 
@@ -102,7 +103,7 @@ class StabilityGuard:
             # already seen by every rank through the calculator's own reduction)
             self._bad = self._bad or bad
             if calc.nsteps % 2 == 0 or calc.nsteps % self.every == 0:
-                flags = calc._global_sums([1.0 if self._bad else 0.0,
+                flags = calc.global_sums([1.0 if self._bad else 0.0,
                                            float(self._moved)])
                 bad_local, self._bad, self._moved = self._bad, None, False
                 if flags[0] > 0:
@@ -135,9 +136,7 @@ class StabilityGuard:
         That is an energy source the budget cannot see (e.g. a prescribed source): the
         next energy check then re-bases instead of testing. (Local; reduced with the
         step's other flags in :meth:`after_step`.)"""
-        from ..kernels.integrate import same_positions
-        snap = self.dyn.atoms.calc._snap
-        if snap is None or not same_positions(x, snap["positions"]):
+        if self.dyn.atoms.calc.moved_since_evaluation(self.dyn.atoms):
             self._moved = True
 
     def _check_energy(self):
@@ -171,142 +170,35 @@ class StabilityGuard:
 
     # ------------------------------------------------------------ good state
     def snapshot(self):
+        """Keep the current state in memory: every array of the Atoms (under MPI this
+        rank's whole share: particles and their rows migrate) and the calculator's
+        :meth:`~ase_lsm.LatticeSolid.state_dict`."""
         atoms = self.dyn.atoms
         calc = atoms.calc
-        a = atoms.arrays
-        g = {"positions": a["positions"].copy(), "momenta": a["momenta"].copy(),
-             "rot": {k: a[k].copy() for k in ("lsm_quat", "lsm_omega") if k in a},
-             "nsteps": calc.nsteps, "dyn_nsteps": self.dyn.nsteps,
-             "energy_released": calc.energy_released, "e_damp": calc._e_damp,
-             "n": len(atoms)}
-        t = calc.bonds
-        if self.parallel:
-            # particles and bond rows migrate between ranks: keep this rank's whole
-            # share (every array, every bond column) so a restore is consistent. The
-            # full copy is made only when rows changed (a rebuild, a break) since the
-            # last snapshot; otherwise positions and momenta are the only new copies
-            key = (getattr(calc, "nrebuilds", None), len(atoms),
-                   t.n_broken if t is not None else None)
-            prev = self.good if self.good is not None and \
-                self.good.get("key") == key else None
-            g["key"] = key
-            if prev is None:
-                g["arrays"] = {k: v.copy() for k, v in a.items()}
-                g["bond_all"] = t.as_dict() if t is not None else None
-                g["bond_rot"] = {k: getattr(t, k).copy() for k in
-                                 ("frame", "load", "e_now", "e_prev")
-                                 if t is not None and hasattr(t, k)}
-            else:
-                g["arrays"] = dict(prev["arrays"])
-                for k in ("positions", "momenta", "lsm_quat", "lsm_omega"):
-                    if k in a:
-                        g["arrays"][k] = a[k].copy()
-                g["bond_all"] = prev["bond_all"]
-                g["bond_rot"] = prev["bond_rot"]
-        elif t is not None:
-            prev = self.good.get("bond_cols") if self.good else None
-            if prev is not None and prev[0] == t.n_broken and len(prev[1]) == len(t):
-                g["bond_cols"] = prev              # unchanged since: no copy
-            else:
-                g["bond_cols"] = (t.n_broken, t.intact.copy(), t.break_step.copy(),
-                                  t.e_released.copy())
-        c = calc.contacts
-        if c is not None:
-            nl = calc.nlist
-            g["contacts"] = {k: getattr(c, k).copy() for k in
-                             ("ft", "d0", "slip", "active", "keys", "sign")}
-            g["e_fric"] = c.e_dissipated
-            g["pairs"] = (nl.pi.copy(), nl.pj.copy(), nl.npairs,
-                          None if nl.x_build is None else nl.x_build.copy())
-        g["walls"] = {k: (w.origin.copy(), w.work) for k, w in calc.walls.items()}
-        self.good = g
+        self.good = {"arrays": {k: v.copy() for k, v in atoms.arrays.items()},
+                     "calc": calc.state_dict(), "dyn_nsteps": self.dyn.nsteps,
+                     "n": len(atoms)}
 
     def restore(self):
-        """Put the last good state back into the Atoms and the calculator."""
+        """Put the last good state back into the Atoms and the calculator (collective
+        under MPI: the failure decision is)."""
         g = self.good
         atoms = self.dyn.atoms
-        calc = atoms.calc
-        if g is None:
-            return False
-        if self.parallel:
-            return self._restore_parallel(g)
-        if len(atoms) != g["n"]:
+        if g is None or (not self.parallel and len(atoms) != g["n"]):
             return False
         a = atoms.arrays
-        a["positions"][:] = g["positions"]
-        a["momenta"][:] = g["momenta"]
-        for k, v in g["rot"].items():
-            a[k][:] = v
-        if g["rot"] and hasattr(calc, "_q_ref"):
-            calc._q_ref = None      # rotation increments restart from here
-        t = calc.bonds
-        if t is not None and "bond_cols" in g:
-            _, intact, step, e_rel = g["bond_cols"]
-            t.intact[:] = intact
-            t.break_step[:] = step
-            t.e_released[:] = e_rel
-            t.r_now[:] = np.nan
-            t.r_prev[:] = np.nan
-        if self._restore_contacts(g):
-            nl = calc.nlist
-            nl.pi, nl.pj, nl.npairs, nl.x_build = g["pairs"]
-            calc._nlist_bonds_stale = True
-        self._finish_restore(g)
-        return True
-
-    def _restore_parallel(self, g):
-        """Every rank puts back its whole share as it was (collective: the failure
-        decision is); the calculator then re-prepares (migration, ghosts, pairs)."""
-        from ..state import BondTable
-        atoms = self.dyn.atoms
-        calc = atoms.calc
-        atoms.arrays.clear()
-        atoms.arrays.update({k: v.copy() for k, v in g["arrays"].items()})
-        if g["bond_all"] is not None:
-            calc.bonds = BondTable.from_columns(g["bond_all"])
-            calc.bonds.r_now[:] = np.nan        # the break accounting restarts
-            calc.bonds.r_prev[:] = np.nan
-            for k, v in g["bond_rot"].items():      # RotationalBond attributes
-                setattr(calc.bonds, k, v.copy())
-        if hasattr(calc, "_q_ref"):
-            calc._q_ref = None      # rotation increments restart from here
-        self._restore_contacts(g)
-        calc._f_all = None          # full re-preparation at the next evaluation
-        self._finish_restore(g)
-        return True
-
-    def _restore_contacts(self, g):
-        calc = self.dyn.atoms.calc
-        if calc.contacts is None or "contacts" not in g:
-            return False
-        c = calc.contacts
-        for k, v in g["contacts"].items():
-            setattr(c, k, v.copy())
-        for k in ("ft", "d0", "slip", "active"):
-            setattr(c, "new_" + k, np.zeros_like(getattr(c, k)))
-        c.e_dissipated = g["e_fric"]
-        c._staged_diss = 0.0
-        return True
-
-    def _finish_restore(self, g):
-        """Counters and walls back; re-evaluate the good state (committed: this
-        evaluation proposes nothing, and the integrator's forces are its forces)."""
-        atoms = self.dyn.atoms
-        calc = atoms.calc
-        calc.nsteps = g["nsteps"]
+        if self.parallel:
+            a.clear()
+            a.update({k: v.copy() for k, v in g["arrays"].items()})
+        else:
+            for k, v in g["arrays"].items():
+                if k in a and a[k].shape == v.shape:
+                    a[k][...] = v      # in place: the integrator's views stay valid
+                else:
+                    a[k] = v.copy()
+        atoms.calc.load_state_dict(g["calc"], atoms)
         self.dyn.nsteps = g["dyn_nsteps"]
-        calc.energy_released = g["energy_released"]
-        calc._e_damp = g["e_damp"]
-        for k, (origin, work) in g["walls"].items():
-            calc.walls[k].origin[:] = origin
-            calc.walls[k].work = work
-        calc._staged = np.zeros(0, dtype=np.int64)
-        calc._staged_energy = 0.0
-        calc._snap = None
-        calc.results = {}
-        calc.get_forces(atoms)
-        calc._pending = False
-        calc._positions_committed = True
+        return True
 
     def fail(self, what):
         dyn = self.dyn
@@ -315,7 +207,6 @@ class StabilityGuard:
         where = ""
         if self.restore():
             if self.rescue is not None:
-                from ..io import write_checkpoint
                 comm = getattr(calc, "comm", None)
                 path = _fresh_path(os.fspath(self.rescue))
                 try:

@@ -25,7 +25,7 @@ the force call may migrate particles between ranks, so the step re-reads
 import numpy as np
 from ase.md.verlet import VelocityVerlet
 
-from ..calculator import LSMError
+from ..errors import LSMError
 from .guard import StabilityGuard
 from ..effects.selection import mask_of
 from ..kernels.integrate import (kick_drift, kick, damped_kick, drift, rot_kick,
@@ -71,7 +71,7 @@ class LSMVerlet(VelocityVerlet):
                            "ignore: use ase_lsm.md.RotationalVerlet")
         if not (timestep > 0 and np.isfinite(timestep)):
             raise ValueError(f"timestep must be positive and finite, got {timestep!r}")
-        self.dt_crit, culprit = calc.critical_timestep(atoms)
+        self.dt_crit, culprit = calc.stability_bound(atoms)
         if timestep > self.dt_crit and not allow_unstable_dt:
             raise ValueError(
                 f"timestep {timestep:.6g} exceeds the provable stability bound "
@@ -125,7 +125,7 @@ class LSMVerlet(VelocityVerlet):
         tags = self.atoms.get_tags()
         for e in calc.scene.damping:
             sel = mask_of(e.tags, tags)
-            if e.name == "LocalDamping":
+            if e.mode == "local":
                 damped |= sel
                 alpha = e.alpha
             else:
@@ -136,19 +136,19 @@ class LSMVerlet(VelocityVerlet):
         atoms = self.atoms
         calc = atoms.calc
         if forces is not None or self._generic():
-            if any(e.name == "LocalDamping" for e in calc.scene.damping):
+            if any(e.mode == "local" for e in calc.scene.damping):
                 raise NotImplementedError(
                     "LocalDamping with ASE constraints other than FixAtoms is not "
                     "supported; fix particles with FixAtoms")
             f = super().step(forces)
-            calc._e_damp += self._viscous(calc, self._masks(calc)[3])
+            calc.energy_damped += self._viscous(calc, self._masks(calc)[3])
             calc.commit()
             return f
         a = atoms.arrays
         x = a["positions"]
         if "momenta" not in a:
             atoms.set_momenta(np.zeros_like(x))
-        if calc._pending:
+        if calc.pending:
             # the first evaluation's proposals (ASE's VelocityVerlet commits them at
             # its first force call: the same step numbering)
             calc.commit()
@@ -157,7 +157,7 @@ class LSMVerlet(VelocityVerlet):
         if self._may_have_moved() and calc.needs_forces(atoms):
             # an observer moved particles or walls
             atoms.get_forces(md=True)
-            if calc._pending:
+            if calc.pending:
                 # proposals at the positions an observer set: part of this step
                 calc.commit(count=False)
         p = a["momenta"]
@@ -165,16 +165,16 @@ class LSMVerlet(VelocityVerlet):
         dim = calc.dim
         if not atoms.constraints and not calc.scene.damping:
             # bit-for-bit ASE VelocityVerlet
-            vmax = kick_drift(x, p, calc._f, m, self.dt, dim)
+            vmax = kick_drift(x, p, calc.force_buffer, m, self.dt, dim)
             self._forces(calc)
             # Under MPI the force call may migrate particles (len(atoms) changes and
             # every array of atoms.arrays is replaced): fetch the momenta again.
             p = a["momenta"]
-            ok = kick(p, calc._f, self.dt, dim)
+            ok = kick(p, calc.force_buffer, self.dt, dim)
         else:
             fixed, damped, alpha, viscous = self._masks(calc)
             h = 0.5 * self.dt
-            e1, _ = damped_kick(p, calc._f, m, h, alpha, damped, fixed, dim)
+            e1, _ = damped_kick(p, calc.force_buffer, m, h, alpha, damped, fixed, dim)
             vmax = drift(x, p, m, self.dt, fixed, dim)
             n = len(atoms)
             self._forces(calc)
@@ -182,10 +182,10 @@ class LSMVerlet(VelocityVerlet):
             if len(atoms) != n or not np.shares_memory(m, a.get("masses", m)):
                 m = a["masses"] if "masses" in a else atoms.get_masses()
                 fixed, damped, alpha, viscous = self._masks(calc)
-            e2, ok = damped_kick(p, calc._f, m, h, alpha, damped, fixed, dim)
+            e2, ok = damped_kick(p, calc.force_buffer, m, h, alpha, damped, fixed, dim)
             e_v = self._viscous(calc, viscous)
             # (MPI: the removed energy is summed over ranks, one reduction per step)
-            calc._e_damp += calc._global_sum(e1 + e2 + e_v)
+            calc.energy_damped += calc.global_sum(e1 + e2 + e_v)
         if self.guard is not None:
             calc.commit()
             self.guard.after_step(ok, vmax)
@@ -194,7 +194,7 @@ class LSMVerlet(VelocityVerlet):
                            "unstable")
         else:
             calc.commit()
-        return calc._f
+        return calc.force_buffer
 
     def _forces(self, calc):
         """The in-place force evaluation; a blow-up it detects goes to the guard."""
@@ -265,9 +265,9 @@ class RotationalVerlet(LSMVerlet):
         if self.guard is not None:
             self.guard.note_observers(a["positions"])
         # (needs_forces also compares the orientations; collective under MPI)
-        if calc.needs_forces(atoms) or calc._snap.get("quat") is None:
+        if calc.needs_forces(atoms):
             atoms.get_forces(md=True)     # an observer moved or turned particles
-        if calc._pending:
+        if calc.pending:
             calc.commit()
         x, p, q, w = a["positions"], a["momenta"], a[QUAT], a[OMEGA]
         m = a["masses"] if "masses" in a else atoms.get_masses()
@@ -275,8 +275,8 @@ class RotationalVerlet(LSMVerlet):
         dim = calc.dim
         fixed, damped, alpha, viscous = self._masks(calc)
         h = 0.5 * self.dt
-        e1, _ = damped_kick(p, calc._f, m, h, alpha, damped, fixed, dim)
-        r1, _ = rot_kick(w, calc._tq, inv_i, h, alpha, damped, fixed, dim)
+        e1, _ = damped_kick(p, calc.force_buffer, m, h, alpha, damped, fixed, dim)
+        r1, _ = rot_kick(w, calc.torque_buffer, inv_i, h, alpha, damped, fixed, dim)
         vmax = drift(x, p, m, self.dt, fixed, dim)
         rotate_drift(q, w, self.dt, fixed)
         n = len(atoms)
@@ -288,8 +288,8 @@ class RotationalVerlet(LSMVerlet):
             m = a["masses"] if "masses" in a else atoms.get_masses()
             inv_i = 1.0 / moment_of_inertia(atoms)
             fixed, damped, alpha, viscous = self._masks(calc)
-        e2, ok = damped_kick(p, calc._f, m, h, alpha, damped, fixed, dim)
-        r2, ok_t = rot_kick(w, calc._tq, inv_i, h, alpha, damped, fixed, dim)
+        e2, ok = damped_kick(p, calc.force_buffer, m, h, alpha, damped, fixed, dim)
+        r2, ok_t = rot_kick(w, calc.torque_buffer, inv_i, h, alpha, damped, fixed, dim)
         e_d = e1 + e2 + r1 + r2 + self._viscous(calc, viscous)
         for nu, sel in viscous:
             f = np.exp(-nu * self.dt)
@@ -298,13 +298,13 @@ class RotationalVerlet(LSMVerlet):
             e_d += before * (1.0 - f * f)
         if calc.scene.damping:
             # (MPI: the removed energy is summed over ranks, one reduction per step)
-            calc._e_damp += calc._global_sum(e_d)
+            calc.energy_damped += calc.global_sum(e_d)
         if self.guard is not None:
             calc.commit()
             self.guard.after_step(ok and ok_t, vmax)
-            return calc._f
+            return calc.force_buffer
         if not (ok and ok_t):
             raise LSMError(f"non-finite forces or torques at step {calc.nsteps}: the "
                            "run has gone unstable")
         calc.commit()
-        return calc._f
+        return calc.force_buffer

@@ -20,23 +20,26 @@ Every rank runs the same script and the same ASE dynamics on the particles it ow
    serial), so both ranks stage the same breaks at the same evaluation; ghost forces
    are discarded (LAMMPS "newton off"), and such bonds and pairs count half their
    energy and virial on each side; body forces and walls act on the local rows;
-5. one ``Allreduce(SUM)`` of [energies per effect, staged break energy and count,
-   virial, force of each wall]: energy, stress, ``energy_released``, the broken-bond
-   count and every wall's force and energy (``calc.walls``) are global on every rank,
-   so loaders move the walls identically everywhere and the wall work booked from
-   them agrees.
+5. one ``Allreduce(SUM)`` of [energies per effect, every runtime's
+   ``reduce_local()`` (staged break energy and count, staged friction dissipation,
+   force and energy of each wall), virial]: energy, stress, ``energy_released``, the
+   broken-bond count and every wall's force and energy (``calc.walls``) are global on
+   every rank, so loaders move the walls identically everywhere and the wall work
+   booked from them agrees.
 
-Walls: the origins ride in the ``Allreduce(MAX)`` of step 1 (a wall at different
-positions on different ranks is refused); a BondedWall's held particles (global id,
-reference position x0: ``_wall_hold``) are this rank's own, their rows travel with
-leaving particles at a migration and the local index list is rebuilt after it.
+Effect state moves without the backend knowing what it is: every runtime's
+:meth:`~ase_lsm.effects.base.Runtime.state` is made of blocks keyed by global ids
+(``state.rows``); at a migration the rows of each block that touch leaving particles
+go with them, and each rank keeps the rows it must hold (a bond or contact with an
+owned end, its own particle rows). Values each runtime needs summed over ranks ride in
+the one per-evaluation ``Allreduce(SUM)`` (``reduce_local``/``reduce_set``), values
+that must agree (``agree``: a wall's position) in the ``Allreduce(MAX)`` of step 1.
 
 Rotation (RotationalBond, RotationalFriction, RotationalVerlet): ghosts also carry the
 orientation (refreshed with the positions, in the same message) and the committed
 reference orientation ``_q_ref`` (at rebuilds; between them commit() swaps in the
 orientations of the evaluation, the owner's for a ghost); torques of ghost rows are
-discarded; the RotationalBond attributes ``frame``, ``load``, ``e_now``, ``e_prev``
-and a leaving particle's ``_q_ref`` travel with its rows at a migration.
+discarded; a leaving particle's ``_q_ref`` travels with its rows at a migration.
 
 Ghosts never enter ``atoms.arrays``: ``len(atoms)`` and ``get_forces()`` are the
 rank's own particles. ``atoms.arrays["positions"]`` is a view of the first rows of the
@@ -61,42 +64,18 @@ import zlib
 import numpy as np
 
 from ..calculator import LatticeSolid, LSMError
-from ..kernels.bond_loop import bond_lengths
 from ..kernels.neighbors import max_displacement2
 from ..lattice.particles import ID, RADIUS, QUAT, INERTIA_FACTOR
-from ..state import BondTable, NeighborList
-from ..state.contacts import ContactTable
-from ..state.bonds import COLUMNS
+from ..state import NeighborList
+from ..state import rows as keyed
+from ..stability import gershgorin_load
 from .comm import allreduce, world
 from .exchange import Exchanger, layout_of
 
-_BOND_LAYOUT = [("break_step", np.dtype(np.int64), (), 8),
-                ("id_i", np.dtype(np.int64), (), 8),
-                ("id_j", np.dtype(np.int64), (), 8),
-                ("intact", np.dtype(np.bool_), (), 1),
-                ("k", np.dtype(np.float64), (), 8),
-                ("r0", np.dtype(np.float64), (), 8),
-                ("r_break", np.dtype(np.float64), (), 8),
-                ("r_now", np.dtype(np.float64), (), 8),
-                ("r_prev", np.dtype(np.float64), (), 8),
-                ("e_released", np.dtype(np.float64), (), 8)]
-# RotationalBond per-bond attributes (not in COLUMNS) travel with the bond rows
-_ROT_BOND_LAYOUT = [("e_now", np.dtype(np.float64), (), 8),
-                    ("e_prev", np.dtype(np.float64), (), 8),
-                    ("frame", np.dtype(np.float64), (12,), 96),
-                    ("load", np.dtype(np.float64), (4,), 32)]
-_ROT_BOND_ATTRS = [lay[0] for lay in _ROT_BOND_LAYOUT]
 # the committed reference orientation of a migrating particle (RotationalFriction
 # increments), sent with its atoms.arrays rows
 _QREF = "__lsm_q_ref"
-_HOLD_LAYOUT = [("id", np.dtype(np.int64), (), 8),
-                ("x0", np.dtype(np.float64), (3,), 24)]
-_CONTACT_LAYOUT = [("active", np.dtype(np.bool_), (), 1),
-                   ("d0", np.dtype(np.float64), (3,), 24),
-                   ("ft", np.dtype(np.float64), (3,), 24),
-                   ("hi", np.dtype(np.int64), (), 8),
-                   ("lo", np.dtype(np.int64), (), 8),
-                   ("slip", np.dtype(np.bool_), (), 1)]
+_BLOCKS = ("bond", "pair", "particle")
 
 
 class ParallelLatticeSolid(LatticeSolid):
@@ -135,10 +114,9 @@ class ParallelLatticeSolid(LatticeSolid):
         self._x_all = None
         self._f_all = None
         self._q_all = None      # orientations of local + ghost rows (rotational scenes)
+        self._q_ref_load = None  # committed orientations by id, from a loaded state
         self._recvbuf = None
         self._x_build_local = None
-        self._inf_len = 0.0
-        self._n_broken_global = 0.0
         self.t_comm = 0.0     # seconds in per-step messages and reductions (incl. wait)
 
     # ------------------------------------------------------------- collective ASE glue
@@ -146,10 +124,10 @@ class ParallelLatticeSolid(LatticeSolid):
         changes = super().check_state(atoms, tol)
         flags = allreduce(self.comm, [1.0 if changes else 0.0,
                                       1.0 if "positions" in changes else 0.0,
-                                      1.0 if "walls" in changes else 0.0], "max")
-        # "positions" and "walls" are global: the wall work booking (exact when no
+                                      1.0 if "inputs" in changes else 0.0], "max")
+        # "positions" and "inputs" are global: the wall work booking (exact when no
         # particle moved anywhere) and the committed-positions flag agree on all ranks
-        for name, flag in (("positions", flags[1]), ("walls", flags[2])):
+        for name, flag in (("positions", flags[1]), ("inputs", flags[2])):
             if flag and name not in changes:
                 changes.append(name)
         if flags[0] and not changes:
@@ -164,6 +142,16 @@ class ParallelLatticeSolid(LatticeSolid):
         self.t_comm += time.perf_counter() - t0
         return out
 
+    def _reduce(self, values, op="sum"):
+        return np.asarray(allreduce(self.comm, list(values), op), dtype=float)
+
+    def _error(self, message):
+        rank = self.comm.Get_rank() if self.comm is not None else 0
+        return LSMError(f"rank {rank}: {message}")
+
+    def _f_rows(self):
+        return self._f_all
+
     # --------------------------------------------------------------------- calculate
     def calculate(self, atoms=None, properties=("energy",),
                   system_changes=("positions",)):
@@ -172,25 +160,24 @@ class ParallelLatticeSolid(LatticeSolid):
         if self.comm is None:
             self.comm = getattr(atoms, "comm", None) or world()
         full = self._f_all is None or bool(set(system_changes)
-                                            - {"positions", "momenta", "walls",
+                                            - {"positions", "momenta", "inputs",
                                                "orientations"})
         if not full:
             self._sync_view(atoms)
         moved = full or self._moved_half_skin(atoms)
         commit = self._autocommit_wanted(atoms, properties)
-        walls = list(self.walls.values())
-        vec = [float(full), float(moved), float(commit)]
-        for st in walls:          # max(o) == -max(-o): the same wall on every rank
-            vec += list(st.origin) + list(-st.origin)
+        agree = [v for rt in self.runtimes for v in rt.agree()]
+        vec = [float(full), float(moved), float(commit)] + agree + [-v for v in agree]
         t0 = time.perf_counter()
         flags = allreduce(self.comm, vec, "max")
         self.t_comm += time.perf_counter() - t0
-        for i, st in enumerate(walls):
-            o = flags[3 + 6 * i:9 + 6 * i]
-            if np.any(o[:3] != -o[3:]):
-                raise LSMError(f"wall {st.effect.label!r} is at different positions on "
-                               "different ranks: move walls on every rank (attach the "
-                               "loaders on every rank, they then move it identically)")
+        k = len(agree)
+        if np.any(flags[3:3 + k] != -flags[3 + k:3 + 2 * k]):
+            bad = [rt.effect for rt in self.runtimes if rt.agree()]
+            raise LSMError(f"{', '.join(repr(getattr(e, 'label', e.name)) for e in bad)}"
+                           ": a wall is at different positions on different ranks: "
+                           "move walls on every rank (attach the loaders on every "
+                           "rank, they then move it identically)")
         if flags[2]:
             self._refuse_autocommit()      # the same on every rank (global flag)
             self.commit()
@@ -224,32 +211,19 @@ class ParallelLatticeSolid(LatticeSolid):
         want_e_atom = "energies" in properties
         want_vir = "stress" in properties
         n = self.n_local
-        moved_walls = self._moved_walls(system_changes)   # global force and energy
-        e, parts, e_atom, vir = self._evaluate_arrays(
-            self._x_all, self._r_all, self._ids_all, self._f_all, n, want_e_atom,
-            want_vir, rebuild=rebuilt)
-        self._particle_effects(atoms, e_atom, parts)  # body forces, walls: local rows
-        self._record_momenta(atoms)
-        if self.scene.rotational:
-            # orientations of every row at this evaluation: commit() makes them the
-            # reference (local rows and ghost rows alike: ghost rows are the owner's)
-            if self._q_eval is None or self._q_eval.shape != self._q_all.shape:
-                self._q_eval = self._q_all.copy()
-            else:
-                self._q_eval[:] = self._q_all
-            if self.dim == 2:
-                self._tq[:, :2] = 0.0     # ghost torques are discarded (never read)
+        ctx = self._context(self._x_all, self._r_all, self._ids_all, self._tags_all, n,
+                            want_e_atom, want_vir, "positions" not in system_changes,
+                            masses=self._masses(atoms))
+        _, parts = self._interactions(ctx, rebuild=rebuilt)
+        self._site_effects(ctx, parts)          # body forces, walls: local rows
+        self._record_evaluation(atoms)
         names = list(parts)
-        c = self.contacts
+        local = [v for rt in self.runtimes for v in rt.reduce_local()]
         k = len(names)
-        vec = np.zeros(k + 9 + 3 * len(walls))
+        vec = np.zeros(k + len(local) + 6)
         vec[:k] = [parts[nm] for nm in names]
-        vec[k] = self._staged_energy
-        vec[k + 1] = self._staged_count
-        vec[k + 2] = c._staged_diss if c is not None else 0.0
-        vec[k + 3:k + 9] = vir
-        for i, st in enumerate(walls):
-            vec[k + 9 + 3 * i:k + 12 + 3 * i] = st.force     # this rank's particles
+        vec[k:k + len(local)] = local
+        vec[k + len(local):] = ctx.vir
         t0 = time.perf_counter()
         tot = allreduce(self.comm, vec, "sum")
         self.t_comm += time.perf_counter() - t0
@@ -260,40 +234,22 @@ class ParallelLatticeSolid(LatticeSolid):
         if not np.isfinite(energy):
             raise LSMError("the energy is not finite: the run has gone unstable "
                            "(time step too large for the stiffness?)")
-        self._staged_energy = float(tot[k])
-        self._staged_count = float(tot[k + 1])
-        if c is not None:
-            c._staged_diss = float(tot[k + 2])     # global: commit adds it everywhere
-        vir = tot[k + 3:k + 9]
-        for i, st in enumerate(walls):
-            # global force and energy of the wall: the same on every rank, so a servo
-            # moves it identically everywhere and the work booking agrees
-            st.force = np.array(tot[k + 9 + 3 * i:k + 12 + 3 * i])
-            st.energy = parts[f"wall:{st.effect.label}"]
-        self._book_wall_work(moved_walls, system_changes)
-        self.results = {"energy": energy, "free_energy": energy, "forces": self._f,
-                        "energy_contributions": parts}
-        if self._tq is not None:
-            self.results["torques"] = self._tq
-        if want_e_atom:
-            self.results["energies"] = e_atom[:n]
-        if want_vir:
-            self.results["stress"] = self._stress(atoms, vir)
+        off = k
+        for rt in self.runtimes:
+            m = len(rt.reduce_local())
+            if m:
+                rt.reduce_set(tot[off:off + m])
+                off += m
+        ctx.vir = tot[off:off + 6]
+        for rt in self.runtimes:
+            rt.finish(ctx)
+        self._results(atoms, energy, parts, ctx, e_atom_rows=n)
         if self._snap is None or rebuilt or set(system_changes) - {
-                "positions", "momenta", "orientations"}:
+                "positions", "momenta", "orientations", "inputs"}:
             self._snapshot(atoms)
         else:
-            np.copyto(self._snap["positions"], atoms.arrays["positions"])
-            if self._snap["momenta"] is not None:
-                np.copyto(self._snap["momenta"], atoms.arrays["momenta"])
-            for lb, st in self.walls.items():
-                np.copyto(self._snap["walls"][lb], st.origin)
-            if self._snap["quat"] is not None:
-                np.copyto(self._snap["quat"], atoms.arrays[QUAT])
-
-    def commit(self, count=True):
-        self._n_broken_global += self._staged_count   # global: reduced in calculate
-        super().commit(count)
+            self._update_snapshot(atoms)
+        self._apply_after_load(atoms)
 
     def _sync_view(self, atoms):
         """Keep atoms.arrays['positions'] a view of the local rows of the buffer."""
@@ -335,52 +291,32 @@ class ParallelLatticeSolid(LatticeSolid):
             raise ValueError("a 2D model needs every particle at the same z; got z in "
                              f"[{-g[3]}, {g[2]}] across ranks")
         self.skin = self._default_skin(self.r_min)
-        self._migrate(atoms)
-        if self.scene.bond is not None and self.bonds is None:
-            halo0 = 2.0 * self.r_max * (1.0 + self.bond_tol) + self.skin
-            self._decorate(atoms, self._check_halo(halo0))
-            try:
-                self._build_bond_table(self._x_all, self._r_all, self._ids_all,
-                                       self.n_local, self._tags_all)
-            except ValueError as err:
-                raise LSMError(f"{err} (rank {self.comm.Get_rank()}: with explicit "
-                               "bonds, both ends must lie within the initial halo "
-                               f"{halo0:.6g} of each other's subdomain)") from None
-            if self.scene.bond.rotational:
-                # from local + ghost rows: both holders of a boundary bond compute its
-                # frame from bit-identical positions and orientations
-                self._make_bond_frames(self._x_all, self._q_all)
-            self._update_inf_len()
-        elif (self.bonds is not None and self.scene.bond.rotational
-              and not hasattr(self.bonds, "frame")):
-            raise LSMError("this bond table has no RotationalBond reference frames "
-                           "(RotationalBond tables must be made by the calculator)")
         if self.scene.pair_laws and self.nlist is None:
             self.nlist = NeighborList(self.skin)
-            if self.scene.friction is not None:
-                self.contacts = ContactTable()
+        if self._loaded is not None:
+            # committed orientations by id (migrated with the particles below)
+            part = self._loaded["particle"]
+            if "q_ref" in part:
+                self._q_ref_load = (part["id"], part["q_ref"])
+            self._after_load = self._loaded
+            self._loaded = None
+        self._migrate(atoms)
+        # ghosts first (a bond table is made over local + ghost rows: both holders of
+        # a boundary bond see the same pairs), then the effects, then the halo their
+        # state needs
         self._decorate(atoms, self._halo())
-        self._groups(atoms)
-        if self.bonds is not None:
-            self._check_periodic_bonds()
-            self._n_broken_global = allreduce(self.comm, [self._bond_weights(
-                ~self.bonds.intact).sum()], "sum")[0]
+        ctx = self._rows_context(atoms)
+        for rt in self.runtimes:
+            rt.prepare(ctx)
+        self._decorate(atoms, self._halo())
+
+    def _rows_context(self, atoms):
+        return self._context(self._x_all, self._r_all, self._ids_all, self._tags_all,
+                             self.n_local, masses=self._masses(atoms))
 
     def _rebuild(self, atoms):
         self._migrate(atoms)
         self._decorate(atoms, self._halo())
-        self._groups(atoms)
-
-    def _groups(self, atoms):
-        """Tag selections for the new local set; contact-law masks need ghost tags."""
-        self._prepare_groups(atoms)       # body-force masks over the local rows
-        self._tags = self._tags_all       # pair rows index local + ghost rows
-
-    def _bond_weights(self, rows):
-        t = self.bonds
-        n = self.n_local
-        i, j = t.i[rows], t.j[rows]
-        return np.where((i < n) & (j < n), 1.0, 0.5)
 
     def _check_halo(self, halo):
         w = self.domain.min_width()
@@ -393,21 +329,16 @@ class ParallelLatticeSolid(LatticeSolid):
         return halo
 
     def _halo(self):
-        reach = 0.0
-        t = self.bonds
-        if t is not None and len(t):
-            ok = t.intact
-            fin = ok & np.isfinite(t.r_break)
-            if fin.any():
-                reach = float(t.r_break[fin].max())
-            if (ok & ~np.isfinite(t.r_break)).any():
-                reach = max(reach, self._inf_len + self.skin)
+        """Global max of the effects' reach (at least 2 R_max), plus the skin."""
+        ctx = self._context(np.zeros((0, 3)), None, None, None, 0)
+        reach = max([rt.reach(ctx) for rt in self.runtimes], default=0.0)
         reach = allreduce(self.comm, [reach], "max")[0]
         return self._check_halo(max(reach, 2.0 * self.r_max) + self.skin)
 
     # ------------------------------------------------------------------ migration
     def _migrate(self, atoms):
-        """Send particles (all arrays) and their bond rows to their new owners."""
+        """Send particles (all arrays) and the effect state rows that touch them to
+        their new owners."""
         dom = self.domain
         a = atoms.arrays
         x = a["positions"]
@@ -436,57 +367,25 @@ class ParallelLatticeSolid(LatticeSolid):
         pa = a
         if rot:
             # committed reference orientations of the local rows travel with them
-            n0 = len(ids)
-            qr = self._q_ref
-            qr = (qr[:n0].copy() if qr is not None and len(qr) >= n0
-                  and self._x_all is not None and len(qr) == len(self._x_all)
-                  else a[QUAT].copy())
             pa = dict(a)
-            pa[_QREF] = qr
+            pa[_QREF] = self._local_q_ref(atoms)
             lay_p = layout_of(pa)
-        t = self.bonds
-        cols = t.as_dict() if t is not None else None
-        rot_bond = cols is not None and self.scene.bond.rotational
-        if rot_bond:
-            for c in _ROT_BOND_ATTRS:
-                cols[c] = getattr(t, c)
-        ccols = self._contact_rows()
-        none = ({}, np.zeros(0, np.int64))
-        # BondedWall held particles (global id, reference position x0) of this rank:
-        # the rows of leaving particles travel with them (labels in scene order, the
-        # same on every rank: all ranks make the held sets at the same evaluation)
-        holds = [(w.label, {"id": np.asarray(self._wall_hold[w.label][0], np.int64),
-                            "x0": np.ascontiguousarray(self._wall_hold[w.label][1])})
-                 for w in self.scene.walls if w.label in self._wall_hold]
-        blocks = {}
+        # every runtime's keyed blocks (the same structure on every rank)
+        states = [rt.state() for rt in self.runtimes]
+        blocks_of = [[(kind, st[kind]) for kind in _BLOCKS if kind in st]
+                     for st in states]
+        flat = [(r, kind, blk) for r, bl in enumerate(blocks_of) for kind, blk in bl]
+        layouts = [lay_p] + [layout_of(blk) for _, _, blk in flat]
+        send = {}
         for q in nbrs:
             prow = np.flatnonzero(own == q)
             gone = ids[prow]
-            blocks[q] = [(pa, prow), none, none] + [
-                (h, np.flatnonzero(np.isin(h["id"], gone))) for _, h in holds]
-            if cols is not None:
-                brow = np.flatnonzero(np.isin(cols["id_i"], gone)
-                                      | np.isin(cols["id_j"], gone))
-                blocks[q][1] = (cols, brow)
-            if ccols is not None:
-                crow = np.flatnonzero(np.isin(ccols["lo"], gone)
-                                      | np.isin(ccols["hi"], gone))
-                blocks[q][2] = (ccols, crow)
-        bond_lay = (_BOND_LAYOUT + (_ROT_BOND_LAYOUT if rot_bond else [])) if cols else []
-        got = self.exchanger.rows(blocks, [lay_p, bond_lay,
-                                           _CONTACT_LAYOUT if ccols is not None else []]
-                                  + [_HOLD_LAYOUT] * len(holds))
-        if holds:
-            left = ids[leave]
-            for h, (label, cur) in enumerate(holds):
-                keep = ~np.isin(cur["id"], left)
-                parts = [got[q][3 + h] for q in nbrs]
-                self._wall_hold[label] = (
-                    np.concatenate([cur["id"][keep]] + [g["id"] for g in parts]),
-                    np.concatenate([cur["x0"][keep]] + [g["x0"] for g in parts]))
-        if ccols is not None:
-            self._merge_contacts([got[q][2] for q in nbrs])
+            send[q] = [(pa, prow)] + [
+                (blk, np.flatnonzero(keyed.touching(kind, blk, gone)))
+                for _, kind, blk in flat]
+        got = self.exchanger.rows(send, layouts)
         stay = ~leave
+        qr = pa.get(_QREF)
         if leave.any() or any(len(got[q][0].get(ID, ())) for q in nbrs):
             for name in list(pa):
                 parts = [pa[name][stay]] + [got[q][0][name] for q in nbrs]
@@ -497,58 +396,39 @@ class ParallelLatticeSolid(LatticeSolid):
                     a[name] = merged_p
         if rot:
             self._q_ref = qr           # local rows only until _decorate adds ghosts
-        if cols is not None:
-            cnames = list(COLUMNS) + (_ROT_BOND_ATTRS if rot_bond else [])
-            merged = {c: np.concatenate([cols[c]] + [got[q][1][c] for q in nbrs])
-                      for c in cnames}
-            order = np.lexsort((merged["id_j"], merged["id_i"]))
-            mi, mj = merged["id_i"][order], merged["id_j"][order]
-            keep = np.ones(len(order), dtype=bool)
-            keep[1:] = (mi[1:] != mi[:-1]) | (mj[1:] != mj[:-1])
-            rows = order[keep]
-            mine = a[ID]
-            held = np.isin(merged["id_i"][rows], mine) | np.isin(merged["id_j"][rows],
-                                                                  mine)
-            rows = rows[held]
-            self.bonds = BondTable.from_columns({c: merged[c][rows] for c in COLUMNS})
-            if rot_bond:
-                for c in _ROT_BOND_ATTRS:
-                    setattr(self.bonds, c, np.ascontiguousarray(merged[c][rows]))
+        mine = a[ID]
+        for b, (r, kind, blk) in enumerate(flat):
+            recv = [got[q][1 + b] for q in nbrs]
+            if kind == "particle":
+                own_rows = keyed.take(blk, np.flatnonzero(
+                    ~np.isin(blk["id"], ids[leave])))
+                states[r][kind] = keyed.concat([own_rows] + recv)
+            else:
+                merged = keyed.merge(kind, [blk] + recv)
+                if kind == "bond":   # a rank holds every bond with an owned end
+                    merged = keyed.take(merged, np.flatnonzero(
+                        keyed.held(kind, merged, mine)))
+                states[r][kind] = merged
+        for rt, st, bl in zip(self.runtimes, states, blocks_of):
+            if bl:
+                rt.load_state(st)
         self.n_local = len(atoms)
 
-    def _contact_rows(self):
-        """Active contact history in canonical orientation (lower id -> higher id)."""
-        c = self.contacts
-        if c is None:
-            return None
-        act = np.flatnonzero(c.active)
-        sg = c.sign[act][:, None] if len(c.sign) else np.ones((len(act), 1))
-        keys = c.keys[act] if len(c.keys) else np.zeros((0, 2), dtype=np.int64)
-        return {"active": np.ones(len(act), dtype=np.bool_),
-                "d0": np.ascontiguousarray(c.d0[act] * sg),
-                "ft": np.ascontiguousarray(c.ft[act] * sg),
-                "hi": np.ascontiguousarray(keys[:, 1]),
-                "lo": np.ascontiguousarray(keys[:, 0]),
-                "slip": c.slip[act].copy()}
-
-    def _merge_contacts(self, received):
-        """Append received history rows; the pair-list rebuild re-attaches them by id
-        pair (ContactTable.remap), rows for pairs this rank no longer holds vanish."""
-        rows = [r for r in received if len(r["lo"])]
-        if not rows:
-            return
-        c = self.contacts
-        n_old = len(c.keys)
-        keys = np.concatenate([c.keys.reshape(-1, 2)]
-                              + [np.stack([r["lo"], r["hi"]], axis=1) for r in rows])
-        sign = np.concatenate([c.sign[:n_old]] + [np.ones(len(r["lo"])) for r in rows])
-        ft = np.concatenate([c.ft[:n_old]] + [r["ft"] for r in rows])
-        d0 = np.concatenate([c.d0[:n_old]] + [r["d0"] for r in rows])
-        slip = np.concatenate([c.slip[:n_old]] + [r["slip"] for r in rows])
-        active = np.concatenate([c.active[:n_old]] + [r["active"] for r in rows])
-        c._alloc(len(keys))
-        c.keys, c.sign = keys, sign
-        c.ft[:], c.d0[:], c.slip[:], c.active[:] = ft, d0, slip, active
+    def _local_q_ref(self, atoms):
+        """Committed orientations of the local rows (before a migration)."""
+        a = atoms.arrays
+        n0 = len(a[ID])
+        if self._q_ref_load is not None:
+            fid, fq = self._q_ref_load
+            self._q_ref_load = None
+            pos = self._local_rows(fid, a[ID])
+            if pos is not None:
+                return np.ascontiguousarray(fq[pos])
+        qr = self._q_ref
+        if (qr is not None and len(qr) >= n0 and self._x_all is not None
+                and len(qr) == len(self._x_all)):
+            return qr[:n0].copy()
+        return a[QUAT].copy()
 
     # --------------------------------------------------------------------- ghosts
     def _decorate(self, atoms, halo):
@@ -595,6 +475,7 @@ class ParallelLatticeSolid(LatticeSolid):
         self._ids_all = np.ascontiguousarray(np.concatenate(ids), dtype=np.int64)
         self._m_all = np.ascontiguousarray(np.concatenate(ms))
         self._tags_all = np.ascontiguousarray(np.concatenate(ts))
+        self._tags = self._tags_all
         a["positions"] = self._x_all[:n]
         self.n_local, self.n_ghost = n, off - n
         self._export = export
@@ -616,28 +497,10 @@ class ParallelLatticeSolid(LatticeSolid):
         self.nrebuilds += 1
         if self.nlist is not None:
             self.nlist.x_build = None
-        self._nlist_bonds_stale = True
-        if self.bonds is not None:
-            t = self.bonds
-            try:
-                t._ids_seen = None
-                t.localize(self._ids_all, allow_missing=~t.intact)
-            except ValueError as err:
-                raise LSMError(
-                    f"rank {dom.rank}: an intact bond's far end is not within the ghost "
-                    f"halo {halo:.6g}: {err}. A bond stretched beyond the halo between "
-                    "two rebuilds (time step too large or unstable run)") from None
-            self._update_inf_len()
-
-    def _update_inf_len(self):
-        """Longest intact unbreakable bond now (global): the next halo's bond reach."""
-        t = self.bonds
-        if self.scene.bond.r_cut is None:
-            inf = t.intact & ~np.isfinite(t.r_break)
-            ln = np.empty(int(inf.sum()))
-            bond_lengths(self._x_all, t.i[inf], t.j[inf], self.box, self.per, ln)
-            self._inf_len = allreduce(self.comm, [ln.max() if len(ln) else 0.0],
-                                      "max")[0]
+        self._relink = True
+        ctx = self._rows_context(atoms)
+        for rt in self.runtimes:
+            rt.rows_changed(ctx)
 
     def _pairs_built(self, n_local):
         """Keep only pairs with a local end (pi < pj, locals are the first rows)."""
@@ -652,18 +515,37 @@ class ParallelLatticeSolid(LatticeSolid):
             nl.pj[:k] = pj
             nl.npairs = k
 
-    # ----------------------------------------------------------------- reductions
-    def critical_timestep(self, atoms):
+    # ------------------------------------------------------------- state, bounds
+    def _held_rows(self, s, ids=None):
+        if ids is None:
+            return s
+        out = dict(s)
+        for kind in _BLOCKS:
+            if kind in s:
+                out[kind] = keyed.take(s[kind], np.flatnonzero(
+                    keyed.held(kind, s[kind], ids)))
+        return out
+
+    def _installs_pairs(self):
+        return False      # the pair list is per rank: rebuilt at the first evaluation
+
+    def _pair_state(self, ids):
+        return None       # (its rows index local + ghost rows of this rank only)
+
+    def _invalidate(self):
+        super()._invalidate()
+        self._f_all = None          # full re-preparation at the next evaluation
+
+    def stability_bound(self, atoms):
         """Global Gershgorin time step bound (collective); (dt, global id)."""
         if self._snap is None or self._f_all is None:
             self.get_forces(atoms)
+        inertia = None
         if self.scene.rotational:
-            c = INERTIA_FACTOR[self.dim]
-            inertia = c * self._m_all * self._r_all ** 2
-            load = self._rotational_load(self._m_all, inertia,
-                                         self._r_all)[:self.n_local]
-        else:
-            load = self._stiffness_load(self._m_all)[:self.n_local]
+            inertia = INERTIA_FACTOR[self.dim] * self._m_all * self._r_all ** 2
+        ctx = self._rows_context(atoms)
+        load = gershgorin_load(self._springs(ctx), self._m_all, inertia,
+                               self._pair_rows(ctx))[:self.n_local]
         if len(load):
             k = int(np.argmax(load))
             mine = np.array([load[k], float(self._ids_all[k])])
@@ -677,17 +559,17 @@ class ParallelLatticeSolid(LatticeSolid):
             return np.inf, -1
         return 2.0 / np.sqrt(best[0]), int(best[1])
 
-    def _global_sum(self, value):
+    def global_sum(self, value):
         """Sum of a local scalar over all ranks (collective)."""
         return float(allreduce(self.comm, [value], "sum")[0])
 
-    def _global_sums(self, values):
+    def global_sums(self, values):
         """Element-wise sums of local scalars over all ranks (one collective)."""
         return np.asarray(allreduce(self.comm, list(values), "sum"), dtype=float)
 
-    def get_number_of_broken_bonds(self):
-        """Broken bonds in the whole system (no communication: kept by commit)."""
-        return int(round(self._n_broken_global))
+    def row_positions(self, atoms):
+        x = self._x_all
+        return x if x is not None and len(x) >= len(atoms) else atoms.arrays["positions"]
 
     @property
     def ghost_ids(self):

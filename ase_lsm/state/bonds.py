@@ -66,7 +66,7 @@ class BondTable:
     def n_broken(self):
         return len(self) - self.n_intact
 
-    def localize(self, ids, allow_missing=None):
+    def localize(self, ids, allow_missing=None, force=False):
         """Point i, j at the local indices of id_i, id_j in ``ids`` (atoms' lsm_id).
 
         Returns True if the mapping changed. Raises ValueError naming the missing ids if
@@ -74,9 +74,10 @@ class BondTable:
         row, domain decomposition): rows that may have one end absent (broken bonds
         whose far end is on another rank); the absent end then points at the present
         one (i == j), which no kernel evaluates (broken rows are skipped and pairs have
-        i != j).
+        i != j). ``force``: re-derive even if ``ids`` equal the last ones seen.
         """
-        if self._ids_seen is not None and np.array_equal(self._ids_seen, ids):
+        if (not force and self._ids_seen is not None
+                and np.array_equal(self._ids_seen, ids)):
             return False
         ids = np.asarray(ids, dtype=np.int64)
         n = len(ids)

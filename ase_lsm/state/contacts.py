@@ -20,7 +20,7 @@ class ContactTable:
         self.keys = np.zeros((0, 2), dtype=np.int64)
         self.sign = np.zeros(0)
         self.e_dissipated = 0.0      # committed frictional dissipation [energy]
-        self._staged_diss = 0.0
+        self.staged_diss = 0.0
 
     def _alloc(self, n):
         self.ft = np.zeros((n, 3))
@@ -31,6 +31,32 @@ class ContactTable:
         self.new_d0 = np.zeros((n, 3))
         self.new_slip = np.zeros(n, dtype=np.bool_)
         self.new_active = np.zeros(n, dtype=np.bool_)
+
+    def canonical_rows(self):
+        """Committed history of touching pairs, canonical (lower id -> higher id):
+        ``lo, hi`` (int64), ``ft, d0`` ((C, 3), turned to the lo -> hi orientation),
+        ``slip`` (bool)."""
+        act = np.flatnonzero(self.active)
+        sg = self.sign[act][:, None] if len(self.sign) else np.ones((len(act), 1))
+        keys = self.keys[act] if len(self.keys) else np.zeros((0, 2), dtype=np.int64)
+        return {"lo": np.ascontiguousarray(keys[:, 0]),
+                "hi": np.ascontiguousarray(keys[:, 1]),
+                "ft": np.ascontiguousarray(self.ft[act] * sg),
+                "d0": np.ascontiguousarray(self.d0[act] * sg),
+                "slip": self.slip[act].copy()}
+
+    def install(self, rows):
+        """Committed history from canonical rows; attach it to a pair list with
+        :meth:`remap`."""
+        n = len(rows["lo"])
+        self._alloc(n)
+        self.keys = np.stack([rows["lo"], rows["hi"]], axis=1).astype(np.int64)
+        self.sign = np.ones(n)
+        self.ft[:] = rows["ft"]
+        self.d0[:] = rows["d0"]
+        self.slip[:] = rows["slip"]
+        self.active[:] = True
+        self.staged_diss = 0.0
 
     def __len__(self):
         return len(self.ft)
@@ -68,15 +94,15 @@ class ContactTable:
         self.sign = sign_new
 
     def stage(self, e_diss):
-        self._staged_diss = float(e_diss)
+        self.staged_diss = float(e_diss)
 
     def commit(self):
         self.ft, self.new_ft = self.new_ft, self.ft
         self.d0, self.new_d0 = self.new_d0, self.d0
         self.slip, self.new_slip = self.new_slip, self.slip
         self.active, self.new_active = self.new_active, self.active
-        self.e_dissipated += self._staged_diss
-        self._staged_diss = 0.0
+        self.e_dissipated += self.staged_diss
+        self.staged_diss = 0.0
 
     @property
     def n_active(self):

@@ -118,6 +118,18 @@ class NeighborList:
         self.nbuilds += 1
         return m
 
+    def install(self, pi, pj, x_build, nbuilds):
+        """Put a saved list back (its rows in their order: contact forces are summed
+        in list order, so a rebuilt list would change the last bits)."""
+        m = len(pi)
+        if len(self.pi) < m:
+            self._grow(int(1.25 * m) + 16)
+        self.pi[:m] = pi
+        self.pj[:m] = pj
+        self.npairs = m
+        self.x_build = np.array(x_build, dtype=float)
+        self.nbuilds = int(nbuilds)
+
     def _grow(self, cap):
         self.pi = np.zeros(cap, dtype=np.int64)
         self.pj = np.zeros(cap, dtype=np.int64)

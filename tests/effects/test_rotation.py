@@ -178,8 +178,7 @@ def test_angular_momentum_and_energy_of_isolated_rotating_cluster_conserved():
     atoms.set_velocities(v)
     atoms.arrays[OMEGA][:] = spin + rng.normal(scale=0.3, size=(len(atoms), 3))
     l0 = angular_momentum(atoms)
-    dyn = lsm.md.RotationalVerlet(atoms, timestep=0.2 * atoms.calc.critical_timestep(
-        atoms)[0])
+    dyn = lsm.md.RotationalVerlet(atoms, timestep=0.2 * atoms.calc.critical_timestep(atoms))
     e0 = atoms.calc.energy_budget(atoms)["total"]
     dyn.run(10_000)
     l1 = angular_momentum(atoms)
@@ -222,7 +221,7 @@ def test_cantilever_deflects_as_euler_bernoulli(ks_factor):
     ks = ks_factor * 12.0 * kb
     bond = lsm.effects.RotationalBond(kn=200.0, ks=ks, kb=kb, kt=kb)
     atoms, dyn_cls = cantilever(n, bond, p)
-    dyn = dyn_cls(atoms, timestep=0.5 * atoms.calc.critical_timestep(atoms)[0])
+    dyn = dyn_cls(atoms, timestep=0.5 * atoms.calc.critical_timestep(atoms))
     dyn.run(int(150.0 / dyn.dt))
     length = n * 1.0
     expected = p * length ** 3 / (3 * kb * 1.0) + n * p * (1 / ks - 1 / (12 * kb))
@@ -236,7 +235,7 @@ def test_non_rotational_chain_cannot_carry_the_tip_moment():
     n, p = 6, 2e-3
     atoms, dyn_cls = cantilever(n, lsm.effects.ElasticBond(k=200.0), p,
                                 rotational=False)
-    dyn = dyn_cls(atoms, timestep=0.5 * atoms.calc.critical_timestep(atoms)[0])
+    dyn = dyn_cls(atoms, timestep=0.5 * atoms.calc.critical_timestep(atoms))
     dyn.run(int(150.0 / dyn.dt))
     eb = p * n ** 3 / (3 * 2.0)                        # the rotational chain: 0.036
     assert -atoms.positions[-1, 1] > 10 * eb
@@ -293,10 +292,10 @@ def test_rotational_bond_breaks_exactly_at_its_strength(mode):
     load = dict(zip(("fn_max", "fs_max", "mt_max", "mb_max"), calc.bonds.load[0]))
     assert load[key] == pytest.approx(strengths[key], rel=1e-8)
     assert all(abs(v) < 1e-9 for k, v in load.items() if k != key)   # pure mode
-    assert len(calc._staged) == 0
+    assert len(calc.pending_breaks) == 0
     pose(atoms, s_star * (1 + 1e-9))
     f = atoms.get_forces()
-    assert len(calc._staged) == 1 and calc.bonds.intact[0]   # staged, not committed
+    assert len(calc.pending_breaks) == 1 and calc.bonds.intact[0]   # staged, not committed
     assert np.all(f == 0) and np.all(calc.get_torques(atoms) == 0)
     calc.commit()
     assert not calc.bonds.intact[0] and calc.bonds.break_step[0] == 0
@@ -311,11 +310,11 @@ def test_rotational_bond_breaks_at_the_combined_criterion():
         atoms.positions = [[0, 0, 0], [1.0 + 0.6 * FN0 / KN, 0, 0]]
         pose_bending(atoms, theta * factor)
         atoms.get_forces()
-        assert len(calc._staged) == broken
+        assert len(calc.pending_breaks) == broken
     # compression does not count (max(Fn, 0))
     atoms.positions = [[0, 0, 0], [1.0 - 0.6 * FN0 / KN, 0, 0]]
     atoms.get_forces()
-    assert len(calc._staged) == 0
+    assert len(calc.pending_breaks) == 0
 
 
 # ------------------------------------------------------------- RotationalFriction
@@ -398,7 +397,7 @@ def test_rotational_timestep_bound_is_safe_and_checked():
     add_rotation(atoms)
     atoms.calc = calc = lsm.LatticeSolid([lsm.effects.RotationalBond(
         kn=1.0, ks=1.0, kb=0.0, kt=0.0)])
-    dt_bound, _ = calc.critical_timestep(atoms)
+    dt_bound = calc.critical_timestep(atoms)
     # exact limit from the Hessian in (x, y, theta_z), by central differences
     n = len(atoms)
     m = np.r_[atoms.get_masses(), atoms.get_masses(), moment_of_inertia(atoms)]
@@ -452,8 +451,7 @@ def test_energy_budget_closes_with_breaking_rotational_bonds_and_friction():
         lsm.effects.RotationalFriction(k_n=10, k_s=4, mu_s=0.5, mu_d=0.4)])
     atoms.set_velocities(rng.normal(scale=0.15, size=(len(atoms), 3)))
     atoms.arrays[OMEGA][:] = rng.normal(scale=0.3, size=(len(atoms), 3))
-    dyn = lsm.md.RotationalVerlet(atoms, timestep=0.1 * atoms.calc.critical_timestep(
-        atoms)[0])
+    dyn = lsm.md.RotationalVerlet(atoms, timestep=0.1 * atoms.calc.critical_timestep(atoms))
     e0 = atoms.calc.energy_budget(atoms)["total"]
     dyn.run(int(20 / dyn.dt))
     b = atoms.calc.energy_budget(atoms)

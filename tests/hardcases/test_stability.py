@@ -38,7 +38,7 @@ def test_exact_limits_of_regular_lattices():
     f.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
     assert exact_critical_timestep(f) == pytest.approx(np.sqrt(0.5), rel=1e-9)
     # the Gershgorin bound used by LSMVerlet is provable and below the exact limit
-    dt_g, _ = f.calc.critical_timestep(f)
+    dt_g = f.calc.critical_timestep(f)
     assert dt_g == pytest.approx(2 / np.sqrt(24), rel=1e-12) and dt_g < np.sqrt(0.5)
 
 
@@ -214,7 +214,7 @@ def test_stiff_and_soft_bonds_side_by_side_at_the_provable_bound():
     p = rng.normal(0, 1e-3, (len(atoms), 3))
     p[:, 2] = 0
     atoms.set_momenta(p)
-    dt, _ = atoms.calc.critical_timestep(atoms)
+    dt = atoms.calc.critical_timestep(atoms)
     # exact bound for the stiffest pair alone is 2 / sqrt(2e6) = 1.41e-3; Gershgorin
     # counts two stiff bonds per interior particle
     assert dt == pytest.approx(2 / np.sqrt(2e6 * 2 + 4 * 2), rel=1e-3)

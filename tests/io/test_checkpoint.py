@@ -151,7 +151,7 @@ def test_checkpoint_with_a_missing_dataset_is_reported(lattice_run, tmp_path):
     path = tmp_path / "c.h5"
     write_checkpoint(path, atoms, dyn)
     with h5py.File(path, "a") as f:
-        del f["ase_lsm/checkpoint/bonds/intact"]
+        del f["ase_lsm/checkpoint/calc/effects/000/bond/intact"]
     with pytest.raises(LSMFileError, match=r"c\.h5: incomplete checkpoint.*intact"):
         read_checkpoint(path)
 

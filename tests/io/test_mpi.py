@@ -193,7 +193,9 @@ WALL_SCRIPT = textwrap.dedent("""
     d3 = r.dynamics()
     mover(d3, calls=41)
     d3.run(40)
-    held = comm.gather({k: v[0] for k, v in r.atoms.calc._wall_hold.items()})
+    st = r.atoms.calc.state_dict()["effects"]
+    held = comm.gather({e.label: s["particle"]["id"] for e, s in
+                        zip(r.atoms.calc.scene.effects, st) if "particle" in s})
     ga, gr = gather_atoms(a), gather_atoms(r.atoms)
     if comm.rank == 0:
         np.savez(out + "/walls.npz", x=ga.positions, p=ga.get_momenta(),

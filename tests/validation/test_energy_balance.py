@@ -37,7 +37,7 @@ def test_energy_budget_closes_and_converges_second_order():
     # every channel took part
     assert atoms.calc.bonds.n_broken > 1000
     assert b["released"] > 0.1 and b["dissipated"] > 1.0
-    assert atoms.calc.contacts.e_dissipated > 0 and atoms.calc._e_damp > 0
+    assert atoms.calc.contacts.e_dissipated > 0 and atoms.calc.energy_damped > 0
     assert err1 < 1e-3                       # the bound
     err2, _, _ = run(0.01)
     assert err2 < err1 / 3                   # O(dt^2): halving dt divides it by ~4
