@@ -825,6 +825,8 @@ class LatticeSolid(Calculator):
         n = len(ids)
         if self._q_ref is not None and len(self._q_ref) >= n:
             part["q_ref"] = self._q_ref[:n][order].copy()
+        if self._tq is not None:
+            part["torques"] = self._tq[order].copy()
         return {"format": STATE_FORMAT, "nsteps": int(self.nsteps),
                 "nevaluations": int(self.nevaluations), "pending": bool(self._pending),
                 "energy_damped": float(self.energy_damped), "particle": part,
@@ -931,6 +933,8 @@ class LatticeSolid(Calculator):
                                  np.asarray(atoms.arrays[ID], dtype=np.int64))
         if local is not None:
             self._f[:] = d["particle"]["forces"][local]
+            if self._tq is not None and "torques" in d["particle"]:
+                self._tq[:] = d["particle"]["torques"][local]
         self.nevaluations = int(d["nevaluations"])
         self._pending = bool(d["pending"])
         self._positions_committed = not self._pending
@@ -954,7 +958,11 @@ class LatticeSolid(Calculator):
         return out
 
     def _stash(self):
+        nl = self.nlist
         return {"effects": [rt.stash() for rt in self.runtimes],
+                "nlist": None if nl is None else (nl.pi.copy(), nl.pj.copy(),
+                                                  nl.npairs, nl.x_build, nl.nbuilds),
+                "pb": self._pb, "relink": self._relink,
                 "results": dict(self.results),
                 "f": None if self._f is None else self._f.copy(),
                 "tq": None if self._tq is None else self._tq.copy(),
@@ -967,6 +975,12 @@ class LatticeSolid(Calculator):
     def _unstash(self, s):
         for rt, v in zip(self.runtimes, s["effects"]):
             rt.unstash(v)
+        if s["nlist"] is not None:
+            # (a rebuild inside the peek is undone: the list order is part of the run)
+            nl = self.nlist
+            nl.pi, nl.pj, nl.npairs, nl.x_build, nl.nbuilds = s["nlist"]
+        self._pb = s["pb"]
+        self._relink = s["relink"]
         for name, cur in (("f", self._f), ("tq", self._tq), ("q_eval", self._q_eval)):
             if s[name] is not None and cur is not None and cur.shape == s[name].shape:
                 cur[...] = s[name]

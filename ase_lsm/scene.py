@@ -15,7 +15,10 @@ rotation       a rotational effect (RotationalBond, RotationalFriction): a torqu
                buffer, orientations in the cache check, RotationalVerlet required
 ============== ==============================================================
 """
-from .effects.base import Effect
+from .effects.base import Effect, Runtime
+
+#: the kinds of effect the framework knows (ase_lsm.effects.base)
+KINDS = ("bond", "pair", "particle", "wall", "integrator")
 from .effects.selection import overlap
 
 
@@ -29,6 +32,13 @@ class Scene:
             if not isinstance(e, Effect):
                 raise TypeError(f"{e!r} is not an ase_lsm effect; use the classes in "
                                 "ase_lsm.effects (e.g. ElasticBond(k=1.0))")
+            if e.kind not in KINDS:
+                raise TypeError(f"{e.name} has kind {e.kind!r}; an effect's kind is one "
+                                f"of {KINDS} (see ase_lsm.effects.base)")
+            if e.kind != "integrator" and type(e).Runtime is Runtime:
+                raise TypeError(f"{e.name} defines no Runtime: a {e.kind} effect needs "
+                                "a Runtime subclass whose evaluate() adds its forces "
+                                "(docs/extending.md)")
         for a in range(len(effects)):
             for b in range(a):
                 if effects[a] == effects[b]:

@@ -63,7 +63,7 @@ def _contact_rows(contact, p, normal_only):
 def _translational(n, m, contact, pairwise, sites, pairs):
     load = np.zeros(n)
     ii, jj, kk = [], [], []
-    k_contact = max([float(np.max(np.maximum(s.kn, s.ks))) for s in contact],
+    k_contact = max([float(np.max(np.maximum(s.kn, s.ks), initial=0.0)) for s in contact],
                     default=0.0)
     for s in pairwise:
         ii.append(s.i); jj.append(s.j)
@@ -91,8 +91,8 @@ def _rotational(n, m, inertia, contact, pairwise, sites, pairs):
     lt = np.zeros(n)
     lr = np.zeros(n)
     rows = []      # (i, j, kn, ks, kbt, l_i, l_j)
-    k_n = max([float(np.max(s.kn)) for s in contact], default=0.0)
-    k_s = max([float(np.max(s.ks)) for s in contact], default=0.0)
+    k_n = max([float(np.max(s.kn, initial=0.0)) for s in contact], default=0.0)
+    k_s = max([float(np.max(s.ks, initial=0.0)) for s in contact], default=0.0)
     for s in pairwise:
         rows.append((s.i, s.j, np.maximum(s.kn, k_n), max(s.ks, k_s), s.kbt,
                      s.li, s.lj))

@@ -7,7 +7,9 @@ from .rotational_bond import RotationalBond
 from .body import Gravity, ExternalForce
 from .damping import ViscousDamping, LocalDamping
 from .walls import ElasticWall, BondedWall
+from .hertz_mindlin import HertzMindlin, RotationalHertzMindlin
 
 __all__ = ["Effect", "ElasticBond", "Repulsion", "Friction", "Gravity",
            "ExternalForce", "ViscousDamping", "LocalDamping", "ElasticWall",
-           "BondedWall", "RotationalBond", "RotationalFriction"]
+           "BondedWall", "RotationalBond", "RotationalFriction", "HertzMindlin",
+           "RotationalHertzMindlin"]

@@ -28,11 +28,8 @@ class BodyForceRuntime(Runtime):
 
 
 def _example(effect):
-    from ..lattice import make_particles
-    x = np.array([[0.0, 0.0, 0.0], [2.0, 0.5, 0.0], [0.3, 1.8, 0.2]])
-    atoms = make_particles(x, 0.5, [1.0, 2.0, 1.5])
-    atoms.set_tags([0, 1, 1])
-    return atoms, [effect]
+    from .examples import example_block
+    return example_block(), [effect]
 
 
 def _vector(v, name):

@@ -350,11 +350,9 @@ class ElasticBond(Effect):
 
     @classmethod
     def example(cls):
-        """A stretched and sheared bonded triangle (no bond near breaking)."""
-        from ..lattice import make_particles
-        x = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.87, 0.1]])
-        atoms = make_particles(x, 0.5, [1.0, 2.0, 1.5])
-        return atoms, [cls(k=3.0, r_cut=1.5)]
+        """A bonded polydisperse block (bonds far from breaking)."""
+        from .examples import example_block
+        return example_block(), [cls(k=3.0, r_cut=1.5)]
 
 
 def _groups(within):

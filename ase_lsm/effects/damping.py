@@ -58,7 +58,6 @@ class LocalDamping(Effect):
 
 
 def _example(effect):
-    from ..lattice import make_particles
-    x = np.array([[0.0, 0.0, 0.0], [2.0, 0.5, 0.0]])
-    return make_particles(x, 0.5, [1.0, 2.0]), [effect]
+    from .examples import example_block
+    return example_block(), [effect]
 

@@ -73,17 +73,21 @@ class FrictionRuntime(PairRuntime):
         self.table.staged_diss = 0.0
 
     def stash(self):
+        # committed arrays are replaced (remap, commit), never written in place:
+        # references suffice; the staged ones are written by every evaluation
         c = self.table
-        return {"new": [a.copy() for a in (c.new_ft, c.new_d0, c.new_slip,
-                                           c.new_active)],
-                "staged_diss": c.staged_diss, "rows": len(c.ft)}
+        out = super().stash()
+        out["committed"] = (c.ft, c.d0, c.slip, c.active, c.keys, c.sign)
+        out["new"] = tuple(a.copy() for a in (c.new_ft, c.new_d0, c.new_slip,
+                                              c.new_active))
+        out["staged_diss"] = c.staged_diss
+        return out
 
     def unstash(self, saved):
+        super().unstash(saved)
         c = self.table
-        if saved["rows"] == len(c.ft):       # (a rebuild remapped the rows: keep)
-            for a, v in zip((c.new_ft, c.new_d0, c.new_slip, c.new_active),
-                            saved["new"]):
-                a[...] = v
+        c.ft, c.d0, c.slip, c.active, c.keys, c.sign = saved["committed"]
+        c.new_ft, c.new_d0, c.new_slip, c.new_active = saved["new"]
         c.staged_diss = saved["staged_diss"]
 
     def state(self):
@@ -137,15 +141,10 @@ class Friction(Effect):
 
     @classmethod
     def example(cls):
-        """Overlapping spheres of different sizes and masses (fresh contacts)."""
-        from ..lattice import make_particles
-        x = np.array([[0.0, 0.0, 0.0], [0.9, 0.1, 0.0], [0.3, 0.8, 0.2],
-                      [1.0, 0.9, -0.3]])
-        atoms = make_particles(x, [0.5, 0.45, 0.55, 0.5], [1.0, 2.0, 1.5, 0.7])
-        if cls.rotational:
-            from ..lattice import add_rotation
-            add_rotation(atoms)
-        return atoms, [cls(k_n=2.0, k_s=1.0, mu_s=0.6, mu_d=0.4)]
+        """A block of slightly overlapping polydisperse spheres."""
+        from .examples import example_block
+        return (example_block(rotational=cls.rotational),
+                [cls(k_n=2.0, k_s=1.0, mu_s=0.6, mu_d=0.4)])
 
 
 @dataclass(frozen=True)

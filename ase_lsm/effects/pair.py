@@ -37,6 +37,12 @@ class PairRuntime(Runtime):
             mk[:nl.npairs] = sel[nl.pi[:nl.npairs]] & sel[nl.pj[:nl.npairs]]
         self.mask = mk
 
+    def stash(self):
+        return {"mask": self.mask}       # replaced, never written, at a relink
+
+    def unstash(self, saved):
+        self.mask = saved["mask"]
+
     def reach(self, ctx):
         """Contact range: two of the largest particles touching."""
         return 2.0 * ctx.r_max

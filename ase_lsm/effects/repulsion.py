@@ -67,9 +67,6 @@ class Repulsion(Effect):
 
     @classmethod
     def example(cls):
-        """Four overlapping spheres of different sizes and masses."""
-        from ..lattice import make_particles
-        x = np.array([[0.0, 0.0, 0.0], [0.9, 0.1, 0.0], [0.3, 0.8, 0.2],
-                      [1.0, 0.9, -0.3]])
-        atoms = make_particles(x, [0.5, 0.45, 0.55, 0.5], [1.0, 2.0, 1.5, 0.7])
-        return atoms, [cls(k=2.0)]
+        """A block of slightly overlapping polydisperse spheres."""
+        from .examples import example_block
+        return example_block(), [cls(k=2.0)]

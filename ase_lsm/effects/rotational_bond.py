@@ -187,12 +187,10 @@ class RotationalBond(Effect):
 
     @classmethod
     def example(cls):
-        """A bent, twisted and stretched bonded triangle of rotational particles."""
-        from ..lattice import make_particles, add_rotation
-        x = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.87, 0.1]])
-        atoms = make_particles(x, 0.5, [1.0, 2.0, 1.5])
-        add_rotation(atoms)
-        return atoms, [cls(kn=3.0, ks=1.0, kb=0.5, kt=0.3)]
+        """A bonded block of rotational particles in random orientations."""
+        from .examples import example_block
+        return (example_block(rotational=True),
+                [cls(kn=3.0, ks=1.0, kb=0.5, kt=0.3)])
 
     @property
     def k(self):

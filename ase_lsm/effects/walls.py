@@ -208,11 +208,8 @@ def _indices_of(ids, wanted, label):
 
 
 def _example(wall):
-    from ..lattice import make_particles
-    x = np.array([[0.0, 0.4, 0.0], [1.2, 0.3, 0.1], [0.5, 1.5, -0.2]])
-    atoms = make_particles(x, 0.5, [1.0, 2.0, 1.5])
-    atoms.set_tags([1, 1, 0])
-    return atoms, [wall]
+    from .examples import example_block
+    return example_block(), [wall]
 
 
 def _unit(v, name):
@@ -249,8 +246,8 @@ class ElasticWall(Effect):
 
     @classmethod
     def example(cls):
-        """A floor at y = 0.5 that three spheres press into."""
-        return _example(cls("floor", (0.0, 0.5, 0.0), (0.0, 1.0, 0.0), k=3.0))
+        """A floor at y = 0.1 that the bottom layer of the block presses into."""
+        return _example(cls("floor", (0.0, 0.1, 0.0), (0.0, 1.0, 0.0), k=3.0))
 
 
 @dataclass(frozen=True)
@@ -271,7 +268,7 @@ class BondedWall(Effect):
 
     @classmethod
     def example(cls):
-        """A plate tied to the two particles tagged 1."""
+        """A plate tied to the particles tagged 1."""
         return _example(cls("plate", (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), k=3.0,
                             tags=(1,), k_shear=1.5))
 

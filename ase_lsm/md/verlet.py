@@ -262,13 +262,18 @@ class RotationalVerlet(LSMVerlet):
         a = atoms.arrays
         if "momenta" not in a:
             atoms.set_momenta(np.zeros_like(a["positions"]))
+        if calc.pending:
+            # the first evaluation's proposals (e.g. a get_forces() before the run),
+            # committed before any new evaluation as LSMVerlet does
+            calc.commit()
         if self.guard is not None:
             self.guard.note_observers(a["positions"])
         # (needs_forces also compares the orientations; collective under MPI)
         if calc.needs_forces(atoms):
             atoms.get_forces(md=True)     # an observer moved or turned particles
-        if calc.pending:
-            calc.commit()
+            if calc.pending:
+                # proposals at the positions an observer set: part of this step
+                calc.commit(count=False)
         x, p, q, w = a["positions"], a["momenta"], a[QUAT], a[OMEGA]
         m = a["masses"] if "masses" in a else atoms.get_masses()
         inv_i = 1.0 / moment_of_inertia(atoms)
