@@ -10,6 +10,7 @@ import numpy as np
 
 from .base import Runtime, Springs
 from .selection import mask_of
+from ..kernels.law_loop import law_energy, law_stiffness, pair_law_loop
 
 
 class PairRuntime(Runtime):
@@ -64,3 +65,45 @@ class PairRuntime(Runtime):
             raise ctx.error(f"particles {ctx.ids[nl.pi[bad]]} and {ctx.ids[nl.pj[bad]]} "
                             "(global ids) are at the same position (r = 0): the "
                             "contact normal is undefined; move them apart")
+
+
+class ContactLawRuntime(PairRuntime):
+    """Runtime of a history-free contact law given as an ``@njit`` normal law.
+
+    The effect provides ``law`` (``law(r, ri, rj, p) -> (fn, e, kt)``, see
+    :mod:`ase_lsm.kernels.law_loop`) and ``law_params()`` (a float64 array); forces,
+    the time-step stiffness (the law's tangent at the current overlap, at least
+    ``REFERENCE_OVERLAP`` R*), the contact energy and, with it, everything the
+    framework needs follow from them. docs/extending.md shows a user law.
+    """
+    #: overlap (fraction of R*) at which the stiffness of a non-touching row is taken
+    REFERENCE_OVERLAP = 0.05
+
+    def __init__(self, effect):
+        super().__init__(effect)
+        self.p = np.ascontiguousarray(effect.law_params(), dtype=np.float64)
+
+    def evaluate(self, ctx):
+        nl = ctx.nlist
+        e, bad = pair_law_loop(type(self.effect).law, self.p, ctx.x, ctx.radius, nl.pi,
+                               nl.pj, ctx.pb, self.mask, nl.npairs, ctx.intact,
+                               ctx.box, ctx.per, ctx.f, ctx.e_atom, ctx.want_e_atom,
+                               ctx.vir, ctx.want_vir, ctx.n_local)
+        self.check_bad(ctx, bad)
+        return e
+
+    def springs(self, ctx):
+        nl = ctx.nlist
+        p = nl.npairs
+        kn = np.zeros(p)
+        kt = np.zeros(p)
+        law_stiffness(type(self.effect).law, self.p, ctx.x, ctx.radius, nl.pi, nl.pj,
+                      p, ctx.box, ctx.per, self.REFERENCE_OVERLAP, kn, kt)
+        return [Springs("contact", self.mask, kn=kn, ks=0.0)]
+
+    def contact_energy(self, ctx, i, j, r):
+        sel = mask_of(self.effect.tags, ctx.tags)
+        out = np.zeros(len(i))
+        law_energy(type(self.effect).law, self.p, np.ascontiguousarray(r, dtype=float),
+                   ctx.radius[i], ctx.radius[j], out)
+        return np.where(sel[i] & sel[j], out, 0.0)

@@ -238,3 +238,35 @@ def frictional_law_loop(normal, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, 
             vir[4] += w * dx * fz
             vir[5] += w * dx * fy
     return e_tot, e_diss, bad
+
+
+@njit(cache=True)
+def law_stiffness(normal, p, x, radius, pi, pj, npairs, box, per, d_ref, kn, kt):
+    """Tangent normal stiffness dF_n/dd and the law's shear stiffness per pair row, at
+    the larger of the current overlap and ``d_ref`` R* (never zero for a law that
+    stiffens with overlap), by a central difference of ``normal``."""
+    for k in range(npairs):
+        i = pi[k]
+        j = pj[k]
+        dx, dy, dz = separation(x, i, j, box, per)
+        ri = radius[i]
+        rj = radius[j]
+        rs = ri + rj
+        d = max(rs - np.sqrt(dx * dx + dy * dy + dz * dz), d_ref * ri * rj / rs)
+        h = 1e-6 * d
+        fp, _, _ = normal(rs - d - h, ri, rj, p)
+        fm, _, _ = normal(rs - d + h, ri, rj, p)
+        _, _, t = normal(rs - d, ri, rj, p)
+        kn[k] = max((fp - fm) / (2.0 * h), 0.0)
+        kt[k] = t
+
+
+@njit(cache=True)
+def law_energy(normal, p, r, ri, rj, out):
+    """Normal energy of the law at distances r (0 where the spheres do not touch)."""
+    for k in range(r.shape[0]):
+        if r[k] < ri[k] + rj[k]:
+            _, e, _ = normal(r[k], ri[k], rj[k], p)
+            out[k] = e
+        else:
+            out[k] = 0.0
