@@ -36,7 +36,8 @@ from ase.calculators.calculator import (Calculator, all_changes,
 from .effects.base import Context, _serial_reduce
 from .errors import LSMError
 from .kernels.neighbors import bond_csr, mark_bonded_pairs
-from .kernels.integrate import same_positions, rotational_kinetic
+from .kernels.integrate import (same_positions, rotational_kinetic,
+                                translational_kinetic)
 from .lattice.particles import ID, RADIUS, DIM, QUAT, OMEGA, moment_of_inertia
 from .scene import Scene
 from .stability import gershgorin_load
@@ -682,7 +683,10 @@ class LatticeSolid(Calculator):
         ``kinetic_rotational`` = sum I |omega|^2 / 2 is listed and included in
         ``total``.
         """
-        ek = atoms.get_kinetic_energy()
+        p = atoms.arrays.get("momenta")
+        # (under MPI the sums over all ranks, like atoms.get_kinetic_energy())
+        ek = 0.0 if p is None else self.global_sum(
+            translational_kinetic(p, self._masses(atoms)))
         ep = atoms.get_potential_energy()
         work = sum(w.work for w in self.walls.values())
         released = self.energy_released

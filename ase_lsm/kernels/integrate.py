@@ -172,3 +172,12 @@ def rotational_kinetic(w, inertia):
     for a in range(w.shape[0]):
         e += 0.5 * inertia[a] * (w[a, 0] ** 2 + w[a, 1] ** 2 + w[a, 2] ** 2)
     return e
+
+
+@njit(cache=True)
+def translational_kinetic(p, m):
+    """sum |p|^2 / 2 m."""
+    e = 0.0
+    for a in range(p.shape[0]):
+        e += 0.5 * (p[a, 0] ** 2 + p[a, 1] ** 2 + p[a, 2] ** 2) / m[a]
+    return e

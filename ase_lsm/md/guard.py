@@ -12,8 +12,8 @@
   ``energy_growth`` x the largest energy scale seen so far (an unstable mode grows
   exponentially, so this trips within a few checks; a source-free run cannot grow).
 
-Every ``every`` steps that pass, it keeps an in-memory copy of the state that changes
-(positions, momenta, bond states, contact history, walls, counters). On a failure it
+Every ``snapshot_every`` steps whose energy check passed, it keeps an in-memory copy
+of the state (every array of the Atoms and the calculator's ``state_dict()``). On a failure it
 puts that last good state back into the Atoms and the calculator, writes it as a
 checkpoint (``ase_lsm.io.write_checkpoint``; resumable with ``read_checkpoint``) to a
 file that does not exist yet (never overwriting one), and raises ``LSMError`` saying
@@ -26,6 +26,15 @@ import numpy as np
 from ..errors import LSMError
 from ..io.checkpoint import write_checkpoint
 from ..lattice.particles import ID, RADIUS
+
+
+def _interval(name, value):
+    import numbers
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) \
+            or value < 1:
+        raise ValueError(f"{name} must be a whole number of steps >= 1, got "
+                         f"{value!r}")
+    return int(value)
 
 
 def _fresh_path(path):
@@ -46,7 +55,10 @@ class StabilityGuard:
     ----------
     dyn : LSMVerlet
     every : int
-        Steps between energy checks and in-memory snapshots.
+        Steps between energy checks (``LSMVerlet(check_interval=...)``).
+    snapshot_every : int or None
+        Steps between in-memory snapshots of the good state (a multiple of
+        ``every``; default 5 x every): the state a failure falls back to.
     rescue : str or None
         Checkpoint path for the last good state on failure (a numeric suffix is added
         if it exists); None keeps it in memory only (restored into the Atoms).
@@ -57,11 +69,16 @@ class StabilityGuard:
     """
 
     def __init__(self, dyn, every=10, rescue="lsm_rescue.h5", energy_growth=1.0,
-                 max_step_fraction=0.5):
+                 max_step_fraction=0.5, snapshot_every=None):
         self.dyn = dyn
-        self.every = int(every)
-        if self.every < 1:
-            raise ValueError(f"every must be >= 1, got {every!r}")
+        self.every = _interval("check_interval", every)
+        self.snapshot_every = _interval(
+            "snapshot_interval", 5 * self.every if snapshot_every is None
+            else snapshot_every)
+        if self.snapshot_every % self.every:
+            raise ValueError(f"snapshot_interval ({self.snapshot_every}) must be a "
+                             f"multiple of check_interval ({self.every}): a snapshot "
+                             "is taken after an energy check passed")
         self.rescue = rescue
         self.energy_growth = float(energy_growth)
         self.max_step_fraction = float(max_step_fraction)
@@ -119,6 +136,10 @@ class StabilityGuard:
         if calc.nsteps % self.every == 0:
             self._check_energy()
 
+    def start(self):
+        """The reference energy and the first good state (at the run's start)."""
+        self._check_energy()
+
     def rebase(self):
         """Take the current energy as the new reference (the user may have changed the
         state between runs); the last good state is kept (no copy here)."""
@@ -162,7 +183,8 @@ class StabilityGuard:
                       "with no source: an unstable mode (time step above the stability "
                       "limit of the current contacts?)")
         self.checks += 1
-        self.snapshot()
+        if self.good is None or self.dyn.atoms.calc.nsteps % self.snapshot_every == 0:
+            self.snapshot()
 
     @staticmethod
     def _flows(b):

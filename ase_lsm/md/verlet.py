@@ -48,8 +48,12 @@ class LSMVerlet(VelocityVerlet):
         particle moving more than half its radius in a step, energy growing without a
         source; on failure the last good state is restored and written to ``rescue``.
     check_interval : int or None
-        Steps between the guard's energy checks and in-memory good-state snapshots
-        (default 10; 100 under MPI, where they cost collectives and copies).
+        Steps between the guard's energy checks (default 10; 20 under MPI, where
+        they cost collectives).
+    snapshot_interval : int or None
+        Steps between the guard's in-memory copies of the good state, the state a
+        failure falls back to (a multiple of check_interval; default 5 x
+        check_interval).
     rescue : str or None
         Checkpoint file for the last good state on failure (never overwritten: a
         numeric suffix is added if it exists).
@@ -60,7 +64,8 @@ class LSMVerlet(VelocityVerlet):
     integrates_rotation = False
 
     def __init__(self, atoms, timestep, allow_unstable_dt=False, guard=True,
-                 check_interval=None, rescue="lsm_rescue.h5", **kwargs):
+                 check_interval=None, rescue="lsm_rescue.h5", snapshot_interval=None,
+                 **kwargs):
         super().__init__(atoms, timestep=timestep, **kwargs)
         calc = atoms.calc
         if calc is None or not hasattr(calc, "commit"):
@@ -84,11 +89,12 @@ class LSMVerlet(VelocityVerlet):
             # under MPI an energy check and snapshot cost collectives and copies of the
             # rank's share: less often there
             comm = getattr(calc, "comm", None)
-            check_interval = 100 if comm is not None and comm.Get_size() > 1 else 10
-        self.guard = StabilityGuard(self, every=check_interval, rescue=rescue) \
+            check_interval = 20 if comm is not None and comm.Get_size() > 1 else 10
+        self.guard = StabilityGuard(self, every=check_interval, rescue=rescue,
+                                    snapshot_every=snapshot_interval) \
             if guard else None
         if self.guard is not None:
-            self.guard._check_energy()     # reference energy and the first good state
+            self.guard.start()     # reference energy and the first good state
 
     def irun(self, steps=50):
         if self.guard is not None:
