@@ -1,4 +1,5 @@
 import os
+import signal
 import sys
 
 import numpy as np
@@ -6,6 +7,16 @@ import pytest
 
 # MPI tests start the venv's mpiexec (MPICH from PyPI), never a system one.
 os.environ["PATH"] = os.path.dirname(sys.executable) + os.pathsep + os.environ["PATH"]
+
+
+def _terminated(signum, frame):
+    # SIGTERM (e.g. CI's `timeout` around pytest) ends the run as Ctrl-C does, so that
+    # a running MPI test's clean-up (tests/mpi_helpers.py: end its own process group)
+    # runs instead of leaving its job to its own timeout
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+signal.signal(signal.SIGTERM, _terminated)
 
 import ase_lsm as lsm  # noqa: E402
 

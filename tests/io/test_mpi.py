@@ -5,13 +5,13 @@ The 2-rank script runs 30 steps, checkpoints, restarts at 2 ranks from its own a
 from a serial checkpoint, and writes H5MD/extxyz with break events; the test compares
 with the same run done serially in-process.
 """
-import os
-import subprocess
 import sys
 import textwrap
 
 import numpy as np
 import pytest
+
+from mpi_helpers import run_mpi
 
 from ase_lsm.io import (BreakEventLog, H5MDWriter, read_checkpoint, read_frames,
                         write_checkpoint)
@@ -102,11 +102,8 @@ def test_two_ranks_write_the_serial_file_and_restart_across_rank_counts(
     final = serial_reference(tmp_path, make_lattice)
     script = tmp_path / "two_ranks.py"
     script.write_text(SCRIPT)
-    mpiexec = os.path.join(os.path.dirname(sys.executable), "mpiexec")
-    env = dict(os.environ, NUMBA_NUM_THREADS="1", MPIR_CVAR_ENABLE_HEAVY_YIELD="1")
-    run = subprocess.run(["timeout", "120", mpiexec, "-n", "2", sys.executable,
-                          "-W", "ignore::FutureWarning", str(script), str(tmp_path)],
-                         capture_output=True, text=True, env=env)
+    run = run_mpi([sys.executable, "-W", "ignore::FutureWarning", script, tmp_path],
+                  n=2, timeout=120)
     assert run.returncode == 0, run.stderr[-3000:]
     assert "OK 2" in run.stdout
     # progress is printed once per call after the first, by rank 0 only
@@ -213,11 +210,8 @@ def test_two_rank_checkpoint_with_bonded_walls_and_unbreakable_bonds(tmp_path):
     # after a restart reaches the longest (stretched) unbreakable bond
     script = tmp_path / "walls.py"
     script.write_text(WALL_SCRIPT)
-    mpiexec = os.path.join(os.path.dirname(sys.executable), "mpiexec")
-    env = dict(os.environ, NUMBA_NUM_THREADS="1", MPIR_CVAR_ENABLE_HEAVY_YIELD="1")
-    run = subprocess.run(["timeout", "120", mpiexec, "-n", "2", sys.executable,
-                          "-W", "ignore::FutureWarning", str(script), str(tmp_path)],
-                         capture_output=True, text=True, env=env)
+    run = run_mpi([sys.executable, "-W", "ignore::FutureWarning", script, tmp_path],
+                  n=2, timeout=120)
     assert run.returncode == 0, run.stderr[-3000:]
     assert "OK 2" in run.stdout
     z = np.load(tmp_path / "walls.npz")

@@ -1,7 +1,8 @@
 """MPI runs of the parallel backend: serial-versus-parallel equivalence by global id.
 
 Each test starts ``timeout 120 mpiexec -n 2 python tests/parallel/equivalence.py CASE``
-(the venv's MPICH) and asserts on its return code and its ``RESULT`` line; the script
+(the venv's MPICH, through ``mpi_helpers.run_mpi``: its own process group, ended on
+timeout) and asserts on its return code and its ``RESULT`` line; the script
 itself compares forces (<= 1e-12 relative; in practice bit-identical), energy, stress,
 positions and momenta after a run, and the bond table (same broken bonds, same break
 steps) with a serial run of the same system. The numba kernels are compiled serially
@@ -11,38 +12,25 @@ import json
 import os
 import subprocess
 import sys
-import time
 
 import pytest
 
+from mpi_helpers import ROOT, mpi_env, run_mpi
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 SCRIPT = os.path.join(HERE, "equivalence.py")
-BIN = os.path.dirname(sys.executable)
-ROOT = os.path.dirname(os.path.dirname(HERE))
-
-
-def _env(heavy_yield=False):
-    env = dict(os.environ)
-    env["PATH"] = BIN + os.pathsep + env.get("PATH", "")
-    env["NUMBA_NUM_THREADS"] = "1"
-    env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
-    env["MPIR_CVAR_ENABLE_HEAVY_YIELD"] = "1" if heavy_yield else "0"
-    return env
 
 
 def run(args, n=2, timeout=120, heavy_yield=False):
-    cmd = ["timeout", str(timeout), os.path.join(BIN, "mpiexec"), "-n", str(n),
-           sys.executable, SCRIPT] + list(args)
-    t0 = time.perf_counter()
-    p = subprocess.run(cmd, capture_output=True, text=True, env=_env(heavy_yield),
-                       cwd=ROOT)
-    return p, time.perf_counter() - t0
+    p = run_mpi([sys.executable, SCRIPT] + list(args), n=n, timeout=timeout,
+                env=mpi_env(heavy_yield))
+    return p, p.wall
 
 
 @pytest.fixture(scope="module", autouse=True)
 def warm_numba_cache():
     p = subprocess.run([sys.executable, SCRIPT, "warm"], capture_output=True,
-                       text=True, env=_env(), cwd=ROOT, timeout=300)
+                       text=True, env=mpi_env(False), cwd=ROOT, timeout=300)
     assert p.returncode == 0, p.stderr[-3000:]
 
 
@@ -152,9 +140,8 @@ def test_wall_moved_on_one_rank_only_is_refused():
 def test_parallel_wave_example_prints_the_serial_wave_speeds(tmp_path):
     from ase_lsm.verification import wave_test
     out = tmp_path / "wave_parallel.png"
-    cmd = ["timeout", "200", os.path.join(BIN, "mpiexec"), "-n", "2", sys.executable,
-           os.path.join(ROOT, "examples", "parallel_wave.py"), "--out", str(out)]
-    p = subprocess.run(cmd, capture_output=True, text=True, env=_env(), cwd=ROOT)
+    p = run_mpi([sys.executable, os.path.join(ROOT, "examples", "parallel_wave.py"),
+                 "--out", str(out)], n=2, timeout=200, env=mpi_env(False))
     assert p.returncode == 0, p.stderr[-3000:]
     line = [ln for ln in p.stdout.splitlines() if ln.startswith("exact:")]
     assert len(line) == 1, p.stdout
