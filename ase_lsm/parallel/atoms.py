@@ -22,7 +22,8 @@ from ..calculator import LatticeSolid
 from ..lattice.particles import ID
 from .calculator import ParallelLatticeSolid
 from .comm import allreduce, install_abort_hook, world
-from .decomposition import decomposition_for
+from ..effects.selection import integer
+from .decomposition import as_grid, decomposition_for
 
 
 def _as_parallel_calculator(calc, comm):
@@ -125,20 +126,30 @@ def distribute(atoms, comm=None, grid=None, root=None):
         only on rank ``root`` (others may pass None; it is broadcast once).
     comm : mpi4py communicator, default MPI.COMM_WORLD
     grid : 3 ints or None
-        Subdomains per axis, product = number of ranks; None chooses the grid that
-        minimises the halo per rank for the box shape (z never cut in 2D).
+        Subdomains per axis, positive integers (numpy integers too), product = number
+        of ranks; None chooses the grid that minimises the halo per rank for the box
+        shape (z never cut in 2D). Anything else raises TypeError / ValueError naming
+        the value.
     root : int or None
 
     Returns
     -------
     ParallelAtoms with the particles whose (wrapped) position lies in this rank's
     subdomain, all arrays kept; a fresh LatticeSolid attached to ``atoms`` moves along.
-    Installs the abort-on-uncaught-exception hook when there is more than one rank.
+    The abort hook (``comm.install_abort_hook``) is installed by ``import
+    ase_lsm.parallel`` already, when there is more than one rank.
     """
     comm = world() if comm is None else comm
     size, rank = comm.Get_size(), comm.Get_rank()
-    install_abort_hook(comm)
+    install_abort_hook(comm)          # (already installed at import; idempotent)
+    if grid is not None:
+        grid = as_grid(grid)          # refused on every rank alike, before any message
     if root is not None:
+        root = integer("distribute: root", root, minimum=0,
+                       fix=f"root is the rank holding the system, 0 to {size - 1}")
+        if root >= size:
+            raise ValueError(f"distribute: root={root!r} but the job has {size} ranks; "
+                             f"root is the rank holding the system, 0 to {size - 1}")
         atoms = comm.bcast(atoms if rank == root else None, root=root)   # setup only
     if isinstance(atoms, ParallelAtoms):
         raise TypeError("these atoms are already distributed")

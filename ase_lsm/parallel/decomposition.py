@@ -16,6 +16,30 @@ import itertools
 import numpy as np
 from mpi4py import MPI
 
+from ..effects.selection import integer
+
+_GRID_FIX = ("grid=(gx, gy, gz) gives the subdomains per axis: three positive integers "
+             "whose product is the number of ranks (grid=None chooses one)")
+
+
+def as_grid(grid):
+    """``grid`` as a tuple of 3 Python ints >= 1 (numpy integers accepted).
+
+    Raises TypeError / ValueError naming ``grid``, the value and the fix.
+    """
+    if isinstance(grid, (str, bytes, dict)):
+        raise TypeError(f"grid must be 3 positive integers, got {grid!r}; {_GRID_FIX}")
+    try:
+        items = list(grid)
+    except TypeError:
+        raise TypeError(f"grid must be 3 positive integers, got {grid!r}; "
+                        f"{_GRID_FIX}") from None
+    if len(items) != 3:
+        raise ValueError(f"grid must be 3 positive integers, got {grid!r} "
+                         f"({len(items)} values); {_GRID_FIX}")
+    return tuple(integer(f"grid[{d}] (in grid={grid!r})", g, minimum=1, fix=_GRID_FIX)
+                 for d, g in enumerate(items))
+
 
 def choose_grid(size, lengths, dim=3, per=(False, False, False)):
     """Grid (gx, gy, gz) with gx * gy * gz = size minimising the cut area per rank.
@@ -25,6 +49,7 @@ def choose_grid(size, lengths, dim=3, per=(False, False, False)):
     axes of the subdomain face area times its number of cut faces (2, or 1 for an open
     axis cut in two). Ties go to MPI.Compute_dims' balanced order.
     """
+    size = integer("choose_grid: size (the number of ranks)", size, minimum=1)
     lengths = np.maximum(np.asarray(lengths, dtype=float), 1e-300)
     axes = 2 if dim == 2 else 3
     best, best_cost = None, np.inf
@@ -67,7 +92,7 @@ class Decomposition:
     """
 
     def __init__(self, grid, lo, hi, per, rank):
-        self.grid = np.array(grid, dtype=np.int64)
+        self.grid = np.array(as_grid(grid), dtype=np.int64)
         self.size = int(self.grid.prod())
         self.lo = np.asarray(lo, dtype=float).copy()
         self.hi = np.asarray(hi, dtype=float).copy()
@@ -190,9 +215,7 @@ def decomposition_for(atoms, size, rank, grid=None):
             lo[d], hi[d] = x[:, d].min(), x[:, d].max()
     if grid is None:
         grid = choose_grid(size, hi - lo, dim, per)
-    grid = tuple(int(g) for g in grid)
-    if len(grid) != 3 or min(grid) < 1:
-        raise ValueError(f"grid must be 3 positive ints, got {grid!r}")
+    grid = as_grid(grid)
     if int(np.prod(grid)) != size:
         raise ValueError(f"grid {grid} has {int(np.prod(grid))} subdomains but the job "
                          f"has {size} ranks: prod(grid) must equal the rank count")
