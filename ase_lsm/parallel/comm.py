@@ -43,6 +43,10 @@ def _prefix(text):
     return "".join(f"[rank {rank}/{size}] {ln}" for ln in text.splitlines(True))
 
 
+def _mpi_running():
+    return MPI.Is_initialized() and not MPI.Is_finalized()
+
+
 def _abort(code, message):
     """Print ``message`` (rank-prefixed) on stderr and end the whole job with ``code``."""
     try:
@@ -70,7 +74,8 @@ class RankExit(SystemExit):
     @property
     def code(self):
         code = SystemExit.code.__get__(self, SystemExit)
-        if sys._getframe(0).f_back is None and code not in (None, 0):
+        if (sys._getframe(0).f_back is None and code not in (None, 0)
+                and _mpi_running()):
             # the interpreter's top-level handler: this rank is leaving with `code`
             if isinstance(code, int):
                 _abort(int(code) & 0xFF or 1,
@@ -121,6 +126,9 @@ def install_abort_hook(comm=None):
     previous = sys.excepthook
 
     def abort_on_error(etype, value, tb):
+        if not _mpi_running():            # after MPI_Finalize nobody waits: plain exit
+            previous(etype, value, tb)
+            return
         try:
             text = "".join(traceback.format_exception(etype, value, tb))
         except Exception:   # pragma: no cover - the abort matters more than the message
