@@ -114,6 +114,13 @@ CASES = {
         print(f"FINISHED {rank} {e!r}", flush=True)
         sys.exit(0)
     """,
+    # after MPI_Finalize nobody can wait for anybody: a plain exit with the code
+    "after_finalize": """
+        MPI.Finalize()
+        if rank == 1:
+            sys.exit(7)
+        print("RANK0_DONE", flush=True)
+    """,
     # one rank leaves early with code 0 while the other waits in a collective: a
     # normal end cannot be told from a slow rank, so the job waits (documented);
     # the timeout ends it and nothing is left running
@@ -220,3 +227,11 @@ def test_early_exit0_on_one_rank_waits_for_the_timeout_and_leaves_nothing(tmp_pa
     assert "NOT_REACHED" not in p.stdout, info
     assert p.wall < 8 + 15, info
     assert p.leftover == 0, info
+
+
+@pytest.mark.mpi
+def test_exit_after_mpi_finalize_is_a_plain_exit(tmp_path):
+    p, _, info = _run(tmp_path, "after_finalize")
+    assert p.returncode == 7, info
+    assert "aborting" not in p.stderr and "MPI_Abort" not in p.stderr, info
+    assert "RANK0_DONE" in p.stdout, info
