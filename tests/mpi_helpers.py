@@ -125,30 +125,28 @@ def run_mpi(argv, n=2, timeout=120, env=None, cwd=ROOT, heavy_yield=True, grace=
     t0 = time.perf_counter()
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          env=env, cwd=cwd, start_new_session=True)
-    seen, out, err = {}, [], []
+    seen, out, err, rc = {}, "", "", None
     deadline = t0 + timeout + grace
     try:
         while True:
             seen.update(_descendants(p.pid))
             try:
-                o, e = p.communicate(timeout=poll)
-                out.append(o)
-                err.append(e)
+                out, err = p.communicate(timeout=poll)
+                rc = p.returncode
                 break
             except subprocess.TimeoutExpired:
                 if time.perf_counter() > deadline:
                     _end_group(p)
-                    o, e = p.communicate()
-                    out.append(o)
-                    err.append(e + f"\n[run_mpi: still running {timeout + grace:.0f} s "
-                                   "after start: process group killed]\n")
-                    p.returncode = 124
+                    out, err = p.communicate()
+                    err += (f"\n[run_mpi: still running {timeout + grace:.0f} s after "
+                            "start: process group killed]\n")
+                    rc = 124
                     break
     finally:
         if p.poll() is None:                   # interrupted (KeyboardInterrupt, ...)
             _end_group(p)
         leftover = _end_by_pid(seen)
-    res = subprocess.CompletedProcess(cmd, p.returncode, "".join(out), "".join(err))
+    res = subprocess.CompletedProcess(cmd, rc, out, err)
     res.wall = time.perf_counter() - t0
     res.leftover = leftover
     return res

@@ -235,3 +235,48 @@ def test_exit_after_mpi_finalize_is_a_plain_exit(tmp_path):
     assert p.returncode == 7, info
     assert "aborting" not in p.stderr and "MPI_Abort" not in p.stderr, info
     assert "RANK0_DONE" in p.stdout, info
+
+
+@pytest.mark.mpi
+def test_run_mpi_ends_its_own_group_and_ranks_when_the_job_outlives_it(tmp_path):
+    # the helper's last resort (the launcher outliving its own `timeout`), forced by a
+    # deadline of 4 s on a job that hangs: the group is killed, the ranks (each in a
+    # session of its own) are ended by pid, no process of this job is left
+    import os
+    import sys
+    script = _script(tmp_path, "early_exit0")
+    p = run_mpi([sys.executable, script], n=2, timeout=60, grace=-56)
+    info = f"rc={p.returncode} wall={p.wall:.1f}s\n{p.stderr[-2000:]}"
+    assert p.returncode == 124 and "process group killed" in p.stderr, info
+    assert p.wall < 20, info
+    time.sleep(0.5)
+    mine = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                if str(script).encode() in f.read():
+                    with open(f"/proc/{pid}/stat") as g:
+                        if g.read().rsplit(")", 1)[1].split()[0] not in "ZX":
+                            mine.append(pid)
+        except OSError:
+            pass
+    assert mine == [], info
+
+
+def test_run_mpi_backstop_ends_a_recorded_process_by_pid_only():
+    # a process in a session of its own (as MPICH starts ranks) is out of reach of a
+    # group kill; the helper ends it by pid if pid and start time still match
+    import subprocess
+    import mpi_helpers
+    p = subprocess.Popen(["sleep", "60"], start_new_session=True)
+    try:
+        seen = {p.pid: mpi_helpers._proc_table()[p.pid][1]}
+        other = dict(seen)
+        other[p.pid] += 1                     # same pid, other start time: not ours
+        assert mpi_helpers._end_by_pid(other, settle=0.2) == 0 and p.poll() is None
+        assert mpi_helpers._end_by_pid(seen, settle=0.2) == 1
+        assert p.wait(5) == -9
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
