@@ -7,7 +7,7 @@ imports mpi4py.
   rank (so from ``import ase_lsm.parallel`` on, before any ``distribute``): a rank that
   ends *abnormally* ends the whole job with ``MPI_Abort``, so the other ranks, which
   may be blocked in a collective, do not hang. Abnormal means an uncaught exception
-  (traceback printed with a ``[rank r/n]`` prefix, exit code 1) or ``sys.exit(n)``,
+  (traceback printed with a ``[rank r/n]`` prefix, exit code 1; 130 for Ctrl-C) or ``sys.exit(n)``,
   ``exit(n)``, ``quit(n)`` with ``n`` not 0 or None (exit code ``n``; a string
   argument is printed and gives 1), the same as ``python -m mpi4py`` does. Without it,
   MPICH's ``MPI_Finalize``, called by mpi4py at exit, waits for the other ranks
@@ -134,7 +134,8 @@ def install_abort_hook(comm=None):
         except Exception:   # pragma: no cover - the abort matters more than the message
             previous(etype, value, tb)
             text = f"{etype.__name__}\n"
-        _abort(1, text)
+        # Ctrl-C: 128 + SIGINT, as Python and ``python -m mpi4py`` report it
+        _abort(130 if issubclass(etype, KeyboardInterrupt) else 1, text)
 
     sys.excepthook = abort_on_error
     sys.exit = _sys_exit
