@@ -8,6 +8,7 @@ within a few seconds of the failure. The failing rank prints ``FAILING_AT <time>
 just before it fails, so the delay is measured from the failure, not from the start
 (imports and numba compilation vary with the machine's load).
 """
+import re
 import textwrap
 import time
 
@@ -111,7 +112,8 @@ CASES = {
         except SystemExit as err:
             assert err.code == 5
         e = atoms.get_potential_energy()
-        print(f"FINISHED {rank} {e!r}", flush=True)
+        sys.stdout.write(f"FINISHED {rank} {e!r}\\n")
+        sys.stdout.flush()
         sys.exit(0)
     """,
     # after MPI_Finalize nobody can wait for anybody: a plain exit with the code
@@ -154,8 +156,7 @@ def _assert_aborted(p, end, info, rc, message, within=5.0):
     assert message in p.stderr, info
     assert "[rank 1/2]" in p.stderr, info
     assert "NOT_ABORTED" not in p.stdout, info
-    fail_at = [float(ln.split()[1]) for ln in p.stdout.splitlines()
-               if ln.startswith("FAILING_AT ")]
+    fail_at = [float(t) for t in re.findall(r"FAILING_AT ([0-9.]+)", p.stdout)]
     assert len(fail_at) == 1, info
     assert end - fail_at[0] < within, info     # promptly, not at the timeout
     assert p.leftover == 0, info
@@ -211,8 +212,8 @@ def test_normal_ends_and_caught_exits_do_not_abort(tmp_path):
     p, _, info = _run(tmp_path, "normal_ends")
     assert p.returncode == 0, info
     assert "aborting" not in p.stderr, info
-    done = sorted(ln.split()[1:] for ln in p.stdout.splitlines()
-                  if ln.startswith("FINISHED"))
+    # (the launcher may join the two ranks' lines: parse by pattern, not by line)
+    done = sorted(re.findall(r"FINISHED (\d) ([-+0-9.eE]+)", p.stdout))
     assert [r for r, _ in done] == ["0", "1"], info
     assert done[0][1] == done[1][1], info          # the global energy, on both ranks
     assert np.isfinite(float(done[0][1])), info
