@@ -21,34 +21,7 @@ import numpy as np
 
 from .effects.selection import integer
 from .effects.walls import ElasticWall
-
-
-class WallState:
-    """Mutable state of one wall (positions in [length], forces in [force])."""
-
-    def __init__(self, effect):
-        self.effect = effect
-        self.origin0 = np.array(effect.origin, dtype=float)
-        self.origin = self.origin0.copy()
-        self.normal = np.array(effect.normal, dtype=float)
-        self.velocity = np.zeros(3)
-        self.force = np.zeros(3)      # force of the particles on the wall, last evaluation
-        self.energy = 0.0             # wall-particle potential energy, last evaluation
-        # work done by the wall on the particles: booked by the calculator as the change
-        # of the wall's potential energy when it moved with the particles held still
-        self.work = 0.0
-
-    @property
-    def displacement(self):
-        return self.origin - self.origin0
-
-    def move_by(self, delta):
-        """Move the wall; the calculator books the work at its next evaluation."""
-        self.origin += np.asarray(delta, dtype=float)
-
-    def __repr__(self):
-        return (f"WallState({self.effect.label!r}, origin={self.origin.tolist()}, "
-                f"force={self.force.tolist()})")
+from .state.walls import WallState  # noqa: F401  (re-exported: calc.walls[label])
 
 
 def _wall_of(dyn, label, who):

@@ -7,6 +7,8 @@ import sys
 
 import pytest
 
+from mpi_helpers import run_mpi
+
 DOC = os.path.join(os.path.dirname(__file__), "..", "docs", "extending.md")
 
 
@@ -36,11 +38,7 @@ def test_user_law_runs_unchanged_on_two_ranks(tmp_path):
     path = script(tmp_path)
     serial = subprocess.run([sys.executable, str(path), str(tmp_path)],
                             capture_output=True, text=True, timeout=300)
-    exe = os.path.join(os.path.dirname(sys.executable), "mpiexec")
-    env = dict(os.environ, MPIR_CVAR_ENABLE_HEAVY_YIELD="1")
-    p = subprocess.run(["timeout", "300", exe, "-n", "2", sys.executable, str(path),
-                        str(tmp_path)], capture_output=True, text=True, env=env,
-                       start_new_session=True)
+    p = run_mpi([sys.executable, path, tmp_path], n=2, timeout=300)
     assert p.returncode == 0, p.stdout + p.stderr
     # the same physics on two ranks (sums in another order: round-off only)
     assert abs(energy(p.stdout) - energy(serial.stdout)) < 1e-9 * energy(serial.stdout)

@@ -25,11 +25,11 @@ from .base import Effect, Runtime, Springs, positive
 from .body import _vector
 from .selection import as_tags, mask_of
 from ..kernels.particle_loop import elastic_wall, bonded_wall
-from ..loading import WallState
+from ..state.walls import WallState
 
 
 class WallRuntime(Runtime):
-    """A wall's state: ``wall`` (:class:`~ase_lsm.loading.WallState`: origin, velocity,
+    """A wall's state: ``wall`` (:class:`~ase_lsm.state.walls.WallState`: origin, velocity,
     force and energy of the last evaluation, work done on the particles; global, the
     same on every rank) and ``evaluated_at``, the origin at the last evaluation (a
     loader moves the wall between steps; the next evaluation books the work)."""

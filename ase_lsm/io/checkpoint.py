@@ -271,6 +271,8 @@ def read_checkpoint(path, comm=None):
     truncated, not an ase_lsm checkpoint, missing or inconsistent data).
     """
     path = os.fspath(path)
+    if comm is not None:
+        from .. import parallel  # noqa: F401  (installs the MPI abort hook first)
     f = open_h5md(path)
     try:
         return _read_state(f, path, comm)

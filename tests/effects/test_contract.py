@@ -8,8 +8,6 @@ the scene sits, a saved and loaded state continues bit for bit, ``peek`` leaves 
 trace, the Gershgorin stiffness bounds the exact Hessian, and two MPI ranks give the
 serial forces by global id.
 """
-import os
-import subprocess
 import sys
 
 import numpy as np
@@ -18,6 +16,7 @@ import pytest
 import ase_lsm as lsm
 from ase_lsm.effects.base import Effect
 from ase_lsm.stability import numerical_hessian
+from mpi_helpers import run_mpi
 
 
 def _concrete():
@@ -263,11 +262,7 @@ def test_two_ranks_give_the_serial_forces_by_global_id(tmp_path):
     script = tmp_path / "contract_mpi.py"
     script.write_text(MPI_SCRIPT)
     names = ",".join(IDS)
-    env = dict(os.environ, MPIR_CVAR_ENABLE_HEAVY_YIELD="1")
-    exe = os.path.join(os.path.dirname(sys.executable), "mpiexec")
-    proc = subprocess.run(["timeout", "300", exe, "-n", "2", sys.executable,
-                           str(script), names], capture_output=True, text=True,
-                          env=env, start_new_session=True)
+    proc = run_mpi([sys.executable, script, names], n=2, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     line = next(ln for ln in proc.stdout.splitlines() if ln.startswith("WORST"))
     worst = eval(line[6:])
