@@ -56,7 +56,7 @@ def main(argv=None):
     events = BreakEventLog(atoms)
     dyn.attach(events, interval=1)
     every = max(args.steps // 100, 1)
-    traj = H5MDWriter(out("fracture.h5"), atoms, dyn=dyn, events=events, overwrite=True)
+    traj = H5MDWriter(out("fracture.h5md"), atoms, dyn=dyn, events=events, overwrite=True)
     dyn.attach(traj, interval=every)
     dyn.attach(ExtXYZWriter(out("fracture.xyz"), atoms, dyn=dyn, overwrite=True),
                interval=10 * every)
@@ -70,7 +70,7 @@ def main(argv=None):
           f"{len(atoms.calc.bonds)} bonds broken, released energy "
           f"{atoms.calc.energy_released:.4g}")
 
-    u = universe(out("fracture.h5"))
+    u = universe(out("fracture.h5md"))
     bb = BrokenBonds(u).run()
     ax = bb.plot()
     ax.figure.savefig(out("fracture.png"), dpi=120)

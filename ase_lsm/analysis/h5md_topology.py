@@ -1,16 +1,19 @@
 """An MDAnalysis topology parser for ase_lsm H5MD files (registered on import).
 
-MDAnalysis reads H5MD coordinates but has no H5MD topology parser, so with this module
-imported (``import ase_lsm.analysis`` does it) plain MDAnalysis opens a run in one call:
+Stock MDAnalysis opens an ase_lsm run with no import and no argument,
+``MDAnalysis.Universe("run.h5md")``: positions, velocities, forces, box, time, dt and
+every observable (``ts.data``), with a minimal topology (no masses, radii or bonds:
+MDAnalysis has no H5MD topology parser). With this module imported (``import
+ase_lsm.analysis`` does it) the same call also gives ids, masses, radii (first
+frame), types and bonds:
 
 >>> import MDAnalysis as mda, ase_lsm.analysis
->>> u = mda.Universe("run.h5md", convert_units=False)          # .h5md extension
->>> u = mda.Universe("run.h5", format="H5MD", topology_format="H5MD",
-...                  convert_units=False)                       # any other name
+>>> u = mda.Universe("run.h5md")
+>>> u = mda.Universe("run.h5", format="H5MD", topology_format="H5MD")  # other name
 
-giving ids, masses, radii (first frame), types and bonds. ``convert_units=False``
-because ase_lsm writes no unit attributes. :func:`ase_lsm.analysis.universe` does the
-same and also attaches ``u.lsm`` for the ase_lsm analyses.
+:func:`ase_lsm.analysis.universe` does the same and also attaches ``u.lsm`` for the
+ase_lsm analyses. Files of format version 1 (``/particles/all``, no units) need
+``convert_units=False`` or :func:`~ase_lsm.analysis.universe`.
 """
 import numpy as np
 from MDAnalysis import _PARSERS
@@ -19,13 +22,13 @@ from MDAnalysis.core.topologyattrs import (Atomids, Atomtypes, Bonds, Masses, Ra
                                            Resids, Resnums, Segids)
 from MDAnalysis.topology.base import TopologyReaderBase
 
-from ..io.h5md import open_h5md
+from ..io.h5md import open_h5md, particles_group
 
 
 def read_topology(path):
     """(n, ids, masses, radii, numbers, bond index pairs) of an H5MD file."""
     with open_h5md(path, require_lsm=False) as f:
-        part = f["particles"][list(f["particles"])[0]]
+        part = particles_group(f)
         n = part["position/value"].shape[1]
         ids = part["id"][()] if "id" in part else np.arange(n)
         masses = part["mass"][()] if "mass" in part else np.ones(n)

@@ -1,6 +1,6 @@
 """The MDAnalysis bridge: an ase_lsm run as an ``MDAnalysis.Universe`` in one call.
 
-``universe("run.h5")`` reads an H5MD file with MDAnalysis's own ``H5MDReader``
+``universe("run.h5md")`` reads an H5MD file with MDAnalysis's own ``H5MDReader``
 (positions, velocities, forces, box, time, and every observable in ``ts.data``) and adds
 the topology H5MD has no parser for: ``ids`` (lsm_id), ``masses``, ``radii`` (of the
 first frame), ``types`` (element labels) and ``bonds`` (all bonds ever made; which are
@@ -9,7 +9,7 @@ go through ``ase.io.read`` and :func:`to_universe`.
 
 MDAnalysis keeps coordinates, velocities and boxes in float32 (read exact values with
 :func:`ase_lsm.io.read_frames`). No unit conversion is done: values are in the run's
-units.
+(model) units, labelled with MDAnalysis's base units (:mod:`ase_lsm.io.fields`).
 
 ``u.lsm`` (:class:`LSMData`) carries what the analyses need beyond MDAnalysis: the bond
 rows as index pairs in file order, their parameters and the model dimension.
@@ -106,7 +106,7 @@ def universe(path, **kwargs):
 
 def _h5md_universe(path):
     import MDAnalysis as mda
-    from ..io.h5md import open_h5md
+    from ..io.h5md import open_h5md, particles_group
     from .h5md_topology import read_topology
     n, ids, masses, radii, numbers, bond_index = read_topology(path)
     with open_h5md(path, require_lsm=False) as f:
@@ -121,8 +121,11 @@ def _h5md_universe(path):
         if "ase_lsm/break_events" in f:
             g = f["ase_lsm/break_events"]
             lsm.events = {k: g[k][()] for k in g.keys()}
+        # format 2 labels every dataset with MDAnalysis's base units (a conversion
+        # by 1); older files have none and must not be converted
+        has_units = "unit" in particles_group(f)["position/value"].attrs
     u = mda.Universe.empty(n, trajectory=False)
-    u.load_new(path, format="H5MD", convert_units=False)
+    u.load_new(path, format="H5MD", convert_units=has_units)
     _add_topology(u, ids, masses, radii, numbers, lsm.bonds)
     u.lsm = lsm
     return u

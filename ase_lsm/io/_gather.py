@@ -13,9 +13,27 @@ every rank; only rank 0 receives the merged data (other ranks get None).
 """
 import numpy as np
 
-from ..lattice.particles import ID
+from ..lattice.particles import ID, OMEGA, QUAT
 from ..state.bonds import BondTable
 from ..state.bonds import COLUMNS as BOND_COLUMNS   # one definition of the persistent columns
+
+
+def comm_of(atoms, comm=None, where="this writer"):
+    """The communicator an observer works with: ``comm`` if given, else the one of
+    the atoms it observes (``ParallelAtoms.comm``), else None (serial).
+
+    So a script made parallel by ``distribute()`` needs no ``comm=`` anywhere: every
+    writer, log and analysis on distributed atoms is collective over their ranks.
+    A ``comm`` that is not the atoms' communicator (another size) is refused.
+    """
+    own = getattr(atoms, "comm", None)
+    if comm is None:
+        return own
+    if own is not None and getattr(own, "size", 1) != getattr(comm, "size", 1):
+        raise ValueError(f"{where}: comm= has {getattr(comm, 'size', 1)} ranks but the "
+                         f"atoms are distributed over {own.size}; leave comm=None to "
+                         "use the atoms' communicator")
+    return comm
 
 
 def is_root(comm):
@@ -65,9 +83,11 @@ def merge_bonds(parts):
     """Merge per-rank bond rows into one table sorted by (id_i, id_j), each bond once.
 
     A bond held by two ranks must agree on its state (both ranks decide breaking from
-    the same data); a disagreement raises ValueError naming the bond.
+    the same data); a disagreement raises ValueError naming the bond. Extra columns
+    (``load`` of a RotationalBond table) are merged as the persistent ones.
     """
-    cat = {k: np.concatenate([p[k] for p in parts]) for k in BOND_COLUMNS}
+    names = [k for k in parts[0] if k in BOND_COLUMNS or k in EXTRA_BOND_COLUMNS]
+    cat = {k: np.concatenate([p[k] for p in parts]) for k in names}
     order = np.lexsort((cat["id_j"], cat["id_i"]))
     cat = {k: v[order] for k, v in cat.items()}
     n = len(cat["id_i"])
@@ -97,17 +117,34 @@ def gather_by_id(fields, comm=None):
     return merge_by_id(parts) if comm.rank == 0 else None
 
 
-def bond_rows(table):
-    """The bond table's columns as a dict (copies), or an empty table for None."""
+#: per-bond attributes outside ``COLUMNS`` that writers may ask for (public
+#: attributes of a RotationalBond table: (Fn, Fs, Mt, Mb) at the last evaluation
+#: of each intact bond, at the breaking evaluation of each broken one)
+EXTRA_BOND_COLUMNS = {"load": (4,)}
+
+
+def bond_rows(table, extra=()):
+    """The bond table's columns as a dict (copies), or an empty table for None.
+
+    ``extra``: names of :data:`EXTRA_BOND_COLUMNS` to add (zeros if the table has
+    no such attribute).
+    """
     if table is None:
-        return BondTable(np.zeros(0, np.int64), np.zeros(0, np.int64), 0.0, 0.0,
+        rows = BondTable(np.zeros(0, np.int64), np.zeros(0, np.int64), 0.0, 0.0,
                          0.0).as_dict()
-    return table.as_dict()
+    else:
+        rows = table.as_dict()
+    n = len(rows["id_i"])
+    for k in extra:
+        v = getattr(table, k, None) if table is not None else None
+        rows[k] = (np.zeros((n,) + EXTRA_BOND_COLUMNS[k]) if v is None
+                   else np.array(v[:n], dtype=float))
+    return rows
 
 
-def gather_bonds(table, comm=None):
+def gather_bonds(table, comm=None, extra=()):
     """Gather the bond table to rank 0, sorted by (id_i, id_j), duplicates removed."""
-    rows = bond_rows(table)
+    rows = bond_rows(table, extra)
     if _serial(comm):
         return merge_bonds([rows])
     parts = comm.gather(rows, root=0)
@@ -121,10 +158,14 @@ def gather_sum(value, comm=None):
     return comm.allreduce(value)
 
 
-def particle_fields(atoms, velocities=True, energies=None, forces=None):
+def particle_fields(atoms, velocities=True, energies=None, forces=None,
+                    rotation=False, torques=None, arrays=False):
     """The owned particles' data as a dict for :func:`gather_by_id`.
 
-    Keys: id, position, radius, mass, numbers, [velocity], [energy], [force].
+    Keys: id, position, radius, mass, numbers, [velocity], [energy], [force];
+    ``rotation``: orientation (lsm_quat) and omega (lsm_omega) if the particles
+    are rotational; [torque]; ``arrays``: every other ``atoms.arrays`` entry as
+    ``"a:<name>"`` (user arrays included).
     """
     n = n_owned(atoms)
     a = atoms.arrays
@@ -140,4 +181,13 @@ def particle_fields(atoms, velocities=True, energies=None, forces=None):
         out["energy"] = np.asarray(energies[:n], dtype=float)
     if forces is not None:
         out["force"] = np.asarray(forces[:n], dtype=float)
+    if rotation and QUAT in a:
+        out["orientation"] = a[QUAT][:n].copy()
+        out["omega"] = a[OMEGA][:n].copy()
+    if torques is not None:
+        out["torque"] = np.asarray(torques[:n], dtype=float)
+    if arrays:
+        for k, v in a.items():
+            if k not in ("positions", "numbers", ID):
+                out["a:" + k] = v[:n].copy()
     return out

@@ -4,7 +4,7 @@ from ase import Atoms
 from ase.calculators.singlepoint import SinglePointCalculator
 from ase.io.formats import string2index
 
-from .h5md import open_h5md
+from .h5md import open_h5md, particles_group
 
 
 def read_frames(path, index=":"):
@@ -18,13 +18,14 @@ def read_frames(path, index=":"):
     Returns
     -------
     ase.Atoms or list of ase.Atoms, rows in global-id order, with arrays ``radius``,
-    ``lsm_id``, ``momenta``, masses, and a SinglePointCalculator holding forces and
+    ``lsm_id``, ``momenta``, masses (rotational runs: ``lsm_quat``, ``lsm_omega``,
+    ``lsm_torque``), and a SinglePointCalculator holding forces and
     per-particle energies where stored; ``info`` has ``step``, ``time``.
     """
     if isinstance(index, str):
         index = string2index(index)
     with open_h5md(path) as f:
-        part = f["particles/all"]
+        part = particles_group(f)
         nf = part["position/value"].shape[0]
         frames = range(nf)[index]
         single = isinstance(frames, int)
@@ -46,11 +47,16 @@ def read_frames(path, index=":"):
             a.set_array("momenta", part["velocity/value"][k] * mass[:, None])
             a.set_array("radius", part["radius/value"][k])
             a.set_array("lsm_id", ids.copy())
+            if "orientation" in part:
+                a.set_array("lsm_quat", part["orientation/value"][k])
+                a.set_array("lsm_omega", part["angular_velocity/value"][k])
             a.info.update(step=int(part["position/step"][k]),
                           time=float(part["position/time"][k]), lsm_dim=dim)
             res = {}
             if "force" in part:
                 res["forces"] = part["force/value"][k]
+            if "torque" in part:
+                a.set_array("lsm_torque", part["torque/value"][k])
             if "observables/lsm/energies" in f:
                 res["energies"] = f["observables/lsm/energies/value"][k]
                 res["energy"] = float(np.sum(res["energies"]))

@@ -1,48 +1,78 @@
-"""H5MD trajectories (h5py): float64 on disk, read natively by MDAnalysis and OVITO.
+"""H5MD trajectories (h5py): float64 on disk, opened by stock MDAnalysis as they are.
 
 Layout (H5MD 1.1, https://nongnu.org/h5md/; particle rows in global-id order)::
 
     /h5md                         version, author, creator (ase_lsm)
-    /particles/all/
+    /particles/trajectory/        (the group name MDAnalysis's reader looks for)
         box/                      attrs dimension=3, boundary (periodic|none) x 3
             edges/{step,time,value}     (F, 3) orthorhombic or (F, 3, 3) [length]
         position/{step,time,value}      (F, N, 3) float64 [length]
         velocity/{step,time,value}      (F, N, 3) float64 [length / time]
         force/{step,time,value}         (F, N, 3) float64 [force]      (forces=True)
         radius/{step,time,value}        (F, N) float64 [length]
+        orientation/{step,time,value}   (F, N, 4) unit quaternion (w, x, y, z),
+                                        body -> world            (rotational particles)
+        angular_velocity/{...}          (F, N, 3) world frame [1 / time]   (idem)
+        torque/{step,time,value}        (F, N, 3) [force length]   (rotational scene)
         id                              (N,) int64, lsm_id of each row
         mass                            (N,) float64 [mass]
         species                         (N,) atomic numbers (ASE labels)
     /observables/
+        dt/{step,time,value}            (F,) time between frames (MDAnalysis reads it
+                                        as u.trajectory.dt)
         kinetic_energy, potential_energy, energy_released   {step,time,value} (F,)
         lsm/energies/{step,time,value}  (F, N) per-particle potential energy
         lsm/bond_intact/{step,time,value} (F, B) bool, rows of /connectivity/bonds
+        lsm/bond_load/{step,time,value} (F, B, 4) RotationalBond (Fn, Fs, Mt, Mb)
         lsm/calc_step/{step,time,value} (F,) calc.nsteps at the frame
+        wall_<label>/{origin,force,work}/{step,time,value}  (F, 3), (F, 3), (F,)
     /connectivity/bonds             (B, 2) int64 global ids (id_i < id_j), sorted
     /parameters/ase_lsm/            attrs format, format_version, kind, dim, pbc,
-                                    n_frames (frames complete), effects (JSON)
+                                    n_frames (frames complete), effects (JSON),
+                                    units (JSON: the model's units, see io.fields)
         bonds/{r0,k,r_break,break_step} (B,); break_step as of the last frame
+        bonds/break_mode              (B,) int8 RotationalBond: 0 tension, 1 shear,
+                                      2 torsion, 3 bending, -1 intact (last frame)
     /ase_lsm/break_events/{step,id_i,id_j,position,length,energy}  (E,) (events=)
 
-MDAnalysis reads position, velocity, force, box and time, and every observable into
-``ts.data`` (``ts.data["lsm/bond_intact"]``); it has no H5MD topology parser, so
-:func:`ase_lsm.analysis.universe` adds ids, masses, radii and bonds. No ``unit``
-attributes are written (the model has no units of its own): open with
-``convert_units=False``. The ``step`` of a frame is ``dyn.nsteps`` if the writer
+Every value dataset (and every ``time``) has a ``unit`` attribute: the labels of
+:data:`ase_lsm.io.fields.UNITS`, MDAnalysis's own base units, so that
+``MDAnalysis.Universe("run.h5md")`` opens the file with no argument, converts
+nothing and shows the run's numbers (the model has no physical units; see
+:mod:`ase_lsm.io.fields`). MDAnalysis reads position, velocity, force, box, time
+and step, ``dt`` and every observable into ``ts.data``
+(``ts.data["lsm/bond_intact"]``); :func:`ase_lsm.analysis.universe` adds ids,
+masses, radii and bonds. The ``step`` of a frame is ``dyn.nsteps`` if the writer
 was given ``dyn``, else ``calc.nsteps``; ``time`` is ``dyn.get_time()`` or the step.
+
+Files written before this layout (``/particles/all``, no units) are still read by
+:func:`open_h5md`, :func:`~ase_lsm.io.read_frames` and
+:func:`ase_lsm.analysis.universe`; stock MDAnalysis needs the new layout.
 """
 import json
 import os
+import warnings
 
 import numpy as np
 
 from ._files import LSMFileError, check_new_path_on_root
-from ._gather import (_serial, gather_by_id, gather_bonds, gather_sum, is_root,
-                      n_owned, particle_fields)
+from ._gather import (_serial, comm_of, gather_by_id, gather_bonds, gather_sum,
+                      is_root, n_owned, particle_fields)
 from ._calc import ensure_evaluated, peek_energies, peek_forces
+from .fields import UNITS, break_modes, rotational_bond, torques_of
 
 FORMAT = "ase_lsm-h5md"
-FORMAT_VERSION = 1
+#: 2: /particles/trajectory, unit attributes, observables/dt, rotation, walls
+FORMAT_VERSION = 2
+#: the particles group MDAnalysis's H5MDReader needs (``parse_n_atoms``)
+PARTICLES = "trajectory"
+
+
+def particles_group(f):
+    """The particles group of an H5MD file: ``trajectory`` (this format), else the
+    first one (``all`` in files of format version 1, other writers)."""
+    p = f["particles"]
+    return p[PARTICLES] if PARTICLES in p else p[list(p)[0]]
 
 
 def _h5py():
@@ -60,7 +90,7 @@ def effects_json(calc):
 class _Series:
     """One H5MD time series (step, time, value), appended frame by frame."""
 
-    def __init__(self, group, name, shape=None, dtype=None):
+    def __init__(self, group, name, shape=None, dtype=None, unit=None):
         if shape is None:            # an existing series (append mode)
             g = group[name]
             self.step, self.time, self.value = g["step"], g["time"], g["value"]
@@ -70,10 +100,13 @@ class _Series:
                                      chunks=(1024,))
         self.time = g.create_dataset("time", (0,), maxshape=(None,), dtype="f8",
                                      chunks=(1024,))
+        self.time.attrs["unit"] = UNITS["time"]
         chunks = (1,) + tuple(shape) if shape else (1024,)
         self.value = g.create_dataset("value", (0,) + tuple(shape),
                                       maxshape=(None,) + tuple(shape), dtype=dtype,
                                       chunks=chunks)
+        if unit is not None:
+            self.value.attrs["unit"] = UNITS[unit]
 
     def append(self, step, time, value):
         n = self.step.shape[0]
@@ -88,6 +121,19 @@ class _Series:
             d.resize(n, axis=0)
 
 
+SUFFIXES = (".h5md",)
+
+
+def _check_suffix(path):
+    """MDAnalysis (and other tools) recognise H5MD by the ``.h5md`` extension: warn
+    (once per name) for another one; temporary files (``.name``) are exempt."""
+    p = os.fspath(path)
+    if not p.lower().endswith(SUFFIXES) and not os.path.basename(p).startswith("."):
+        warnings.warn(f"{p}: MDAnalysis recognises H5MD files by the .h5md "
+                      "extension; with another name it needs format='H5MD' (name "
+                      "the file *.h5md)", UserWarning, stacklevel=3)
+
+
 def box_of(atoms):
     """(edges, orthorhombic) for the H5MD box: the diagonal, or the full cell."""
     cell = np.asarray(atoms.cell[:], dtype=float)
@@ -99,7 +145,7 @@ def box_of(atoms):
 class H5MDWriter:
     """Write frames of a lattice solid run to an H5MD file; an ASE observer.
 
-    >>> writer = H5MDWriter("run.h5", atoms, dyn=dyn)
+    >>> writer = H5MDWriter("run.h5md", atoms, dyn=dyn)
     >>> dyn.attach(writer, interval=100)
     >>> dyn.run(10000); writer.close()
 
@@ -112,13 +158,23 @@ class H5MDWriter:
         Gives each frame's step (``dyn.nsteps``) and time (``dyn.get_time()``).
     overwrite : bool
     comm : mpi4py communicator, optional
-        Under MPI every rank calls the writer; rank 0 alone opens and writes the file,
-        rows gathered in global-id order.
+        Default: the communicator of ``atoms`` (``ParallelAtoms.comm`` after
+        ``distribute``), so the same script runs serially and under ``mpiexec``.
+        Every rank calls the writer; rank 0 alone opens and writes the file, rows
+        gathered in global-id order.
     energies : bool
         Store per-particle potential energies (one extra evaluation per frame, no
         effect on the run) and the total potential energy.
     forces : bool
         Store forces (already computed, free).
+    rotation : bool
+        Store orientations and angular velocities of rotational particles, and the
+        torques of a rotational scene (free).
+    bond_loads : bool
+        RotationalBond scenes: store the loads (Fn, Fs, Mt, Mb) of every bond per
+        frame (32 bytes per bond and frame) and the break mode of each broken bond.
+    walls : bool
+        Store each wall's origin, force and work per frame (``wall_<label>``).
     events : ase_lsm.io.BreakEventLog, optional
         Its break events are appended to ``/ase_lsm/break_events`` at every frame.
     append : bool
@@ -136,7 +192,11 @@ class H5MDWriter:
     """
 
     def __init__(self, path, atoms, dyn=None, overwrite=False, comm=None,
-                 energies=True, forces=True, events=None, append=False):
+                 energies=True, forces=True, events=None, append=False,
+                 rotation=True, bond_loads=True, walls=True):
+        comm = comm_of(atoms, comm, "H5MDWriter")
+        if path is not None and is_root(comm):
+            _check_suffix(path)
         exists = os.path.exists(path) if is_root(comm) else None
         if not _serial(comm):
             exists = comm.bcast(exists, root=0)
@@ -151,6 +211,9 @@ class H5MDWriter:
         self.comm = comm
         self.energies = bool(energies)
         self.forces = bool(forces)
+        self.rotation = bool(rotation)
+        self.bond_loads = bool(bond_loads)
+        self.walls = bool(walls)
         self.events = events
         self.nframes = 0
         self._f = None
@@ -171,16 +234,34 @@ class H5MDWriter:
         if prm.attrs.get("kind") != "trajectory":
             raise LSMFileError(self.path, "append=True needs a trajectory, not a "
                                f"{prm.attrs.get('kind')}")
-        part = f["particles/all"]
+        if int(prm.attrs.get("format_version", 1)) != FORMAT_VERSION:
+            raise LSMFileError(self.path, "append=True: written in ase_lsm H5MD format "
+                               f"version {prm.attrs.get('format_version', 1)}, this "
+                               f"writer writes version {FORMAT_VERSION}; continue in a "
+                               "new file")
+        part = particles_group(f)
         obs = f["observables"]
         self.N = part["position/value"].shape[1]
         self._ortho = part["box/edges/value"].ndim == 2
         self.forces = "force" in part
         self.energies = "lsm/energies" in obs
+        self.rotation = "orientation" in part
+        self._torque = "torque" in part
+        self.bond_loads = "lsm/bond_load" in obs
+        self._walls = [k[len("wall_"):] for k in obs if k.startswith("wall_")]
         self.s = {"edges": _Series(part["box"], "edges")}
-        for k in ("position", "velocity", "radius") + (("force",) if self.forces
-                                                       else ()):
+        names = ["position", "velocity", "radius"]
+        names += ["force"] if self.forces else []
+        names += ["orientation", "angular_velocity"] if self.rotation else []
+        names += ["torque"] if self._torque else []
+        for k in names:
             self.s[k] = _Series(part, k)
+        self.s["dt"] = _Series(obs, "dt")
+        if self.bond_loads:
+            self.s["bond_load"] = _Series(obs, "lsm/bond_load")
+        for lab in self._walls:
+            for q in ("origin", "force", "work"):
+                self.s[f"wall:{lab}:{q}"] = _Series(obs[f"wall_{lab}"], q)
         for k, name in (("kinetic_energy", "kinetic_energy"),
                         ("energy_released", "energy_released"),
                         ("calc_step", "lsm/calc_step")):
@@ -228,8 +309,12 @@ class H5MDWriter:
         calc = ensure_evaluated(atoms)
         e = peek_energies(atoms) if self.energies else None
         f = peek_forces(atoms) if self.forces else None
-        data = gather_by_id(particle_fields(atoms, True, e, f), self.comm)
-        bonds = gather_bonds(calc.bonds, self.comm)
+        tq = torques_of(atoms) if self.rotation else None
+        data = gather_by_id(particle_fields(atoms, True, e, f, self.rotation, tq),
+                            self.comm)
+        rb = rotational_bond(calc)
+        loads = self.bond_loads and rb is not None and calc.bonds is not None
+        bonds = gather_bonds(calc.bonds, self.comm, ("load",) if loads else ())
         n = n_owned(atoms)
         p = atoms.arrays.get("momenta")
         ekin = 0.0 if p is None else float(
@@ -256,28 +341,48 @@ class H5MDWriter:
         c.attrs["version"] = __version__
         N = len(data["id"])
         self.N = N
-        part = f.create_group("particles/all")
+        part = f.create_group("particles/" + PARTICLES)
         box = part.create_group("box")
         box.attrs["dimension"] = 3
         box.attrs["boundary"] = np.array(
             [b"periodic" if p else b"none" for p in atoms.pbc])
         edges, self._ortho = box_of(atoms)
-        self.s = {"edges": _Series(box, "edges", edges.shape, "f8"),
-                  "position": _Series(part, "position", (N, 3), "f8"),
-                  "velocity": _Series(part, "velocity", (N, 3), "f8"),
-                  "radius": _Series(part, "radius", (N,), "f8")}
+        self.s = {"edges": _Series(box, "edges", edges.shape, "f8", "length"),
+                  "position": _Series(part, "position", (N, 3), "f8", "length"),
+                  "velocity": _Series(part, "velocity", (N, 3), "f8", "velocity"),
+                  "radius": _Series(part, "radius", (N,), "f8", "length")}
         if self.forces:
-            self.s["force"] = _Series(part, "force", (N, 3), "f8")
+            self.s["force"] = _Series(part, "force", (N, 3), "f8", "force")
+        self.rotation = self.rotation and "orientation" in data
+        if self.rotation:
+            self.s["orientation"] = _Series(part, "orientation", (N, 4), "f8",
+                                            "dimensionless")
+            self.s["angular_velocity"] = _Series(part, "angular_velocity", (N, 3),
+                                                 "f8", "angular_velocity")
+        self._torque = "torque" in data
+        if self._torque:
+            self.s["torque"] = _Series(part, "torque", (N, 3), "f8", "torque")
         part.create_dataset("id", data=data["id"])
         part.create_dataset("mass", data=data["mass"])
+        part["mass"].attrs["unit"] = UNITS["mass"]
         part.create_dataset("species", data=data["numbers"])
         obs = f.create_group("observables")
-        self.s["kinetic_energy"] = _Series(obs, "kinetic_energy", (), "f8")
-        self.s["energy_released"] = _Series(obs, "energy_released", (), "f8")
-        self.s["calc_step"] = _Series(obs, "lsm/calc_step", (), "i8")
+        self.s["dt"] = _Series(obs, "dt", (), "f8", "time")
+        self.s["kinetic_energy"] = _Series(obs, "kinetic_energy", (), "f8", "energy")
+        self.s["energy_released"] = _Series(obs, "energy_released", (), "f8",
+                                            "energy")
+        self.s["calc_step"] = _Series(obs, "lsm/calc_step", (), "i8",
+                                      "dimensionless")
         if self.energies:
-            self.s["potential_energy"] = _Series(obs, "potential_energy", (), "f8")
-            self.s["energies"] = _Series(obs, "lsm/energies", (N,), "f8")
+            self.s["potential_energy"] = _Series(obs, "potential_energy", (), "f8",
+                                                 "energy")
+            self.s["energies"] = _Series(obs, "lsm/energies", (N,), "f8", "energy")
+        self._walls = list(getattr(calc, "walls", {})) if self.walls else []
+        for lab in self._walls:
+            g = obs.create_group(f"wall_{lab}")
+            self.s[f"wall:{lab}:origin"] = _Series(g, "origin", (3,), "f8", "length")
+            self.s[f"wall:{lab}:force"] = _Series(g, "force", (3,), "f8", "force")
+            self.s[f"wall:{lab}:work"] = _Series(g, "work", (), "f8", "energy")
         prm = f.create_group("parameters/ase_lsm")
         prm.attrs["format"] = FORMAT
         prm.attrs["format_version"] = FORMAT_VERSION
@@ -285,6 +390,7 @@ class H5MDWriter:
         prm.attrs["dim"] = int(atoms.info.get("lsm_dim", 3))
         prm.attrs["pbc"] = np.asarray(atoms.pbc, dtype=bool)
         prm.attrs["effects"] = effects_json(calc)
+        prm.attrs["units"] = json.dumps(UNITS)
         prm.attrs["n_frames"] = 0
         B = len(bonds["id_i"])
         self.B = B
@@ -297,8 +403,23 @@ class H5MDWriter:
         bg = prm.create_group("bonds")
         for k in ("r0", "k", "r_break", "break_step"):
             bg.create_dataset(k, data=bonds[k])
+        for k in ("r0", "r_break"):
+            bg[k].attrs["unit"] = UNITS["length"]
+        bg["k"].attrs["unit"] = UNITS["force"] + " Angstrom-1"
         if B:
-            self.s["bond_intact"] = _Series(obs, "lsm/bond_intact", (B,), "?")
+            self.s["bond_intact"] = _Series(obs, "lsm/bond_intact", (B,), "?",
+                                            "dimensionless")
+        self.bond_loads = self.bond_loads and "load" in bonds
+        if self.bond_loads:
+            self.s["bond_load"] = _Series(obs, "lsm/bond_load", (B, 4), "f8")
+            self.s["bond_load"].value.attrs["columns"] = np.array(
+                [b"Fn", b"Fs", b"Mt", b"Mb"])
+            self.s["bond_load"].value.attrs["unit"] = np.array(
+                [UNITS["force"], UNITS["force"], UNITS["torque"],
+                 UNITS["torque"]]).astype("S")
+            bm = bg.create_dataset("break_mode", data=np.full(B, -1, np.int8))
+            bm.attrs["modes"] = np.array([b"tension", b"shear", b"torsion",
+                                          b"bending"])
         if self.events is not None:
             self._ev = self._create_events(f)
 
@@ -325,12 +446,30 @@ class H5MDWriter:
         if not self._ortho and ortho:
             edges = np.diag(edges)
         s = self.s
+        if self.nframes:
+            t_prev = float(s["position"].time[self.nframes - 1])
+            dt = time - t_prev
+            if self.nframes == 1:        # the first frame had no interval yet
+                s["dt"].value[0] = dt
+        else:
+            dt = float(self.dyn.dt) if self.dyn is not None else 1.0
+        s["dt"].append(step, time, dt)
         s["edges"].append(step, time, edges)
         s["position"].append(step, time, data["position"])
         s["velocity"].append(step, time, data["velocity"])
         s["radius"].append(step, time, data["radius"])
         if self.forces:
             s["force"].append(step, time, data["force"])
+        if self.rotation:
+            s["orientation"].append(step, time, data["orientation"])
+            s["angular_velocity"].append(step, time, data["omega"])
+        if self._torque:
+            s["torque"].append(step, time, data["torque"])
+        for lab in self._walls:
+            w = calc.walls[lab]
+            s[f"wall:{lab}:origin"].append(step, time, w.origin)
+            s[f"wall:{lab}:force"].append(step, time, w.force)
+            s[f"wall:{lab}:work"].append(step, time, float(w.work))
         s["kinetic_energy"].append(step, time, ekin)
         s["energy_released"].append(step, time, float(calc.energy_released))
         s["calc_step"].append(step, time, int(calc.nsteps))
@@ -344,6 +483,11 @@ class H5MDWriter:
                                  "the first frame; start a new file")
             s["bond_intact"].append(step, time, bonds["intact"])
             self._f["parameters/ase_lsm/bonds/break_step"][:] = bonds["break_step"]
+            if self.bond_loads:
+                s["bond_load"].append(step, time, bonds["load"])
+                self._f["parameters/ase_lsm/bonds/break_mode"][:] = break_modes(
+                    bonds["load"], rotational_bond(calc).inv_strengths,
+                    bonds["intact"])
         if events is not None and len(events["step"]):
             n0 = self._ev["step"].shape[0]
             m = len(events["step"])
@@ -410,7 +554,7 @@ def check_h5md(f, path, require_lsm=True):
     """Validate the structure of an open H5MD file (see :func:`open_h5md`)."""
     if "h5md" not in f or "particles" not in f or not len(f["particles"]):
         raise LSMFileError(path, "not an H5MD file (no /h5md or /particles group)")
-    grp = f["particles"][list(f["particles"])[0]]
+    grp = particles_group(f)
     if "position" not in grp or "value" not in grp["position"]:
         raise LSMFileError(path, f"no {grp.name}/position/value dataset")
     if require_lsm and ("parameters/ase_lsm" not in f

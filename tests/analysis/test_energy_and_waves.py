@@ -11,12 +11,12 @@ from ase_lsm.io import H5MDWriter
 def test_kinetic_energy_matches_the_run(lattice_run, tmp_path):
     atoms, dyn = lattice_run()
     ref = []
-    w = H5MDWriter(tmp_path / "r.h5", atoms, dyn=dyn)
+    w = H5MDWriter(tmp_path / "r.h5md", atoms, dyn=dyn)
     dyn.attach(w, interval=5)
     dyn.attach(lambda: ref.append(atoms.get_kinetic_energy()), interval=5)
     dyn.run(30)
     w.close()
-    ke = KineticEnergy(universe(tmp_path / "r.h5").atoms).run()
+    ke = KineticEnergy(universe(tmp_path / "r.h5md").atoms).run()
     # from float32 velocities: relative error ~ 1e-7
     assert np.allclose(ke.results.kinetic_energy, ref, rtol=1e-6, atol=0)
     assert ke.results.times[-1] == pytest.approx(3.0)

@@ -15,7 +15,7 @@ def test_fracture_example_smoke(tmp_path, monkeypatch, capsys):
     mod.main(["--out", str(tmp_path)])
     out = capsys.readouterr().out
     for name in ("fracture.png", "kinetic_energy.png", "shear_strain.png",
-                 "receivers.png", "fracture.h5", "fracture.xyz", "fracture.ckpt.h5"):
+                 "receivers.png", "fracture.h5md", "fracture.xyz", "fracture.ckpt.h5"):
         assert (tmp_path / name).stat().st_size > 1000, name
     # the crack opened, and the onset picks give the P speed (theory 1.061) within 3 %
     assert "47 of 1633 bonds broken" in out

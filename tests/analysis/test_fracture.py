@@ -9,7 +9,7 @@ from ase_lsm.io import H5MDWriter
 def test_broken_bonds_over_time_and_space(lattice_run, tmp_path):
     # Given a run written every 10 steps, with the broken count recorded per frame
     atoms, dyn = lattice_run()
-    path = tmp_path / "run.h5"
+    path = tmp_path / "run.h5md"
     w = H5MDWriter(path, atoms, dyn=dyn)
     counts, snaps = [], []
     dyn.attach(w, interval=10)

@@ -11,11 +11,11 @@ from ase_lsm.io import H5MDWriter  # noqa: E402
 def test_plots_render_to_png(lattice_run, tmp_path):
     import matplotlib.pyplot as plt
     atoms, dyn = lattice_run()
-    w = H5MDWriter(tmp_path / "r.h5", atoms, dyn=dyn)
+    w = H5MDWriter(tmp_path / "r.h5md", atoms, dyn=dyn)
     dyn.attach(w, interval=5)
     dyn.run(40)
     w.close()
-    u = universe(tmp_path / "r.h5")
+    u = universe(tmp_path / "r.h5md")
     fig, axes = plt.subplots(1, 3, figsize=(12, 4))
     bb = BrokenBonds(u).run()
     ax = bb.plot(ax=axes[0])

@@ -31,7 +31,7 @@ def record_run(atoms, dyn, path, steps=60, interval=10, **kw):
 def test_every_array_round_trips_exactly_in_float64(lattice_run, tmp_path):
     # Given a breaking run written every 10 steps
     atoms, dyn = lattice_run()
-    path = tmp_path / "run.h5"
+    path = tmp_path / "run.h5md"
     ref = record_run(atoms, dyn, path)
     # When the file is read back with h5py and read_frames
     frames = read_frames(path)
@@ -43,7 +43,7 @@ def test_every_array_round_trips_exactly_in_float64(lattice_run, tmp_path):
         bonds = f["connectivity/bonds"][()]
         break_step = f["parameters/ase_lsm/bonds/break_step"][()]
         r0 = f["parameters/ase_lsm/bonds/r0"][()]
-        ids = f["particles/all/id"][()]
+        ids = f["particles/trajectory/id"][()]
     # Then every stored array equals the run's, bit for bit
     assert len(frames) == len(ref) == 7
     t = atoms.calc.bonds
@@ -67,7 +67,7 @@ def test_every_array_round_trips_exactly_in_float64(lattice_run, tmp_path):
 def test_mdanalysis_reads_the_same_arrays_to_float32(lattice_run, tmp_path):
     # Given a written run
     atoms, dyn = lattice_run()
-    path = tmp_path / "run.h5"
+    path = tmp_path / "run.h5md"
     ref = record_run(atoms, dyn, path, steps=30)
     # When MDAnalysis opens it in one call
     u = universe(path)
@@ -93,7 +93,7 @@ def test_writer_does_not_change_the_run(lattice_run, tmp_path):
     # Given two identical runs, one with a writer asking for per-particle energies
     a1, d1 = lattice_run()
     a2, d2 = lattice_run()
-    w = H5MDWriter(tmp_path / "w.h5", a2, dyn=d2, energies=True)
+    w = H5MDWriter(tmp_path / "w.h5md", a2, dyn=d2, energies=True)
     d2.attach(w, interval=3)
     # When both run
     d1.run(40)
@@ -113,11 +113,11 @@ def test_rows_are_written_in_global_id_order(lattice_run, tmp_path):
     a2 = a2[perm]
     a2.calc = a1.calc.__class__(a1.calc.scene.effects)
     # When one frame of each is written
-    for a, name in ((a1, "a.h5"), (a2, "b.h5")):
+    for a, name in ((a1, "a.h5md"), (a2, "b.h5md")):
         with H5MDWriter(tmp_path / name, a) as w:
             w.write()
     # Then both files hold the same rows
-    fa, fb = read_frames(tmp_path / "a.h5", -1), read_frames(tmp_path / "b.h5", -1)
+    fa, fb = read_frames(tmp_path / "a.h5md", -1), read_frames(tmp_path / "b.h5md", -1)
     assert np.array_equal(fa.positions, fb.positions)
     assert np.array_equal(fa.arrays["lsm_id"], np.arange(len(a1)))
     assert np.array_equal(fa.get_momenta(), fb.get_momenta())
@@ -127,7 +127,7 @@ def test_break_events_go_into_the_file(lattice_run, tmp_path):
     atoms, dyn = lattice_run()
     log = BreakEventLog(atoms)
     dyn.attach(log, interval=1)
-    path = tmp_path / "run.h5"
+    path = tmp_path / "run.h5md"
     record_run(atoms, dyn, path, steps=30, events=log)
     u = universe(path)
     ev = u.lsm.events
@@ -138,9 +138,9 @@ def test_break_events_go_into_the_file(lattice_run, tmp_path):
 
 def test_existing_file_is_not_overwritten(lattice_run, tmp_path):
     atoms, dyn = lattice_run()
-    path = tmp_path / "mine.h5"
+    path = tmp_path / "mine.h5md"
     path.write_bytes(b"precious")
-    with pytest.raises(FileExistsError, match="mine.h5"):
+    with pytest.raises(FileExistsError, match="mine.h5md"):
         H5MDWriter(path, atoms)
     assert path.read_bytes() == b"precious"
     with H5MDWriter(path, atoms, overwrite=True) as w:
@@ -150,7 +150,7 @@ def test_existing_file_is_not_overwritten(lattice_run, tmp_path):
 
 def _written(tmp_path, lattice_run, frames=3):
     atoms, dyn = lattice_run()
-    path = tmp_path / "run.h5"
+    path = tmp_path / "run.h5md"
     record_run(atoms, dyn, path, steps=10 * (frames - 1))
     return path
 
@@ -184,13 +184,13 @@ def test_frame_cut_by_a_crash_is_reported(lattice_run, tmp_path):
     # Given a file whose last frame was interrupted after the positions were grown
     path = _written(tmp_path, lattice_run)
     with h5py.File(path, "a") as f:
-        f["particles/all/position/value"].resize(4, axis=0)
+        f["particles/trajectory/position/value"].resize(4, axis=0)
     # Then reading says which series disagree
-    with pytest.raises(LSMFileError, match=r"run\.h5: incomplete frame.*4 frames"):
+    with pytest.raises(LSMFileError, match=r"run\.h5md: incomplete frame.*4 frames"):
         universe(path)
     # and a file whose frame counter was not advanced is reported too
     with h5py.File(path, "a") as f:
-        f["particles/all/position/value"].resize(3, axis=0)
+        f["particles/trajectory/position/value"].resize(3, axis=0)
         f["parameters/ase_lsm"].attrs["n_frames"] = 2
     with pytest.raises(LSMFileError, match="only 2 were completed"):
         read_frames(path)
@@ -198,8 +198,8 @@ def test_frame_cut_by_a_crash_is_reported(lattice_run, tmp_path):
 
 def test_writing_to_a_closed_writer_is_an_error(lattice_run, tmp_path):
     atoms, _ = lattice_run()
-    w = H5MDWriter(tmp_path / "c.h5", atoms)
+    w = H5MDWriter(tmp_path / "c.h5md", atoms)
     w.write()
     w.close()
-    with pytest.raises(ValueError, match=r"c\.h5: this H5MDWriter is closed"):
+    with pytest.raises(ValueError, match=r"c\.h5md: this H5MDWriter is closed"):
         w.write()

@@ -37,7 +37,7 @@ SCRIPT = textwrap.dedent("""
     dyn = LSMVerlet(atoms, timestep=0.1)
     log = BreakEventLog(atoms, comm=comm)
     dyn.attach(log, interval=1)
-    w = H5MDWriter(out + "/mpi.h5", atoms, dyn=dyn, comm=comm, events=log)
+    w = H5MDWriter(out + "/mpi.h5md", atoms, dyn=dyn, comm=comm, events=log)
     x = ExtXYZWriter(out + "/mpi.xyz", atoms, dyn=dyn, comm=comm)
     dyn.attach(w, interval=10)
     dyn.attach(x, interval=10)
@@ -49,7 +49,7 @@ SCRIPT = textwrap.dedent("""
         r = read_checkpoint(out + "/" + name, comm=comm)
         d = r.dynamics()
         d.run(30)
-        with H5MDWriter(out + "/end_" + name, r.atoms, dyn=d, comm=comm) as e:
+        with H5MDWriter(out + "/end_" + name + "md", r.atoms, dyn=d, comm=comm) as e:
             e.write()
     # friction history across a restart at 2 ranks
     def friction_run():
@@ -66,12 +66,12 @@ SCRIPT = textwrap.dedent("""
     d.run(30)
     write_checkpoint(out + "/fric30.h5", a, dyn=d, comm=comm)
     d.run(30)
-    with H5MDWriter(out + "/fric_straight.h5", a, dyn=d, comm=comm) as e:
+    with H5MDWriter(out + "/fric_straight.h5md", a, dyn=d, comm=comm) as e:
         e.write()
     r = read_checkpoint(out + "/fric30.h5", comm=comm)
     d = r.dynamics()
     d.run(30)
-    with H5MDWriter(out + "/fric_restart.h5", r.atoms, dyn=d, comm=comm) as e:
+    with H5MDWriter(out + "/fric_restart.h5md", r.atoms, dyn=d, comm=comm) as e:
         e.write()
     if comm.rank == 0:
         print("contacts", a.calc.contacts.n_active, "dissipated",
@@ -86,7 +86,7 @@ def serial_reference(out, make_lattice):
     dyn = LSMVerlet(atoms, timestep=0.1)
     log = BreakEventLog(atoms)
     dyn.attach(log, interval=1)
-    w = H5MDWriter(out / "serial.h5", atoms, dyn=dyn, events=log)
+    w = H5MDWriter(out / "serial.h5md", atoms, dyn=dyn, events=log)
     dyn.attach(w, interval=10)
     dyn.run(30)
     w.close()
@@ -114,7 +114,7 @@ def test_two_ranks_write_the_serial_file_and_restart_across_rank_counts(
     # Then the 2-rank trajectory holds the serial one: ids, bonds, bond state, events
     # and positions exactly; velocities/forces/energies to rounding (summation order)
     from h5_helpers import datasets
-    s, m = datasets(tmp_path / "serial.h5"), datasets(tmp_path / "mpi.h5")
+    s, m = datasets(tmp_path / "serial.h5md"), datasets(tmp_path / "mpi.h5md")
     assert set(s) == set(m)
     for k in s:
         if k.split("/")[-1] in ("step", "time") or "position" in k or "bond" in k \
@@ -129,7 +129,7 @@ def test_two_ranks_write_the_serial_file_and_restart_across_rank_counts(
     assert np.array_equal(xyz[-1].arrays["lsm_id"], np.arange(256))
     # restarts at 2 ranks (from the 2-rank and the serial checkpoint) and at 1 rank
     # (from the 2-rank checkpoint) all end where the serial run ends
-    ends = [read_frames(tmp_path / n, -1) for n in ("end_mpi30.h5", "end_serial30.h5")]
+    ends = [read_frames(tmp_path / n, -1) for n in ("end_mpi30.h5md", "end_serial30.h5md")]
     r = read_checkpoint(tmp_path / "mpi30.h5")
     r.dynamics().run(30)
     for a in ends + [r.atoms]:
@@ -138,8 +138,8 @@ def test_two_ranks_write_the_serial_file_and_restart_across_rank_counts(
     assert np.array_equal(r.atoms.calc.bonds.break_step, final.calc.bonds.break_step)
     assert r.atoms.calc.nsteps == final.calc.nsteps
     # frictional contacts: a 2-rank restart continues the 2-rank run exactly
-    fs = read_frames(tmp_path / "fric_straight.h5", -1)
-    fr = read_frames(tmp_path / "fric_restart.h5", -1)
+    fs = read_frames(tmp_path / "fric_straight.h5md", -1)
+    fr = read_frames(tmp_path / "fric_restart.h5md", -1)
     assert np.array_equal(fs.positions, fr.positions)
     assert np.array_equal(fs.get_momenta(), fr.get_momenta())
     line = [ln for ln in run.stdout.splitlines() if ln.startswith("contacts")][0]
