@@ -9,6 +9,8 @@
 :class:`Checkpointer`       periodic checkpoints as an observer
 :class:`Progress`           steps/s and ETA, rank 0 only
 :func:`read_frames`         H5MD trajectory -> list of ase.Atoms
+:class:`WallLog`            wall force, position, work per call (CSV)
+:func:`break_modes`         RotationalBond failure mode of each broken bond
 ==========================  ==========================================================
 
 See docs/io.md for what each format keeps and loses.
@@ -20,7 +22,9 @@ from .events import BreakEventLog
 from .checkpoint import write_checkpoint, read_checkpoint, Restart, Checkpointer
 from .progress import Progress
 from .frames import read_frames
+from .fields import UNITS, WallLog, break_modes, read_wall_log
 
 __all__ = ["LSMFileError", "H5MDWriter", "open_h5md", "ExtXYZWriter",
            "BreakEventLog", "write_checkpoint", "read_checkpoint", "Restart",
-           "Checkpointer", "Progress", "read_frames"]
+           "Checkpointer", "Progress", "read_frames", "UNITS", "WallLog",
+           "break_modes", "read_wall_log"]

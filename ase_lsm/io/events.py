@@ -18,7 +18,7 @@ import numpy as np
 
 from ..kernels.bond_loop import bond_lengths
 from ._calc import positions_with_ghosts
-from ._gather import _serial, is_root
+from ._gather import _serial, comm_of, is_root
 
 EVENT_COLUMNS = ("step", "id_i", "id_j", "position", "length", "energy")
 
@@ -58,7 +58,7 @@ class BreakEventLog:
     ----------
     atoms : ase.Atoms with an ase_lsm.LatticeSolid calculator
     comm : mpi4py communicator, optional
-        Events are gathered to rank 0 at every call (bonds held by two ranks once).
+        Default: the atoms' own (``ParallelAtoms.comm``). Events are gathered to rank 0 at every call (bonds held by two ranks once).
 
     Attributes (of :meth:`table`)
     -----------------------------
@@ -78,7 +78,7 @@ class BreakEventLog:
 
     def __init__(self, atoms, comm=None):
         self.atoms = atoms
-        self.comm = comm
+        self.comm = comm_of(atoms, comm, "BreakEventLog")
         calc = atoms.calc
         self._last = calc.nsteps if calc.bonds is not None else 0
         self._nbroken = calc.bonds.n_broken if calc.bonds is not None else 0

@@ -1,8 +1,10 @@
 """Extended XYZ frames for ASE (``ase.io.read(path, ":")``, ``ase gui``) and OVITO.
 
-Each frame carries the columns ``species pos radius lsm_id masses momenta`` plus
-``lsm_energy`` (per-particle potential energy) and ``lsm_bonds`` (intact bonds of each
-particle: colour by it to see damage), and ``info`` with ``step``, ``time``,
+Each frame carries every per-particle array of the atoms (``species pos radius lsm_id
+masses momenta``, rotational ``lsm_quat lsm_omega``, and any array the user added),
+plus ``lsm_energy`` (per-particle potential energy), ``lsm_torque`` (rotational
+scenes) and ``lsm_bonds`` (intact bonds of each particle: colour by it to see
+damage), and ``info`` with ``step``, ``time``,
 ``energy_released``, ``n_broken`` and ``lsm_dim``. ASE writes floats as ``%16.8f``:
 good for looking, not for restarting (use a checkpoint). ``ase gui`` draws particles
 by element radius and ignores ``radius``; OVITO maps the ``radius`` column to particle
@@ -14,7 +16,8 @@ from ase.io.extxyz import write_xyz
 
 from ._calc import ensure_evaluated, peek_energies
 from ._files import check_new_path_on_root
-from ._gather import gather_by_id, is_root, particle_fields
+from ._gather import comm_of, gather_by_id, is_root, particle_fields
+from .fields import torques_of
 
 
 def intact_bonds_per_particle(bonds, ids):
@@ -41,13 +44,15 @@ class ExtXYZWriter:
         Gives each frame's ``step`` and ``time``.
     overwrite : bool
     comm : mpi4py communicator, optional
-        Rank 0 writes the gathered frame in global-id order.
+        Default: the atoms' own (``ParallelAtoms.comm``). Rank 0 writes the
+        gathered frame in global-id order.
     energies : bool
         Add the per-particle potential energy column ``lsm_energy``.
     """
 
     def __init__(self, path, atoms, dyn=None, overwrite=False, comm=None,
                  energies=True):
+        comm = comm_of(atoms, comm, "ExtXYZWriter")
         self.path = check_new_path_on_root(path, overwrite, comm)
         if is_root(comm):
             open(self.path, "w").close()
@@ -64,20 +69,25 @@ class ExtXYZWriter:
         atoms = self.atoms if atoms is None else atoms
         calc = ensure_evaluated(atoms)
         e = peek_energies(atoms) if self.energies else None
-        fields = particle_fields(atoms, True, e)
-        p = atoms.arrays.get("momenta")
+        fields = particle_fields(atoms, True, e, torques=torques_of(atoms),
+                                 arrays=True)
         n = len(fields["id"])
-        fields["momenta"] = np.zeros((n, 3)) if p is None else p[:n].copy()
+        if "a:momenta" not in fields:
+            fields["a:momenta"] = np.zeros((n, 3))
         data = gather_by_id(fields, self.comm)
         bonds = gather_bonds(calc.bonds, self.comm) if calc.bonds is not None else None
         if not is_root(self.comm):
             return
         frame = Atoms(numbers=data["numbers"], positions=data["position"],
                       cell=atoms.cell, pbc=atoms.pbc)
-        frame.set_masses(data["mass"])
-        frame.set_array("momenta", data["momenta"])
-        frame.set_array("radius", data["radius"])
+        for k, v in data.items():
+            if k.startswith("a:"):
+                frame.set_array(k[2:], v)
+        if "a:masses" not in data:
+            frame.set_masses(data["mass"])
         frame.set_array("lsm_id", data["id"])
+        if "torque" in data:
+            frame.set_array("lsm_torque", data["torque"])
         if self.energies:
             frame.set_array("lsm_energy", data["energy"])
         frame.set_array("lsm_bonds", intact_bonds_per_particle(bonds, data["id"]))

@@ -36,7 +36,8 @@ class Progress:
     bar : bool
         Use a tqdm progress bar instead of log lines.
     comm : mpi4py communicator, optional
-        Only rank 0 reports.
+        Only rank 0 reports. Default: the communicator of ``dyn.atoms``
+        (``ParallelAtoms.comm`` after ``distribute``).
     clock : callable
         Seconds as float (``time.perf_counter``); replace it in tests.
 
@@ -49,6 +50,8 @@ class Progress:
         self.dyn = dyn
         self.interval = int(interval)
         self.stream = sys.stderr if stream is None else stream
+        if comm is None and dyn is not None:
+            comm = getattr(getattr(dyn, "atoms", None), "comm", None)
         self.enabled = is_root(comm)
         self.clock = clock
         self._t0 = None
