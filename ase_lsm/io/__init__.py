@@ -26,9 +26,9 @@ from .events import BreakEventLog
 from .checkpoint import write_checkpoint, read_checkpoint, Restart, Checkpointer
 from .progress import Progress
 from .frames import read_frames
-from .fields import UNITS, WallLog, break_modes, read_wall_log
+from .fields import BREAK_MODES, UNITS, WallLog, break_modes, read_wall_log
 
 __all__ = ["LSMFileError", "H5MDWriter", "open_h5md", "ExtXYZWriter", "GSDWriter", "VTKWriter", "read_pvd",
            "BreakEventLog", "write_checkpoint", "read_checkpoint", "Restart",
-           "Checkpointer", "Progress", "read_frames", "UNITS", "WallLog",
+           "Checkpointer", "Progress", "read_frames", "BREAK_MODES", "UNITS", "WallLog",
            "break_modes", "read_wall_log"]

@@ -57,6 +57,9 @@ def write_pvd(path, entries):
     with atomic_path(path) as tmp:
         with open(tmp, "w") as fd:
             fd.write("\n".join(lines))
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)     # mkstemp makes it private (0600)
 
 
 def read_pvd(path):
