@@ -84,6 +84,7 @@ class BreakEventLog:
         self._nbroken = calc.bonds.n_broken if calc.bonds is not None else 0
         self._all = []
         self._undrained = []
+        self._n = 0
         self._warned = False
 
     def __call__(self):
@@ -113,9 +114,11 @@ class BreakEventLog:
             self._nbroken = t.n_broken
         self._last = now
         if not _serial(self.comm):
-            parts = self.comm.gather(ev, root=0)
-            ev = merge_events(parts) if is_root(self.comm) else None
-        if ev is not None and len(ev["step"]):
+            # every rank merges (events are few) so len(log) is the global count
+            # everywhere; only rank 0 keeps them
+            ev = merge_events(self.comm.allgather(ev))
+        self._n += len(ev["step"])
+        if is_root(self.comm) and len(ev["step"]):
             self._all.append(ev)
             self._undrained.append(ev)
 
@@ -134,4 +137,5 @@ class BreakEventLog:
         return out
 
     def __len__(self):
-        return sum(len(e["step"]) for e in self._all)
+        """Events recorded so far (the global count, on every rank)."""
+        return self._n

@@ -77,6 +77,7 @@ class ExtXYZWriter:
         data = gather_by_id(fields, self.comm)
         bonds = gather_bonds(calc.bonds, self.comm) if calc.bonds is not None else None
         if not is_root(self.comm):
+            self.nframes += 1          # the same count on every rank
             return
         frame = Atoms(numbers=data["numbers"], positions=data["position"],
                       cell=atoms.cell, pbc=atoms.pbc)

@@ -160,6 +160,7 @@ class GSDWriter:
         bonds = (gather_bonds(calc.bonds, self.comm) if calc.bonds is not None
                  else None)
         if not is_root(self.comm):
+            self.nframes += 1          # the same count on every rank
             return
         hoomd = _gsd_hoomd()
         step = self.dyn.nsteps if self.dyn is not None else calc.nsteps

@@ -322,6 +322,7 @@ class H5MDWriter:
         ekin = gather_sum(ekin, self.comm)
         events = self.events.drain() if self.events is not None else None
         if not is_root(self.comm):
+            self.nframes += 1          # the same count on every rank
             return
         step = self.dyn.nsteps if self.dyn is not None else calc.nsteps
         time = self.dyn.get_time() if self.dyn is not None else float(step)

@@ -44,6 +44,7 @@ SCRIPT = textwrap.dedent("""
     dyn.attach(Progress(30, dyn=dyn, comm=comm, stream=sys.stdout), interval=10)
     dyn.run(30)
     w.close()
+    print("counts", comm.rank, len(log), w.nframes, x.nframes, flush=True)
     write_checkpoint(out + "/mpi30.h5", atoms, dyn=dyn, comm=comm)
     for name in ("mpi30.h5", "serial30.h5"):
         r = read_checkpoint(out + "/" + name, comm=comm)
@@ -109,6 +110,14 @@ def test_two_ranks_write_the_serial_file_and_restart_across_rank_counts(
                          capture_output=True, text=True, env=env)
     assert run.returncode == 0, run.stderr[-3000:]
     assert "OK 2" in run.stdout
+    # counters are global on every rank: events logged, frames written
+    counts = sorted(ln.split()[1:] for ln in run.stdout.splitlines()
+                    if ln.startswith("counts"))
+    assert [c[0] for c in counts] == ["0", "1"]
+    assert counts[0][1:] == counts[1][1:] and counts[0][2:] == ["4", "4"]
+    import h5py
+    with h5py.File(tmp_path / "mpi.h5md") as f:
+        assert int(counts[0][1]) == len(f["ase_lsm/break_events/step"]) > 0
     # progress is printed once per call after the first, by rank 0 only
     assert run.stdout.count("steps/s") == 3
     # Then the 2-rank trajectory holds the serial one: ids, bonds, bond state, events
