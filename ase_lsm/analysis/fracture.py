@@ -2,7 +2,7 @@
 import numpy as np
 from MDAnalysis.analysis.base import AnalysisBase
 
-from ._common import intact_at, lsm_of, minimum_image
+from ._common import intact_at, lsm_of, minimum_image, plane_of
 
 
 class BrokenBonds(AnalysisBase):
@@ -58,13 +58,19 @@ class BrokenBonds(AnalysisBase):
             r.break_frame[new] = self._frame_index
             r.break_time[new] = self._ts.time
 
-    def plot(self, ax=None, s=4, cmap="viridis", extent="sample"):
-        """Map of break midpoints coloured by break time (xy plane).
+    def plot(self, ax=None, s=4, cmap="viridis", extent="sample", plane=None):
+        """Map of break midpoints coloured by break time, projected on a plane.
 
-        ``extent="sample"`` frames the particles of the first frame; None the breaks.
+        ``plane``: ``"xy"``, ``"xz"``, ``"yz"`` (or an axis pair); default xy in 2D
+        and, in 3D, the plane holding the loading axis (vertical: the normal of the
+        wall that moved most, else the axis of largest displacement) and the widest
+        other axis. ``extent="sample"`` frames the particles of the first frame;
+        None the breaks.
         """
         from .plots import plot_fracture
+        h, v = plane_of(self.u, plane)
         if isinstance(extent, str) and extent == "sample":
             x = self.u.trajectory[0].positions
-            extent = (x[:, 0].min(), x[:, 0].max(), x[:, 1].min(), x[:, 1].max())
-        return plot_fracture(self.results, ax=ax, s=s, cmap=cmap, extent=extent)
+            extent = (x[:, h].min(), x[:, h].max(), x[:, v].min(), x[:, v].max())
+        return plot_fracture(self.results, ax=ax, s=s, cmap=cmap, extent=extent,
+                             axes=(h, v))

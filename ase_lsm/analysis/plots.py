@@ -9,23 +9,25 @@ def _axes(ax):
     return ax
 
 
-def plot_fracture(results, ax=None, s=4, cmap="viridis", extent=None):
-    """Break midpoints in the xy plane coloured by break time; returns the Axes.
+def plot_fracture(results, ax=None, s=4, cmap="viridis", extent=None, axes=(0, 1)):
+    """Break midpoints projected on the plane of ``axes`` (horizontal, vertical),
+    coloured by break time; returns the Axes.
 
-    ``extent = (xmin, xmax, ymin, ymax)`` frames the sample (default: the breaks).
+    ``extent = (hmin, hmax, vmin, vmax)`` frames the sample (default: the breaks).
     """
     ax = _axes(ax)
+    h, v = axes
     ok = results.break_frame >= 0
     m = results.midpoint[ok]
-    sc = ax.scatter(m[:, 0], m[:, 1], c=results.break_time[ok], s=s, cmap=cmap)
+    sc = ax.scatter(m[:, h], m[:, v], c=results.break_time[ok], s=s, cmap=cmap)
     if extent is not None:
         ax.set_xlim(extent[0], extent[1])
         ax.set_ylim(extent[2], extent[3])
         ax.set_aspect("equal", adjustable="box")
     else:
         ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
+    ax.set_xlabel("xyz"[h])
+    ax.set_ylabel("xyz"[v])
     ax.set_title(f"{int(ok.sum())} broken bonds")
     ax.figure.colorbar(sc, ax=ax, label="break time")
     return ax
@@ -60,4 +62,23 @@ def plot_traces(waves, ax=None, distance=None):
     ax.set_xlabel("time")
     ax.set_ylabel("receiver distance" if distance is not None else "receiver")
     ax.legend()
+    return ax
+
+
+def plot_strain_map(x, value, axes=(0, 1), ax=None, s=4, cmap="magma",
+                    label="shear strain"):
+    """Particles projected on the plane of ``axes`` coloured by ``value`` (NaN:
+    particles whose strain is undefined, drawn grey); returns the Axes."""
+    ax = _axes(ax)
+    h, v = axes
+    bad = ~np.isfinite(value)
+    if bad.any():
+        ax.scatter(x[bad, h], x[bad, v], s=s, c="0.75", label="undefined")
+    sc = ax.scatter(x[~bad, h], x[~bad, v], c=value[~bad], s=s, cmap=cmap)
+    ax.figure.colorbar(sc, ax=ax, label=label)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("xyz"[h])
+    ax.set_ylabel("xyz"[v])
+    if bad.any():
+        ax.legend(loc="upper right", fontsize="small")
     return ax

@@ -10,13 +10,21 @@ its bonded neighbours; Falk & Langer 1998, Zimmerman et al. 2009):
 
 with :math:`\\mathbf D_{ij}` the reference and :math:`\\mathbf d_{ij}` the current
 bond vector (minimum image). All bonds of the reference topology are used, broken or not
-(they span the neighbourhood); in 2D only the xy block is solved and E_zz = 0. Particles
-with fewer than ``dim`` non-collinear neighbours get NaN.
+(they span the neighbourhood); in 2D only the xy block is solved and E_zz = 0.
+
+Particles with fewer than ``dim`` non-collinear bonded neighbours (surface or isolated
+grains of a random packing, a chain) have no defined deformation gradient: their
+strain is NaN, never a number made up. :class:`Displacement` marks the others in
+``results.valid``, reports how many are undefined (``results.n_undefined``, and a
+``RuntimeWarning`` naming the count), and its means (``mean_volumetric``,
+``mean_shear``) are over the valid particles only.
 """
+import warnings
+
 import numpy as np
 from MDAnalysis.analysis.base import AnalysisBase
 
-from ._common import lsm_of, minimum_image
+from ._common import lsm_of, minimum_image, plane_of
 
 
 def deformation_gradient(X, x, bonds, dim=3):
@@ -84,6 +92,13 @@ class Displacement(AnalysisBase):
     shear : (F, N) von Mises equivalent strain of the deviatoric part,
         sqrt(2/3 e':e') with e' = E - tr(E)/dim I (in-plane in 2D)
     strain : (F, N, 3, 3) float64 [1] (``tensor=True``)
+    valid : (N,) bool
+        Particles whose strain is defined (at least ``dim`` non-collinear bonded
+        neighbours in the reference topology; the same in every frame); the others
+        hold NaN in ``volumetric``, ``shear`` and ``strain``.
+    n_undefined : int
+        Number of particles with NaN strain (a ``RuntimeWarning`` says so).
+    mean_volumetric, mean_shear : (F,) means over the valid particles
     """
 
     def __init__(self, universe, reference=0, strain=True, tensor=False, **kwargs):
@@ -109,6 +124,10 @@ class Displacement(AnalysisBase):
                 self.results.strain = np.zeros((self.n_frames, n, 3, 3))
             b = self.lsm.bonds
             self._D = self._X[b[:, 1]] - self._X[b[:, 0]]
+            D = minimum_image(self._D.copy(), traj.ts, self.lsm.pbc)
+            F0 = _gradient(D, D, b, n, self.lsm.dim)
+            self.results.valid = np.isfinite(F0[:, 0, 0])
+            self.results.n_undefined = int(np.count_nonzero(~self.results.valid))
 
     def _single_frame(self):
         k = self._frame_index
@@ -127,6 +146,45 @@ class Displacement(AnalysisBase):
             self.results.shear[k] = shear
             if self.tensor:
                 self.results.strain[k] = E
+
+
+    def _conclude(self):
+        if not self.do_strain:
+            return
+        r = self.results
+        ok = r.valid
+        r.mean_volumetric = (r.volumetric[:, ok].mean(axis=1) if ok.any()
+                             else np.full(self.n_frames, np.nan))
+        r.mean_shear = (r.shear[:, ok].mean(axis=1) if ok.any()
+                        else np.full(self.n_frames, np.nan))
+        if r.n_undefined:
+            warnings.warn(f"Displacement: {r.n_undefined} of {len(ok)} particles have "
+                          f"fewer than {self.lsm.dim} non-collinear bonded neighbours; "
+                          "their strain is NaN (results.valid marks the others, "
+                          "results.mean_shear / mean_volumetric average over them)",
+                          RuntimeWarning, stacklevel=2)
+
+    def plot(self, frame=-1, quantity="shear", plane=None, ax=None, s=4,
+             cmap="magma"):
+        """Map of a per-particle strain quantity at an analysed frame.
+
+        ``quantity``: ``"shear"`` or ``"volumetric"``; ``plane`` as
+        :meth:`BrokenBonds.plot` (default: xy in 2D, the loading plane in 3D).
+        Particles with undefined strain are drawn grey. Returns the Axes.
+        """
+        from .plots import plot_strain_map
+        if not self.do_strain:
+            raise ValueError("Displacement.plot needs strain=True")
+        if quantity not in ("shear", "volumetric"):
+            raise ValueError(f"quantity must be 'shear' or 'volumetric', got "
+                             f"{quantity!r}")
+        axes = plane_of(self.u, plane)
+        k = range(self.n_frames)[frame]
+        x = self._X + self.results.displacement[k]
+        label = ("von Mises shear strain" if quantity == "shear"
+                 else "volumetric strain")
+        return plot_strain_map(x, self.results[quantity][k], axes=axes, ax=ax, s=s,
+                               cmap=cmap, label=label)
 
 
 def strain_invariants(E, dim=3):
