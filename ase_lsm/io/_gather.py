@@ -36,6 +36,14 @@ def comm_of(atoms, comm=None, where="this writer"):
     return comm
 
 
+def require_lsm(atoms, where):
+    """Refuse, at construction, atoms without an ase_lsm calculator (no evaluation)."""
+    calc = getattr(atoms, "calc", None)
+    if calc is None or not hasattr(calc, "commit"):
+        raise TypeError(f"{where}: atoms.calc must be an ase_lsm.LatticeSolid; attach "
+                        "the calculator before creating the writer")
+
+
 def is_root(comm):
     """True on rank 0 and in serial runs."""
     return comm is None or getattr(comm, "rank", 0) == 0

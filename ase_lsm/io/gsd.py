@@ -36,7 +36,7 @@ import numpy as np
 
 from ._calc import ensure_evaluated
 from ._files import check_new_path_on_root
-from ._gather import comm_of, gather_bonds, gather_by_id, is_root, particle_fields
+from ._gather import comm_of, require_lsm, gather_bonds, gather_by_id, is_root, particle_fields
 from .fields import torques_of
 from ..lattice.particles import INERTIA_FACTOR
 
@@ -137,6 +137,7 @@ class GSDWriter:
         if precision not in ("single", "double"):
             raise ValueError(f"GSDWriter: precision must be 'single' or 'double', "
                              f"got {precision!r}")
+        require_lsm(atoms, "GSDWriter")
         self.comm = comm_of(atoms, comm, "GSDWriter")
         self.path = check_new_path_on_root(path, overwrite, self.comm)
         self.atoms, self.dyn = atoms, dyn

@@ -33,7 +33,7 @@ import numpy as np
 
 from ._calc import ensure_evaluated, peek_energies
 from ._files import atomic_path, check_new_path_on_root
-from ._gather import comm_of, gather_bonds, gather_by_id, is_root, particle_fields
+from ._gather import comm_of, require_lsm, gather_bonds, gather_by_id, is_root, particle_fields
 from .fields import torques_of
 
 
@@ -100,6 +100,7 @@ class VTKWriter:
         if not p.lower().endswith(".pvd"):
             raise ValueError(f"VTKWriter: path must be the .pvd collection (e.g. "
                              f"'run.pvd'), got {p!r}")
+        require_lsm(atoms, "VTKWriter")
         self.comm = comm_of(atoms, comm, "VTKWriter")
         self.path = check_new_path_on_root(p, overwrite, self.comm)
         self._stem = p[:-4]

@@ -156,3 +156,24 @@ def test_ovito_reads_the_frames_and_renders_one(tmp_path):
     assert len(np.unique(np.round(img.mean(axis=2), 2))) > 20
     assert np.mean(img.mean(axis=2) < 0.95) > 0.1
     pipe.remove_from_scene()
+
+
+def test_gsd_refuses_tilted_cells_and_atoms_without_calculator(lattice_run, tmp_path):
+    import ase
+    atoms, _ = lattice_run()
+    atoms.cell[1, 0] = 1.0                     # a tilted cell
+    w = GSDWriter(tmp_path / "t.gsd", atoms)
+    with pytest.raises(ValueError, match="not orthorhombic"):
+        w.write()
+    w.close()
+    with pytest.raises(TypeError, match="GSDWriter: atoms.calc must be an ase_lsm"):
+        GSDWriter(tmp_path / "u.gsd", ase.Atoms("H2", positions=[[0, 0, 0], [1, 0, 0]]))
+
+
+def test_writing_to_a_closed_gsd_writer_is_an_error(lattice_run, tmp_path):
+    atoms, _ = lattice_run()
+    w = GSDWriter(tmp_path / "c.gsd", atoms)
+    w.write()
+    w.close()
+    with pytest.raises(ValueError, match=r"c\.gsd: this GSDWriter is closed"):
+        w.write()
