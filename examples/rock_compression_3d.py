@@ -129,7 +129,6 @@ def run(smoke=False, out=".", quiet=False):
 # ------------------------------------------------------------ post-processing
 def post_process(path, quiet=True):
     """Stress-strain and broken bonds against strain from rock.h5md (MDAnalysis)."""
-    import h5py
     from ase_lsm.analysis import BrokenBonds, universe
     from ase_lsm.io import BREAK_MODES
     u = universe(path("rock.h5md"))      # an MDAnalysis Universe (+ bond state)
@@ -145,8 +144,7 @@ def post_process(path, quiet=True):
     strain, stress = np.array(strain), np.array(stress)
     bb = BrokenBonds(u).run()
     nb = bb.results.n_broken
-    with h5py.File(path("rock.h5md")) as f:
-        mode = f["parameters/ase_lsm/bonds/break_mode"][()]
+    mode = u.lsm.break_mode              # per bond: index into BREAK_MODES, -1 intact
     modes = {m: int(np.count_nonzero(mode == k)) for k, m in enumerate(BREAK_MODES)}
     ipk = int(np.argmax(stress))
     small = (strain > 0.1 * strain[ipk]) & (strain < 0.5 * strain[ipk])

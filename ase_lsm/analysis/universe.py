@@ -41,6 +41,10 @@ class LSMData:
         Break events stored in the file (see ``ase_lsm.io.BreakEventLog``).
     intact : (F, B) bool or None
         Per-frame bond state for in-memory universes (files use ``ts.data``).
+    break_mode : (B,) int8 or None
+        RotationalBond runs: failure mode of each broken bond as of the last frame,
+        an index into ``ase_lsm.io.BREAK_MODES`` (tension, shear, torsion, bending),
+        -1 intact.
     """
     bonds: np.ndarray
     dim: int = 3
@@ -52,6 +56,7 @@ class LSMData:
     path: str = None
     events: dict = None
     intact: np.ndarray = None
+    break_mode: np.ndarray = None
 
 
 def _add_topology(u, ids, masses, radii, numbers, bond_index):
@@ -116,8 +121,9 @@ def _h5md_universe(path):
             lsm.dim = int(prm.attrs["dim"])
             lsm.pbc = np.asarray(prm.attrs["pbc"], dtype=bool)
             if "bonds" in prm:
-                for k in ("r0", "k", "r_break", "break_step"):
-                    setattr(lsm, k, prm["bonds"][k][()])
+                for k in ("r0", "k", "r_break", "break_step", "break_mode"):
+                    if k in prm["bonds"]:
+                        setattr(lsm, k, prm["bonds"][k][()])
         if "ase_lsm/break_events" in f:
             g = f["ase_lsm/break_events"]
             lsm.events = {k: g[k][()] for k in g.keys()}

@@ -79,6 +79,10 @@ def test_h5md_keeps_orientations_spins_torques_loads_and_walls(tmp_path):
     assert np.array_equal(mode[broken], np.argmax(terms[broken], axis=1))
     assert np.all(mode[~broken] == -1)
     assert set(mode[broken]) >= {0, 1}         # measured: all four modes occur
+    # and universe() carries them for the analyses
+    from ase_lsm.analysis import universe
+    u = universe(tmp_path / "rot.h5md")
+    assert np.array_equal(u.lsm.break_mode, mode)
 
 
 def test_break_modes_pick_the_dominant_term():
