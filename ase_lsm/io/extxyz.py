@@ -4,7 +4,8 @@ Each frame carries every per-particle array of the atoms (``species pos radius l
 masses momenta``, rotational ``lsm_quat lsm_omega``, and any array the user added),
 plus ``lsm_energy`` (per-particle potential energy), ``lsm_torque`` (rotational
 scenes) and ``lsm_bonds`` (intact bonds of each particle: colour by it to see
-damage), and ``info`` with ``step``, ``time``,
+damage; arrays of more than one dimension per particle are flattened, their shape
+in ``info["<name>_shape"]``), and ``info`` with ``step``, ``time``,
 ``energy_released``, ``n_broken`` and ``lsm_dim``. ASE writes floats as ``%16.8f``:
 good for looking, not for restarting (use a checkpoint). ``ase gui`` draws particles
 by element radius and ignores ``radius``; OVITO maps the ``radius`` column to particle
@@ -83,6 +84,10 @@ class ExtXYZWriter:
                       cell=atoms.cell, pbc=atoms.pbc)
         for k, v in data.items():
             if k.startswith("a:"):
+                if v.ndim > 2:
+                    # extxyz columns are scalars or vectors: flatten, keep the shape
+                    frame.info[k[2:] + "_shape"] = " ".join(map(str, v.shape[1:]))
+                    v = v.reshape(len(v), -1)
                 frame.set_array(k[2:], v)
         if "a:masses" not in data:
             frame.set_masses(data["mass"])

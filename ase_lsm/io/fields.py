@@ -131,7 +131,7 @@ class WallLog:
         self.path = check_new_path_on_root(path, overwrite, self.comm)
         self.atoms, self.dyn = atoms, dyn
         self.labels = list(walls)
-        self.nrows = 0
+        self.nrows = 0          # rows written (the same count on every rank)
         if is_root(self.comm):
             with open(self.path, "w", newline="") as fd:
                 csv.writer(fd).writerow(WALL_COLUMNS)
@@ -142,6 +142,7 @@ class WallLog:
     def write(self):
         calc = self.atoms.calc
         if not is_root(self.comm):
+            self.nrows += len(self.labels)
             return
         step = self.dyn.nsteps if self.dyn is not None else calc.nsteps
         time = self.dyn.get_time() if self.dyn is not None else float(step)

@@ -124,6 +124,12 @@ class _Series:
 SUFFIXES = (".h5md",)
 
 
+def wall_group(label):
+    """Observables group of a wall: ``wall_<label>`` ('/' would nest groups, which
+    MDAnalysis's observable reader cannot read, so it becomes '_')."""
+    return "wall_" + str(label).replace("/", "_")
+
+
 def _check_suffix(path):
     """MDAnalysis (and other tools) recognise H5MD by the ``.h5md`` extension: warn
     (once per name) for another one; temporary files (``.name``) are exempt."""
@@ -248,7 +254,8 @@ class H5MDWriter:
         self.rotation = "orientation" in part
         self._torque = "torque" in part
         self.bond_loads = "lsm/bond_load" in obs
-        self._walls = [k[len("wall_"):] for k in obs if k.startswith("wall_")]
+        self._walls = [lab for lab in getattr(ensure_evaluated(self.atoms), "walls", {})
+                       if wall_group(lab) in obs]
         self.s = {"edges": _Series(part["box"], "edges")}
         names = ["position", "velocity", "radius"]
         names += ["force"] if self.forces else []
@@ -261,7 +268,7 @@ class H5MDWriter:
             self.s["bond_load"] = _Series(obs, "lsm/bond_load")
         for lab in self._walls:
             for q in ("origin", "force", "work"):
-                self.s[f"wall:{lab}:{q}"] = _Series(obs[f"wall_{lab}"], q)
+                self.s[f"wall:{lab}:{q}"] = _Series(obs[wall_group(lab)], q)
         for k, name in (("kinetic_energy", "kinetic_energy"),
                         ("energy_released", "energy_released"),
                         ("calc_step", "lsm/calc_step")):
@@ -380,7 +387,7 @@ class H5MDWriter:
             self.s["energies"] = _Series(obs, "lsm/energies", (N,), "f8", "energy")
         self._walls = list(getattr(calc, "walls", {})) if self.walls else []
         for lab in self._walls:
-            g = obs.create_group(f"wall_{lab}")
+            g = obs.create_group(wall_group(lab))
             self.s[f"wall:{lab}:origin"] = _Series(g, "origin", (3,), "f8", "length")
             self.s[f"wall:{lab}:force"] = _Series(g, "force", (3,), "f8", "force")
             self.s[f"wall:{lab}:work"] = _Series(g, "work", (), "f8", "energy")
@@ -406,7 +413,7 @@ class H5MDWriter:
             bg.create_dataset(k, data=bonds[k])
         for k in ("r0", "r_break"):
             bg[k].attrs["unit"] = UNITS["length"]
-        bg["k"].attrs["unit"] = UNITS["force"] + " Angstrom-1"
+        bg["k"].attrs["unit"] = "kJ mol-1 Angstrom-2"       # force / length
         if B:
             self.s["bond_intact"] = _Series(obs, "lsm/bond_intact", (B,), "?",
                                             "dimensionless")

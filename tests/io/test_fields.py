@@ -135,6 +135,8 @@ def test_extxyz_keeps_every_per_particle_array(tmp_path):
     atoms, dyn = rotational_run()
     atoms.set_array("grain", np.arange(len(atoms)) % 7)
     atoms.set_array("damage", np.linspace(0, 1, len(atoms)))
+    tensor = np.arange(9 * len(atoms), dtype=float).reshape(-1, 3, 3)
+    atoms.set_array("my_tensor", tensor)
     w = ExtXYZWriter(tmp_path / "r.xyz", atoms, dyn=dyn)
     dyn.attach(w, interval=10)
     dyn.run(10)
@@ -142,6 +144,8 @@ def test_extxyz_keeps_every_per_particle_array(tmp_path):
     # Then user arrays, orientations, spins and torques are columns
     assert np.array_equal(fr.arrays["grain"], np.arange(len(atoms)) % 7)
     assert np.allclose(fr.arrays["damage"], atoms.arrays["damage"], atol=5e-9)
+    shape = tuple(np.atleast_1d(fr.info["my_tensor_shape"]).astype(int))   # "3 3"
+    assert np.array_equal(fr.arrays["my_tensor"].reshape(-1, *shape), tensor)
     for k in ("lsm_quat", "lsm_omega"):
         assert np.allclose(fr.arrays[k], atoms.arrays[k], rtol=0, atol=5.1e-9)
     assert np.allclose(fr.arrays["lsm_torque"], atoms.calc.get_torques(atoms),
