@@ -15,7 +15,10 @@ rotation       a rotational effect (RotationalBond, RotationalFriction): a torqu
                buffer, orientations in the cache check, RotationalVerlet required
 ============== ==============================================================
 """
-from .effects.base import Effect
+from .effects.base import Effect, Runtime
+
+#: the kinds of effect the framework knows (ase_lsm.effects.base)
+KINDS = ("bond", "pair", "particle", "wall", "integrator")
 from .effects.selection import overlap
 
 
@@ -29,6 +32,13 @@ class Scene:
             if not isinstance(e, Effect):
                 raise TypeError(f"{e!r} is not an ase_lsm effect; use the classes in "
                                 "ase_lsm.effects (e.g. ElasticBond(k=1.0))")
+            if e.kind not in KINDS:
+                raise TypeError(f"{e.name} has kind {e.kind!r}; an effect's kind is one "
+                                f"of {KINDS} (see ase_lsm.effects.base)")
+            if e.kind != "integrator" and type(e).Runtime is Runtime:
+                raise TypeError(f"{e.name} defines no Runtime: a {e.kind} effect needs "
+                                "a Runtime subclass whose evaluate() adds its forces "
+                                "(docs/extending.md)")
         for a in range(len(effects)):
             for b in range(a):
                 if effects[a] == effects[b]:
@@ -48,9 +58,6 @@ class Scene:
                     raise ValueError(
                         f"{lb.name}(tags={lb.tags}) and {la.name}(tags={la.tags}) would "
                         "both act on the same pairs; give each contact law its own tags")
-        self.repulsion = next((e for e in self.pair_laws if e.name == "Repulsion"), None)
-        self.friction = next((e for e in self.pair_laws
-                              if getattr(e, "history", False)), None)
         self.body_forces = self.of_kind("particle")
         self.walls = self.of_kind("wall")
         labels = [w.label for w in self.walls]
@@ -64,7 +71,7 @@ class Scene:
             req.add("bond_table")
         if self.pair_laws:
             req.add("neighbor_list")
-        if any(getattr(e, "history", False) for e in self.pair_laws):
+        if any(e.history for e in self.pair_laws):
             req.add("contact_table")
         if self.body_forces:
             req.add("body_forces")
