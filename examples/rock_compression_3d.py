@@ -94,12 +94,7 @@ def run(smoke=False, out=".", quiet=False):
     for w, k in ((h5, every), (gsd, 2 * every), (vtk, 4 * every), (walls, every)):
         dyn.attach(w, interval=k)
     if not quiet:
-        dyn.attach(Progress(n_steps + 1, dyn=dyn), interval=n_steps // 5)
-    t0 = time.perf_counter()
-    # RotationalVerlet evaluates a wall moved before its first step without first
-    # committing its constructor's evaluation (refused as plain-ASE dynamics), and
-    # ASE calls observers before step 1: start the loaders after one step
-    dyn.run(1)
+        dyn.attach(Progress(n_steps, dyn=dyn), interval=n_steps // 5)
     for name, ax in (("x", 0), ("y", 1)):
         side = height0 * (hi[1 - ax] - lo[1 - ax])       # wall area
         for s in "-+":
@@ -107,6 +102,7 @@ def run(smoke=False, out=".", quiet=False):
                                  max_speed=0.01), interval=1)
     dyn.attach(WallMover(dyn, "z+", velocity=(0, 0, -rate * height0),
                          ramp=50), interval=1)
+    t0 = time.perf_counter()
     dyn.run(n_steps)
     h5.close()
     gsd.close()

@@ -80,15 +80,13 @@ def rotational_bond(calc):
 def torques_of(atoms):
     """(n, 3) torques of the owned particles at the last evaluation (those the
     integrator holds, as ``peek_forces``), or None (scene without rotation)."""
-    from ._calc import no_trace
     calc = atoms.calc
     if not getattr(calc.scene, "rotational", False):
         return None
-    t = calc.results.get("torques")
+    t = calc.torque_buffer
     if t is None:
-        with no_trace(calc):
-            t = calc.get_torques(atoms)
-    return np.array(t, dtype=float)
+        t = calc.peek(atoms, ["torques"])["torques"]
+    return np.array(t[:len(atoms)], dtype=float)
 
 
 WALL_COLUMNS = ("step", "time", "wall", "x", "y", "z", "dx", "dy", "dz",

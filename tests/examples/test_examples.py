@@ -54,7 +54,7 @@ def test_rock_compression_3d_smoke_fails_the_sample_and_writes_every_file(tmp_pa
     from ase_lsm.io import read_pvd
     mod = load("rock_compression_3d")
     r = mod.run(smoke=True, out=str(tmp_path), quiet=True)
-    # a failing sample (measured: 236 particles, 783 bonds; peak 0.0175 at strain
+    # a failing sample (measured: 236 particles, 783 bonds; peak 0.0172 at strain
     # 0.033, then softening; 229 bonds broken: 91 in tension, 138 in shear)
     assert r["n"] == 236 and r["n_bonds"] == 783
     assert 0.01 < r["peak"] < 0.03 and 0.015 < r["strain_at_peak"] < 0.045
@@ -112,7 +112,7 @@ def test_rock_compression_3d_same_script_two_ranks_writes_the_same_files(tmp_pat
     # Then the H5MD files hold the same datasets: ids, bonds, bond states, break
     # steps and modes, events' steps and ids, steps and times exactly; floats to
     # rounding (forces and wall forces are summed over ranks in another order;
-    # measured max difference 1.1e-12 over 2000 steps)
+    # measured max difference 2.5e-12 over 2000 steps)
     s, m = _datasets(serial / "rock.h5md"), _datasets(two / "rock.h5md")
     assert set(s) == set(m)
     for k in s:

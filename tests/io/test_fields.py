@@ -15,7 +15,6 @@ from rot_helpers import rotational_run
 def loaded_run(tmp_path, steps=60, interval=10, extra=()):
     """A rotational run squeezed by the top wall, with writers and an exact record."""
     atoms, dyn = rotational_run()
-    dyn.run(1)    # loaders after the first step (see docs/io.md, RotationalVerlet)
     dyn.attach(WallMover(dyn, "top", velocity=(0, 0, -0.01)), interval=1)
     w = H5MDWriter(tmp_path / "rot.h5md", atoms, dyn=dyn)
     dyn.attach(w, interval=interval)
@@ -52,7 +51,7 @@ def test_h5md_keeps_orientations_spins_torques_loads_and_walls(tmp_path):
         assert part["angular_velocity/value"].attrs["unit"] == "ps-1"
         assert list(f["parameters/ase_lsm/bonds/break_mode"].attrs["modes"]) == [
             m.encode() for m in BREAK_MODES]
-    assert len(ref) == len(q) == 6
+    assert len(ref) == len(q) == 7          # steps 0, 10, ..., 60
     for k, r in enumerate(ref):
         assert np.array_equal(q[k], r["q"]) and np.array_equal(w[k], r["w"])
         assert np.array_equal(tq[k], r["tq"]) and np.array_equal(load[k], r["load"])
@@ -97,7 +96,6 @@ def test_break_modes_pick_the_dominant_term():
 
 def test_wall_log_rows_are_the_walls_at_each_call(tmp_path):
     atoms, dyn = rotational_run()
-    dyn.run(1)
     dyn.attach(WallMover(dyn, "top", velocity=(0, 0, -0.01)), interval=1)
     log = WallLog(tmp_path / "walls.csv", atoms, dyn=dyn)
     dyn.attach(log, interval=5)
@@ -109,7 +107,7 @@ def test_wall_log_rows_are_the_walls_at_each_call(tmp_path):
     got = read_wall_log(tmp_path / "walls.csv")
     assert set(got) == {"top", "bottom"}
     for lab, d in got.items():
-        assert len(d["step"]) == len(ref) == 8     # steps 5, 10, ..., 40
+        assert len(d["step"]) == len(ref) == 9     # steps 0, 5, ..., 40
         for k, r in enumerate(ref):
             step, o, f, wk, e, disp = r[lab]
             assert d["step"][k] == step

@@ -13,7 +13,6 @@ from rot_helpers import rotational_run
 def gsd_run(tmp_path, precision="double", steps=60, interval=20):
     """A 3D rotational run squeezed by a wall, written to GSD; exact record."""
     atoms, dyn = rotational_run()
-    dyn.run(1)
     dyn.attach(WallMover(dyn, "top", velocity=(0, 0, -0.01)), interval=1)
     path = tmp_path / f"run_{precision}.gsd"
     w = GSDWriter(path, atoms, dyn=dyn, precision=precision)
@@ -37,7 +36,7 @@ def test_gsd_hoomd_reads_every_field_exactly_in_double(tmp_path):
     centre = 0.5 * np.diag(atoms.cell)
     inertia = moment_of_inertia(atoms)
     with gsd.hoomd.open(path) as f:
-        assert len(f) == len(ref) == 3
+        assert len(f) == len(ref) == 4          # steps 0, 20, 40, 60
         for fr, r in zip(f, ref):
             assert fr.configuration.step == r["step"]
             assert fr.configuration.dimensions == 3
@@ -103,7 +102,7 @@ def test_mdanalysis_opens_the_gsd_file(tmp_path):
     atoms, path, ref = gsd_run(tmp_path, precision="single")
     u = mda.Universe(str(path))
     centre = 0.5 * np.diag(atoms.cell)
-    assert u.trajectory.n_frames == 3
+    assert u.trajectory.n_frames == 4
     assert np.allclose(u.atoms.radii, atoms.arrays["radius"], rtol=1e-7)
     assert len(u.bonds) == len(ref[0]["bonds"])      # MDAnalysis: frame 0's bonds
     for ts, r in zip(u.trajectory, ref):
@@ -130,7 +129,7 @@ def test_ovito_reads_the_frames_and_renders_one(tmp_path):
     atoms, path, ref = gsd_run(tmp_path)
     centre = 0.5 * np.diag(atoms.cell)
     pipe = ovito_io.import_file(str(path))
-    assert pipe.source.num_frames == 3
+    assert pipe.source.num_frames == 4
     for k, r in enumerate(ref):
         dc = pipe.compute(k)
         assert dc.particles.count == len(atoms)

@@ -12,7 +12,6 @@ from rot_helpers import rotational_run
 def test_vtu_frames_hold_the_run_values_and_the_pvd_their_times(tmp_path):
     # Given a breaking rotational run written every 20 steps
     atoms, dyn = rotational_run()
-    dyn.run(1)
     dyn.attach(WallMover(dyn, "top", velocity=(0, 0, -0.01)), interval=1)
     w = VTKWriter(tmp_path / "run.pvd", atoms, dyn=dyn)
     dyn.attach(w, interval=20)
@@ -21,11 +20,14 @@ def test_vtu_frames_hold_the_run_values_and_the_pvd_their_times(tmp_path):
 
     def keep():
         t = calc.bonds
+        # the torques of the last evaluation, read before get_potential_energies
+        # evaluates again (the WallMover has moved the wall since)
+        tq = calc.results["torques"].copy()
         ref.append({"x": atoms.positions.copy(), "v": atoms.get_velocities(),
                     "e": calc.get_potential_energies(atoms).copy(),
                     "q": atoms.arrays["lsm_quat"].copy(),
                     "w": atoms.arrays["lsm_omega"].copy(),
-                    "tq": calc.results["torques"].copy(),
+                    "tq": tq,
                     "bonds": np.stack([t.i, t.j], 1)[t.intact],
                     "time": dyn.get_time(), "step": dyn.nsteps})
     dyn.attach(keep, interval=20)
@@ -35,7 +37,7 @@ def test_vtu_frames_hold_the_run_values_and_the_pvd_their_times(tmp_path):
     # Then there is one frame per call, at the run's times, with its values exactly
     assert [t for t, _ in entries] == [r["time"] for r in ref]
     assert [p.rsplit("/", 1)[1] for _, p in entries] == [
-        f"run_{k:06d}.vtu" for k in range(3)]
+        f"run_{k:06d}.vtu" for k in range(4)]
     for (t, p), r in zip(entries, ref):
         m = meshio.read(p)
         assert np.array_equal(m.points, r["x"])
