@@ -79,6 +79,21 @@ def test_rock_compression_3d_smoke_fails_the_sample_and_writes_every_file(tmp_pa
     assert [int(row["step"]) for row in rows] == steps.tolist()
     assert np.array_equal([float(row["fz"]) for row in rows], fz)
     assert os.path.getsize(tmp_path / "rock_compression.png") > 20_000
+    # stock MDAnalysis (no ase_lsm import, no argument) opens the 3D rotational file:
+    # frames 50 steps of 0.05 apart, the walls in ts.data
+    import subprocess
+    import sys
+    code = ("import sys, MDAnalysis as mda; u = mda.Universe(sys.argv[1]); "
+            "u.trajectory[-1]; d = u.trajectory.ts.data; "
+            "print(u.trajectory.n_frames, u.trajectory.dt, d['wall_z+/force'][2], "
+            "d['lsm/bond_load'].shape[0])")
+    p = subprocess.run([sys.executable, "-W", "ignore", "-c", code,
+                        str(tmp_path / "rock.h5md")], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr
+    nf, dt, f_top, nb = p.stdout.split()
+    assert (int(nf), float(dt), int(nb)) == (41, 2.5, 783)
+    assert float(f_top) == fz[-1]
 
 
 def _datasets(path):
