@@ -176,3 +176,22 @@ def test_writing_to_a_closed_gsd_writer_is_an_error(lattice_run, tmp_path):
     w.close()
     with pytest.raises(ValueError, match=r"c\.gsd: this GSDWriter is closed"):
         w.write()
+
+
+def test_2d_rotational_discs_have_z_inertia_only(tmp_path):
+    import gsd.hoomd
+    import ase_lsm as lsm
+    from ase_lsm.lattice import add_rotation
+    atoms = lsm.lattice.triangular(6, 6)
+    add_rotation(atoms, omega=[0, 0, 0.3])
+    atoms.calc = lsm.LatticeSolid([lsm.effects.RotationalBond(kn=1, ks=1, kb=1, kt=1)])
+    with GSDWriter(tmp_path / "d.gsd", atoms, precision="double") as w:
+        w.write()
+    with gsd.hoomd.open(tmp_path / "d.gsd") as f:
+        p = f[0].particles
+        i_disc = 0.5 * atoms.get_masses() * atoms.arrays["radius"] ** 2   # m R^2 / 2
+        assert np.array_equal(p.moment_inertia[:, :2], np.zeros((len(atoms), 2)))
+        assert np.array_equal(p.moment_inertia[:, 2], i_disc)
+        # identity orientation: P = 2 (0, 0, 0, I w_z)
+        assert np.allclose(p.angmom[:, 3], 2 * i_disc * 0.3, rtol=1e-15, atol=0)
+        assert np.all(p.angmom[:, :3] == 0)
