@@ -8,7 +8,10 @@ One frame per call, particle rows in global-id order::
     configuration/dimensions    2 (Lz = 0) or 3
     particles/N, types, typeid  element labels of the ASE atoms (all "H" by default)
     particles/position          position - cell centre (HOOMD boxes are centred on
-                                the origin; 2D: z is left as it is, 0)
+                                the origin; 2D: z is left as it is, 0), wrapped
+                                into the box on periodic axes
+    particles/image             periodic images crossed (position + image L is the
+                                unwrapped position - centre)
     particles/diameter          2 R
     particles/mass, velocity
     particles/orientation       lsm_quat (w, x, y, z), body -> world (rotational)
@@ -178,7 +181,16 @@ class GSDWriter:
         fr.particles.N = n
         fr.particles.types = [chemical_symbols[k] for k in uz]
         fr.particles.typeid = np.searchsorted(uz, z).astype(np.uint32)
-        fr.particles.position = data["position"] - centre
+        x = data["position"] - centre
+        per = np.asarray(atoms.pbc, dtype=bool) & (box[:3] > 0)
+        if per.any():
+            # HOOMD keeps positions inside the box and counts crossings in image
+            L = box[:3]
+            img = np.zeros((n, 3), dtype=np.int32)
+            img[:, per] = np.floor((x[:, per] + 0.5 * L[per]) / L[per])
+            x[:, per] -= img[:, per] * L[per]
+            fr.particles.image = img
+        fr.particles.position = x
         fr.particles.diameter = 2.0 * data["radius"]
         fr.particles.mass = data["mass"]
         fr.particles.velocity = data["velocity"]

@@ -195,3 +195,23 @@ def test_2d_rotational_discs_have_z_inertia_only(tmp_path):
         # identity orientation: P = 2 (0, 0, 0, I w_z)
         assert np.allclose(p.angmom[:, 3], 2 * i_disc * 0.3, rtol=1e-15, atol=0)
         assert np.all(p.angmom[:, :3] == 0)
+
+
+def test_periodic_positions_are_wrapped_with_image_flags(tmp_path):
+    import gsd.hoomd
+    import ase_lsm as lsm
+    atoms = lsm.lattice.triangular(8, 8, pbc=True)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
+    L = np.diag(atoms.cell).copy()
+    atoms.positions[0, 0] -= 0.3          # out through the lower x face
+    atoms.positions[1, 1] += L[1]         # one whole period up in y
+    with GSDWriter(tmp_path / "p.gsd", atoms, precision="double") as w:
+        w.write()
+    with gsd.hoomd.open(tmp_path / "p.gsd") as f:
+        p = f[0].particles
+        box = f[0].configuration.box[:3]
+    half = 0.5 * box[:2]
+    assert np.all(p.position[:, :2] >= -half) and np.all(p.position[:, :2] < half)
+    assert p.image[0].tolist() == [-1, 0, 0] and p.image[1].tolist() == [0, 1, 0]
+    unwrapped = p.position + p.image * [box[0], box[1], 0.0]
+    assert np.allclose(unwrapped, atoms.positions - [*(L[:2] / 2), 0.0], atol=1e-12)
