@@ -132,7 +132,7 @@ def wall_group(label):
 
 def _check_suffix(path):
     """MDAnalysis (and other tools) recognise H5MD by the ``.h5md`` extension: warn
-    (once per name) for another one; temporary files (``.name``) are exempt."""
+    for another one; temporary files (``.name``, the checkpoints') are exempt."""
     p = os.fspath(path)
     if not p.lower().endswith(SUFFIXES) and not os.path.basename(p).startswith("."):
         warnings.warn(f"{p}: MDAnalysis recognises H5MD files by the .h5md "
