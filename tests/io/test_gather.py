@@ -53,3 +53,16 @@ def test_events_from_two_ranks_merge_sorted_and_unique():
     m = merge_events([a, ev, b])
     assert m["step"].tolist() == [3, 4, 5]
     assert m["id_i"].tolist() == [1, 0, 2]
+
+
+def test_writers_take_the_communicator_of_the_atoms():
+    from types import SimpleNamespace
+    from ase_lsm.io._gather import comm_of
+    world2 = SimpleNamespace(size=2, rank=0)
+    atoms = SimpleNamespace(comm=world2)
+    assert comm_of(atoms) is world2                      # default: the atoms' own
+    assert comm_of(SimpleNamespace()) is None            # plain Atoms: serial
+    assert comm_of(atoms, world2) is world2
+    with pytest.raises(ValueError, match="H5MDWriter: comm= has 3 ranks but the "
+                       "atoms are distributed over 2; leave comm=None"):
+        comm_of(atoms, SimpleNamespace(size=3, rank=0), "H5MDWriter")
