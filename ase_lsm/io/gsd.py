@@ -39,7 +39,8 @@ import numpy as np
 
 from ._calc import ensure_evaluated
 from ._files import check_new_path_on_root
-from ._gather import comm_of, require_lsm, gather_bonds, gather_by_id, is_root, particle_fields
+from ._gather import (comm_of, gather_bonds, gather_by_id, is_root,
+                      particle_fields, require_lsm)
 from .fields import torques_of
 from ..lattice.particles import INERTIA_FACTOR
 

@@ -33,7 +33,8 @@ import numpy as np
 
 from ._calc import ensure_evaluated, peek_energies
 from ._files import atomic_path, check_new_path_on_root
-from ._gather import comm_of, require_lsm, gather_bonds, gather_by_id, is_root, particle_fields
+from ._gather import (comm_of, gather_bonds, gather_by_id, is_root,
+                      particle_fields, require_lsm)
 from .fields import torques_of
 
 

@@ -137,17 +137,20 @@ def test_rock_compression_3d_same_script_two_ranks_writes_the_same_files(tmp_pat
         else:
             assert np.allclose(s[k], m[k], rtol=0, atol=1e-9), k
     # the wall logs, the GSD frames and the VTK frames too
-    ws, wm = read_wall_log(serial / "rock_walls.csv"), read_wall_log(two / "rock_walls.csv")
+    ws = read_wall_log(serial / "rock_walls.csv")
+    wm = read_wall_log(two / "rock_walls.csv")
     for lab in ws:
         assert np.array_equal(ws[lab]["step"], wm[lab]["step"])
         for col in ("z", "fz", "work"):
             assert np.allclose(ws[lab][col], wm[lab][col], rtol=0, atol=1e-9)
-    with gsd.hoomd.open(serial / "rock.gsd") as a, gsd.hoomd.open(two / "rock.gsd") as b:
+    with gsd.hoomd.open(serial / "rock.gsd") as a, \
+            gsd.hoomd.open(two / "rock.gsd") as b:
         assert len(a) == len(b) == 21
         for fa, fb in zip(a, b):
             assert fa.configuration.step == fb.configuration.step
             assert np.array_equal(fa.bonds.group, fb.bonds.group)
-            assert np.array_equal(fa.log["particles/lsm_id"], fb.log["particles/lsm_id"])
+            assert np.array_equal(fa.log["particles/lsm_id"],
+                                  fb.log["particles/lsm_id"])
             assert np.allclose(fa.particles.position, fb.particles.position,
                                rtol=3e-7, atol=1e-9)         # float32: 1 ulp
     ps, pm = read_pvd(serial / "rock.pvd"), read_pvd(two / "rock.pvd")
