@@ -39,7 +39,7 @@ from ..effects.base import Effect
 from ..lattice.particles import ID
 from ..state import rows as keyed
 from ._files import LSMFileError, atomic_path, check_new_path_on_root
-from ._gather import _serial, gather_by_id, is_root, n_owned
+from ._gather import _serial, comm_of, gather_by_id, is_root, n_owned
 from .h5md import H5MDWriter, open_h5md
 from ._calc import ensure_evaluated
 
@@ -78,13 +78,15 @@ def write_checkpoint(path, atoms, dyn=None, overwrite=False, comm=None):
     overwrite : bool
         Replace an existing ``path`` (atomically). Without it, FileExistsError.
     comm : mpi4py communicator, optional
-        Collective: every rank calls; rank 0 writes.
+        Collective: every rank calls; rank 0 writes. Default: the atoms'
+        communicator (``ParallelAtoms.comm``), so distributed runs need no comm=.
 
     Raises
     ------
     FileExistsError, TypeError (non-JSON ``atoms.info``), ValueError (constraints
     on a system whose rows are not in global-id order).
     """
+    comm = comm_of(atoms, comm, "write_checkpoint")
     root = is_root(comm)
     path = check_new_path_on_root(path, overwrite, comm)
     calc = ensure_evaluated(atoms)
@@ -382,6 +384,7 @@ class Checkpointer:
     """
 
     def __init__(self, path, atoms, dyn=None, overwrite=False, comm=None):
+        comm = comm_of(atoms, comm, "Checkpointer")
         check_new_path_on_root(path, overwrite, comm)
         self.path, self.atoms, self.dyn, self.comm = path, atoms, dyn, comm
         self.nwritten = 0

@@ -190,7 +190,7 @@ def test_restarted_run_continues_its_trajectory_file(lattice_run, tmp_path):
     assert set(s) == set(m)
     for k in s:
         assert np.array_equal(s[k], m[k]), k
-    assert len(m["particles/all/position/step"]) == 7
+    assert len(m["particles/trajectory/position/step"]) == 7
 
 
 def test_restart_bit_for_bit_in_a_periodic_3d_polydisperse_packing(tmp_path):

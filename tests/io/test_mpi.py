@@ -108,8 +108,10 @@ def test_two_ranks_write_the_serial_file_and_restart_across_rank_counts(
     assert run.returncode == 0, run.stderr[-3000:]
     assert "OK 2" in run.stdout
     # counters are global on every rank: events logged, frames written
-    counts = sorted(ln.split()[1:] for ln in run.stdout.splitlines()
-                    if ln.startswith("counts"))
+    # (matched by pattern: the launcher may join two ranks' output lines)
+    import re
+    counts = sorted(list(m) for m in re.findall(r"counts (\d+) (\d+) (\d+) (\d+)",
+                                                run.stdout))
     assert [c[0] for c in counts] == ["0", "1"]
     assert counts[0][1:] == counts[1][1:] and counts[0][2:] == ["4", "4"]
     import h5py
