@@ -112,6 +112,8 @@ class LatticeSolid(Calculator):
         # observer asking for energies, a moved wall) proposes nothing new
         self._positions_committed = False
         self._peeking = False
+        #: set by the stability guard to stop before an evaluation (parallel: reduced)
+        self.halt_reason = None
         self._p_eval = None
         self._snap = None
         self._f = None
@@ -256,6 +258,8 @@ class LatticeSolid(Calculator):
         a = atoms.arrays
         n = len(atoms)
         if self.scene.rotational:
+            if "orientations" in system_changes:
+                self._validate_rotation(atoms)   # changed from outside: unit?
             self._q_rows = a[QUAT]
             if self._q_ref is None:
                 self._q_ref = a[QUAT].copy()
@@ -344,6 +348,7 @@ class LatticeSolid(Calculator):
                 self._q_ref = None
         ctx = self._context(a["positions"], r, a[ID], self._tags, n,
                             masses=self._masses(atoms))
+        self._check_selections(ctx)
         for rt in self.runtimes:
             rt.prepare(ctx)
         for rt in self.runtimes:
@@ -353,6 +358,25 @@ class LatticeSolid(Calculator):
         self._relink = True
         if self._loaded is not None:
             self._finish_load(atoms)
+
+    def _check_selections(self, ctx):
+        """Every tag an effect selects by is carried by some particle (a selection
+        that matches nothing is a typo, never what a scene means)."""
+        tags = ctx.tags[:ctx.n_local]
+        present = np.unique(tags)
+        wanted = sorted({t for e in self.scene.effects for sel in e.selections().values()
+                         for t in sel})
+        if not wanted:
+            return
+        found = ctx.reduce([float(np.isin(t, present)) for t in wanted], "max")
+        for e in self.scene.effects:
+            for name, sel in e.selections().items():
+                missing = [t for t in sel if not found[wanted.index(t)]]
+                if len(missing) == len(sel):
+                    raise ValueError(
+                        f"{e.name}({name}={sel!r}) selects no particle: no particle "
+                        f"carries any of the tags {list(sel)} (tags present: "
+                        f"{present[:10].tolist()}); set them with atoms.set_tags(...)")
 
     def _default_skin(self, r_min):
         return self._skin_arg if self._skin_arg is not None else 0.3 * r_min
@@ -368,6 +392,19 @@ class LatticeSolid(Calculator):
         if ID not in a:
             # global ids are needed to key bonds; a fresh Atoms gets 0..N-1
             atoms.set_array(ID, np.arange(n, dtype=np.int64))
+        ids = np.asarray(a[ID])
+        if not np.issubdtype(ids.dtype, np.integer) or ids.shape != (n,):
+            raise ValueError(f"atoms.arrays['lsm_id'] must hold one integer global id "
+                             f"per particle (got dtype {ids.dtype}, shape {ids.shape})")
+        if n > 1:
+            s_ids = np.sort(ids)
+            dup = s_ids[1:][s_ids[1:] == s_ids[:-1]]
+            if len(dup):
+                raise ValueError(f"global particle ids {np.unique(dup)[:5].tolist()} occur "
+                                 "more than once in atoms.arrays['lsm_id']: every "
+                                 "particle needs its own id (bonds and contact history "
+                                 "are keyed by them); renumber, e.g. "
+                                 "atoms.set_array('lsm_id', np.arange(len(atoms)))")
         x = a["positions"]
         if not np.all(np.isfinite(x)):
             bad = np.flatnonzero(~np.isfinite(x).all(axis=1))[:5]
@@ -592,12 +629,20 @@ class LatticeSolid(Calculator):
         return vir / vol
 
     # ----------------------------------------------------------------- stepping
-    def commit(self, count=True):
-        """Make the last evaluation's proposals permanent and count one step.
+    def commit(self, count=True, new_step=False):
+        """Make the last evaluation's proposals permanent.
 
-        ``count=False`` commits without counting a step (LSMVerlet uses it for the
-        proposals at positions an observer set between two steps).
+        ``new_step=True``: the proposals are those of the positions after a new step,
+        which is counted first (``nsteps += 1``; LSMVerlet at the end of each step).
+        Otherwise they belong to the current positions (``break_step = nsteps``) and
+        ``count`` counts a step after them (plain ASE dynamics' auto-commit, whose
+        next positions are the next step's) or not (``count=False``: the first
+        evaluation's proposals, or those at a state an observer set between steps).
+        Either way ``calc.nsteps`` equals the dynamics' ``nsteps`` after a step.
         """
+        if new_step:
+            self.nsteps += 1
+            count = False
         for rt in self._force_rts:
             rt.commit(self.nsteps)
         if self._q_eval is not None:

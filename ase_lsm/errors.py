@@ -4,3 +4,8 @@ calculator)."""
 
 class LSMError(RuntimeError):
     """A run cannot continue (coincident particles, numerical blow-up, ...)."""
+
+
+class HaltRequested(LSMError):
+    """The stability guard asked the run to stop before a force evaluation (under MPI
+    agreed by every rank in the calculator's first reduction, so all stop together)."""

@@ -219,5 +219,5 @@ def test_moving_wall_with_damping_and_initial_motion_starts_cleanly():
     dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
     dyn.attach(WallMover(dyn, "w", velocity=(0, 0.01, 0)), interval=1)
     dyn.run(20)
-    assert atoms.calc.nsteps == 21         # the initial evaluation + 20 steps
+    assert atoms.calc.nsteps == 20 == dyn.nsteps      # the same step count
     assert atoms.calc.walls["w"].displacement[1] == pytest.approx(0.01 * 0.05 * 21)

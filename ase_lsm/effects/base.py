@@ -263,6 +263,18 @@ class Effect:
         Every concrete effect overrides it."""
         raise NotImplementedError(f"{cls.__name__} provides no example scene")
 
+    def selections(self):
+        """{parameter: tags} of the tag selections this effect acts on (``tags``, and
+        the groups of ``within``, flattened); empty for "every particle"."""
+        out = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "tags" and v is not None:
+                out["tags"] = tuple(v)
+            elif f.name == "within" and v is not None:
+                out["within"] = tuple(t for g in v for t in g)
+        return out
+
     def todict(self):
         return {"name": self.name, **asdict(self)}
 

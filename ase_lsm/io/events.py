@@ -80,8 +80,14 @@ class BreakEventLog:
         self.atoms = atoms
         self.comm = comm_of(atoms, comm, "BreakEventLog")
         calc = atoms.calc
-        self._last = calc.nsteps if calc.bonds is not None else 0
+        self._last = calc.nsteps
         self._nbroken = calc.bonds.n_broken if calc.bonds is not None else 0
+        # bonds broken before the log was made are not logged; breaks committed
+        # later with the same break_step (the proposals still pending then) are
+        t = calc.bonds
+        self._seen = set() if t is None else set(zip(
+            t.id_i[~t.intact & (t.break_step >= self._last)].tolist(),
+            t.id_j[~t.intact & (t.break_step >= self._last)].tolist()))
         self._all = []
         self._undrained = []
         self._n = 0
@@ -94,6 +100,12 @@ class BreakEventLog:
         now = calc.nsteps
         if t is not None and t.n_broken != self._nbroken:
             rows = np.flatnonzero(~t.intact & (t.break_step >= self._last))
+            if self._seen:
+                # breaks at the last call's step may be committed after that call
+                # (at a state an observer set): log those, not the ones logged then
+                new = [(a, b) not in self._seen
+                       for a, b in zip(t.id_i[rows].tolist(), t.id_j[rows].tolist())]
+                rows = rows[np.asarray(new, dtype=bool)]
             rows = rows[np.argsort(t.break_step[rows], kind="stable")]
             if len(rows) and t.break_step[rows].min() < now - 1 and not self._warned:
                 self._warned = True
@@ -112,6 +124,9 @@ class BreakEventLog:
                   "id_j": t.id_j[rows].copy(), "position": x[i] + 0.5 * d,
                   "length": length, "energy": t.e_released[rows].copy()}
             self._nbroken = t.n_broken
+        if t is not None:
+            at_now = ~t.intact & (t.break_step == now)
+            self._seen = set(zip(t.id_i[at_now].tolist(), t.id_j[at_now].tolist()))
         self._last = now
         if not _serial(self.comm):
             # every rank merges (events are few) so len(log) is the global count

@@ -291,7 +291,7 @@ class H5MDWriter:
 
     def _drop_after(self, step, calc_step):
         """Append mode: forget what was written after the restart point (frames after
-        ``step``, events from ``calc_step`` on): the restarted run writes it again."""
+        ``step``, events after ``calc_step``): the restarted run writes it again."""
         steps = self.s["position"].step[()]
         keep = int(np.searchsorted(steps, step, side="right"))
         if keep < len(steps):
@@ -300,7 +300,7 @@ class H5MDWriter:
             self.nframes = keep
             self._f["parameters/ase_lsm"].attrs["n_frames"] = keep
         if self.events is not None and len(self._ev["step"]):
-            ev_keep = int(np.count_nonzero(self._ev["step"][()] < calc_step))
+            ev_keep = int(np.count_nonzero(self._ev["step"][()] <= calc_step))
             for d in self._ev.values():
                 d.resize(ev_keep, axis=0)
 

@@ -23,7 +23,7 @@ import os
 
 import numpy as np
 
-from ..errors import LSMError
+from ..errors import LSMError, HaltRequested
 from ..io.checkpoint import write_checkpoint
 from ..lattice.particles import ID, RADIUS
 
@@ -89,6 +89,7 @@ class StabilityGuard:
         comm = getattr(atoms.calc, "comm", None)
         self.parallel = comm is not None and getattr(comm, "size", 1) > 1
         self.e_ref = None
+        self.floor = 1e-300
         self.scale0 = 0.0
         self.scale = 0.0
         self.driven = False
@@ -97,31 +98,51 @@ class StabilityGuard:
         self.checks = 0
 
     # ------------------------------------------------------------------ checks
+    def before_forces(self, vmax):
+        """After the drift, before the force call: ``vmax`` = max |v| of this rank.
+
+        A particle moving more than ``max_step_fraction`` x its radius per step (or a
+        non-finite velocity) stops the run before its forces are evaluated, so the
+        failure cannot first show as an error inside the force call (e.g. a bond
+        beyond the MPI ghost halo). Serially it raises at once; under MPI the verdict
+        is handed to the calculator, whose first reduction tells every rank, so all
+        stop at the same point and the rescue is collective."""
+        bad = self._speed_problem(vmax)
+        if self.parallel:
+            self.dyn.atoms.calc.halt_reason = bad
+        elif bad:
+            raise HaltRequested(bad)
+
+    def _speed_problem(self, vmax):
+        dyn = self.dyn
+        if not np.isfinite(vmax):
+            return ("velocities are not finite (NaN or inf momenta): check the input "
+                    "momenta, masses and forces")
+        if vmax * dyn.dt <= self.max_step_fraction * self.r_min:
+            return None
+        atoms = dyn.atoms
+        a = atoms.arrays
+        m = a["masses"] if "masses" in a else atoms.get_masses()
+        v = np.sqrt((a["momenta"] ** 2).sum(axis=1)) / m
+        frac = v * dyn.dt / a[RADIUS]
+        k = int(np.argmax(frac))
+        if frac[k] <= self.max_step_fraction:
+            return None
+        return (f"particle {a[ID][k]} (global id) moves {frac[k]:.3g} x its radius in "
+                f"one step (|v| = {v[k]:.3g}): particles would pass through each other")
+
     def after_step(self, forces_ok, vmax):
         """Called by the integrator after each committed step; vmax = max |v|."""
         dyn = self.dyn
-        atoms = dyn.atoms
-        calc = atoms.calc
-        bad = None
-        if not forces_ok:
-            bad = "non-finite forces (NaN or inf)"
-        elif not vmax * dyn.dt <= self.max_step_fraction * self.r_min:
-            a = atoms.arrays
-            m = a["masses"] if "masses" in a else atoms.get_masses()
-            v = np.sqrt((a["momenta"] ** 2).sum(axis=1)) / m
-            frac = v * dyn.dt / a[RADIUS]
-            k = int(np.argmax(frac))
-            if not frac[k] <= self.max_step_fraction:
-                bad = (f"particle {a[ID][k]} (global id) moves {frac[k]:.3g} x its "
-                       f"radius in one step (|v| = {v[k]:.3g}): particles would pass "
-                       "through each other")
+        calc = dyn.atoms.calc
+        bad = None if forces_ok else "non-finite forces (NaN or inf)"
         if self.parallel:
             # one reduction every second step for both flags (a non-finite energy is
             # already seen by every rank through the calculator's own reduction)
             self._bad = self._bad or bad
             if calc.nsteps % 2 == 0 or calc.nsteps % self.every == 0:
                 flags = calc.global_sums([1.0 if self._bad else 0.0,
-                                           float(self._moved)])
+                                          float(self._moved)])
                 bad_local, self._bad, self._moved = self._bad, None, False
                 if flags[0] > 0:
                     self.fail(bad_local or "another rank detected a blow-up")
@@ -137,7 +158,17 @@ class StabilityGuard:
             self._check_energy()
 
     def start(self):
-        """The reference energy and the first good state (at the run's start)."""
+        """The reference energy and the first good state (at the run's start).
+
+        The energy test's scale never falls below 1e-12 of the kinetic energy all
+        particles would have moving one smallest radius per step (the speed the
+        guard itself allows): below that, a growth is round-off (e.g. a scene at
+        rest), never an instability."""
+        calc = self.dyn.atoms.calc
+        calc.get_forces(self.dyn.atoms)
+        m_total = calc.global_sum(float(np.sum(self.dyn.atoms.get_masses())))
+        r_min = getattr(calc, "r_min", self.r_min)
+        self.floor = 1e-12 * m_total * (r_min / self.dyn.dt) ** 2
         self._check_energy()
 
     def rebase(self):
@@ -152,12 +183,13 @@ class StabilityGuard:
                                            if k not in ("total", "released",
                                                         "dissipated", "wall_work")))
 
-    def note_observers(self, x):
-        """Before a step: did an observer move particles since the last evaluation?
-        That is an energy source the budget cannot see (e.g. a prescribed source): the
-        next energy check then re-bases instead of testing. (Local; reduced with the
-        step's other flags in :meth:`after_step`.)"""
-        if self.dyn.atoms.calc.moved_since_evaluation(self.dyn.atoms):
+    def note_change(self, changes):
+        """Before a step: an observer (or the user between runs) changed the state
+        (``calc.check_state`` names what). Anything but momenta is an energy source
+        the budget cannot see (a prescribed source, grown radii): the next energy
+        check then re-bases instead of testing. (Local; reduced with the step's
+        other flags in :meth:`after_step`.)"""
+        if set(changes) - {"momenta"}:
             self._moved = True
 
     def _check_energy(self):
@@ -176,7 +208,7 @@ class StabilityGuard:
         # the total is conserved, so growth is measured against the start scale plus
         # those flows
         self.scale = max(self.scale0 + abs(b["wall_work"]) + abs(b["released"])
-                         + abs(b["dissipated"]), 1e-300)
+                         + abs(b["dissipated"]), self.floor)
         growth = total - self._flows(b) - self.e_ref
         if growth > self.energy_growth * self.scale:
             self.fail(f"the energy total grew by {growth:.3g} (scale {self.scale:.3g}) "
@@ -243,6 +275,9 @@ class StabilityGuard:
                 where = f"; the last good state (step {calc.nsteps}) is back in the Atoms"
         else:
             where = "; no good state was recorded yet (it failed within the first check)"
-        raise LSMError(f"the run went unstable at step {step}: {what}{where}. Reduce "
-                       f"the time step (now {dyn.dt:.4g}; provable bound "
-                       f"{getattr(dyn, 'dt_crit', float('nan')):.4g}) or check the setup")
+        if "not finite (NaN or inf momenta" in what:
+            advice = "Check the input (momenta, masses and positions set by the user)"
+        else:
+            advice = (f"Reduce the time step (now {dyn.dt:.4g}; provable bound "
+                      f"{getattr(dyn, 'dt_crit', float('nan')):.4g}) or check the setup")
+        raise LSMError(f"the run went unstable at step {step}: {what}{where}. {advice}")

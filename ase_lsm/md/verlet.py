@@ -25,7 +25,7 @@ the force call may migrate particles between ranks, so the step re-reads
 import numpy as np
 from ase.md.verlet import VelocityVerlet
 
-from ..errors import LSMError
+from ..errors import LSMError, HaltRequested
 from .guard import StabilityGuard
 from ..effects.selection import mask_of
 from ..kernels.integrate import (kick_drift, kick, damped_kick, drift, rot_kick,
@@ -48,8 +48,7 @@ class LSMVerlet(VelocityVerlet):
         particle moving more than half its radius in a step, energy growing without a
         source; on failure the last good state is restored and written to ``rescue``.
     check_interval : int or None
-        Steps between the guard's energy checks (default 10; 20 under MPI, where
-        they cost collectives).
+        Steps between the guard's energy checks (default 10).
     snapshot_interval : int or None
         Steps between the guard's in-memory copies of the good state, the state a
         failure falls back to (a multiple of check_interval; default 5 x
@@ -89,7 +88,7 @@ class LSMVerlet(VelocityVerlet):
             # under MPI an energy check and snapshot cost collectives and copies of the
             # rank's share: less often there
             comm = getattr(calc, "comm", None)
-            check_interval = 20 if comm is not None and comm.Get_size() > 1 else 10
+            check_interval = 10
         self.guard = StabilityGuard(self, every=check_interval, rescue=rescue,
                                     snapshot_every=snapshot_interval) \
             if guard else None
@@ -103,13 +102,43 @@ class LSMVerlet(VelocityVerlet):
         self._outside_change = True     # positions may have been changed since
         yield from super().irun(steps)
 
+    def call_observers(self):
+        # an observer about to run may change anything (positions, radii, masses,
+        # ids, cell, tags, orientations, walls): the next step checks the whole state
+        for _, interval, _, _ in self.observers:
+            if ((interval > 0 and self.nsteps % interval == 0)
+                    or (interval <= 0 and self.nsteps == abs(interval))):
+                self._outside_change = True
+                break
+        super().call_observers()
+
     def _may_have_moved(self):
-        """Could anything have moved particles or walls since our last evaluation?
-        Only observers (called between steps) or the user between two run() calls;
-        without observers the (collective under MPI) check is skipped."""
-        changed = self._outside_change or bool(self.observers)
+        """Could anything have changed since our last evaluation? Only an observer
+        that ran (between steps) or the user between two run() calls; otherwise the
+        (collective under MPI) state check is skipped."""
+        changed = self._outside_change
         self._outside_change = False
         return changed
+
+    def _refresh(self, atoms, calc):
+        """Before a step: commit proposals still pending (the first evaluation's:
+        ASE's VelocityVerlet commits them at its first force call, the same step
+        numbering), then, if anything may have changed, compare the whole state as
+        ASE's cache check would (positions, radii, masses, ids, cell, pbc, tags,
+        orientations, wall positions; collective under MPI) and evaluate first: the
+        calculator validates what changed and rebuilds what depends on it."""
+        if calc.pending:
+            calc.commit(count=False)
+        if not self._may_have_moved():
+            return
+        changes = calc.check_state(atoms)
+        if changes:
+            if self.guard is not None:
+                self.guard.note_change(changes)
+            atoms.get_forces(md=True)
+            if calc.pending:
+                # proposals at the state an observer set: part of this step
+                calc.commit(count=False)
 
     def _refresh_properties(self):
         # The fast step leaves the calculator's results valid for the new positions.
@@ -148,31 +177,21 @@ class LSMVerlet(VelocityVerlet):
                     "supported; fix particles with FixAtoms")
             f = super().step(forces)
             calc.energy_damped += self._viscous(calc, self._masks(calc)[3])
-            calc.commit()
+            calc.commit(new_step=True)
             return f
         a = atoms.arrays
         x = a["positions"]
         if "momenta" not in a:
             atoms.set_momenta(np.zeros_like(x))
-        if calc.pending:
-            # the first evaluation's proposals (ASE's VelocityVerlet commits them at
-            # its first force call: the same step numbering)
-            calc.commit()
-        if self.guard is not None:
-            self.guard.note_observers(x)
-        if self._may_have_moved() and calc.needs_forces(atoms):
-            # an observer moved particles or walls
-            atoms.get_forces(md=True)
-            if calc.pending:
-                # proposals at the positions an observer set: part of this step
-                calc.commit(count=False)
+        self._refresh(atoms, calc)
+        x = a["positions"]          # (MPI: a re-preparation re-points the arrays)
         p = a["momenta"]
         m = a["masses"] if "masses" in a else atoms.get_masses()
         dim = calc.dim
         if not atoms.constraints and not calc.scene.damping:
             # bit-for-bit ASE VelocityVerlet
             vmax = kick_drift(x, p, calc.force_buffer, m, self.dt, dim)
-            self._forces(calc)
+            self._forces(calc, vmax)
             # Under MPI the force call may migrate particles (len(atoms) changes and
             # every array of atoms.arrays is replaced): fetch the momenta again.
             p = a["momenta"]
@@ -183,7 +202,7 @@ class LSMVerlet(VelocityVerlet):
             e1, _ = damped_kick(p, calc.force_buffer, m, h, alpha, damped, fixed, dim)
             vmax = drift(x, p, m, self.dt, fixed, dim)
             n = len(atoms)
-            self._forces(calc)
+            self._forces(calc, vmax)
             p = a["momenta"]             # (MPI: migration replaces the arrays)
             if len(atoms) != n or not np.shares_memory(m, a.get("masses", m)):
                 m = a["masses"] if "masses" in a else atoms.get_masses()
@@ -193,19 +212,25 @@ class LSMVerlet(VelocityVerlet):
             # (MPI: the removed energy is summed over ranks, one reduction per step)
             calc.energy_damped += calc.global_sum(e1 + e2 + e_v)
         if self.guard is not None:
-            calc.commit()
+            calc.commit(new_step=True)
             self.guard.after_step(ok, vmax)
         elif not ok:
-            raise LSMError(f"non-finite forces at step {calc.nsteps}: the run has gone "
-                           "unstable")
+            raise LSMError(f"non-finite forces at step {calc.nsteps + 1}: the run has "
+                           "gone unstable")
         else:
-            calc.commit()
+            calc.commit(new_step=True)
         return calc.force_buffer
 
-    def _forces(self, calc):
-        """The in-place force evaluation; a blow-up it detects goes to the guard."""
+    def _forces(self, calc, vmax):
+        """The in-place force evaluation. The guard first checks the drift's speed
+        (under MPI the verdict rides in the calculator's first reduction, so every rank
+        stops at the same point); a blow-up found inside goes to the guard."""
         try:
+            if self.guard is not None:
+                self.guard.before_forces(vmax)
             calc.calculate(self.atoms, ["forces"], [])
+        except HaltRequested as halt:
+            self.guard.fail(str(halt))          # (collective: every rank is here)
         except LSMError as err:
             # under MPI such an error may be one rank's only: a collective rescue
             # would hang, so it propagates (the abort hook ends the job with it)
@@ -268,18 +293,7 @@ class RotationalVerlet(LSMVerlet):
         a = atoms.arrays
         if "momenta" not in a:
             atoms.set_momenta(np.zeros_like(a["positions"]))
-        if calc.pending:
-            # the first evaluation's proposals (e.g. a get_forces() before the run),
-            # committed before any new evaluation as LSMVerlet does
-            calc.commit()
-        if self.guard is not None:
-            self.guard.note_observers(a["positions"])
-        # (needs_forces also compares the orientations; collective under MPI)
-        if calc.needs_forces(atoms):
-            atoms.get_forces(md=True)     # an observer moved or turned particles
-            if calc.pending:
-                # proposals at the positions an observer set: part of this step
-                calc.commit(count=False)
+        self._refresh(atoms, calc)
         x, p, q, w = a["positions"], a["momenta"], a[QUAT], a[OMEGA]
         m = a["masses"] if "masses" in a else atoms.get_masses()
         inv_i = 1.0 / moment_of_inertia(atoms)
@@ -291,7 +305,7 @@ class RotationalVerlet(LSMVerlet):
         vmax = drift(x, p, m, self.dt, fixed, dim)
         rotate_drift(q, w, self.dt, fixed)
         n = len(atoms)
-        self._forces(calc)
+        self._forces(calc, vmax)
         # Under MPI the force call may migrate particles (len(atoms) changes and every
         # array of atoms.arrays is replaced): fetch the state again
         if len(atoms) != n or not np.shares_memory(p, a["momenta"]):
@@ -311,11 +325,11 @@ class RotationalVerlet(LSMVerlet):
             # (MPI: the removed energy is summed over ranks, one reduction per step)
             calc.energy_damped += calc.global_sum(e_d)
         if self.guard is not None:
-            calc.commit()
+            calc.commit(new_step=True)
             self.guard.after_step(ok and ok_t, vmax)
             return calc.force_buffer
         if not (ok and ok_t):
-            raise LSMError(f"non-finite forces or torques at step {calc.nsteps}: the "
-                           "run has gone unstable")
-        calc.commit()
+            raise LSMError(f"non-finite forces or torques at step {calc.nsteps + 1}: "
+                           "the run has gone unstable")
+        calc.commit(new_step=True)
         return calc.force_buffer

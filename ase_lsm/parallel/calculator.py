@@ -64,6 +64,7 @@ import zlib
 import numpy as np
 
 from ..calculator import LatticeSolid, LSMError
+from ..errors import HaltRequested
 from ..kernels.neighbors import max_displacement2
 from ..lattice.particles import ID, RADIUS, QUAT, INERTIA_FACTOR
 from ..state import NeighborList
@@ -167,10 +168,18 @@ class ParallelLatticeSolid(LatticeSolid):
         moved = full or self._moved_half_skin(atoms)
         commit = self._autocommit_wanted(atoms, properties)
         agree = [v for rt in self.runtimes for v in rt.agree()]
-        vec = [float(full), float(moved), float(commit)] + agree + [-v for v in agree]
+        halt = self.halt_reason
+        self.halt_reason = None
+        vec = [float(full), float(moved), float(commit), float(halt is not None)] \
+            + agree + [-v for v in agree]
         t0 = time.perf_counter()
         flags = allreduce(self.comm, vec, "max")
         self.t_comm += time.perf_counter() - t0
+        if flags[3]:
+            # the stability guard stops the run here, on every rank at once
+            raise HaltRequested(halt or "another rank found a particle moving too "
+                                "fast (see its message)")
+        flags = np.concatenate([flags[:3], flags[4:]])
         k = len(agree)
         if np.any(flags[3:3 + k] != -flags[3 + k:3 + 2 * k]):
             bad = [rt.effect for rt in self.runtimes if rt.agree()]

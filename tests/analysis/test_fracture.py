@@ -30,8 +30,9 @@ def test_broken_bonds_over_time_and_space(lattice_run, tmp_path):
     broken = np.flatnonzero(~t.intact)
     k = r.break_frame[broken]
     assert np.all(k >= 1)
-    assert np.all(t.break_step[broken] < calc_step[k])
-    assert np.all(t.break_step[broken] >= calc_step[k - 1])
+    # (the frame of step n holds the breaks of steps <= n: calc.nsteps == dyn.nsteps)
+    assert np.all(t.break_step[broken] <= calc_step[k])
+    assert np.all(t.break_step[broken] > calc_step[k - 1])
     assert np.all(r.break_frame[t.intact] == -1)
     # at the midpoint of the bond in that frame (float32 positions)
     b = broken[0]

@@ -501,5 +501,5 @@ def test_rotational_verlet_keeps_ase_observers_and_trajectories(tmp_path):
     dyn.attach(lambda: seen.append(atoms.arrays[OMEGA][0, 2]), interval=2)
     dyn.run(10)
     assert len(read(path, ":")) == 11 and len(seen) == 6
-    assert atoms.calc.nsteps == 11          # the start evaluation plus 10 steps
+    assert atoms.calc.nsteps == 10 == dyn.nsteps     # the same step count
     assert seen[-1] != seen[0]              # the bond's bending moment acted

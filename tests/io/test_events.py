@@ -35,7 +35,7 @@ def test_event_position_is_the_bond_midpoint_at_the_break(lattice_run):
     log = BreakEventLog(atoms)
     snaps = {}
     dyn.attach(log, interval=1)
-    dyn.attach(lambda: snaps.__setitem__(atoms.calc.nsteps - 1,
+    dyn.attach(lambda: snaps.__setitem__(atoms.calc.nsteps,
                                          atoms.positions.copy()), interval=1)
     dyn.run(30)
     ev = log.table()

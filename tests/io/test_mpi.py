@@ -44,7 +44,8 @@ SCRIPT = textwrap.dedent("""
     dyn.attach(Progress(30, dyn=dyn, comm=comm, stream=sys.stdout), interval=10)
     dyn.run(30)
     w.close()
-    print("counts", comm.rank, len(log), w.nframes, x.nframes, flush=True)
+    with open(out + f"/counts{comm.rank}.txt", "w") as fc:    # (stdout lines of two
+        fc.write(f"counts {comm.rank} {len(log)} {w.nframes} {x.nframes}")  # ranks mix)
     write_checkpoint(out + "/mpi30.h5", atoms, dyn=dyn, comm=comm)
     for name in ("mpi30.h5", "serial30.h5"):
         r = read_checkpoint(out + "/" + name, comm=comm)
@@ -108,11 +109,9 @@ def test_two_ranks_write_the_serial_file_and_restart_across_rank_counts(
     assert run.returncode == 0, run.stderr[-3000:]
     assert "OK 2" in run.stdout
     # counters are global on every rank: events logged, frames written
-    # (matched by pattern: the launcher may join two ranks' output lines)
-    import re
-    counts = sorted(list(m) for m in re.findall(r"counts (\d+) (\d+) (\d+) (\d+)",
-                                                run.stdout))
-    assert [c[0] for c in counts] == ["0", "1"]
+    counts = sorted(open(tmp_path / f"counts{r}.txt").read().split()[1:]
+                    for r in (0, 1))
+    assert [c[0] for c in counts] == ["0", "1"], run.stdout
     assert counts[0][1:] == counts[1][1:] and counts[0][2:] == ["4", "4"]
     import h5py
     with h5py.File(tmp_path / "mpi.h5md") as f:
