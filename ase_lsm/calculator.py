@@ -41,7 +41,7 @@ from .kernels.integrate import (same_positions, rotational_kinetic,
 from .lattice.particles import ID, RADIUS, DIM, QUAT, OMEGA, moment_of_inertia
 from .scene import Scene
 from .stability import gershgorin_load
-from .state import NeighborList, geometry_of
+from .state import BondTable, NeighborList, geometry_of
 
 __all__ = ["LatticeSolid", "LSMError"]
 
@@ -138,9 +138,13 @@ class LatticeSolid(Calculator):
     # ------------------------------------------------------- public state views
     @property
     def bonds(self):
-        """The bond table (:class:`~ase_lsm.state.BondTable`) or None before the first
-        evaluation or without a bond effect."""
-        return self._bond_rts[0].table if self._bond_rts else None
+        """The bond table (:class:`~ase_lsm.state.BondTable`); None without a bond
+        effect, an empty table before the first evaluation makes the bonds.
+        ``n_broken`` / ``n_intact`` count the whole system (under MPI too)."""
+        if not self._bond_rts:
+            return None
+        t = self._bond_rts[0].table
+        return t if t is not None else _EMPTY_BONDS
 
     @property
     def contacts(self):
@@ -253,9 +257,13 @@ class LatticeSolid(Calculator):
             self._prepare(atoms, system_changes)
         want_e_atom = "energies" in properties
         want_vir = "stress" in properties
+        a = atoms.arrays
+        if "positions" in system_changes and not np.isfinite(a["positions"]).all():
+            # (positions set from outside, through ASE's cache check; the integrators'
+            # own steps pass no changes and are checked by the guard)
+            self._validate(atoms)
         self._maybe_autocommit(atoms, properties)
         self._note_positions(system_changes)
-        a = atoms.arrays
         n = len(atoms)
         if self.scene.rotational:
             if "orientations" in system_changes:
@@ -608,7 +616,7 @@ class LatticeSolid(Calculator):
     def _bond_index_of_pairs(self, n):
         nl = self.nlist
         pb = np.full(max(nl.npairs, 1), -1, dtype=np.int64)
-        t = self.bonds
+        t = self._bond_rts[0].table if self._bond_rts else None
         if t is not None and len(t):
             start = np.empty(n + 1, dtype=np.int64)
             other = np.empty(2 * len(t), dtype=np.int64)
@@ -702,7 +710,7 @@ class LatticeSolid(Calculator):
     def built(self):
         """Names of the state this calculator has allocated (what the scene required)."""
         out = set()
-        if self.bonds is not None:
+        if self._bond_rts and self._bond_rts[0].table is not None:
             out.add("bond_table")
         if self.nlist is not None:
             out.add("neighbor_list")
@@ -728,11 +736,11 @@ class LatticeSolid(Calculator):
         ``kinetic_rotational`` = sum I |omega|^2 / 2 is listed and included in
         ``total``.
         """
+        ep = atoms.get_potential_energy()     # (first: validates a changed state)
         p = atoms.arrays.get("momenta")
         # (under MPI the sums over all ranks, like atoms.get_kinetic_energy())
         ek = 0.0 if p is None else self.global_sum(
             translational_kinetic(p, self._masses(atoms)))
-        ep = atoms.get_potential_energy()
         work = sum(w.work for w in self.walls.values())
         released = self.energy_released
         dissipated = self.energy_dissipated
@@ -1040,6 +1048,9 @@ class LatticeSolid(Calculator):
         self._positions_committed = s["committed"]
         self.nevaluations = s["nevaluations"]
 
+
+_EMPTY_BONDS = BondTable(np.zeros(0, np.int64), np.zeros(0, np.int64), 0.0, 0.0, 0.0)
+_EMPTY_BONDS.totals = (0, 0)
 
 # ``ctx.intact`` of a scene without bonds (pair laws index it only through pb,
 # which is -1 everywhere then)

@@ -45,6 +45,7 @@ class BondRuntime(Runtime):
         self.table = None
         self.energy_released = 0.0
         self.n_broken = 0
+        self.n_bonds = 0
         self.inf_len = 0.0        # longest intact unbreakable bond at the last rebuild
         self._clear()
 
@@ -60,6 +61,12 @@ class BondRuntime(Runtime):
             self.table = self._build(ctx)
             self.made_table(ctx)
             self._measure(ctx)
+            t = self.table
+            # (a bond with a ghost end is held by two ranks: half a bond on each)
+            w = np.where((t.i < ctx.n_local) & (t.j < ctx.n_local), 1.0, 0.5)
+            self.n_bonds = int(round(ctx.reduce([w.sum()])[0]))
+            self.n_broken = 0
+            t.totals = (self.n_bonds, self.n_broken)
         else:
             self.check_table()
         self._check_periodic(ctx)
@@ -228,6 +235,7 @@ class BondRuntime(Runtime):
         # staging none)
         self.energy_released += self.staged_energy
         self.n_broken += int(round(self.staged_count))
+        t.totals = (self.n_bonds, self.n_broken)
         self._clear()
 
     def swap_buffers(self, t):
@@ -290,12 +298,14 @@ class BondRuntime(Runtime):
 
     def _globals(self):
         return {"energy_released": float(self.energy_released),
-                "n_broken": int(self.n_broken), "has_table": self.table is not None}
+                "n_broken": int(self.n_broken), "n_bonds": int(self.n_bonds),
+                "has_table": self.table is not None}
 
     def load_state(self, d):
         g = d.get("global", {})
         self.energy_released = float(g.get("energy_released", 0.0))
         self.n_broken = int(g.get("n_broken", 0))
+        self.n_bonds = int(g.get("n_bonds", 0))
         self._clear()
         cols = d.get("bond")
         if cols is None or not g.get("has_table", True):
@@ -307,6 +317,7 @@ class BondRuntime(Runtime):
         t = BondTable.from_columns(cols)
         for c in self.extra_columns:
             setattr(t, c, np.ascontiguousarray(cols[c]))
+        t.totals = (self.n_bonds, self.n_broken)
         self.table = t
         # the first ghost halo must reach the longest intact unbreakable bond: its
         # length at the last evaluation (measured again at the next rebuild)

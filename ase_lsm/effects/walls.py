@@ -39,6 +39,8 @@ class WallRuntime(Runtime):
         self.wall = WallState(effect)
         self.evaluated_at = None
         self._moved = None
+        self._f_before = None      # (global) force of the evaluation before the last
+        self._f_last = None
 
     @property
     def part_name(self):
@@ -51,6 +53,9 @@ class WallRuntime(Runtime):
         w.force = np.array(g["force"], dtype=float)
         w.energy = float(g["energy"])
         self.evaluated_at = np.array(g["evaluated_at"], dtype=float)
+        w.force_origin = self.evaluated_at.copy()
+        self._f_before = np.array(g["force_before"], dtype=float)
+        self._f_last = w.force.copy()
         self._moved = None
 
     def inputs_changed(self):
@@ -94,6 +99,17 @@ class WallRuntime(Runtime):
             self.evaluated_at = w.origin.copy()
         else:
             self.evaluated_at[:] = w.origin
+        w.force_origin = self.evaluated_at.copy()
+        self._f_before = self._f_last
+        self._f_last = w.force.copy()
+
+    def commit(self, step):
+        """The force the particles felt over the step just committed: the mean of
+        the forces of its two half kicks (the evaluation the step started from, a
+        re-evaluation after the wall moved included, and the one that ends it)."""
+        w = self.wall
+        start = w.force if self._f_before is None else self._f_before
+        w.step_force = 0.5 * (start + w.force)
 
     def springs(self, ctx):
         k = max(self.effect.k, getattr(self.effect, "k_shear", 0.0))
@@ -103,20 +119,27 @@ class WallRuntime(Runtime):
         w = self.wall
         return {"force": w.force.copy(), "energy": w.energy, "work": w.work,
                 "evaluated_at": None if self.evaluated_at is None
-                else self.evaluated_at.copy()}
+                else self.evaluated_at.copy(),
+                "force_origin": w.force_origin.copy(),
+                "f": (self._f_before, self._f_last)}
 
     def unstash(self, saved):
         w = self.wall
         w.force, w.energy, w.work = saved["force"], saved["energy"], saved["work"]
         self.evaluated_at = saved["evaluated_at"]
+        w.force_origin = saved["force_origin"]
+        self._f_before, self._f_last = saved["f"]
 
     def state(self):
         w = self.wall
         ev = w.origin if self.evaluated_at is None else self.evaluated_at
+        fb = w.force if self._f_before is None else self._f_before
         return {"global": {"origin": w.origin.copy(),
                            "velocity": np.asarray(w.velocity, float).copy(),
                            "work": float(w.work), "force": w.force.copy(),
-                           "energy": float(w.energy), "evaluated_at": ev.copy()}}
+                           "energy": float(w.energy), "evaluated_at": ev.copy(),
+                           "force_before": np.array(fb, dtype=float),
+                           "step_force": np.array(w.step_force, dtype=float)}}
 
     def load_state(self, d):
         g = d["global"]
@@ -127,9 +150,37 @@ class WallRuntime(Runtime):
         w.force = np.array(g["force"], dtype=float)
         w.energy = float(g["energy"])
         self.evaluated_at = np.array(g["evaluated_at"], dtype=float)
+        w.force_origin = self.evaluated_at.copy()
+        self._f_before = np.array(g["force_before"], dtype=float)
+        self._f_last = w.force.copy()
+        w.step_force = np.array(g["step_force"], dtype=float)
 
 
 class ElasticWallRuntime(WallRuntime):
+    def prepare(self, ctx):
+        """Warn (once) when the wall starts inside the sample: selected particles
+        overlapping it by more than ``overlap_warning`` x R (their centres behind
+        it, or nearly) would be launched by the wall's spring."""
+        if getattr(self, "_checked", False):
+            return
+        self._checked = True
+        n = ctx.n_local
+        sel = mask_of(self.effect.tags, ctx.tags[:n])
+        w = self.wall
+        s = (ctx.x[:n][sel] - w.origin) @ w.normal
+        r = ctx.radius[:n][sel]
+        over = (r - s) / r
+        bad = float(np.count_nonzero(over > ctx.calc.overlap_warning))
+        worst = float(over.max()) if len(over) else -np.inf
+        bad, worst = ctx.reduce([bad], "sum")[0], ctx.reduce([worst], "max")[0]
+        if bad:
+            import warnings
+            warnings.warn(f"ElasticWall {self.effect.label!r} starts inside the sample: "
+                          f"{int(bad)} particle(s) overlap it by more than "
+                          f"{ctx.calc.overlap_warning:g} x R (up to {worst:.3g} x R); "
+                          "place its origin at the sample's surface, or the wall's "
+                          "spring launches them", RuntimeWarning)
+
     def rows_changed(self, ctx):
         self.sel = mask_of(self.effect.tags, ctx.tags[:ctx.n_local])
 
@@ -246,8 +297,8 @@ class ElasticWall(Effect):
 
     @classmethod
     def example(cls):
-        """A floor at y = 0.1 that the bottom layer of the block presses into."""
-        return _example(cls("floor", (0.0, 0.1, 0.0), (0.0, 1.0, 0.0), k=3.0))
+        """A floor the bottom layer of the block presses into (by 0.2-0.5 R)."""
+        return _example(cls("floor", (0.0, -0.33, 0.0), (0.0, 1.0, 0.0), k=3.0))
 
 
 @dataclass(frozen=True)
@@ -261,7 +312,7 @@ class BondedWall(Effect):
     origin: tuple
     normal: tuple
     k: float
-    tags: tuple = (0,)
+    tags: Optional[tuple] = None
     k_shear: Optional[float] = None
     kind: ClassVar[str] = "wall"
     Runtime: ClassVar[type] = BondedWallRuntime
@@ -279,5 +330,7 @@ class BondedWall(Effect):
             raise ValueError(f"BondedWall.k_shear must be >= 0, got {self.k_shear!r}")
         object.__setattr__(self, "k_shear", ks)
         if self.tags is None:
-            raise ValueError("BondedWall needs the tags of the particles it holds")
+            raise ValueError(f"BondedWall({self.label!r}) needs tags=: the tags of the "
+                             "particles it holds (e.g. tags=(1,) after "
+                             "atoms.set_tags(...)); it never ties particles by default")
         object.__setattr__(self, "tags", as_tags(self.tags, "BondedWall.tags"))

@@ -7,7 +7,7 @@ def ensure_evaluated(atoms):
     calc = atoms.calc
     if calc is None or not hasattr(calc, "state_dict"):
         raise TypeError("atoms.calc must be an ase_lsm.LatticeSolid")
-    if calc.scene.bond is not None and calc.bonds is None:
+    if calc.scene.bond is not None and "bond_table" not in calc.built:
         atoms.get_forces()
     return calc
 

@@ -33,16 +33,39 @@ def check_new_path(path, overwrite):
     return path
 
 
+def _remove_leftovers(d, prefix, age=60.0):
+    """Temporary files of an earlier write of the same target that was killed
+    mid-write (SIGKILL leaves them; any other failure removes its own), older than
+    ``age`` seconds (a concurrent writer's fresh one is left alone)."""
+    import time
+    try:
+        names = os.listdir(d)
+    except OSError:
+        return
+    now = time.time()
+    for name in names:
+        if name.startswith(prefix) and name.endswith(".tmp"):
+            p = os.path.join(d, name)
+            try:
+                if now - os.path.getmtime(p) > age:
+                    os.remove(p)
+            except OSError:
+                pass
+
+
 @contextmanager
 def atomic_path(path):
     """Yield a temporary path next to ``path``; on success move it onto ``path``.
 
-    On any exception the temporary file is removed and ``path`` is left as it was.
+    On any exception the temporary file is removed and ``path`` is left as it was;
+    leftovers of a write that was killed (``.<name>.*.tmp``, older than a minute)
+    are removed first.
     """
     path = os.fspath(path)
     d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".",
-                               suffix=".tmp", dir=d)
+    prefix = "." + os.path.basename(path) + "."
+    _remove_leftovers(d, prefix)
+    fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=".tmp", dir=d)
     os.close(fd)
     try:
         yield tmp

@@ -21,9 +21,11 @@ def same_positions(x, x_ref):
 
 @njit(cache=True)
 def kick_drift(x, p, f, m, dt, dim):
-    """p += dt/2 f; x += dt p / m. Returns max |p|/m (for the fast-particle guard)."""
+    """p += dt/2 f; x += dt p / m. Returns max |p|/m (for the fast-particle guard;
+    NaN if a velocity is NaN)."""
     hdt = 0.5 * dt
     vmax2 = 0.0
+    nan = False
     nd = 3 if dim == 3 else 2
     for a in range(x.shape[0]):
         inv = m[a]
@@ -35,7 +37,9 @@ def kick_drift(x, p, f, m, dt, dim):
             v2 += v * v
         if v2 > vmax2:
             vmax2 = v2
-    return np.sqrt(vmax2)
+        elif v2 != v2:
+            nan = True          # a NaN velocity (input) must not hide as "slow"
+    return np.nan if nan else np.sqrt(vmax2)
 
 
 @njit(cache=True)
@@ -84,8 +88,9 @@ def damped_kick(p, f, m, h, alpha, damped, fixed, dim):
 
 @njit(cache=True)
 def drift(x, p, m, dt, fixed, dim):
-    """x += dt p / m on free particles. Returns max |p|/m."""
+    """x += dt p / m on free particles. Returns max |p|/m (NaN if one is NaN)."""
     vmax2 = 0.0
+    nan = False
     nd = 3 if dim == 3 else 2
     for a in range(x.shape[0]):
         if fixed[a]:
@@ -97,7 +102,9 @@ def drift(x, p, m, dt, fixed, dim):
             v2 += v * v
         if v2 > vmax2:
             vmax2 = v2
-    return np.sqrt(vmax2)
+        elif v2 != v2:
+            nan = True          # a NaN velocity (input) must not hide as "slow"
+    return np.nan if nan else np.sqrt(vmax2)
 
 
 @njit(cache=True)

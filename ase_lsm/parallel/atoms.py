@@ -32,11 +32,12 @@ def _as_parallel_calculator(calc, comm):
             calc.comm = comm
         return calc
     if type(calc) is LatticeSolid:
-        if calc._snap is not None or calc.nevaluations or calc.bonds is not None:
+        if calc.nevaluations or "bond_table" in calc.built:
             raise ValueError("attach a fresh LatticeSolid to distributed atoms: this "
                              "one has already evaluated a (serial) system")
         # asap3's wrap_calculator, keeping the user's object: same state, parallel
-        # orchestration (ParallelLatticeSolid adds attributes only).
+        # orchestration (ParallelLatticeSolid adds attributes only: _init_parallel is
+        # the subclass's own initialiser, called on the converted object).
         calc.__class__ = ParallelLatticeSolid
         calc._init_parallel(comm)
         return calc

@@ -43,6 +43,9 @@ class BondTable:
         self.r_prev = np.full(n, np.nan)
         self.e_released = np.zeros(n)
         self._ids_seen = None
+        #: (bonds, broken bonds) in the whole system, kept by the bond runtime (under
+        #: MPI a rank's table holds only bonds with an owned end); None: this table
+        self.totals = None
 
     @classmethod
     def from_columns(cls, cols):
@@ -60,11 +63,17 @@ class BondTable:
 
     @property
     def n_intact(self):
+        """Intact bonds in the whole system (``totals``) or in this table."""
+        if self.totals is not None:
+            return int(self.totals[0] - self.totals[1])
         return int(np.count_nonzero(self.intact))
 
     @property
     def n_broken(self):
-        return len(self) - self.n_intact
+        """Broken bonds in the whole system (``totals``) or in this table."""
+        if self.totals is not None:
+            return int(self.totals[1])
+        return len(self) - int(np.count_nonzero(self.intact))
 
     def localize(self, ids, allow_missing=None, force=False):
         """Point i, j at the local indices of id_i, id_j in ``ids`` (atoms' lsm_id).

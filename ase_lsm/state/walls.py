@@ -19,6 +19,8 @@ class WallState:
         self.normal = np.array(effect.normal, dtype=float)
         self.velocity = np.zeros(3)
         self.force = np.zeros(3)      # force of the particles on the wall, last evaluation
+        self.force_origin = self.origin.copy()   # where the wall was for that force
+        self.step_force = np.zeros(3)  # mean force over the last committed step
         self.energy = 0.0             # wall-particle potential energy, last evaluation
         # work done by the wall on the particles: booked by the calculator as the change
         # of the wall's potential energy when it moved with the particles held still
