@@ -90,7 +90,8 @@ def torques_of(atoms):
 
 
 WALL_COLUMNS = ("step", "time", "wall", "x", "y", "z", "dx", "dy", "dz",
-                "vx", "vy", "vz", "fx", "fy", "fz", "f_normal", "energy", "work")
+                "vx", "vy", "vz", "fx", "fy", "fz", "f_normal", "energy", "work",
+                "x_f", "y_f", "z_f", "fx_step", "fy_step", "fz_step")
 
 
 class WallLog:
@@ -103,8 +104,13 @@ class WallLog:
     ``vx vy vz`` [length/time], force of the particles on the wall ``fx fy fz``
     [force] and along the wall normal ``f_normal`` (positive: the sample pushes the
     wall out, the convention of ``WallServo``), wall-particle ``energy`` and the
-    ``work`` done by the wall on the sample [energy]. Values are those of the last
-    evaluation (the force the loaders acted on), global under MPI (the calculator
+    ``work`` done by the wall on the sample [energy]; ``x_f y_f z_f`` the origin the
+    force was evaluated at (a loader may have moved the wall since: report force and
+    displacement of one instant with these), ``fx_step fy_step fz_step`` the force
+    the particles felt over the last step (the mean of its two half kicks: the
+    particles' momentum changed by -dt times the sum of these over the walls). Values
+    are those of the last evaluation (the force the loaders acted on), global under
+    MPI (the calculator
     reduces wall forces over ranks); rank 0 writes. Rows are flushed at every call,
     printed with 17 significant digits (exact float64 round trip).
 
@@ -151,7 +157,8 @@ class WallLog:
             rows.append([int(step), repr(float(time)), lab]
                         + [repr(float(v)) for v in (*w.origin, *w.displacement,
                                                     *w.velocity, *w.force)]
-                        + [repr(fn), repr(float(w.energy)), repr(float(w.work))])
+                        + [repr(fn), repr(float(w.energy)), repr(float(w.work))]
+                        + [repr(float(v)) for v in (*w.force_origin, *w.step_force)])
         with open(self.path, "a", newline="") as fd:
             csv.writer(fd).writerows(rows)
         self.nrows += len(rows)
