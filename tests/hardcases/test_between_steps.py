@@ -289,3 +289,24 @@ def test_checkpoint_whose_rows_do_not_match_its_particles_is_refused(tmp_path):
         ids[...] = v
     with pytest.raises(LSMFileError, match=r"c\.h5.*10000"):
         read_checkpoint(path)
+
+
+def test_rotational_scene_runs_with_wall_loaders_after_a_get_forces():
+    # (issue 11.6: this raised "exert torques: run this scene with RotationalVerlet")
+    from ase_lsm.loading import WallMover, WallServo
+    atoms = lsm.lattice.triangular(6, 6)
+    y = atoms.positions[:, 1]
+    atoms.set_tags(np.where(y > y.max() - 0.1, 2, np.where(y < 0.1, 1, 0)))
+    lsm.lattice.add_rotation(atoms)
+    E = lsm.effects
+    atoms.calc = lsm.LatticeSolid([
+        E.RotationalBond(kn=1, ks=0.5, kb=0.2, kt=0.1, within=((0, 1, 2),)),
+        E.BondedWall("bottom", (0, 0, 0), (0, 1, 0), k=2.0, tags=(1,)),
+        E.ElasticWall("top", (0, y.max() + 0.5, 0), (0, -1, 0), k=2.0)])
+    atoms.get_forces()
+    dyn = lsm.md.RotationalVerlet(atoms, timestep=0.05)
+    dyn.attach(WallMover(dyn, "top", velocity=(0, -0.01, 0)), interval=1)
+    dyn.attach(WallServo(dyn, "bottom", target=0.0, gain=0.01), interval=1)
+    dyn.run(50)
+    assert atoms.calc.nsteps == 50
+    assert atoms.calc.walls["top"].force[1] < 0      # the sample pushes it back up
