@@ -309,4 +309,4 @@ def test_rotational_scene_runs_with_wall_loaders_after_a_get_forces():
     dyn.attach(WallServo(dyn, "bottom", target=0.0, gain=0.01), interval=1)
     dyn.run(50)
     assert atoms.calc.nsteps == 50
-    assert atoms.calc.walls["top"].force[1] < 0      # the sample pushes it back up
+    assert atoms.calc.walls["top"].force[1] > 0      # the sample pushes it back up
