@@ -72,7 +72,7 @@ class LatticeSolid(Calculator):
     """
 
     implemented_properties = ["energy", "free_energy", "forces", "stress",
-                              "energies", "torques"]
+                              "energies", "stresses", "torques"]
     default_parameters = {}
 
     def __init__(self, effects, bonds=None, bond_tol=0.01, skin=None,
@@ -274,6 +274,7 @@ class LatticeSolid(Calculator):
         ctx = self._context(a["positions"], a.get(RADIUS), a[ID], self._tags, n,
                             want_e_atom, want_vir, "positions" not in system_changes,
                             masses=self._masses(atoms))
+        ctx.want_stresses = "stresses" in properties
         energy, parts = self._interactions(ctx)
         energy += self._site_effects(ctx, parts)
         if not np.isfinite(energy):
@@ -297,6 +298,8 @@ class LatticeSolid(Calculator):
                                         else ctx.e_atom[:e_atom_rows])
         if ctx.want_vir:
             self.results["stress"] = self._stress(atoms, ctx.vir)
+        if getattr(ctx, "want_stresses", False):
+            self.results["stresses"] = self._stresses(atoms, ctx)
         if self._tq is not None:
             self.results["torques"] = self._tq
 
@@ -626,6 +629,9 @@ class LatticeSolid(Calculator):
         return pb
 
     def _stress(self, atoms, vir):
+        return vir / self._volume(atoms)
+
+    def _volume(self, atoms):
         cell = atoms.cell.array
         if self.dim == 2:
             vol = abs(np.linalg.det(cell[:2, :2]))
@@ -634,7 +640,37 @@ class LatticeSolid(Calculator):
         if not vol > 0:
             raise PropertyNotImplementedError(
                 "stress needs a cell with non-zero volume (area in 2D); set atoms.cell")
-        return vir / vol
+        return vol
+
+    def _stresses(self, atoms, ctx):
+        """Per-particle virial stresses (N, 6) [xx yy zz yz xz xy], summing to the
+        global stress: every bond and contact's virial ``d (x) f`` (d = x_j - x_i, f
+        its force on i) split half to each particle, over the cell volume (area in
+        2D), as ASE's per-atom stresses. Forces per interaction come from each
+        effect's own kernel on an unrolled copy (``Runtime.pair_forces``); walls and
+        body forces are external and, as in the global stress, not included."""
+        vol = self._volume(atoms)
+        x = ctx.x
+        s = np.zeros((len(x), 6))
+        t = self._bond_rts[0].table if self._bond_rts else None
+        if t is not None:
+            ctx.intact = t.intact.copy()
+            ctx.intact[self._bond_rts[0].staged] = False
+        for rt in self._bond_rts + (self._pair_rts if self.nlist is not None else []):
+            out = rt.pair_forces(ctx)
+            if out is None:
+                continue
+            i, j, f = out
+            d = x[j] - x[i]
+            for ax in range(3):
+                if self.per[ax]:
+                    d[:, ax] -= self.box[ax] * np.rint(d[:, ax] / self.box[ax])
+            v = 0.5 * np.stack([d[:, 0] * f[:, 0], d[:, 1] * f[:, 1], d[:, 2] * f[:, 2],
+                                d[:, 1] * f[:, 2], d[:, 0] * f[:, 2],
+                                d[:, 0] * f[:, 1]], axis=1)
+            np.add.at(s, i, v)
+            np.add.at(s, j, v)
+        return s[:ctx.n_local] / vol
 
     # ----------------------------------------------------------------- stepping
     def commit(self, count=True, new_step=False):

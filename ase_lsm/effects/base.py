@@ -58,6 +58,10 @@ Runtime hooks (all optional except ``evaluate`` for force effects)
     Checkpoints store and gather these blocks, MPI migration sends the rows that
     touch leaving particles, the guard snapshots them: ``state.rows`` merges and
     filters blocks by key kind, whatever the effect.
+``pair_forces(ctx) -> (i, j, f)`` or None
+    per-interaction forces (on row i, from row j; -f on j), for per-particle
+    stresses: the bond and pair runtimes evaluate their own kernel on an "unrolled"
+    copy with two rows per interaction (same arithmetic), nothing is staged.
 ``transient``
     names of attributes holding the last evaluation's outputs and staged proposals;
     :meth:`Runtime.stash` / :meth:`Runtime.unstash` copy them for an evaluation that
@@ -135,6 +139,27 @@ class Context:
         self.__dict__.update(kw)
 
 
+def unrolled(ctx, i, j):
+    """A copy of ``ctx`` whose rows are, per interaction k, its two particles at rows
+    2k and 2k+1 (all local, fresh force buffers, no energies or virial asked): running
+    an effect's kernel on it gives each interaction's own forces."""
+    rows = np.empty(2 * len(i), dtype=np.int64)
+    rows[0::2] = i
+    rows[1::2] = j
+    kw = dict(ctx.__dict__)
+    kw.update(x=np.ascontiguousarray(ctx.x[rows]),
+              radius=np.ascontiguousarray(ctx.radius[rows]),
+              ids=ctx.ids[rows], tags=ctx.tags[rows], n_local=len(rows),
+              f=np.zeros((len(rows), 3)), tq=np.zeros((len(rows), 3)),
+              e_atom=np.zeros(1), want_e_atom=False, vir=np.zeros(6),
+              want_vir=False)
+    if ctx.q is not None and len(ctx.q):
+        kw["q"] = np.ascontiguousarray(ctx.q[rows])
+    if ctx.q_ref is not None and len(ctx.q_ref):
+        kw["q_ref"] = np.ascontiguousarray(ctx.q_ref[rows])
+    return Context(**kw)
+
+
 def _serial_reduce(values, op="sum"):
     return np.asarray(values, dtype=float)
 
@@ -187,6 +212,9 @@ class Runtime:
 
     def agree(self):
         return []
+
+    def pair_forces(self, ctx):
+        return None
 
     def inputs_changed(self):
         return False

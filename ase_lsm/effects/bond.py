@@ -18,7 +18,7 @@ from typing import ClassVar, Optional
 
 import numpy as np
 
-from .base import Effect, Runtime, Springs, positive
+from .base import Effect, Runtime, Springs, positive, unrolled
 from .selection import as_tags
 from ..kernels.bond_loop import bond_loop, bond_lengths
 from ..state.bonds import BondTable, COLUMNS
@@ -263,6 +263,22 @@ class BondRuntime(Runtime):
                 cur = getattr(self.table, c)
                 if cur.shape == v.shape:
                     cur[...] = v
+
+    def pair_forces(self, ctx):
+        t = self.table
+        if t is None or not len(t):
+            return None
+        i, j = t.i, t.j
+        c2 = unrolled(ctx, i, j)
+        saved = self.stash()
+        t.i = np.arange(0, 2 * len(t), 2, dtype=np.int64)
+        t.j = t.i + 1
+        try:
+            self.evaluate(c2)
+        finally:
+            t.i, t.j = i, j
+            self.unstash(saved)
+        return i, j, c2.f[0::2]
 
     # -------------------------------------------------------------- protocol
     def reach(self, ctx):

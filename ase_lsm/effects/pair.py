@@ -8,9 +8,18 @@ share a tag (``Scene`` refuses it), so each row has at most one law.
 """
 import numpy as np
 
-from .base import Runtime, Springs
+from .base import Runtime, Springs, unrolled
 from .selection import mask_of
 from ..kernels.law_loop import law_energy, law_stiffness, pair_law_loop
+
+
+class _Pairs:
+    """The pair list of an unrolled context: pair k joins rows 2k and 2k+1."""
+
+    def __init__(self, p):
+        self.pi = np.arange(0, 2 * p, 2, dtype=np.int64)
+        self.pj = self.pi + 1
+        self.npairs = p
 
 
 class PairRuntime(Runtime):
@@ -43,6 +52,21 @@ class PairRuntime(Runtime):
 
     def unstash(self, saved):
         self.mask = saved["mask"]
+
+    def pair_forces(self, ctx):
+        nl = ctx.nlist
+        p = nl.npairs
+        if p == 0:
+            return None
+        i, j = nl.pi[:p].copy(), nl.pj[:p].copy()
+        c2 = unrolled(ctx, i, j)
+        c2.nlist = _Pairs(p)
+        saved = self.stash()
+        try:
+            self.evaluate(c2)
+        finally:
+            self.unstash(saved)
+        return i, j, c2.f[0::2]
 
     def reach(self, ctx):
         """Contact range: two of the largest particles touching."""

@@ -38,6 +38,7 @@ UNITS = {
     "mass": "kJ mol-1 ps+2 Angstrom-2",
     "angular_velocity": "ps-1",
     "torque": "kJ mol-1",              # force x length (a moment)
+    "stress": "kJ mol-1 Angstrom-3",   # energy / volume (2D: energy / area)
     "dimensionless": "1",
 }
 

@@ -22,6 +22,8 @@ Layout (H5MD 1.1, https://nongnu.org/h5md/; particle rows in global-id order)::
                                         as u.trajectory.dt)
         kinetic_energy, potential_energy, energy_released   {step,time,value} (F,)
         lsm/energies/{step,time,value}  (F, N) per-particle potential energy
+        lsm/stresses/{step,time,value}  (F, N, 6) per-particle virial stress
+                                        (xx yy zz yz xz xy; with stresses=True)
         lsm/bond_intact/{step,time,value} (F, B) bool, rows of /connectivity/bonds
         lsm/bond_load/{step,time,value} (F, B, 4) RotationalBond (Fn, Fs, Mt, Mb)
         lsm/calc_step/{step,time,value} (F,) calc.nsteps at the frame
@@ -168,6 +170,9 @@ class H5MDWriter:
         ``distribute``), so the same script runs serially and under ``mpiexec``.
         Every rank calls the writer; rank 0 alone opens and writes the file, rows
         gathered in global-id order.
+    stresses : bool
+        Store per-particle virial stresses (``atoms.get_stresses()``: they sum to
+        the global stress; one extra unrolled evaluation per frame).
     energies : bool
         Store per-particle potential energies (one extra evaluation per frame, no
         effect on the run) and the total potential energy.
@@ -199,7 +204,7 @@ class H5MDWriter:
 
     def __init__(self, path, atoms, dyn=None, overwrite=False, comm=None,
                  energies=True, forces=True, events=None, append=False,
-                 rotation=True, bond_loads=True, walls=True):
+                 rotation=True, bond_loads=True, walls=True, stresses=False):
         comm = comm_of(atoms, comm, "H5MDWriter")
         if path is not None and is_root(comm):
             _check_suffix(path)
@@ -216,6 +221,7 @@ class H5MDWriter:
         self.dyn = dyn
         self.comm = comm
         self.energies = bool(energies)
+        self.stresses = bool(stresses)
         self.forces = bool(forces)
         self.rotation = bool(rotation)
         self.bond_loads = bool(bond_loads)
@@ -251,6 +257,7 @@ class H5MDWriter:
         self._ortho = part["box/edges/value"].ndim == 2
         self.forces = "force" in part
         self.energies = "lsm/energies" in obs
+        self.stresses = "lsm/stresses" in obs
         self.rotation = "orientation" in part
         self._torque = "torque" in part
         self.bond_loads = "lsm/bond_load" in obs
@@ -276,6 +283,8 @@ class H5MDWriter:
         if self.energies:
             self.s["potential_energy"] = _Series(obs, "potential_energy")
             self.s["energies"] = _Series(obs, "lsm/energies")
+        if self.stresses:
+            self.s["stresses"] = _Series(obs, "lsm/stresses")
         bonds = f["connectivity/bonds"][()]
         self.B = len(bonds)
         self._bond_key = (bonds[:, 0].copy(), bonds[:, 1].copy())
@@ -317,8 +326,11 @@ class H5MDWriter:
         e = peek_energies(atoms) if self.energies else None
         f = peek_forces(atoms) if self.forces else None
         tq = torques_of(atoms) if self.rotation else None
-        data = gather_by_id(particle_fields(atoms, True, e, f, self.rotation, tq),
-                            self.comm)
+        fields = particle_fields(atoms, True, e, f, self.rotation, tq)
+        if self.stresses:
+            fields["stress"] = np.asarray(atoms.calc.peek(atoms, ["stresses"])
+                                          ["stresses"], dtype=float)
+        data = gather_by_id(fields, self.comm)
         rb = rotational_bond(calc)
         loads = self.bond_loads and rb is not None and calc.bonds is not None
         bonds = gather_bonds(calc.bonds, self.comm, ("load",) if loads else ())
@@ -385,6 +397,9 @@ class H5MDWriter:
             self.s["potential_energy"] = _Series(obs, "potential_energy", (), "f8",
                                                  "energy")
             self.s["energies"] = _Series(obs, "lsm/energies", (N,), "f8", "energy")
+        if self.stresses:
+            self.s["stresses"] = _Series(obs, "lsm/stresses", (N, 6), "f8",
+                                         "stress")
         self._walls = list(getattr(calc, "walls", {})) if self.walls else []
         for lab in self._walls:
             g = obs.create_group(wall_group(lab))
@@ -484,6 +499,8 @@ class H5MDWriter:
         if self.energies:
             s["potential_energy"].append(step, time, float(np.sum(data["energy"])))
             s["energies"].append(step, time, data["energy"])
+        if self.stresses:
+            s["stresses"].append(step, time, data["stress"])
         if self.B:
             if not (np.array_equal(bonds["id_i"], self._bond_key[0])
                     and np.array_equal(bonds["id_j"], self._bond_key[1])):

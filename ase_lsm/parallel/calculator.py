@@ -223,6 +223,7 @@ class ParallelLatticeSolid(LatticeSolid):
         ctx = self._context(self._x_all, self._r_all, self._ids_all, self._tags_all, n,
                             want_e_atom, want_vir, "positions" not in system_changes,
                             masses=self._masses(atoms))
+        ctx.want_stresses = "stresses" in properties
         _, parts = self._interactions(ctx, rebuild=rebuilt)
         self._site_effects(ctx, parts)          # body forces, walls: local rows
         self._record_evaluation(atoms)

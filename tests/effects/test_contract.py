@@ -269,3 +269,14 @@ def test_two_ranks_give_the_serial_forces_by_global_id(tmp_path):
     assert set(worst) == set(IDS)
     # pair sums may be ordered differently on a rank (its own row order): round-off
     assert max(worst.values()) < 1e-13, worst
+
+
+@pytest.mark.parametrize("cls", EFFECTS, ids=IDS)
+def test_per_particle_stresses_sum_to_the_global_stress(cls):
+    atoms = scene(cls)
+    atoms.cell = [12.0, 12.0, 12.0]           # a volume for the stresses
+    s = atoms.get_stresses()
+    g = atoms.get_stress()
+    assert s.shape == (len(atoms), 6)
+    assert np.abs(s.sum(axis=0) - g).max() <= 1e-13 * max(np.abs(g).max(), 1e-300) \
+        + 1e-18

@@ -203,3 +203,20 @@ def test_writing_to_a_closed_writer_is_an_error(lattice_run, tmp_path):
     w.close()
     with pytest.raises(ValueError, match=r"c\.h5md: this H5MDWriter is closed"):
         w.write()
+
+
+def test_per_particle_stresses_are_stored_when_asked(tmp_path, lattice_run):
+    import h5py
+    atoms, dyn = lattice_run()
+    atoms.cell = [20.0, 20.0, 1.0]
+    w = H5MDWriter(tmp_path / "s.h5md", atoms, dyn=dyn, stresses=True)
+    dyn.attach(w, interval=10)
+    dyn.run(20)
+    w.close()
+    with h5py.File(tmp_path / "s.h5md") as f:
+        s = f["observables/lsm/stresses/value"][()]
+        assert f["observables/lsm/stresses/value"].attrs["unit"]
+    assert s.shape == (3, len(atoms), 6)
+    # the last frame is the run's own per-particle stress, summing to its stress
+    assert np.allclose(s[-1], atoms.get_stresses(), rtol=0, atol=1e-15)
+    assert np.allclose(s[-1].sum(axis=0), atoms.get_stress(), rtol=0, atol=1e-15)
