@@ -112,6 +112,8 @@ class LatticeSolid(Calculator):
         # observer asking for energies, a moved wall) proposes nothing new
         self._positions_committed = False
         self._peeking = False
+        self._deferring = False
+        self._dirty = False
         #: set by the stability guard to stop before an evaluation (parallel: reduced)
         self.halt_reason = None
         self._p_eval = None
@@ -189,7 +191,27 @@ class LatticeSolid(Calculator):
             self.reset()
         return changed
 
+    def evaluate_step(self, atoms):
+        """The integrators' in-place force evaluation at the positions their step
+        wrote (``calculate(atoms, ["forces"], [])``); the records of the evaluated
+        state (snapshot of positions and momenta for the cache check and the
+        auto-commit) are completed later by :meth:`sync`, which the integrators call
+        before any other code runs (observers, the end of a run)."""
+        self._deferring = True
+        try:
+            self.calculate(atoms, ["forces"], [])
+        finally:
+            self._deferring = False
+
+    def sync(self, atoms):
+        """Complete the records :meth:`evaluate_step` deferred (idempotent)."""
+        if self._dirty:
+            self._dirty = False
+            self._update_snapshot(atoms)
+            self._record_momenta(atoms)
+
     def check_state(self, atoms, tol=1e-15):
+        self.sync(atoms)
         s = self._snap
         if s is None:
             return list(all_changes)
@@ -280,12 +302,16 @@ class LatticeSolid(Calculator):
         if not np.isfinite(energy):
             raise LSMError("the energy is not finite: the run has gone unstable "
                            "(time step too large for the stiffness?)")
-        self._record_evaluation(atoms)
+        defer = self._deferring and self._snap is not None and not (
+            set(system_changes) - _STEP_CHANGES)
+        self._record_evaluation(atoms, momenta=not defer)
         for rt in self.runtimes:
             rt.finish(ctx)
         self._results(atoms, energy, parts, ctx)
         if self._snap is None or set(system_changes) - _STEP_CHANGES:
             self._snapshot(atoms)
+        elif defer:
+            self._dirty = True          # (completed by sync)
         else:
             self._update_snapshot(atoms)
         self._apply_after_load(atoms)
@@ -596,14 +622,18 @@ class LatticeSolid(Calculator):
             self._f[:, 2] = 0.0
         return energy
 
-    def _record_evaluation(self, atoms):
-        """Momenta (auto-commit) and orientations (commit) of this evaluation."""
+    def _record_momenta(self, atoms):
         p = atoms.arrays.get("momenta")
         if p is not None:
             if self._p_eval is None or self._p_eval.shape != p.shape:
                 self._p_eval = p.copy()
             else:
                 self._p_eval[:] = p
+
+    def _record_evaluation(self, atoms, momenta=True):
+        """Momenta (auto-commit) and orientations (commit) of this evaluation."""
+        if momenta:
+            self._record_momenta(atoms)
         if self.scene.rotational:
             q = self._q_rows
             if self._q_eval is None or self._q_eval.shape != q.shape:
@@ -717,6 +747,7 @@ class LatticeSolid(Calculator):
     def moved_since_evaluation(self, atoms):
         """True if this process's positions differ from those last evaluated (local;
         :meth:`needs_forces` is the collective version)."""
+        self.sync(atoms)
         s = self._snap
         return s is None or not same_positions(atoms.arrays["positions"],
                                                s["positions"])
@@ -889,6 +920,7 @@ class LatticeSolid(Calculator):
 
         (Collective in the parallel subclass: every rank gets the same answer.)
         """
+        self.sync(atoms)
         s = self._snap
         if s is None or not same_positions(atoms.arrays["positions"], s["positions"]):
             return True

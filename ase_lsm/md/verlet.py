@@ -96,6 +96,26 @@ class LSMVerlet(VelocityVerlet):
             self.guard.start()     # reference energy and the first good state
 
     def irun(self, steps=50):
+        """ASE's generator: the caller's code runs at every yield, so the calculator's
+        records are completed before each (see :meth:`run`)."""
+        for converged in self._irun(steps):
+            self.atoms.calc.sync(self.atoms)
+            yield converged
+
+    def run(self, steps=50):
+        """As ASE's, without handing control out between steps: the calculator's
+        per-step records (snapshot of the evaluated positions and momenta) are
+        completed only before an observer runs and when the run ends, not copied at
+        every step (issue 12: no per-step copies in the fast path)."""
+        converged = steps == 0
+        try:
+            for converged in self._irun(steps):
+                pass
+        finally:
+            self.atoms.calc.sync(self.atoms)
+        return converged
+
+    def _irun(self, steps):
         if self.guard is not None:
             # the user may have changed the state between runs: new reference
             self.guard.rebase()
@@ -109,6 +129,7 @@ class LSMVerlet(VelocityVerlet):
             if ((interval > 0 and self.nsteps % interval == 0)
                     or (interval <= 0 and self.nsteps == abs(interval))):
                 self._outside_change = True
+                self.atoms.calc.sync(self.atoms)
                 break
         super().call_observers()
 
@@ -228,7 +249,7 @@ class LSMVerlet(VelocityVerlet):
         try:
             if self.guard is not None:
                 self.guard.before_forces(vmax)
-            calc.calculate(self.atoms, ["forces"], [])
+            calc.evaluate_step(self.atoms)
         except HaltRequested as halt:
             self.guard.fail(str(halt))          # (collective: every rank is here)
         except LSMError as err:
