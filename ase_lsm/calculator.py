@@ -33,7 +33,7 @@ import numpy as np
 from ase.calculators.calculator import (Calculator, all_changes,
                                         PropertyNotImplementedError)
 
-from .effects.base import Context, _serial_reduce
+from .effects.base import Context, _copy, _serial_reduce
 from .errors import LSMError
 from .kernels.neighbors import bond_csr, mark_bonded_pairs
 from .kernels.integrate import (same_positions, rotational_kinetic,
@@ -1123,14 +1123,6 @@ _EMPTY_BONDS.totals = (0, 0)
 # ``ctx.intact`` of a scene without bonds (pair laws index it only through pb,
 # which is -1 everywhere then)
 _NO_BONDS = np.zeros(0, dtype=np.bool_)
-
-
-def _copy(v):
-    if isinstance(v, np.ndarray):
-        return v.copy()
-    if isinstance(v, dict):
-        return {k: _copy(x) for k, x in v.items()}
-    return v
 
 
 def _finite_nonneg(name, value, what):

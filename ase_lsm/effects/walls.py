@@ -47,7 +47,11 @@ class WallRuntime(Runtime):
         return f"wall:{self.effect.label}"
 
     def loaded(self, d):
-        g = d["global"]
+        self._outputs(d["global"])
+        self._moved = None
+
+    def _outputs(self, g):
+        """The last evaluation's outputs recorded in a state's global block."""
         w = self.wall
         w.work = float(g["work"])
         w.force = np.array(g["force"], dtype=float)
@@ -56,7 +60,6 @@ class WallRuntime(Runtime):
         w.force_origin = self.evaluated_at.copy()
         self._f_before = np.array(g["force_before"], dtype=float)
         self._f_last = w.force.copy()
-        self._moved = None
 
     def inputs_changed(self):
         return self.evaluated_at is None or bool(np.any(self.wall.origin
@@ -146,13 +149,7 @@ class WallRuntime(Runtime):
         w = self.wall
         w.origin[:] = g["origin"]
         w.velocity = np.array(g["velocity"], dtype=float)
-        w.work = float(g["work"])
-        w.force = np.array(g["force"], dtype=float)
-        w.energy = float(g["energy"])
-        self.evaluated_at = np.array(g["evaluated_at"], dtype=float)
-        w.force_origin = self.evaluated_at.copy()
-        self._f_before = np.array(g["force_before"], dtype=float)
-        self._f_last = w.force.copy()
+        self._outputs(g)
         w.step_force = np.array(g["step_force"], dtype=float)
 
 
