@@ -15,6 +15,7 @@ calculator zeroes z forces so motion stays exactly in the plane.
 """
 import numpy as np
 from ase import Atoms
+from ase.data import atomic_numbers
 
 ID = "lsm_id"
 RADIUS = "radius"
@@ -57,11 +58,17 @@ def make_particles(positions, radii, masses, cell=None, pbc=False, dim=3,
     if np.any(~(masses > 0)):
         raise ValueError("every mass must be > 0 (got min %r); fix particles with "
                          "a constraint instead of a zero mass" % masses.min())
-    atoms = Atoms(symbol * n if n else "", positions=positions, cell=cell,
-                  pbc=pbc)
+    if symbol not in atomic_numbers:
+        raise ValueError(f"symbol must be a chemical symbol (a label ASE needs), "
+                         f"got {symbol!r}")
+    # numbers, not a symbol string: ASE parses an N-character formula in Python,
+    # which dominated the build of large lattices (issue 12)
+    atoms = Atoms(numbers=np.full(n, atomic_numbers[symbol], dtype=np.int64),
+                  positions=positions, cell=cell, pbc=pbc)
     atoms.set_masses(masses)
-    atoms.set_array(RADIUS, radii)
-    atoms.set_array(ID, np.arange(n, dtype=np.int64))
+    # set_array copies its argument: hand over the arrays instead (no extra copy)
+    atoms.arrays[RADIUS] = radii
+    atoms.arrays[ID] = np.arange(n, dtype=np.int64)
     atoms.info[DIM] = dim
     return atoms
 

@@ -5,7 +5,19 @@ Both are returned with nearest-neighbour distance ``spacing`` and touching parti
 """
 import numpy as np
 
+from ..state.memory import refuse_huge
 from .particles import make_particles
+
+#: bytes per particle a lattice build peaks at (measured with tracemalloc: positions
+#: built here plus the ase.Atoms arrays; docs/benchmarks.md), used to refuse sizes the
+#: machine cannot hold before allocating anything
+BUILD_BYTES_PER_PARTICLE = 120
+
+
+def _refuse_huge(n, what, shape):
+    refuse_huge(n * BUILD_BYTES_PER_PARTICLE,
+                f"a {what} lattice of {n:,} particles ({shape})",
+                "build fewer particles (or on a machine with more memory)")
 
 
 def triangular(nx, ny, spacing=1.0, mass=1.0, pbc=False):
@@ -34,17 +46,21 @@ def triangular(nx, ny, spacing=1.0, mass=1.0, pbc=False):
     if pbc and ny % 2:
         raise ValueError("a periodic triangular lattice needs an even ny")
     h = spacing * np.sqrt(3.0) / 2.0
-    iy, ix = np.meshgrid(np.arange(ny), np.arange(nx), indexing="ij")
-    x = (ix + 0.5 * (iy % 2)) * spacing
-    y = iy * h
+    _refuse_huge(nx * ny, "triangular", f"nx x ny = {nx} x {ny}")
+    # written row by row into one (N, 3) array (no meshgrid temporaries: 1e7
+    # particles stay below ~100 B each); the same float operations as
+    # x = (ix + 0.5 (iy % 2)) spacing, y = iy h, so the positions are unchanged
     pos = np.zeros((nx * ny, 3))
-    pos[:, 0] = x.ravel()
-    pos[:, 1] = y.ravel()
+    ix = np.arange(nx)
+    x_even = ix * spacing
+    x_odd = (ix + 0.5) * spacing
+    xy = pos.reshape(ny, nx, 3)         # a view: rows of the lattice
+    xy[0::2, :, 0] = x_even
+    xy[1::2, :, 0] = x_odd
+    xy[:, :, 1] = (np.arange(ny) * h)[:, None]
+    cell = [nx * spacing, ny * h, spacing]
     if pbc:
-        cell = [nx * spacing, ny * h, spacing]
         pos[:, :2] += [0.25 * spacing, 0.5 * h]   # keep centres off the cell faces
-    else:
-        cell = [nx * spacing, ny * h, spacing]
     return make_particles(pos, spacing / 2.0, mass, cell=cell,
                           pbc=(pbc, pbc, False), dim=2)
 
@@ -59,10 +75,17 @@ def fcc(nx, ny, nz, spacing=1.0, mass=1.0, pbc=False):
     if min(nx, ny, nz) < 1:
         raise ValueError(f"nx, ny, nz must be >= 1, got {nx}, {ny}, {nz}")
     a = np.sqrt(2.0) * spacing
+    _refuse_huge(4 * nx * ny * nz, "fcc", f"4 x {nx} x {ny} x {nz}")
     basis = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]])
-    g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz),
-                             indexing="ij"), axis=-1).reshape(-1, 1, 3)
-    pos = ((g + basis[None]) * a).reshape(-1, 3)
+    # pos[((ix ny + iy) nz + iz) 4 + s] = ((ix, iy, iz) + basis[s]) a + a / 4, filled
+    # axis by axis in place (no (N, 3) integer grid; same float operations)
+    pos = np.empty((nx, ny, nz, 4, 3))
+    for d, m in enumerate((nx, ny, nz)):
+        g = np.arange(m, dtype=float)
+        shape = [1, 1, 1, 4]
+        shape[d] = m
+        pos[..., d] = ((g[:, None] + basis[None, :, d]) * a).reshape(shape)
+    pos = pos.reshape(-1, 3)
     pos += 0.25 * a     # centres off the cell faces
     return make_particles(pos, spacing / 2.0, mass, cell=[nx * a, ny * a, nz * a],
                           pbc=pbc, dim=3)
