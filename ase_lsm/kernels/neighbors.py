@@ -12,7 +12,7 @@ fewer than 3 cells), with d the minimum-image separation.
 import numpy as np
 from numba import njit
 
-from .geometry import separation
+from .geometry import separation, separation_hoisted
 
 
 @njit(cache=True)
@@ -118,6 +118,83 @@ def build_pairs(x, radius, skin, ncell, per, box, cell_of, cell_start, order,
                                 out_j[npair] = j
                             npair += 1
     return npair
+
+
+@njit(cache=True)
+def touching_pairs_sorted(x, radius, tol, ncell, per, box, cell_of, cell_start, order,
+                          out):
+    """Pairs (i < j) with r <= (1 + tol)(R_i + R_j) into out (cap, 2), sorted by (i, j).
+
+    Cells must be at least (1 + tol) 2 R_max wide. Returns the number of pairs; if it
+    exceeds cap only the first cap were stored and the caller calls again with a
+    larger buffer. Particles are visited in index order and each one's partners
+    j > i are sorted (insertion sort of a handful), so the output is sorted without
+    a global sort.
+    """
+    cap = out.shape[0]
+    n = x.shape[0]
+    m = 0
+    ox = _axis_offsets(ncell[0], per[0])
+    oy = _axis_offsets(ncell[1], per[1])
+    oz = _axis_offsets(ncell[2], per[2])
+    ny = ncell[1]
+    nz = ncell[2]
+    px, py, pz = per[0], per[1], per[2]
+    lx, ly, lz = box[0], box[1], box[2]
+    buf = np.empty(64, np.int64)
+    for i in range(n):
+        c = cell_of[i]
+        cz = c % nz
+        cy = (c // nz) % ny
+        cx = c // (nz * ny)
+        ri = radius[i]
+        nb = 0
+        for a in range(ox.shape[0]):
+            gx = cx + ox[a]
+            if px:
+                gx %= ncell[0]
+            elif gx < 0 or gx >= ncell[0]:
+                continue
+            for b in range(oy.shape[0]):
+                gy = cy + oy[b]
+                if py:
+                    gy %= ncell[1]
+                elif gy < 0 or gy >= ncell[1]:
+                    continue
+                for e in range(oz.shape[0]):
+                    gz = cz + oz[e]
+                    if pz:
+                        gz %= ncell[2]
+                    elif gz < 0 or gz >= ncell[2]:
+                        continue
+                    g = (gx * ny + gy) * nz + gz
+                    for t in range(cell_start[g], cell_start[g + 1]):
+                        j = order[t]
+                        if j <= i:
+                            continue
+                        dx, dy, dz = separation_hoisted(x, i, j, px, py, pz,
+                                                        lx, ly, lz)
+                        r = np.sqrt(dx * dx + dy * dy + dz * dz)
+                        if r <= (1.0 + tol) * (ri + radius[j]):
+                            if nb == buf.shape[0]:
+                                grown = np.empty(2 * nb, np.int64)
+                                grown[:nb] = buf
+                                buf = grown
+                            buf[nb] = j
+                            nb += 1
+        for a in range(1, nb):
+            v = buf[a]
+            k = a - 1
+            while k >= 0 and buf[k] > v:
+                buf[k + 1] = buf[k]
+                k -= 1
+            buf[k + 1] = v
+        for a in range(nb):
+            if m < cap:
+                out[m, 0] = i
+                out[m, 1] = buf[a]
+            m += 1
+    return m
 
 
 @njit(cache=True)

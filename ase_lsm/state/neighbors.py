@@ -9,7 +9,124 @@ import math
 
 import numpy as np
 
-from ..kernels.neighbors import (bin_particles, build_pairs, max_displacement2)
+from ..kernels.neighbors import (bin_particles, build_pairs, max_displacement2,
+                                 touching_pairs_sorted)
+from .memory import refuse_huge
+
+#: bytes per particle of a cell binning (cell_of, order: int64 each; cell_start ~ N)
+_BIN_BYTES = 24
+
+
+def cell_grid(x, h_min, box, per):
+    """Cell grid of edge >= h_min over the particles: (origin, h, ncell).
+
+    Periodic axes: floor(L / h_min) cells of size L / ncell; open axes: the particles'
+    bounding box, cells of h_min. Refuses (ValueError) a periodic axis shorter than
+    2 h_min: a particle would meet its own image. Cells are capped at ~2N in total,
+    so a sparse open domain never allocates a huge dense grid (larger cells are
+    always valid, only slower).
+    """
+    n = len(x)
+    for d in range(3):
+        if per[d] and box[d] < 2.0 * h_min:
+            raise ValueError(
+                f"periodic cell length {box[d]:.6g} along axis {d} is shorter than "
+                f"2 x the interaction range 2*R_max + skin = {h_min:.6g}: a particle "
+                "would meet its own image. Enlarge the box or reduce the skin.")
+    origin = np.zeros(3)
+    ncell = np.ones(3, dtype=np.int64)
+    h = np.ones(3)
+    if n:
+        lo = x.min(axis=0)
+        hi = x.max(axis=0)
+        # per axis at most `cap` cells (also keeps tiny radii from overflowing the
+        # cell count); larger cells are always valid, only slower
+        cap = 2 * n + 27
+        for d in range(3):
+            if per[d]:
+                ncell[d] = int(max(1.0, min(box[d] // h_min, cap)))
+                h[d] = box[d] / ncell[d]
+            else:
+                origin[d] = lo[d]
+                span = hi[d] - lo[d]
+                if span // h_min < cap - 1:
+                    ncell[d] = int(span // h_min) + 1
+                    h[d] = h_min
+                else:                      # capped: cells of span / (cap - 1)
+                    ncell[d] = cap
+                    h[d] = max(h_min, span / (cap - 1))
+        # A sparse open domain must not allocate a huge dense grid: at most ~2N cells.
+        while math.prod(int(c) for c in ncell) > cap:
+            grow = ~per & (ncell > 1)
+            if not grow.any():
+                break
+            h[grow] *= 2.0
+            ncell[grow] = np.maximum(1, ncell[grow] // 2 + 1)
+    return origin, h, ncell
+
+
+def _binned(x, origin, h, ncell, box, per):
+    n = len(x)
+    nc = int(ncell.prod())
+    refuse_huge(_BIN_BYTES * n + 8 * nc, f"a cell list of {n:,} particles",
+                "use fewer particles or more MPI ranks")
+    cell_of = np.empty(n, dtype=np.int64)
+    cell_start = np.empty(nc + 1, dtype=np.int64)
+    order = np.empty(n, dtype=np.int64)
+    bin_particles(x, origin, h, ncell, per, box, cell_of, cell_start, order)
+    return cell_of, cell_start, order
+
+
+def _pair_capacity(n, what):
+    # a bonded 2D lattice has ~3 pairs within 2 R + skin per particle, 3D FCC ~6-9:
+    # 8 per particle (128 B) covers both without a second pass
+    return max(16, 8 * n)
+
+
+def touching_pairs(x, radius, box, per, tol):
+    """Index pairs (i < j) with r <= (1 + tol)(R_i + R_j); (n_pairs, 2) int64.
+
+    The bond search of a new table: the same set of pairs as filtering a
+    :class:`NeighborList` of skin ``max(4 tol R_max, 1e-9 R_max)`` by
+    ``r <= (1 + tol)(R_i + R_j)`` (same minimum-image separations, same float
+    operations), with the same refusal of too-small periodic cells, but without the
+    list: one pass over a cell grid writes only the touching pairs, sorted by
+    (i, j). Memory: the positions' binning (24 B per particle) and the result
+    (16 B per pair), plus ~3 pairs per particle of spare capacity in 3D.
+
+    Parameters
+    ----------
+    x : (N, 3) float64 [length]
+    radius : (N,) float64 [length]
+    box, per : from :func:`geometry_of`
+    tol : float, relative gap tolerance (>= 0)
+    """
+    n = len(x)
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    x = np.ascontiguousarray(x, dtype=float)
+    radius = np.ascontiguousarray(radius, dtype=float)
+    rmax = float(radius.max())
+    skin = max(2.0 * tol * 2.0 * rmax, 1e-9 * rmax)
+    origin, h, ncell = cell_grid(x, 2.0 * rmax + skin, box, per)
+    cell_of, cell_start, order = _binned(x, origin, h, ncell, box, per)
+    # 2D (all z equal) needs at most 3 per particle for equal discs, 3D 6; more is
+    # found by the count and a second pass
+    planar = bool(np.all(x[:, 2] == x[0, 2]))
+    cap = (3 if planar else 6) * n + 16
+    while True:
+        refuse_huge(16 * cap, f"a bond search of {n:,} particles ({cap:,} pairs)",
+                    "use fewer particles or more MPI ranks")
+        out = np.empty((cap, 2), dtype=np.int64)
+        m = touching_pairs_sorted(x, radius, float(tol), ncell, per, box, cell_of,
+                                  cell_start, order, out)
+        if m <= cap:
+            break
+        out = None
+        cap = m
+    if m < cap // 2:
+        return out[:m].copy()
+    return out[:m]
 
 
 def geometry_of(atoms):
@@ -65,48 +182,10 @@ class NeighborList:
         n = len(x)
         rmax = float(radius.max()) if n else 0.0
         h_min = 2.0 * rmax + self.skin
-        for d in range(3):
-            if per[d] and box[d] < 2.0 * h_min:
-                raise ValueError(
-                    f"periodic cell length {box[d]:.6g} along axis {d} is shorter than "
-                    f"2 x the interaction range 2*R_max + skin = {h_min:.6g}: a particle "
-                    "would meet its own image. Enlarge the box or reduce the skin.")
-        origin = np.zeros(3)
-        ncell = np.ones(3, dtype=np.int64)
-        h = np.ones(3)
-        if n:
-            lo = x.min(axis=0)
-            hi = x.max(axis=0)
-            # per axis at most `cap` cells (also keeps tiny radii from overflowing the
-            # cell count); larger cells are always valid, only slower
-            cap = 2 * n + 27
-            for d in range(3):
-                if per[d]:
-                    ncell[d] = int(max(1.0, min(box[d] // h_min, cap)))
-                    h[d] = box[d] / ncell[d]
-                else:
-                    origin[d] = lo[d]
-                    span = hi[d] - lo[d]
-                    if span // h_min < cap - 1:
-                        ncell[d] = int(span // h_min) + 1
-                        h[d] = h_min
-                    else:                      # capped: cells of span / (cap - 1)
-                        ncell[d] = cap
-                        h[d] = max(h_min, span / (cap - 1))
-            # A sparse open domain must not allocate a huge dense grid: at most ~2N cells.
-            while math.prod(int(c) for c in ncell) > cap:
-                grow = ~per & (ncell > 1)
-                if not grow.any():
-                    break
-                h[grow] *= 2.0
-                ncell[grow] = np.maximum(1, ncell[grow] // 2 + 1)
-        nc = int(ncell.prod())
-        cell_of = np.empty(n, dtype=np.int64)
-        cell_start = np.empty(nc + 1, dtype=np.int64)
-        order = np.empty(n, dtype=np.int64)
-        bin_particles(x, origin, h, ncell, per, box, cell_of, cell_start, order)
+        origin, h, ncell = cell_grid(x, h_min, box, per)
+        cell_of, cell_start, order = _binned(x, origin, h, ncell, box, per)
         if len(self.pi) == 0:
-            self._grow(max(16, 8 * n))
+            self._grow(_pair_capacity(n, "a neighbour list"))
         while True:
             m = build_pairs(x, radius, self.skin, ncell, per, box, cell_of,
                             cell_start, order, self.pi, self.pj)
@@ -119,6 +198,10 @@ class NeighborList:
         return m
 
     def _grow(self, cap):
+        refuse_huge(16 * cap, f"a neighbour list of {cap:,} pairs",
+                    "use fewer particles, a smaller skin, or more MPI ranks")
+        # release the old buffers first: the peak is one set, not two
+        self.pi = self.pj = None
         self.pi = np.zeros(cap, dtype=np.int64)
         self.pj = np.zeros(cap, dtype=np.int64)
 
