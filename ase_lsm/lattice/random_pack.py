@@ -18,7 +18,10 @@ The packing grows from a seed of ``dim`` mutually touching particles at a random
 2. *Projection onto the packing.* If a sphere of radius ``r`` at ``P`` would touch no
    particle, move ``P`` straight towards the particle with the nearest surface until
    it touches. The nearest particle is found on the grid: the local stencil first,
-   then expanding rings of cells (only needed while the box is still mostly empty).
+   then, if none is near, the occupied blocks of cells nearest first (only needed
+   while the box is still mostly empty; the original expanding rings of cells visit
+   every empty cell out to the packing, which made large packings quadratic, and
+   give the same packings: ``_SEARCH = "rings"``).
 3. *Vertex search.* Take the ``k = 6`` objects with the nearest surfaces and, for every
    ``dim``-subset, solve for the centres ``Q`` of the radius-``r`` spheres touching all
    members: ``|Q - c_j| = R_j + r`` for a particle, ``Q_a = r`` or ``L_a - r`` for a
@@ -80,6 +83,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ..state.memory import refuse_huge
 from .particles import make_particles
 
 _PHI_MAX = {2: 0.9069, 3: 0.7405}   # densest packings: caps the particle count
@@ -87,6 +91,9 @@ _K_NEAR = {2: 6, 3: 6}              # objects considered for the tangency vertic
 _NBIN = 16                          # radius histogram bins for the uniformity feedback
 _SLACK = 0.25                       # a radius bin may hold 1.25x its uniform share
 _FAIL_CELL = 30                     # failed attempts that retire a grid cell
+#: bytes per particle of capacity: pos, rad, nxt in _pack, then the trimmed copies
+#: and the ase.Atoms arrays (positions, numbers, masses, radius, lsm_id)
+_BYTES_PER_CAP = 40 + 32 + 64
 
 
 # ---------------------------------------------------------------------------------
@@ -110,34 +117,19 @@ def _cell_id(x, L, ncell, dim):
 
 
 @njit(cache=True)
-def _insert(i, pos, head, nxt, L, ncell, dim):
+def _insert(i, pos, head, nxt, L, ncell, dim, blk, blist):
+    """File particle i in its cell's list and mark the cell's block occupied (see
+    :func:`_nearest_blocks`)."""
     c = _cell_id(pos[i], L, ncell, dim)
     nxt[i] = head[c]
     head[c] = i
-
-
-@njit(cache=True)
-def _scan_cell(c, P, Rs2, pos, rad, head, nxt, L, per, dim, gx, gr, ng):
-    """Append the particles of flat cell c within sqrt(Rs2) of P to gx, gr."""
-    j = head[c]
-    while j >= 0:
-        dx = pos[j, 0] - P[0]
-        dy = pos[j, 1] - P[1]
-        dz = pos[j, 2] - P[2]
-        if per[0]:
-            dx -= L[0] * np.floor(dx / L[0] + 0.5)
-        if per[1]:
-            dy -= L[1] * np.floor(dy / L[1] + 0.5)
-        if dim == 3 and per[2]:
-            dz -= L[2] * np.floor(dz / L[2] + 0.5)
-        if dx * dx + dy * dy + dz * dz <= Rs2 and ng < gr.shape[0]:
-            gx[ng, 0] = dx
-            gx[ng, 1] = dy
-            gx[ng, 2] = dz
-            gr[ng] = rad[j]
-            ng += 1
-        j = nxt[j]
-    return ng
+    bs = blk[0]
+    b = (((c // (ncell[1] * ncell[2])) // bs) * blk[2]
+         + ((c // ncell[2]) % ncell[1]) // bs) * blk[3] + (c % ncell[2]) // bs
+    if blk[5 + b] == 0:
+        blk[5 + b] = 1
+        blist[blk[4]] = b
+        blk[4] += 1
 
 
 @njit(cache=True)
@@ -168,15 +160,61 @@ def _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr):
         lo2, hi2, w2 = 0, 0, False
     ng = 0
     Rs2 = Rs * Rs
+    # the cell scan is written out here, not called per cell: a call passing arrays
+    # costs numba two atomic reference-count updates per array, which made this
+    # loop ~4x slower than its arithmetic (and the gather ~80% of a packing)
+    px, py, pz = per[0], per[1], dim == 3 and per[2]
+    lx, ly, lz = L[0], L[1], L[2]
+    cap = gr.shape[0]
+    # cells whose box lies beyond Rs of P are skipped (the corners of the stencil:
+    # ~half the particles tested); the margin keeps rounding of the cell bounds from
+    # skipping a cell that holds a particle within Rs
+    h0 = L[0] / ncell[0]
+    h1 = L[1] / ncell[1]
+    h2 = L[2] / ncell[2]
+    lim2 = Rs2 * (1.0 + 1e-9) + 1e-9 * (h0 * h0 + h1 * h1)
     for ix in range(lo0, hi0 + 1):
         cx = ix % ncell[0] if w0 else ix
+        # (no skipping along a periodic axis whose cells are all visited: the
+        # nearest image would have to be taken)
+        ex = 0.0 if (per[0] and not w0) else max(ix * h0 - P[0],
+                                                 P[0] - (ix + 1) * h0, 0.0)
+        ex2 = ex * ex
+        if ex2 > lim2:
+            continue
         for iy in range(lo1, hi1 + 1):
             cy = iy % ncell[1] if w1 else iy
+            ey = 0.0 if (per[1] and not w1) else max(iy * h1 - P[1],
+                                                     P[1] - (iy + 1) * h1, 0.0)
+            exy2 = ex2 + ey * ey
+            if exy2 > lim2:
+                continue
             base = (cx * ncell[1] + cy) * ncell[2]
             for iz in range(lo2, hi2 + 1):
                 cz = iz % ncell[2] if w2 else iz
-                ng = _scan_cell(base + cz, P, Rs2, pos, rad, head, nxt, L, per, dim,
-                                gx, gr, ng)
+                if dim == 3 and not (per[2] and not w2):
+                    ez = max(iz * h2 - P[2], P[2] - (iz + 1) * h2, 0.0)
+                    if exy2 + ez * ez > lim2:
+                        continue
+                c = base + cz
+                j = head[c]
+                while j >= 0:
+                    dx = pos[j, 0] - P[0]
+                    dy = pos[j, 1] - P[1]
+                    dz = pos[j, 2] - P[2]
+                    if px:
+                        dx -= lx * np.floor(dx / lx + 0.5)
+                    if py:
+                        dy -= ly * np.floor(dy / ly + 0.5)
+                    if pz:
+                        dz -= lz * np.floor(dz / lz + 0.5)
+                    if dx * dx + dy * dy + dz * dz <= Rs2 and ng < cap:
+                        gx[ng, 0] = dx
+                        gx[ng, 1] = dy
+                        gx[ng, 2] = dz
+                        gr[ng] = rad[j]
+                        ng += 1
+                    j = nxt[j]
     return ng
 
 
@@ -251,6 +289,81 @@ def _nearest_ring(P, pos, rad, head, nxt, L, ncell, per, dim, rmax, best, bdir):
                     best = _ring_cell(P, pc0 + i, pc1 + j, pc2 + kz, pos, rad, head,
                                       nxt, L, ncell, per, dim, best, bdir)
     return best
+
+
+@njit(cache=True)
+def _nearest_blocks(P, pos, rad, head, nxt, L, ncell, per, dim, rmax, best, bdir,
+                    blk, blist, lb):
+    """:func:`_nearest_ring`'s answer (the smallest surface distance from P to a
+    particle, if below ``best``, and the direction bdir to that particle) from the
+    occupied blocks of cells, nearest block first.
+
+    The ring search visits every cell out to the nearest particle: while the box is
+    still mostly empty that is most of the grid per call, which made a packing of
+    1e6 particles quadratic. Here only occupied blocks (``blk[0]``^dim cells each)
+    are visited, in order of the lower bound ``|P - block box| - rmax`` (minimum
+    image), until the bound reaches ``best``. The minimum is the same number as the
+    ring search's (both are exact); only among particles at exactly the same surface
+    distance could the chosen direction differ (visit order). Layout of ``blk``:
+    [block edge in cells, blocks along x, y, z, number of occupied blocks, one
+    occupied flag per block]; ``blist[:blk[4]]`` lists the occupied blocks.
+    """
+    bs = blk[0]
+    nb = blk[4]
+    for t in range(nb):
+        b = blist[t]
+        bc = (b // (blk[2] * blk[3]), (b // blk[3]) % blk[2], b % blk[3])
+        d2 = 0.0
+        for a in range(dim):
+            h = L[a] / ncell[a]
+            lo = bc[a] * bs * h
+            hi = min((bc[a] + 1) * bs, ncell[a]) * h
+            x = P[a]
+            d = max(lo - x, x - hi, 0.0)
+            if per[a]:
+                # the images of P one period away (minimum image)
+                d = min(d, max(lo - (x - L[a]), (x - L[a]) - hi, 0.0),
+                        max(lo - (x + L[a]), (x + L[a]) - hi, 0.0))
+            d2 += d * d
+        # 1e-12 relative: rounding must never prune a block holding the minimum
+        lb[t] = math.sqrt(d2) * (1.0 - 1e-12) - rmax
+    while True:
+        m = -1
+        low = best
+        for t in range(nb):
+            if lb[t] < low:
+                low = lb[t]
+                m = t
+        if m < 0:
+            return best
+        lb[m] = 1e300
+        b = blist[m]
+        b0 = b // (blk[2] * blk[3])
+        b1 = (b // blk[3]) % blk[2]
+        b2 = b % blk[3]
+        for cx in range(b0 * bs, min((b0 + 1) * bs, ncell[0])):
+            for cy in range(b1 * bs, min((b1 + 1) * bs, ncell[1])):
+                base = (cx * ncell[1] + cy) * ncell[2]
+                for cz in range(b2 * bs, min((b2 + 1) * bs, ncell[2])):
+                    j = head[base + cz]
+                    while j >= 0:
+                        dx = pos[j, 0] - P[0]
+                        dy = pos[j, 1] - P[1]
+                        dz = pos[j, 2] - P[2]
+                        if per[0]:
+                            dx -= L[0] * np.floor(dx / L[0] + 0.5)
+                        if per[1]:
+                            dy -= L[1] * np.floor(dy / L[1] + 0.5)
+                        if dim == 3 and per[2]:
+                            dz -= L[2] * np.floor(dz / L[2] + 0.5)
+                        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+                        s = dist - rad[j]
+                        if s < best and dist > 0.0:
+                            best = s
+                            bdir[0] = dx / dist
+                            bdir[1] = dy / dist
+                            bdir[2] = dz / dist
+                        j = nxt[j]
 
 
 # ---------------------------------------------------------------------------------
@@ -382,25 +495,29 @@ def _keep(cand, nq, P, r, h2, L, per, dim, qbuf, dbuf, nbuf):
 
 
 @njit(cache=True)
-def _overlaps(Q, r, gx, gr, j, tol):
-    dx = Q[0] - gx[j, 0]
-    dy = Q[1] - gx[j, 1]
-    dz = Q[2] - gx[j, 2]
-    lim = (r + gr[j]) * (1.0 - tol)
-    return dx * dx + dy * dy + dz * dz < lim * lim
-
-
-@njit(cache=True)
 def _free(Q, r, gx, gr, ng, obj, k, tol):
     """No gathered particle overlaps a radius-r sphere at Q by more than tol.
 
-    The k nearest objects (most likely to overlap) are tested first.
+    The k nearest objects (most likely to overlap) are tested first. (The overlap
+    test is written out twice rather than called: see :func:`_gather`.)
     """
+    qx, qy, qz = Q[0], Q[1], Q[2]
+    f = 1.0 - tol
     for i in range(k):
-        if obj[i] >= 0 and _overlaps(Q, r, gx, gr, obj[i], tol):
-            return False
+        j = obj[i]
+        if j >= 0:
+            dx = qx - gx[j, 0]
+            dy = qy - gx[j, 1]
+            dz = qz - gx[j, 2]
+            lim = (r + gr[j]) * f
+            if dx * dx + dy * dy + dz * dz < lim * lim:
+                return False
     for j in range(ng):
-        if _overlaps(Q, r, gx, gr, j, tol):
+        dx = qx - gx[j, 0]
+        dy = qy - gx[j, 1]
+        dz = qz - gx[j, 2]
+        lim = (r + gr[j]) * f
+        if dx * dx + dy * dy + dz * dz < lim * lim:
             return False
     return True
 
@@ -434,15 +551,26 @@ def _draw_radius(rng, hist, n, rmin, rmax, slack):
 # ---------------------------------------------------------------------------------
 @njit(cache=True)
 def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
-          fail_cell, slack, gbuf):
+          fail_cell, slack, gbuf, bs, use_blocks):
     """Insertion-by-tangency packing; pos[:n0], rad[:n0] hold seed particles.
 
+    ``bs``: edge in cells of the blocks of :func:`_nearest_blocks`, used when
+    ``use_blocks`` (else the original ring search, same packings).
     Returns (number of particles, number of attempts).
     """
     head = -np.ones(ncell[0] * ncell[1] * ncell[2], np.int64)
     nxt = -np.ones(cap, np.int64)
+    nbk = (ncell + bs - 1) // bs
+    nblocks = nbk[0] * nbk[1] * nbk[2]
+    blk = np.zeros(5 + nblocks, np.int64)
+    blk[0] = bs
+    blk[1] = nbk[0]
+    blk[2] = nbk[1]
+    blk[3] = nbk[2]
+    blist = np.empty(nblocks, np.int64)
+    lb = np.empty(nblocks)
     for i in range(n0):
-        _insert(i, pos, head, nxt, L, ncell, dim)
+        _insert(i, pos, head, nxt, L, ncell, dim, blk, blist)
     n = n0
     gx = np.zeros((gbuf, 3))
     gr = np.zeros(gbuf)
@@ -492,8 +620,12 @@ def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
                 for a in range(3):
                     bdir[a] = gx[j, a] / dist
         if best >= r + h:            # nothing close: search further out
-            best = _nearest_ring(P, pos, rad, head, nxt, L, ncell, per, dim, rmax,
-                                 best, bdir)
+            if use_blocks:
+                best = _nearest_blocks(P, pos, rad, head, nxt, L, ncell, per, dim,
+                                       rmax, best, bdir, blk, blist, lb)
+            else:
+                best = _nearest_ring(P, pos, rad, head, nxt, L, ncell, per, dim,
+                                     rmax, best, bdir)
         if best > r:
             for a in range(dim):
                 P[a] += (best - r) * bdir[a]
@@ -588,7 +720,7 @@ def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
                     x = min(max(x, r), L[a] - r)
             pos[n, a] = x
         rad[n] = r
-        _insert(n, pos, head, nxt, L, ncell, dim)
+        _insert(n, pos, head, nxt, L, ncell, dim, blk, blist)
         if rmax > rmin:
             hist[min(int((r - rmin) / (rmax - rmin) * _NBIN), _NBIN - 1)] += 1
         n += 1
@@ -598,6 +730,17 @@ def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
 # ---------------------------------------------------------------------------------
 # public API
 # ---------------------------------------------------------------------------------
+#: "blocks" (default) or "rings": how a probe far from every particle finds the
+#: nearest one (the same packings; "rings" is the original search, kept for tests)
+_SEARCH = "blocks"
+
+
+def _block_edge(ncell, dim):
+    """Block edge in cells: ~sqrt(#cells) / 2 blocks of a few hundred cells."""
+    total = float(np.prod(ncell))
+    return max(1, int(round((total / 4.0) ** (1.0 / (2 * dim)))))
+
+
 def _seed_cluster(rng, L, dim, rmin, rmax, periodic):
     """``dim`` mutually touching particles at a random place and orientation.
 
@@ -735,6 +878,10 @@ def random_packing(size, rmin, rmax, dim=3, seed=0, density=1.0, mass=None,
     # reach + rmax, so at most ((reach + rmax) / rmin)**dim of them (overlap-free)
     gbuf = int(1.01 * ((reach + rmax) / rmin) ** dim) + 32
 
+    ncells = int(np.prod(ncell))
+    refuse_huge(cap * _BYTES_PER_CAP + ncells * 24,
+                f"a random packing of up to {cap:,} particles (box {size.tolist()}, "
+                f"rmin {rmin})", "use a smaller box, a larger rmin or max_particles")
     rng = np.random.default_rng(seed)
     pos = np.zeros((cap, 3))
     rad = np.zeros(cap)
@@ -743,7 +890,8 @@ def random_packing(size, rmin, rmax, dim=3, seed=0, density=1.0, mass=None,
     pos[:n0] = sp[:n0]
     rad[:n0] = sr[:n0]
     n, _ = _pack(rng, L, per, dim, rmin, rmax, float(overlap_tol), h, _K_NEAR[dim],
-                 ncell, pos, rad, n0, cap, _FAIL_CELL, _SLACK, gbuf)
+                 ncell, pos, rad, n0, cap, _FAIL_CELL, _SLACK, gbuf,
+                 _block_edge(ncell, dim), _SEARCH == "blocks")
     pos = pos[:n].copy()
     rad = rad[:n].copy()
     if mass is None:

@@ -199,3 +199,31 @@ def test_max_particles_monodisperse_and_tiny_box():
 def test_bad_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         random_packing(**kwargs)
+
+
+@pytest.mark.parametrize("case", [
+    ((40.0, 40.0), 2, False, 0), ((30.0, 30.0), 2, True, 1),
+    ((14.0, 14.0, 14.0), 3, False, 0), ((10.0, 10.0, 10.0), 3, True, 2),
+    ((60.0, 12.0), 2, False, 5), ((20.0, 8.0, 9.0), 3, False, 3)])
+def test_block_search_gives_the_ring_search_packing(case, monkeypatch):
+    """The nearest-particle search by occupied blocks (default, issue 12) must give
+    bit for bit the packing of the original ring search: ESyS comparison scenes and
+    tests are built with these seeds."""
+    import ase_lsm.lattice.random_pack as rp
+    size, dim, pbc, seed = case
+    fast = random_packing(size, RMIN, RMAX, dim=dim, seed=seed, pbc=pbc)
+    monkeypatch.setattr(rp, "_SEARCH", "rings")
+    ref = random_packing(size, RMIN, RMAX, dim=dim, seed=seed, pbc=pbc)
+    assert len(fast) == len(ref)
+    np.testing.assert_array_equal(fast.positions, ref.positions)
+    np.testing.assert_array_equal(fast.arrays["radius"], ref.arrays["radius"])
+    np.testing.assert_array_equal(fast.get_masses(), ref.get_masses())
+
+
+def test_impossible_packing_is_refused_with_its_size():
+    from ase_lsm.state.memory import InsufficientMemoryError
+    # a 1000^3 box of radii >= 0.05: up to 0.7405 * 1e9 / (4/3 pi 0.05^3) * 1.05
+    # ~ 1.5e12 particles, x 136 B of capacity ~ 200 TB
+    with pytest.raises(InsufficientMemoryError, match="random packing of up to") as e:
+        random_packing((1000.0, 1000.0, 1000.0), 0.05, 0.1, dim=3)
+    assert "GiB" in str(e.value) and "max_particles" in str(e.value)
