@@ -91,6 +91,66 @@ def bond_loop(x, bi, bj, r0, k, r_break, intact, box, per,
 
 
 @njit(cache=True)
+def bond_loop_2d(x, bi, bj, r0, k, r_break, intact, box, per,
+                 f, e_atom, want_e_atom, vir, want_vir, broken, n_local, r_now):
+    """:func:`bond_loop` for a planar model (every particle at the same z, z not
+    periodic): z is neither read nor written (f[:, 2] untouched; the zz, yz, xz
+    virial terms are 0). Bit for bit the same forces, energy, lengths and breaks as
+    :func:`bond_loop` on such a model, since there dz = 0 adds exactly 0.
+    """
+    px, py = per[0], per[1]
+    lx, ly = box[0], box[1]
+    e_tot = 0.0
+    v0 = v1 = v5 = 0.0
+    nb = 0
+    bad = -1
+    for b in range(bi.shape[0]):
+        if not intact[b]:
+            continue
+        i = bi[b]
+        j = bj[b]
+        dx = x[j, 0] - x[i, 0]
+        dy = x[j, 1] - x[i, 1]
+        if px:
+            dx -= lx * np.rint(dx / lx)
+        if py:
+            dy -= ly * np.rint(dy / ly)
+        r = np.sqrt(dx * dx + dy * dy)
+        r_now[b] = r
+        if r > r_break[b]:
+            broken[nb] = b
+            nb += 1
+            continue
+        if r == 0.0:
+            bad = b
+            continue
+        s = r - r0[b]
+        fr = k[b] * s / r
+        fx = fr * dx
+        fy = fr * dy
+        f[i, 0] += fx
+        f[i, 1] += fy
+        f[j, 0] -= fx
+        f[j, 1] -= fy
+        e = 0.5 * k[b] * s * s
+        w = 1.0 if (i < n_local and j < n_local) else 0.5
+        e_tot += w * e
+        if want_e_atom:
+            e_atom[i] += 0.5 * e
+            e_atom[j] += 0.5 * e
+        if want_vir:
+            fw = w * fr
+            v0 += fw * dx * dx
+            v1 += fw * dy * dy
+            v5 += fw * dx * dy
+    if want_vir:
+        vir[0] += v0
+        vir[1] += v1
+        vir[5] += v5
+    return e_tot, nb, bad
+
+
+@njit(cache=True)
 def bond_lengths(x, bi, bj, box, per, out):
     """Current length of every bond (intact or not) into ``out``."""
     for b in range(bi.shape[0]):

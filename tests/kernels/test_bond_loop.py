@@ -1,0 +1,48 @@
+"""``bond_loop_2d`` (planar models) is bit for bit ``bond_loop`` on a planar model.
+
+In a planar model every z is equal, so dz = 0 and every z term the 3D kernel adds
+is an exact 0: forces (x, y), energy, per-particle energies, the xx, yy, xy virial,
+lengths and the staged breaks must be identical, not merely close.
+"""
+import numpy as np
+import pytest
+
+import ase_lsm as lsm
+from ase_lsm.kernels.bond_loop import bond_loop, bond_loop_2d
+
+
+def run(kernel, x, t, box, per, n_local):
+    f = np.zeros_like(x)
+    e_atom = np.zeros(len(x))
+    vir = np.zeros(6)
+    broken = np.zeros(len(t), np.int64)
+    r_now = np.zeros(len(t))
+    e, nb, bad = kernel(x, t.i, t.j, t.r0, t.k, t.r_break, t.intact, box, per, f,
+                        e_atom, True, vir, True, broken, n_local, r_now)
+    return e, nb, bad, f, e_atom, vir, broken[:nb], r_now
+
+
+@pytest.mark.parametrize("pbc", [False, True])
+@pytest.mark.parametrize("ghosts", [False, True])
+def test_bond_loop_2d_is_bond_loop_bit_for_bit(pbc, ghosts):
+    atoms = lsm.lattice.triangular(24, 20, pbc=pbc)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.3, r_cut=1.01)])
+    atoms.get_forces()
+    t = atoms.calc.bonds
+    t.intact[::17] = False                       # some bonds already broken
+    rng = np.random.default_rng(4)
+    x = atoms.positions.copy()
+    x[:, :2] += rng.normal(0.0, 0.01, (len(x), 2))   # some stretched beyond r_cut
+    box, per = atoms.calc.box, atoms.calc.per
+    n_local = len(x) - 40 if ghosts else len(x)   # last rows as if ghosts
+    ref = run(bond_loop, x, t, box, per, n_local)
+    new = run(bond_loop_2d, x, t, box, per, n_local)
+    assert ref[1] > 0                             # breaks are staged
+    assert ref[0] == new[0] and ref[1:3] == new[1:3]
+    np.testing.assert_array_equal(ref[3][:, :2], new[3][:, :2])
+    assert np.all(new[3][:, 2] == 0.0)
+    np.testing.assert_array_equal(ref[4], new[4])
+    np.testing.assert_array_equal(ref[5][[0, 1, 5]], new[5][[0, 1, 5]])
+    assert np.all(new[5][[2, 3, 4]] == 0.0)
+    np.testing.assert_array_equal(ref[6], new[6])
+    np.testing.assert_array_equal(ref[7][t.intact], new[7][t.intact])
