@@ -6,8 +6,10 @@ def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m ase_lsm.bench",
                                  description="ase_lsm benchmarks (measured figures)")
     sub = ap.add_subparsers(dest="cmd", required=True)
-    from . import throughput
+    from . import lammps, scale, throughput
     throughput.add_parser(sub)
+    lammps.add_parser(sub)
+    scale.add_parser(sub)
     try:
         from . import accuracy
         accuracy.add_parser(sub)

@@ -1,0 +1,339 @@
+"""ase_lsm against LAMMPS on the four scenes of issue 12, one core each.
+
+``python -m ase_lsm.bench lammps [--steps N] [--scenes ...] [--out docs/benchmarks.md]``
+
+Scenes (the same particles, bonds, velocities and parameters in both codes; LAMMPS
+reads them from a data file written from the ase_lsm scene):
+
+``tri2d``     2D bonded triangular lattice 256 x 256, k = m = 1, dt = 0.1, thermal
+              speeds 0.002. LAMMPS: ``atom_style bond``, ``bond_style harmonic``
+              (K = k/2, LAMMPS' energy is K (r - r0)^2), ``pair_style zero``, no
+              pair neighbour list; ``fix nve``; 2D.
+``fcc3d``     3D bonded FCC, 29^3 cells = 97,556 particles, same parameters.
+``granular``  50,653 = 37^3 spheres, diameters U[0.85, 0.95] on a cubic grid of
+              spacing 0.9 (neighbours overlap a little from the start), Friction
+              k_n = 2000, k_s = 2/7 k_n, mu 0.5, gravity (0, 0, -1), a frictionless
+              floor z = 0 (k = 2000), periodic in x, y; dt = 0.002, skin 0.1.
+              LAMMPS: ``atom_style sphere``, ``pair_style gran/hooke/history 2000
+              571.43 0 0 0.5 0`` (no damping), ``fix wall/gran granular hooke``
+              (frictionless, undamped), ``fix gravity``, ``fix nve`` (translations only).
+``rotating``  the same with rotating grains: RotationalFriction + RotationalVerlet;
+              LAMMPS ``fix nve/sphere``.
+
+LAMMPS is optional (``pip install ase_lsm[bench]`` brings the ``lammps`` wheel): it
+is looked for as ``lmp``/``lmp_serial``/``lmp_mpi`` on PATH or as the executable of
+the ``lammps`` Python package (whose MPI library comes from the ``mpich`` wheel).
+Without it only the ase_lsm figures are printed. LAMMPS' time is its ``Loop time``
+(setup excluded); ase_lsm's is the wall time of the same number of steps after a
+warm-up of 3 steps (numba compiled, first neighbour list and bonds built).
+"""
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+SCENES = {
+    "tri2d": "2D bonded triangular 256 x 256",
+    "fcc3d": "3D bonded FCC 29^3 cells",
+    "granular": "granular 37^3 spheres, Friction, gravity, floor",
+    "rotating": "granular, rotating (RotationalFriction)",
+}
+DEFAULT_STEPS = {"tri2d": 1000, "fcc3d": 500, "granular": 200, "rotating": 200}
+KN = 2000.0
+KS = 2.0 / 7.0 * KN
+MU = 0.5
+SKIN = 0.1
+
+
+# --------------------------------------------------------------------- scenes
+def build(scene, size=None):
+    """(atoms, dt, driver) of a scene; ``size`` overrides the lattice size (tests)."""
+    import ase_lsm as lsm
+    rng = np.random.default_rng(0)
+    if scene in ("tri2d", "fcc3d"):
+        if scene == "tri2d":
+            n = size or 256
+            atoms = lsm.lattice.triangular(n, n)
+        else:
+            n = size or 29
+            atoms = lsm.lattice.fcc(n, n, n)
+        atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
+        p = rng.normal(0.0, 0.002, (len(atoms), 3))
+        if scene == "tri2d":
+            p[:, 2] = 0.0
+        atoms.set_momenta(p)
+        return atoms, 0.1, "lsm"
+    if scene in ("granular", "rotating"):
+        n = size or 37
+        a = 0.9
+        g = np.arange(n) * a + 0.5 * a
+        pos = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+        d = rng.uniform(0.85, 0.95, len(pos))
+        r = d / 2.0
+        m = np.pi / 6.0 * d ** 3            # density 1
+        cell = [n * a, n * a, n * a + 10.0]
+        atoms = lsm.lattice.make_particles(pos, r, m, cell=cell,
+                                           pbc=(True, True, False))
+        fric = lsm.effects.RotationalFriction if scene == "rotating" \
+            else lsm.effects.Friction
+        eff = [fric(k_n=KN, k_s=KS, mu_s=MU, mu_d=MU),
+               lsm.effects.Gravity(g=(0.0, 0.0, -1.0)),
+               lsm.effects.ElasticWall(label="floor", origin=(0, 0, 0),
+                                       normal=(0, 0, 1), k=KN)]
+        if scene == "rotating":
+            lsm.lattice.add_rotation(atoms)
+        atoms.calc = lsm.LatticeSolid(eff, skin=SKIN)
+        return atoms, 0.002, "rot" if scene == "rotating" else "lsm"
+    raise ValueError(f"unknown scene {scene!r}; choose from {list(SCENES)}")
+
+
+def run_ase_lsm(scene, steps, driver=None, size=None):
+    """Particle-steps per second of ase_lsm on a scene (LSMVerlet or ``"ase"``)."""
+    import ase_lsm as lsm
+    from ase.md.verlet import VelocityVerlet
+    atoms, dt, kind = build(scene, size)
+    atoms.get_forces()
+    driver = driver or kind
+    cls = {"ase": VelocityVerlet, "lsm": lsm.md.LSMVerlet,
+           "rot": lsm.md.RotationalVerlet}[driver]
+    dyn = cls(atoms, timestep=dt)
+    dyn.run(3)
+    t0 = time.perf_counter()
+    dyn.run(steps)
+    wall = time.perf_counter() - t0
+    return {"n": len(atoms), "steps": steps, "wall": wall,
+            "pss": len(atoms) * steps / wall}
+
+
+# --------------------------------------------------------------------- LAMMPS
+def find_lammps():
+    """(command, env) to run LAMMPS on one core, or None if it is not available."""
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    for name in ("lmp", "lmp_serial", "lmp_mpi"):
+        exe = shutil.which(name)
+        if exe and not _is_python_wrapper(exe):
+            return [exe], env
+    try:
+        from importlib import metadata
+        import importlib.util
+        spec = importlib.util.find_spec("lammps")
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    exe = os.path.join(list(spec.submodule_search_locations)[0], "lmp")
+    if not os.path.exists(exe):
+        return None
+    try:   # the wheel's binary links the mpich wheel's libmpi (lammps.executable)
+        libs = [p for p in metadata.files("mpich") if "libmpi.so" in str(p)]
+        mpi_dir = str(libs[0].locate().parent)
+        env["LD_LIBRARY_PATH"] = ":".join(
+            p for p in (env.get("LD_LIBRARY_PATH"), mpi_dir) if p)
+    except Exception:
+        pass
+    return [exe], env
+
+
+def _is_python_wrapper(path):
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(2) == b"#!"
+    except OSError:
+        return False
+
+
+def lammps_version():
+    found = find_lammps()
+    if found is None:
+        return None
+    cmd, env = found
+    try:
+        out = subprocess.run(cmd + ["-h"], capture_output=True, text=True, env=env,
+                             timeout=60).stdout
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    m = (re.search(r"Simulator - (\d{1,2} \w{3} \d{4}(?: - Update \d+)?)", out)
+         or re.search(r"LAMMPS \(([^)]*)\)", out))
+    return m.group(1) if m else "unknown version"
+
+
+def write_data(path, scene, atoms):
+    """LAMMPS data file of a built scene (bonded scenes: after the first evaluation,
+    which makes the bond table)."""
+    x = atoms.positions
+    n = len(atoms)
+    v = atoms.get_velocities()
+    cell = np.diag(atoms.cell[:])
+    bonded = scene in ("tri2d", "fcc3d")
+    with open(path, "w") as fh:
+        fh.write(f"ase_lsm scene {scene}\n\n{n} atoms\n1 atom types\n")
+        if bonded:
+            t = atoms.calc.bonds
+            fh.write(f"{len(t)} bonds\n1 bond types\n")
+            lo = x.min(axis=0) - 1.0
+            hi = x.max(axis=0) + 1.0
+            if scene == "tri2d":
+                lo[2], hi[2] = -0.5, 0.5
+        else:
+            lo = np.zeros(3)
+            hi = cell
+        for a, ax in enumerate("xyz"):
+            fh.write(f"{lo[a]:.17g} {hi[a]:.17g} {ax}lo {ax}hi\n")
+        if bonded:
+            fh.write("\nMasses\n\n1 1.0\n\nAtoms # bond\n\n")
+            rows = np.column_stack([np.arange(1, n + 1), np.ones(n), np.ones(n), x])
+            np.savetxt(fh, rows, fmt=["%d", "%d", "%d", "%.17g", "%.17g", "%.17g"])
+        else:
+            d = 2.0 * atoms.arrays["radius"]
+            rho = atoms.get_masses() / (np.pi / 6.0 * d ** 3)
+            fh.write("\nAtoms # sphere\n\n")
+            rows = np.column_stack([np.arange(1, n + 1), np.ones(n), d, rho, x])
+            np.savetxt(fh, rows, fmt=["%d", "%d", "%.17g", "%.17g", "%.17g", "%.17g",
+                                      "%.17g"])
+        fh.write("\nVelocities\n\n")
+        if bonded:
+            rows = np.column_stack([np.arange(1, n + 1), v])
+            np.savetxt(fh, rows, fmt=["%d"] + ["%.17g"] * 3)
+        else:
+            rows = np.column_stack([np.arange(1, n + 1), v, np.zeros((n, 3))])
+            np.savetxt(fh, rows, fmt=["%d"] + ["%.17g"] * 6)
+        if bonded:
+            fh.write("\nBonds\n\n")
+            rows = np.column_stack([np.arange(1, len(t) + 1), np.ones(len(t)),
+                                    t.i + 1, t.j + 1])
+            np.savetxt(fh, rows, fmt="%d")
+
+
+def lammps_input(scene, data, steps, dt):
+    """The LAMMPS input script of a scene reading ``data``."""
+    common = ["units lj", "atom_modify map array", "thermo_modify lost error",
+              f"timestep {dt}"]
+    if scene in ("tri2d", "fcc3d"):
+        lines = (["dimension 2", "boundary s s p"] if scene == "tri2d" else
+                 ["dimension 3", "boundary s s s"])
+        lines += ["atom_style bond", common[0], common[1], f"read_data {data}",
+                  "bond_style harmonic", "bond_coeff 1 0.5 1.0",
+                  "pair_style zero 1.0", "pair_coeff * *",
+                  "special_bonds lj/coul 1 1 1",
+                  "neighbor 0.3 bin", "neigh_modify delay 0 every 1 check yes",
+                  "comm_modify cutoff 2.5", "fix 1 all nve"]
+        if scene == "tri2d":
+            lines.append("fix 2 all enforce2d")
+    else:
+        lines = ["dimension 3", "boundary p p fm", "atom_style sphere", common[0],
+                 common[1], "newton off", f"read_data {data}",
+                 "comm_modify vel yes",
+                 f"pair_style gran/hooke/history {KN} {KS:.17g} 0 0 {MU} 0",
+                 "pair_coeff * *",
+                 f"neighbor {SKIN} bin", "neigh_modify delay 0 every 1 check yes",
+                 # frictionless, undamped Hooke floor (the ``hooke`` wall style with
+                 # xmu = 0 gives NaN velocities in this LAMMPS version)
+                 f"fix wall all wall/gran granular hooke {KN} 0 tangential "
+                 "linear_nohistory 0 0 zplane 0 NULL",
+                 "fix grav all gravity 1.0 vector 0 0 -1",
+                 "fix 1 all nve/sphere" if scene == "rotating" else "fix 1 all nve"]
+    lines += [common[2], common[3], "thermo 0", "run 3", f"run {steps}"]
+    return "\n".join(lines) + "\n"
+
+
+def run_lammps(scene, steps, size=None, workdir=None):
+    """Particle-steps per second of LAMMPS on a scene, or None without LAMMPS."""
+    found = find_lammps()
+    if found is None:
+        return None
+    cmd, env = found
+    atoms, dt, _ = build(scene, size)
+    atoms.get_forces()           # bonded scenes: the bond table to hand over
+    with tempfile.TemporaryDirectory(dir=workdir) as tmp:
+        data = os.path.join(tmp, "scene.data")
+        write_data(data, scene, atoms)
+        inp = os.path.join(tmp, "in.scene")
+        with open(inp, "w") as fh:
+            fh.write(lammps_input(scene, data, steps, dt))
+        proc = subprocess.run(cmd + ["-in", inp, "-log", os.path.join(tmp, "log"),
+                                     "-screen", "none", "-nocite"],
+                              capture_output=True, text=True, env=env, cwd=tmp)
+        log = open(os.path.join(tmp, "log")).read() if os.path.exists(
+            os.path.join(tmp, "log")) else ""
+    if proc.returncode != 0:
+        raise RuntimeError(f"LAMMPS failed on {scene}:\n{proc.stdout[-2000:]}"
+                           f"{proc.stderr[-2000:]}{log[-2000:]}")
+    loops = re.findall(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps "
+                       r"with (\d+) atoms", log)
+    wall, procs, nsteps, natoms = loops[-1]
+    wall, nsteps, natoms = float(wall), int(nsteps), int(natoms)
+    return {"n": natoms, "steps": nsteps, "wall": wall,
+            "pss": natoms * nsteps / wall, "procs": int(procs)}
+
+
+# --------------------------------------------------------------------- command
+def table(rows, version):
+    out = ["| scene | N | steps | code | driver | wall [s] | particle-steps/s "
+           "| ase_lsm / LAMMPS |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {SCENES[r['scene']]} | {r['n']} | {r['steps']} | {r['code']} "
+                   f"| {r['driver']} | {r['wall']:.2f} | {r['pss']:.3g} | "
+                   f"{r['ratio']} |")
+    return "\n".join(out)
+
+
+def run(args):
+    version = lammps_version()
+    print(f"LAMMPS: {version or 'not found (pip install lammps) - ase_lsm only'}",
+          flush=True)
+    from .throughput import warm
+    warm()
+    rows = []
+    for scene in args.scenes:
+        steps = args.steps or DEFAULT_STEPS[scene]
+        lmp = run_lammps(scene, steps) if version else None
+        drivers = ["lsm", "ase"] if scene in ("tri2d", "fcc3d") else [None]
+        for drv in drivers:
+            r = run_ase_lsm(scene, steps, drv)
+            name = {"ase": "ASE VelocityVerlet", "lsm": "LSMVerlet",
+                    None: "RotationalVerlet" if scene == "rotating" else "LSMVerlet"}
+            ratio = f"{r['pss'] / lmp['pss']:.2f}" if lmp else "-"
+            rows.append(dict(r, scene=scene, code="ase_lsm", driver=name[drv],
+                             ratio=ratio))
+            print(f"{scene:9s} ase_lsm {name[drv]:18s} N={r['n']} "
+                  f"{r['pss']:.3g} particle-steps/s  ratio {ratio}", flush=True)
+        if lmp:
+            drv = {"tri2d": "fix nve + enforce2d", "fcc3d": "fix nve",
+                   "granular": "fix nve", "rotating": "fix nve/sphere"}[scene]
+            rows.append(dict(lmp, scene=scene, code=f"LAMMPS {version}", driver=drv,
+                             ratio="1"))
+            print(f"{scene:9s} LAMMPS  {drv:18s} N={lmp['n']} "
+                  f"{lmp['pss']:.3g} particle-steps/s", flush=True)
+    tab = table(rows, version)
+    print()
+    print(tab)
+    if args.out:
+        from .report import machine_line, write_section
+        cmd = "python -m ase_lsm.bench lammps" + (f" --steps {args.steps}"
+                                                  if args.steps else "")
+        text = ("## ase_lsm against LAMMPS\n\n" + machine_line(cmd) +
+                " Scenes and LAMMPS styles: `ase_lsm/bench/lammps.py`.\n\n" + tab)
+        write_section(args.out, "lammps", text)
+        print(f"wrote section 'lammps' of {args.out}")
+    return 0
+
+
+def add_parser(sub):
+    p = sub.add_parser("lammps", help="the issue-12 scenes in ase_lsm and LAMMPS")
+    p.add_argument("--steps", type=int, default=None,
+                   help="steps per scene (default: " + ", ".join(
+                       f"{k} {v}" for k, v in DEFAULT_STEPS.items()) + ")")
+    p.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES))
+    p.add_argument("--out", default=None,
+                   help="write the table into this markdown file's 'lammps' section")
+    p.set_defaults(func=run)
+
+
+if __name__ == "__main__":
+    sys.exit(run(__import__("argparse").Namespace(scenes=list(SCENES), steps=None,
+                                                  out=None)))

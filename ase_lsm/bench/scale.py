@@ -1,0 +1,232 @@
+"""Scale curve: build, first evaluation, step cost and memory from 1e3 to 1e7 particles.
+
+``python -m ase_lsm.bench scale [--max 1e7] [--out docs/benchmarks.md]
+[--figure docs/figures/scale.png]``
+
+Each size runs in a fresh interpreter (so one size's memory cannot hide in another's
+peak): build the sample, make the calculator's first evaluation (bond creation by
+touching pairs + the neighbour list when the scene has one), run LSMVerlet steps
+(about 2e7 particle-steps, at least 5), and report
+
+* build [s], first evaluation [s], and the bond search alone
+  (``state.neighbors.touching_pairs``) [s];
+* ns per particle-step of LSMVerlet;
+* peak traced bytes per particle: ``tracemalloc`` peak over build + first evaluation
+  + steps / N (numpy registers its buffers with tracemalloc, so this counts every
+  array, ASE's and the calculator's, and the temporaries of the build and the bond
+  search; not the interpreter, numba's code or allocator slack);
+* RSS bytes per particle: growth of the process' maximum resident set
+  (``ru_maxrss``) over the same span / N (includes allocator slack; at small N it
+  is dominated by page granularity and numba's compiled code).
+
+Scenes: ``tri`` 2D bonded triangular lattice (ElasticBond k = 1, breaking at
+r_cut = 1.05, thermal speeds 0.002, dt = 0.05, as ``bench throughput``), ``fcc`` 3D
+bonded FCC, ``pack`` 3D random packing (radii [0.4, 0.8], build only: its
+first evaluation is a contact scene's).
+"""
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+
+SIZES = {   # nominal N -> builder arguments
+    "tri": {1e3: (32, 32), 1e4: (100, 100), 1e5: (316, 316), 1e6: (1000, 1000),
+            1e7: (3163, 3163)},
+    "fcc": {1e3: (6, 6, 7), 1e4: (14, 14, 14), 1e5: (29, 29, 29),
+            1e6: (63, 63, 63), 1e7: (136, 136, 136)},
+    "pack": {1e3: (12.0,), 1e4: (26.0,), 1e5: (55.0,), 1e6: (118.0,)},
+}
+LABELS = {"tri": "2D triangular, bonded", "fcc": "3D FCC, bonded",
+          "pack": "3D random packing (build)"}
+
+
+def _child(scene, nominal):
+    """Runs in the subprocess: one size, one scene; prints a JSON line."""
+    import resource
+    import tracemalloc
+    import numpy as np
+    import ase_lsm as lsm
+    from ase_lsm.state.neighbors import touching_pairs
+    if os.environ.get("ASE_LSM_BENCH_PROPOSED_SEARCH") == "1":
+        # what the calculator will do once it calls state.neighbors.touching_pairs
+        import ase_lsm.calculator as calculator
+        calculator.touching_pairs = touching_pairs
+    # warm numba on a tiny scene so compilation is not timed
+    w = lsm.lattice.triangular(6, 6) if scene != "fcc" else lsm.lattice.fcc(2, 2, 2)
+    w.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=1.05)])
+    lsm.md.LSMVerlet(w, timestep=0.05).run(2)
+    from ase_lsm.state.neighbors import geometry_of
+    touching_pairs(w.positions, w.arrays["radius"], *geometry_of(w), 0.01)
+    if scene == "pack":
+        lsm.lattice.random_packing((6.0, 6.0, 6.0), 0.4, 0.8, dim=3)
+    args = SIZES[scene][nominal]
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    if scene == "tri":
+        atoms = lsm.lattice.triangular(*args)
+    elif scene == "fcc":
+        atoms = lsm.lattice.fcc(*args)
+    else:
+        L = args[0]
+        atoms = lsm.lattice.random_packing((L, L, L), 0.4, 0.8, dim=3, seed=0)
+    t_build = time.perf_counter() - t0
+    n = len(atoms)
+    out = {"scene": scene, "nominal": nominal, "n": n, "build": t_build}
+    if scene != "pack":
+        from ase_lsm.state.neighbors import geometry_of
+        box, per = geometry_of(atoms)
+        t0 = time.perf_counter()
+        pairs = touching_pairs(atoms.positions, atoms.arrays["radius"], box, per, 0.01)
+        out["bond_search"] = time.perf_counter() - t0
+        out["pairs"] = len(pairs)
+        del pairs
+        atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=1.05)])
+        p = np.random.default_rng(0).normal(0.0, 0.002, (n, 3))
+        if scene == "tri":
+            p[:, 2] = 0.0
+        atoms.set_momenta(p)
+        t0 = time.perf_counter()
+        atoms.get_forces()
+        out["first_eval"] = time.perf_counter() - t0
+        dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
+        steps = max(5, int(2e7 // n))
+        dyn.run(1)
+        t0 = time.perf_counter()
+        dyn.run(steps)
+        wall = time.perf_counter() - t0
+        out["steps"] = steps
+        out["ns_per_particle_step"] = wall / (n * steps) * 1e9
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    out["traced_bytes_per_particle"] = peak / n
+    out["rss_bytes_per_particle"] = (rss - rss0) / n
+    print("RESULT " + json.dumps(out), flush=True)
+
+
+def measure(scene, nominal, timeout=1800):
+    proc = subprocess.run([sys.executable, "-m", "ase_lsm.bench.scale", "--child",
+                           scene, repr(nominal)], capture_output=True, text=True,
+                          timeout=timeout)
+    for line in proc.stdout.splitlines():
+        if line.startswith("RESULT "):
+            return json.loads(line[7:])
+    raise RuntimeError(f"{scene} N~{nominal:g} failed:\n{proc.stdout[-3000:]}\n"
+                       f"{proc.stderr[-3000:]}")
+
+
+def _fmt(v, f):
+    return "-" if v is None else format(v, f)
+
+
+def table(rows):
+    out = ["| scene | N | build [s] | bond search [s] | first evaluation [s] "
+           "| steps | ns / particle-step | peak traced B / particle "
+           "| RSS growth B / particle |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {LABELS[r['scene']]} | {r['n']} | {r['build']:.3g} "
+                   f"| {_fmt(r.get('bond_search'), '.3g')} "
+                   f"| {_fmt(r.get('first_eval'), '.3g')} | {r.get('steps', '-')} "
+                   f"| {_fmt(r.get('ns_per_particle_step'), '.1f')} "
+                   f"| {r['traced_bytes_per_particle']:.0f} "
+                   f"| {r['rss_bytes_per_particle']:.0f} |")
+    return "\n".join(out)
+
+
+def figure(rows, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    for scene, style in (("tri", "o-"), ("fcc", "s-"), ("pack", "^--")):
+        rs = [r for r in rows if r["scene"] == scene]
+        if not rs:
+            continue
+        n = [r["n"] for r in rs]
+        if scene != "pack":
+            ax[0].loglog(n, [r["ns_per_particle_step"] for r in rs], style,
+                         label=LABELS[scene])
+        ax[1].semilogx(n, [r["traced_bytes_per_particle"] for r in rs], style,
+                       label=LABELS[scene])
+    ax[0].set_xlabel("particles N")
+    ax[0].set_ylabel("ns per particle-step (LSMVerlet)")
+    ax[0].axhline(60, color="grey", lw=0.8, ls=":")
+    ax[0].legend(fontsize=8)
+    ax[1].set_xlabel("particles N")
+    ax[1].set_ylabel("peak traced bytes per particle")
+    ax[1].axhline(1000, color="grey", lw=0.8, ls=":")
+    ax[1].set_ylim(bottom=0)
+    ax[1].legend(fontsize=8)
+    fig.suptitle("ase_lsm scale curve (one core of a shared machine)", fontsize=10)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    fig.savefig(path, dpi=120)
+
+
+def run(args):
+    if args.proposed_bond_search:
+        os.environ["ASE_LSM_BENCH_PROPOSED_SEARCH"] = "1"
+    rows = []
+    for scene in args.scenes:
+        for nominal in sorted(SIZES[scene]):
+            if nominal > args.max or (scene == "fcc" and nominal > args.max_3d) \
+                    or (scene == "pack" and nominal > args.max_3d):
+                continue
+            r = measure(scene, nominal)
+            rows.append(r)
+            print(f"{scene:4s} N={r['n']:9d} build {r['build']:.3g} s  "
+                  f"first eval {_fmt(r.get('first_eval'), '.3g')} s  "
+                  f"{_fmt(r.get('ns_per_particle_step'), '.1f')} ns/particle-step  "
+                  f"{r['traced_bytes_per_particle']:.0f} B/particle traced, "
+                  f"{r['rss_bytes_per_particle']:.0f} RSS", flush=True)
+    tab = table(rows)
+    print()
+    print(tab)
+    if args.figure:
+        figure(rows, args.figure)
+        print(f"wrote {args.figure}")
+    if args.out:
+        from .report import machine_line, write_section
+        cmd = (f"python -m ase_lsm.bench scale --max {args.max:g} --max-3d "
+               f"{args.max_3d:g}" + (" --proposed-bond-search"
+                                     if args.proposed_bond_search else ""))
+        text = ("## Scale: 1e3 to 1e7 particles\n\n" + machine_line(cmd) +
+                " Each size in a fresh process; definitions of the columns in "
+                "`ase_lsm/bench/scale.py`. The first evaluation is the calculator's "
+                "as it stands (bond creation + table); 'bond search' is "
+                "`state.neighbors.touching_pairs` alone on the same sample.\n\n" + tab +
+                (f"\n\n![scale curve]({os.path.relpath(args.figure, os.path.dirname(args.out))})"
+                 if args.figure else ""))
+        write_section(args.out, "scale", text)
+        print(f"wrote section 'scale' of {args.out}")
+    return 0
+
+
+def add_parser(sub):
+    p = sub.add_parser("scale", help="build / first evaluation / step / memory vs N")
+    p.add_argument("--scenes", nargs="+", default=["tri", "fcc", "pack"],
+                   choices=list(SIZES))
+    p.add_argument("--max", type=float, default=1e7, help="largest nominal N")
+    p.add_argument("--max-3d", type=float, default=1e6,
+                   help="largest nominal N of the 3D scenes")
+    p.add_argument("--proposed-bond-search", action="store_true",
+                   help="make the calculator use state.neighbors.touching_pairs "
+                   "(the change proposed for calculator.py) in the measured runs")
+    p.add_argument("--out", default=None)
+    p.add_argument("--figure", default=None)
+    p.set_defaults(func=run)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 4 and sys.argv[1] == "--child":
+        _child(sys.argv[2], float(sys.argv[3]))
+    else:
+        import argparse
+        ap = argparse.ArgumentParser()
+        sub = ap.add_subparsers(dest="cmd", required=True)
+        add_parser(sub)
+        a = ap.parse_args(["scale"] + sys.argv[1:])
+        sys.exit(a.func(a))
