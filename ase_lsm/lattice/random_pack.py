@@ -117,12 +117,20 @@ def _cell_id(x, L, ncell, dim):
 
 
 @njit(cache=True)
-def _insert(i, pos, head, nxt, L, ncell, dim, blk, blist):
-    """File particle i in its cell's list and mark the cell's block occupied (see
+def _insert(i, pos, rad, head, nxt, L, ncell, dim, blk, blist, slots, count):
+    """File particle i (pos[i], rad[i] set) in its cell: the cell's linked list, its
+    inline slots (see :func:`_gather`), and mark the cell's block occupied (see
     :func:`_nearest_blocks`)."""
     c = _cell_id(pos[i], L, ncell, dim)
     nxt[i] = head[c]
     head[c] = i
+    k = count[c]
+    if k < slots.shape[1]:
+        slots[c, k, 0] = pos[i, 0]
+        slots[c, k, 1] = pos[i, 1]
+        slots[c, k, 2] = pos[i, 2]
+        slots[c, k, 3] = rad[i]
+    count[c] = k + 1
     bs = blk[0]
     b = (((c // (ncell[1] * ncell[2])) // bs) * blk[2]
          + ((c // ncell[2]) % ncell[1]) // bs) * blk[3] + (c % ncell[2]) // bs
@@ -146,11 +154,19 @@ def _axis_range(x, Rs, La, na, pa):
 
 
 @njit(cache=True)
-def _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr):
+def _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr, slots, count):
     """Particles whose centre is within Rs of P: relative centres gx and radii gr.
 
     Every distinct cell is visited once, also when a periodic axis has fewer cells
     than the stencil. Returns the count.
+
+    A cell holding at most ``slots.shape[1]`` particles is read from its inline
+    slots (x, y, z, R contiguous: two cache lines, independent of the other cells'
+    loads); a fuller one through its linked list (head, then pos, rad, nxt of each
+    particle: a chain of dependent loads through particles stored in insertion
+    order). Beyond ~1e5 particles the arrays outgrow the cache and that chain of
+    misses was ~80% of a packing's time. The order of the gathered particles does
+    not change the packing (the nearest objects are selected by value).
     """
     lo0, hi0, w0 = _axis_range(P[0], Rs, L[0], ncell[0], per[0])
     lo1, hi1, w1 = _axis_range(P[1], Rs, L[1], ncell[1], per[1])
@@ -166,6 +182,7 @@ def _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr):
     px, py, pz = per[0], per[1], dim == 3 and per[2]
     lx, ly, lz = L[0], L[1], L[2]
     cap = gr.shape[0]
+    nslot = slots.shape[1]
     # cells whose box lies beyond Rs of P are skipped (the corners of the stencil:
     # ~half the particles tested); the margin keeps rounding of the cell bounds from
     # skipping a cell that holds a particle within Rs
@@ -197,6 +214,25 @@ def _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr):
                     if exy2 + ez * ez > lim2:
                         continue
                 c = base + cz
+                kc = count[c]
+                if kc <= nslot:
+                    for k in range(kc):
+                        dx = slots[c, k, 0] - P[0]
+                        dy = slots[c, k, 1] - P[1]
+                        dz = slots[c, k, 2] - P[2]
+                        if px:
+                            dx -= lx * np.floor(dx / lx + 0.5)
+                        if py:
+                            dy -= ly * np.floor(dy / ly + 0.5)
+                        if pz:
+                            dz -= lz * np.floor(dz / lz + 0.5)
+                        if dx * dx + dy * dy + dz * dz <= Rs2 and ng < cap:
+                            gx[ng, 0] = dx
+                            gx[ng, 1] = dy
+                            gx[ng, 2] = dz
+                            gr[ng] = slots[c, k, 3]
+                            ng += 1
+                    continue
                 j = head[c]
                 while j >= 0:
                     dx = pos[j, 0] - P[0]
@@ -551,15 +587,21 @@ def _draw_radius(rng, hist, n, rmin, rmax, slack):
 # ---------------------------------------------------------------------------------
 @njit(cache=True)
 def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
-          fail_cell, slack, gbuf, bs, use_blocks):
+          fail_cell, slack, gbuf, bs, use_blocks, work, slots):
     """Insertion-by-tangency packing; pos[:n0], rad[:n0] hold seed particles.
 
+    ``work``: (head, nxt, count) int64 buffers of ncells, cap, ncells entries and
+    ``slots`` (ncells, nslot, 4), allocated by numpy: it asks the kernel for huge
+    pages for large arrays (numba's own allocations do not), which spares TLB
+    misses in the random cell accesses of the probes.
     ``bs``: edge in cells of the blocks of :func:`_nearest_blocks`, used when
     ``use_blocks`` (else the original ring search, same packings).
     Returns (number of particles, number of attempts).
     """
-    head = -np.ones(ncell[0] * ncell[1] * ncell[2], np.int64)
-    nxt = -np.ones(cap, np.int64)
+    head = work[0]
+    nxt = work[1]
+    head[:] = -1
+    nxt[:] = -1
     nbk = (ncell + bs - 1) // bs
     nblocks = nbk[0] * nbk[1] * nbk[2]
     blk = np.zeros(5 + nblocks, np.int64)
@@ -569,8 +611,10 @@ def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
     blk[3] = nbk[2]
     blist = np.empty(nblocks, np.int64)
     lb = np.empty(nblocks)
+    count = work[2]
+    count[:] = 0
     for i in range(n0):
-        _insert(i, pos, head, nxt, L, ncell, dim, blk, blist)
+        _insert(i, pos, rad, head, nxt, L, ncell, dim, blk, blist, slots, count)
     n = n0
     gx = np.zeros((gbuf, 3))
     gr = np.zeros(gbuf)
@@ -608,7 +652,8 @@ def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
             P[a] = (ci[a] + rng.random()) * (L[a] / ncell[a])
         Rs = r + rmax + h
         # --- nearest particle and projection onto it ---
-        ng = _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr)
+        ng = _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr,
+                     slots, count)
         best = 1e300
         for a in range(3):
             bdir[a] = 0.0
@@ -631,7 +676,8 @@ def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
                 P[a] += (best - r) * bdir[a]
                 if per[a]:
                     P[a] -= L[a] * np.floor(P[a] / L[a])
-            ng = _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr)
+            ng = _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr,
+                         slots, count)
         # --- candidate objects: particles and walls within reach of P ---
         no = 0
         for j in range(ng):
@@ -720,7 +766,7 @@ def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
                     x = min(max(x, r), L[a] - r)
             pos[n, a] = x
         rad[n] = r
-        _insert(n, pos, head, nxt, L, ncell, dim, blk, blist)
+        _insert(n, pos, rad, head, nxt, L, ncell, dim, blk, blist, slots, count)
         if rmax > rmin:
             hist[min(int((r - rmin) / (rmax - rmin) * _NBIN), _NBIN - 1)] += 1
         n += 1
@@ -733,6 +779,8 @@ def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
 #: "blocks" (default) or "rings": how a probe far from every particle finds the
 #: nearest one (the same packings; "rings" is the original search, kept for tests)
 _SEARCH = "blocks"
+#: inline particle slots per grid cell (see _gather; 0: linked lists only)
+_SLOTS = 4
 
 
 def _block_edge(ncell, dim):
@@ -879,7 +927,7 @@ def random_packing(size, rmin, rmax, dim=3, seed=0, density=1.0, mass=None,
     gbuf = int(1.01 * ((reach + rmax) / rmin) ** dim) + 32
 
     ncells = int(np.prod(ncell))
-    refuse_huge(cap * _BYTES_PER_CAP + ncells * 24,
+    refuse_huge(cap * _BYTES_PER_CAP + ncells * (24 + 32 * _SLOTS),
                 f"a random packing of up to {cap:,} particles (box {size.tolist()}, "
                 f"rmin {rmin})", "use a smaller box, a larger rmin or max_particles")
     rng = np.random.default_rng(seed)
@@ -891,7 +939,9 @@ def random_packing(size, rmin, rmax, dim=3, seed=0, density=1.0, mass=None,
     rad[:n0] = sr[:n0]
     n, _ = _pack(rng, L, per, dim, rmin, rmax, float(overlap_tol), h, _K_NEAR[dim],
                  ncell, pos, rad, n0, cap, _FAIL_CELL, _SLACK, gbuf,
-                 _block_edge(ncell, dim), _SEARCH == "blocks")
+                 _block_edge(ncell, dim), _SEARCH == "blocks",
+                 (np.empty(ncells, np.int64), np.empty(cap, np.int64),
+                  np.empty(ncells, np.int64)), np.empty((ncells, _SLOTS, 4)))
     pos = pos[:n].copy()
     rad = rad[:n].copy()
     if mass is None:
