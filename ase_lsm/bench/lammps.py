@@ -16,7 +16,8 @@ reads them from a data file written from the ase_lsm scene):
               floor z = 0 (k = 2000), periodic in x, y; dt = 0.002, skin 0.1.
               LAMMPS: ``atom_style sphere``, ``pair_style gran/hooke/history 2000
               571.43 0 0 0.5 0`` (no damping), ``fix wall/gran granular hooke``
-              (frictionless, undamped), ``fix gravity``, ``fix nve`` (translations only).
+              (frictionless, undamped), ``fix gravity``, ``fix nve``
+              (translations only).
 ``rotating``  the same with rotating grains: RotationalFriction + RotationalVerlet;
               LAMMPS ``fix nve/sphere``.
 

@@ -25,7 +25,6 @@ bonded FCC, ``pack`` 3D random packing (radii [0.4, 0.8], build only: its
 first evaluation is a contact scene's).
 """
 import json
-import math
 import os
 import subprocess
 import sys
@@ -190,6 +189,7 @@ def run(args):
         print(f"wrote {args.figure}")
     if args.out:
         from .report import machine_line, write_section
+        out_dir = os.path.dirname(args.out)
         cmd = (f"python -m ase_lsm.bench scale --max {args.max:g} --max-3d "
                f"{args.max_3d:g}" + (" --proposed-bond-search"
                                      if args.proposed_bond_search else ""))
@@ -198,7 +198,7 @@ def run(args):
                 "`ase_lsm/bench/scale.py`. The first evaluation is the calculator's "
                 "as it stands (bond creation + table); 'bond search' is "
                 "`state.neighbors.touching_pairs` alone on the same sample.\n\n" + tab +
-                (f"\n\n![scale curve]({os.path.relpath(args.figure, os.path.dirname(args.out))})"
+                (f"\n\n![scale curve]({os.path.relpath(args.figure, out_dir)})"
                  if args.figure else ""))
         write_section(args.out, "scale", text)
         print(f"wrote section 'scale' of {args.out}")
