@@ -77,7 +77,7 @@ def _binned(x, origin, h, ncell, box, per):
     return cell_of, cell_start, order
 
 
-def _pair_capacity(n, what):
+def _pair_capacity(n):
     # a bonded 2D lattice has ~3 pairs within 2 R + skin per particle, 3D FCC ~6-9:
     # 8 per particle (128 B) covers both without a second pass
     return max(16, 8 * n)
@@ -185,7 +185,7 @@ class NeighborList:
         origin, h, ncell = cell_grid(x, h_min, box, per)
         cell_of, cell_start, order = _binned(x, origin, h, ncell, box, per)
         if len(self.pi) == 0:
-            self._grow(_pair_capacity(n, "a neighbour list"))
+            self._grow(_pair_capacity(n))
         while True:
             m = build_pairs(x, radius, self.skin, ncell, per, box, cell_of,
                             cell_start, order, self.pi, self.pj)
