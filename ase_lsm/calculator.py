@@ -280,9 +280,12 @@ class LatticeSolid(Calculator):
         want_e_atom = "energies" in properties
         want_vir = "stress" in properties
         a = atoms.arrays
-        if "positions" in system_changes and not np.isfinite(a["positions"]).all():
+        if "positions" in system_changes and (
+                not np.isfinite(a["positions"]).all()
+                or (self.dim == 2 and np.ptp(a["positions"][:, 2]) != 0.0)):
             # (positions set from outside, through ASE's cache check; the integrators'
-            # own steps pass no changes and are checked by the guard)
+            # own steps pass no changes, keep 2D models planar and are checked by the
+            # guard)
             self._validate(atoms)
         self._maybe_autocommit(atoms, properties)
         self._note_positions(system_changes)
@@ -764,9 +767,13 @@ class LatticeSolid(Calculator):
         if self._snap is not None:
             total += sum(v.nbytes for v in self._snap.values()
                          if isinstance(v, np.ndarray))
-        for obj in [self.nlist] + [getattr(rt, "table", None) for rt in self.runtimes]:
-            total += getattr(obj, "nbytes", 0) or 0
-        return total
+        for a in (self._pb, self._p_eval, self._tq, self._q_ref, self._q_eval):
+            total += 0 if a is None else a.nbytes
+        # every runtime's tables (a bond table, contact history), each counted once
+        tables = {id(t): t for t in [self.nlist] + [getattr(rt, "table", None)
+                                                     for rt in self.runtimes]
+                  if t is not None}
+        return total + sum(getattr(t, "nbytes", 0) for t in tables.values())
 
     @property
     def pending(self):
@@ -936,6 +943,8 @@ class LatticeSolid(Calculator):
         ``{"format", "nsteps", "nevaluations", "pending", "energy_damped",
         "particle": {"id", "forces"[, "q_ref", "q_eval"]}, "pairs": {...} or None,
         "effects": [runtime.state() per listed effect, scene order]}``.
+        Columns that never change after they are made (a bond table's ids, rest
+        lengths, stiffness, breaking lengths) are shared, everything else copied.
         ``particle`` rows are this process's particles in global-id order; ``pairs``
         (the Verlet list in its order, as global-id pairs, and the positions at its
         build: contact forces are summed in list order) is kept by a serial

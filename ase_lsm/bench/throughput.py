@@ -59,17 +59,7 @@ def run_case(case, repulsion, driver, steps, dt=0.05):
 
 def state_bytes(atoms):
     """Bytes held between steps: atoms.arrays plus the calculator's arrays."""
-    calc = atoms.calc
-    total = sum(a.nbytes for a in atoms.arrays.values())
-    if calc.bonds is not None:
-        total += calc.bonds.nbytes
-    if calc.nlist is not None:
-        total += calc.nlist.nbytes + getattr(calc, "_pb", np.zeros(0)).nbytes
-    if calc.contacts is not None:
-        total += calc.contacts.nbytes
-    total += calc._f.nbytes
-    total += sum(v.nbytes for v in calc._snap.values() if isinstance(v, np.ndarray))
-    return total
+    return sum(a.nbytes for a in atoms.arrays.values()) + atoms.calc.nbytes
 
 
 def warm():

@@ -20,9 +20,9 @@ import numpy as np
 
 from .base import Effect, Runtime, Springs, positive, unrolled
 from .selection import as_tags
-from ..kernels.bond_loop import bond_loop, bond_lengths
+from ..kernels.bond_loop import bond_loop, bond_loop_2d, bond_lengths
 from ..state.bonds import BondTable, COLUMNS
-from ..state.search import touching_pairs
+from ..state.neighbors import touching_pairs
 
 
 class BondRuntime(Runtime):
@@ -195,9 +195,12 @@ class BondRuntime(Runtime):
         return e
 
     def _loop(self, ctx, t, broken):
-        return bond_loop(ctx.x, t.i, t.j, t.r0, t.k, t.r_break, t.intact, ctx.box,
-                         ctx.per, ctx.f, ctx.e_atom, ctx.want_e_atom, ctx.vir,
-                         ctx.want_vir, broken, ctx.n_local, t.r_now)
+        # a 2D model keeps every particle at one z (validated, and the integrators
+        # never move z): the planar kernel skips z, bit-identical to the 3D one
+        loop = bond_loop_2d if ctx.dim == 2 and not ctx.per[2] else bond_loop
+        return loop(ctx.x, t.i, t.j, t.r0, t.k, t.r_break, t.intact, ctx.box,
+                    ctx.per, ctx.f, ctx.e_atom, ctx.want_e_atom, ctx.vir,
+                    ctx.want_vir, broken, ctx.n_local, t.r_now)
 
     def break_energy(self, ctx, staged):
         """Elastic energy breaking bonds hand over, as velocity Verlet sees it.
@@ -305,11 +308,15 @@ class BondRuntime(Runtime):
         return [Springs("pairwise", i, j, kn=t.k[ok], ks=0.0, kbt=0.0,
                         li=ctx.radius[i], lj=ctx.radius[j])]
 
+    #: columns never written after the table is made: a state shares them (no copy)
+    static_columns = ("id_i", "id_j", "r0", "k", "r_break")
+
     def state(self):
         t = self.table
         if t is None:
             return {"global": self._globals()}
-        cols = {c: getattr(t, c).copy() for c in COLUMNS + self.extra_columns}
+        cols = {c: getattr(t, c) if c in self.static_columns else getattr(t, c).copy()
+                for c in COLUMNS + self.extra_columns}
         return {"global": self._globals(), "bond": cols}
 
     def _globals(self):
@@ -330,7 +337,7 @@ class BondRuntime(Runtime):
         missing = [c for c in COLUMNS + self.extra_columns if c not in cols]
         if missing:
             raise ValueError(f"{self.effect.name} state lacks bond columns {missing}")
-        t = BondTable.from_columns(cols)
+        t = BondTable.from_columns(cols)       # (copies every column)
         for c in self.extra_columns:
             setattr(t, c, np.ascontiguousarray(cols[c]))
         t.totals = (self.n_bonds, self.n_broken)
