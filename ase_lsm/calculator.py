@@ -36,7 +36,7 @@ from ase.calculators.calculator import (Calculator, all_changes,
 from .effects.base import Context, _copy, _serial_reduce
 from .errors import LSMError
 from .kernels.neighbors import bond_csr, mark_bonded_pairs
-from .kernels.integrate import (same_positions, rotational_kinetic,
+from .kernels.integrate import (same_positions, same_values, rotational_kinetic,
                                 translational_kinetic)
 from .lattice.particles import ID, RADIUS, DIM, QUAT, OMEGA, moment_of_inertia
 from .scene import Scene
@@ -216,22 +216,24 @@ class LatticeSolid(Calculator):
         if s is None:
             return list(all_changes)
         changes = []
-        if not np.array_equal(s["positions"], atoms.arrays["positions"]):
+        a = atoms.arrays
+        # (numba comparisons: no temporaries, early exit; ASE's dynamics call this
+        # twice per step)
+        if not _same(s["positions"], a["positions"]):
             changes.append("positions")
-        if not np.array_equal(s["numbers"], atoms.arrays["numbers"]):
+        if not _same(s["numbers"], a["numbers"]):
             changes.append("numbers")
         if not np.array_equal(s["cell"], atoms.cell.array):
             changes.append("cell")
         if not np.array_equal(s["pbc"], atoms.pbc):
             changes.append("pbc")
-        r = atoms.arrays.get(RADIUS)
-        if r is None or not np.array_equal(s["radius"], r):
+        r = a.get(RADIUS)
+        if r is None or not _same(s["radius"], r):
             changes.append("radius")
-        ids = atoms.arrays.get(ID)
-        if ids is None or not np.array_equal(s["ids"], ids):
+        ids = a.get(ID)
+        if ids is None or not _same(s["ids"], ids):
             changes.append("ids")
-        if s["masses"] is not None and not np.array_equal(
-                s["masses"], atoms.arrays.get("masses")):
+        if s["masses"] is not None and not _same(s["masses"], a.get("masses")):
             changes.append("masses")
         if self.scene.needs_velocities and not np.array_equal(
                 s["momenta"], atoms.arrays.get("momenta")):
@@ -1128,6 +1130,18 @@ class LatticeSolid(Calculator):
 
 _EMPTY_BONDS = BondTable(np.zeros(0, np.int64), np.zeros(0, np.int64), 0.0, 0.0, 0.0)
 _EMPTY_BONDS.totals = (0, 0)
+
+def _same(snap, cur):
+    """snap == cur elementwise, same shape and dtype kind (numba for large arrays)."""
+    if cur is None or snap.shape != cur.shape or snap.dtype != cur.dtype:
+        return cur is not None and np.array_equal(snap, cur)
+    if snap.ndim == 2 and snap.shape[1] == 3 and snap.dtype == np.float64 \
+            and cur.flags.c_contiguous:
+        return same_positions(cur, snap)
+    if snap.ndim == 1 and snap.size > 64 and cur.flags.c_contiguous:
+        return same_values(cur, snap)
+    return np.array_equal(snap, cur)
+
 
 # ``ctx.intact`` of a scene without bonds (pair laws index it only through pb,
 # which is -1 everywhere then)

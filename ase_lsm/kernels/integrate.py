@@ -20,6 +20,17 @@ def same_positions(x, x_ref):
 
 
 @njit(cache=True)
+def same_values(a, b):
+    """True if two 1D arrays are elementwise equal (no temporaries, early exit)."""
+    if a.shape != b.shape:
+        return False
+    for k in range(a.shape[0]):
+        if a[k] != b[k]:
+            return False
+    return True
+
+
+@njit(cache=True)
 def kick_drift(x, p, f, m, dt, dim):
     """p += dt/2 f; x += dt p / m. Returns max |p|/m (for the fast-particle guard;
     NaN if a velocity is NaN)."""
