@@ -866,7 +866,8 @@ class LatticeSolid(Calculator):
         m = self._masses(atoms)
         inertia = moment_of_inertia(atoms) if self.scene.rotational else None
         ctx = self._context(a["positions"], a[RADIUS], a[ID], self._tags, len(atoms))
-        load = gershgorin_load(self._springs(ctx), m, inertia, self._pair_rows(ctx))
+        load = gershgorin_load(self._springs(ctx), m, inertia, self._pair_rows(ctx),
+                               a[RADIUS])
         return load, a[ID]
 
     def _springs(self, ctx):

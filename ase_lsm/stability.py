@@ -13,18 +13,20 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import eigsh
 
+from .kernels.stiffness import pair_load
 from .lattice.particles import DIM
 from .state import geometry_of
 
 
-def gershgorin_load(springs, m, inertia=None, pairs=None):
+def gershgorin_load(springs, m, inertia=None, pairs=None, radius=None):
     """Gershgorin row sums of the mass-weighted stiffness matrix, per row of ``m``.
 
     ``springs``: the effects' :class:`~ase_lsm.effects.base.Springs`; ``m`` masses
     of the rows they index (MPI: local + ghost rows); ``inertia`` moments of inertia
     (rotational scenes: translational and rotational rows, the larger per particle),
     ``pairs`` the pair list (dict ``pi, pj, npairs, pb, radius``; ``pb``: pair row ->
-    bond row, -1 unbonded) the contact springs refer to. A bonded pair counts as its bond or the
+    bond row, -1 unbonded) the contact springs refer to; ``radius`` the rows' radii
+    (lever arms of springs that give none). A bonded pair counts as its bond or the
     contact it becomes on breaking, whichever is stiffer; every other pair-list row
     as a potential contact.
 
@@ -43,7 +45,7 @@ def gershgorin_load(springs, m, inertia=None, pairs=None):
         contact = []
     if inertia is None:
         return _translational(n, m, contact, pairwise, sites, pairs)
-    return _rotational(n, m, inertia, contact, pairwise, sites, pairs)
+    return _rotational(n, m, inertia, contact, pairwise, sites, pairs, radius)
 
 
 def _contact_rows(contact, p, normal_only):
@@ -65,17 +67,21 @@ def _translational(n, m, contact, pairwise, sites, pairs):
     ii, jj, kk = [], [], []
     k_contact = max([float(np.max(np.maximum(s.kn, s.ks), initial=0.0)) for s in contact],
                     default=0.0)
+    no_rows = np.zeros(0, dtype=np.bool_)
+    for s in sites:
+        np.add.at(load, s.i, s.kn / m[s.i])
     for s in pairwise:
-        ii.append(s.i); jj.append(s.j)
-        kk.append(np.maximum(s.kn, k_contact))   # the bond, or its contact
+        # the bond, or its contact, whichever is stiffer (in place: no temporaries
+        # of the size of the bond table)
+        kn = np.broadcast_to(np.asarray(s.kn, dtype=float), np.shape(s.i))
+        pair_load(s.i, s.j, np.ascontiguousarray(kn), k_contact,
+                  no_rows if s.rows is None else s.rows, m, load)
     if contact:
         p = pairs["npairs"]
         kp, _ = _contact_rows(contact, p, True)
         unb = (pairs["pb"][:p] < 0) & (kp > 0)      # a bonded pair is counted above
         ii.append(pairs["pi"][:p][unb]); jj.append(pairs["pj"][:p][unb])
         kk.append(kp[unb])
-    for s in sites:
-        np.add.at(load, s.i, s.kn / m[s.i])
     if not ii:
         return load
     i = np.concatenate(ii); j = np.concatenate(jj); k = np.concatenate(kk)
@@ -85,7 +91,7 @@ def _translational(n, m, contact, pairwise, sites, pairs):
     return load
 
 
-def _rotational(n, m, inertia, contact, pairwise, sites, pairs):
+def _rotational(n, m, inertia, contact, pairwise, sites, pairs, radius):
     sm = 1.0 / np.sqrt(m)
     si = 1.0 / np.sqrt(inertia)
     lt = np.zeros(n)
@@ -94,8 +100,15 @@ def _rotational(n, m, inertia, contact, pairwise, sites, pairs):
     k_n = max([float(np.max(s.kn, initial=0.0)) for s in contact], default=0.0)
     k_s = max([float(np.max(s.ks, initial=0.0)) for s in contact], default=0.0)
     for s in pairwise:
-        rows.append((s.i, s.j, np.maximum(s.kn, k_n), max(s.ks, k_s), s.kbt,
-                     s.li, s.lj))
+        i, j, kn = s.i, s.j, s.kn
+        li, lj = s.li, s.lj
+        if s.rows is not None:
+            i, j = i[s.rows], j[s.rows]
+            kn = kn[s.rows] if np.ndim(kn) else kn
+            li = li[s.rows] if li is not None and np.ndim(li) else li
+            lj = lj[s.rows] if lj is not None and np.ndim(lj) else lj
+        rows.append((i, j, np.maximum(kn, k_n), max(s.ks, k_s), s.kbt,
+                     radius[i] if li is None else li, radius[j] if lj is None else lj))
     if contact:
         p = pairs["npairs"]
         kn, ks = _contact_rows(contact, p, False)

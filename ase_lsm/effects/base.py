@@ -110,12 +110,17 @@ class Springs:
     evaluated rows; ``"contact"``: the same over the pair list rows, for rows not
     joined by an intact bond (a bonded row counts as the bond or its contact, the
     stiffer); ``"particle"``: ``i`` with ``kn`` a spring to a fixed frame.
+    ``rows`` (optional, pairwise): a bool mask of the rows of ``i, j, kn`` that
+    count (so a table's own columns are passed without copies); ``li``/``lj`` None:
+    the radii of the two particles.
     """
-    __slots__ = ("kind", "i", "j", "kn", "ks", "kbt", "li", "lj")
+    __slots__ = ("kind", "i", "j", "kn", "ks", "kbt", "li", "lj", "rows")
 
-    def __init__(self, kind, i, j=None, kn=0.0, ks=0.0, kbt=0.0, li=0.0, lj=0.0):
+    def __init__(self, kind, i, j=None, kn=0.0, ks=0.0, kbt=0.0, li=None, lj=None,
+                 rows=None):
         self.kind, self.i, self.j = kind, i, j
         self.kn, self.ks, self.kbt, self.li, self.lj = kn, ks, kbt, li, lj
+        self.rows = rows
 
 
 class Context:

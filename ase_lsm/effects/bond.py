@@ -302,11 +302,9 @@ class BondRuntime(Runtime):
         return reach
 
     def springs(self, ctx):
-        t = self.table
-        ok = t.intact
-        i, j = t.i[ok], t.j[ok]
-        return [Springs("pairwise", i, j, kn=t.k[ok], ks=0.0, kbt=0.0,
-                        li=ctx.radius[i], lj=ctx.radius[j])]
+        t = self.table          # (the table's columns, no copies: rows = intact)
+        return [Springs("pairwise", t.i, t.j, kn=t.k, ks=0.0, kbt=0.0,
+                        rows=t.intact)]
 
     #: columns never written after the table is made: a state shares them (no copy)
     static_columns = ("id_i", "id_j", "r0", "k", "r_break")
@@ -315,8 +313,9 @@ class BondRuntime(Runtime):
         t = self.table
         if t is None:
             return {"global": self._globals()}
+        # (r_now is an output of the last evaluation, rewritten by the next one)
         cols = {c: getattr(t, c) if c in self.static_columns else getattr(t, c).copy()
-                for c in COLUMNS + self.extra_columns}
+                for c in COLUMNS + self.extra_columns if c != "r_now"}
         return {"global": self._globals(), "bond": cols}
 
     def _globals(self):
@@ -334,7 +333,8 @@ class BondRuntime(Runtime):
         if cols is None or not g.get("has_table", True):
             self.table = None
             return
-        missing = [c for c in COLUMNS + self.extra_columns if c not in cols]
+        missing = [c for c in COLUMNS + self.extra_columns
+                   if c not in cols and c != "r_now"]
         if missing:
             raise ValueError(f"{self.effect.name} state lacks bond columns {missing}")
         t = BondTable.from_columns(cols)       # (copies every column)
@@ -343,9 +343,9 @@ class BondRuntime(Runtime):
         t.totals = (self.n_bonds, self.n_broken)
         self.table = t
         # the first ghost halo must reach the longest intact unbreakable bond: its
-        # length at the last evaluation (measured again at the next rebuild)
-        inf = t.intact & ~np.isfinite(t.r_break) & np.isfinite(t.r_now)
-        self.inf_len = float(t.r_now[inf].max()) if inf.any() else 0.0
+        # length at the last committed step (measured again at the next rebuild)
+        inf = t.intact & ~np.isfinite(t.r_break) & np.isfinite(t.r_prev)
+        self.inf_len = float(t.r_prev[inf].max()) if inf.any() else 0.0
 
 
 @dataclass(frozen=True)

@@ -32,30 +32,20 @@ from dataclasses import dataclass
 from typing import ClassVar, Optional
 
 import numpy as np
-from numba import njit
 
 from .base import Effect, Springs, number, positive
 from .friction import FrictionRuntime
 from .selection import as_tags, mask_of
-from ..kernels.law_loop import frictional_law_loop
+from ..kernels.law_loop import HERTZ_MINDLIN, frictional_loop
 
 #: overlap (as a fraction of R*) at which the stability bound takes the stiffness
 REFERENCE_OVERLAP = 0.05
 
 
-@njit(cache=True)
-def hertz_mindlin_law(r, ri, rj, p):
-    """(F_n, E_n, k_t) of two touching spheres at distance r; p = (E*, G*)."""
-    d = ri + rj - r
-    a = np.sqrt(ri * rj / (ri + rj) * d)        # sqrt(R* d), the contact radius
-    fn = 4.0 / 3.0 * p[0] * a * d
-    e = 8.0 / 15.0 * p[0] * a * d * d
-    return fn, e, 8.0 * p[1] * a
-
-
 class HertzMindlinRuntime(FrictionRuntime):
     """Contact history as :class:`~ase_lsm.effects.friction.FrictionRuntime`; the
-    kernel is the generic frictional loop with the Hertz-Mindlin law."""
+    kernel is the frictional loop with the Hertz-Mindlin law
+    (``kernels.law_loop.hertz_mindlin_law``)."""
 
     def __init__(self, effect):
         super().__init__(effect)
@@ -68,8 +58,8 @@ class HertzMindlinRuntime(FrictionRuntime):
         q = ctx.q if e.rotational else _NO_Q
         q_ref = ctx.q_ref if e.rotational else _NO_Q
         tq = ctx.tq if e.rotational else ctx.f
-        en, e_diss, bad = frictional_law_loop(
-            hertz_mindlin_law, self.p, e.mu_s, e.mu_d, ctx.x, q, q_ref, ctx.radius,
+        en, e_diss, bad = frictional_loop(
+            HERTZ_MINDLIN, self.p, e.mu_s, e.mu_d, ctx.x, q, q_ref, ctx.radius,
             nl.pi, nl.pj, ctx.pb, self.mask, nl.npairs, ctx.intact, ctx.box, ctx.per,
             c.ft, c.d0, c.slip, c.active, c.new_ft, c.new_d0, c.new_slip, c.new_active,
             ctx.f, tq, ctx.e_atom, ctx.want_e_atom, ctx.vir, ctx.want_vir, ctx.n_local,

@@ -1,14 +1,16 @@
 """Contact loops that take the force law as an argument (numba specialises one loop
 per law: the HOOMD "template evaluator", sarracen's ``weight_function``).
 
-A *normal law* is an ``@njit`` function ``law(r, ri, rj, p) -> (fn, e, kt)`` of the
+Built-in frictional laws (:func:`frictional_loop`) are chosen by an id (LINEAR,
+HERTZ_MINDLIN): numba caches that loop across processes. A *normal law* passed as a
+function (user laws, :func:`pair_law_loop`) is an ``@njit`` function ``law(r, ri, rj, p) -> (fn, e, kt)`` of the
 centre distance ``r`` of two touching particles (``r < ri + rj``), their radii and a
 float64 parameter array ``p``: the repulsive normal force ``fn`` [force], the normal
 elastic energy ``e`` [energy] and the tangential stiffness ``kt`` [force / length] the
 shear spring has at this overlap (ignored by :func:`pair_law_loop`). Examples:
 Hertz-Mindlin (``effects/hertz_mindlin.py``), and user laws (docs/extending.md).
 
-:func:`pair_law_loop` runs a law without history; :func:`frictional_law_loop` adds
+:func:`pair_law_loop` runs a law without history; :func:`frictional_loop` adds
 the incremental shear spring with the Coulomb cap of ``contact_loop.py`` (static
 ``mu_s``, dynamic ``mu_d``, history per pair row, staged into ``new_*``, optional
 particle rotation at the contact point), with the spring stiffness ``kt`` of the
@@ -71,17 +73,52 @@ def pair_law_loop(normal, p, x, radius, pi, pj, pb, sel, npairs, intact, box, pe
     return e_tot, bad
 
 
+#: built-in normal laws of the frictional loop (a law id, not a function argument:
+#: numba caches this loop across processes only without first-class functions)
+LINEAR = 0
+HERTZ_MINDLIN = 1
+
+
+@njit(cache=True, inline="always")
+def linear_law(r, ri, rj, p):
+    """Linear normal spring and constant shear stiffness: p = (k_n, k_s)."""
+    rs = ri + rj
+    return p[0] * (rs - r), 0.5 * p[0] * (rs - r) ** 2, p[1]
+
+
+@njit(cache=True, inline="always")
+def hertz_mindlin_law(r, ri, rj, p):
+    """(F_n, E_n, k_t) of two touching spheres at distance r; p = (E*, G*):
+    F_n = 4/3 E* sqrt(R*) d^(3/2), E_n = 8/15 E* sqrt(R*) d^(5/2),
+    k_t = 8 G* sqrt(R* d) (effects/hertz_mindlin.py)."""
+    d = ri + rj - r
+    a = np.sqrt(ri * rj / (ri + rj) * d)        # sqrt(R* d), the contact radius
+    fn = 4.0 / 3.0 * p[0] * a * d
+    e = 8.0 / 15.0 * p[0] * a * d * d
+    return fn, e, 8.0 * p[1] * a
+
+
+@njit(cache=True, inline="always")
+def builtin_law(law, r, ri, rj, p):
+    if law == HERTZ_MINDLIN:
+        return hertz_mindlin_law(r, ri, rj, p)
+    return linear_law(r, ri, rj, p)
+
+
 @njit(cache=True)
-def frictional_law_loop(normal, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, sel,
-                        npairs, intact, box, per, ft, d0, slip, active, new_ft,
-                        new_d0, new_slip, new_active, f, tq, e_atom, want_e_atom, vir,
-                        want_vir, n_local, rotational):
+def frictional_loop(law, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, sel,
+                    npairs, intact, box, per, ft, d0, slip, active, new_ft,
+                    new_d0, new_slip, new_active, f, tq, e_atom, want_e_atom, vir,
+                    want_vir, n_local, rotational):
     """A contact law with a Coulomb-capped incremental shear spring.
 
-    As ``contact_loop.friction_loop`` (see its docstring for the history algorithm,
-    the objectivity of the turned spring and the slip work), with ``fn`` and the
-    spring stiffness ``kt`` from ``normal`` at the current overlap. A lost contact
-    dissipates its spring's energy at the committed step, ``|ft|^2 / 2 kt(d0)``.
+    The history algorithm, the objectivity of the turned spring and the slip work
+    are described in ``contact_loop.py``; ``fn`` and the spring stiffness ``kt`` come
+    from the built-in law ``law`` (LINEAR: Friction, HERTZ_MINDLIN) at the current
+    overlap. A lost contact dissipates its spring's energy at the committed step,
+    ``|ft|^2 / 2 kt(d0)``. ``rotational`` adds the contact-point rotation (from the
+    quaternion increments ``q`` vs ``q_ref``) to the tangential displacement, and
+    the torques ``l x Ft``.
     Returns (elastic energy, energy dissipated, bad_pair).
     """
     e_tot = 0.0
@@ -109,7 +146,7 @@ def frictional_law_loop(normal, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, 
                 # contact lost: the spring's energy at the committed step is lost
                 r_c = np.sqrt(d0[k, 0] ** 2 + d0[k, 1] ** 2 + d0[k, 2] ** 2)
                 if r_c < rs:
-                    _, _, kt_c = normal(r_c, radius[i], radius[j], p)
+                    _, _, kt_c = builtin_law(law, r_c, radius[i], radius[j], p)
                     if kt_c > 0.0:
                         e_diss += w * 0.5 * (ft[k, 0] ** 2 + ft[k, 1] ** 2
                                              + ft[k, 2] ** 2) / kt_c
@@ -121,7 +158,7 @@ def frictional_law_loop(normal, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, 
         nx = dx / r
         ny = dy / r
         nz = dz / r
-        fn, e_n, kt = normal(r, radius[i], radius[j], p)
+        fn, e_n, kt = builtin_law(law, r, radius[i], radius[j], p)
         tx = 0.0
         ty = 0.0
         tz = 0.0
@@ -155,6 +192,10 @@ def frictional_law_loop(normal, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, 
             uy = dy - d0[k, 1]
             uz = dz - d0[k, 2]
             if rotational:
+                # rotation of the material points at the contact since the committed
+                # step, about the mean lever: ((Q - I) l0 - (Q^T - I) l) / 2 per
+                # particle (exact for a rigid rotation of the pair; to first order
+                # phi x (l0 + l)/2, matching velocity Verlet's trapezoidal kicks)
                 ci = radius[i] / rs
                 cj = radius[j] / rs
                 ax_, ay_, az_ = turned_minus_identity(q, q_ref, i, ci * d0[k, 0],
@@ -185,6 +226,9 @@ def frictional_law_loop(normal, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, 
         if mag > limit and mag > 0.0:
             slipping = True
             scale = mu_d * fn / mag
+            # the slip dissipates the trapezoidal work of the contact force over u_t
+            # minus the change of spring energy: what velocity Verlet's kicks
+            # transfer, so the energy budget closes to second order in dt
             tx_s = tx * scale
             ty_s = ty * scale
             tz_s = tz * scale

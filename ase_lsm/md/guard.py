@@ -223,23 +223,31 @@ class StabilityGuard:
         return 0.0      # the budget total already includes every accounted flow
 
     # ------------------------------------------------------------ good state
+    #: the arrays the dynamics change (serially only these are kept: radii, masses,
+    #: ids, ... are the user's and stay as they are at a restore)
+    DYNAMIC = ("positions", "momenta", "lsm_quat", "lsm_omega")
+
     def snapshot(self):
-        """Keep the current state in memory: every array of the Atoms (under MPI this
-        rank's whole share: particles and their rows migrate) and the calculator's
-        :meth:`~ase_lsm.LatticeSolid.state_dict`."""
+        """Keep the current state in memory: the arrays the dynamics change (under
+        MPI every array of this rank's share: particles and their rows migrate) and
+        the calculator's :meth:`~ase_lsm.LatticeSolid.state_dict`."""
         atoms = self.dyn.atoms
         calc = atoms.calc
-        self.good = {"arrays": {k: v.copy() for k, v in atoms.arrays.items()},
-                     "calc": calc.state_dict(), "dyn_nsteps": self.dyn.nsteps,
-                     "n": len(atoms)}
+        a = atoms.arrays
+        keep = a if self.parallel else {k: a[k] for k in self.DYNAMIC if k in a}
+        self.good = {"arrays": {k: v.copy() for k, v in keep.items()},
+                     "ids": a[ID].copy(), "calc": calc.state_dict(),
+                     "dyn_nsteps": self.dyn.nsteps, "n": len(atoms)}
 
     def restore(self):
         """Put the last good state back into the Atoms and the calculator (collective
         under MPI: the failure decision is)."""
         g = self.good
         atoms = self.dyn.atoms
-        if g is None or (not self.parallel and len(atoms) != g["n"]):
-            return False
+        if g is None or (not self.parallel and (
+                len(atoms) != g["n"]
+                or not np.array_equal(atoms.arrays[ID], g["ids"]))):
+            return False          # the particles changed since: nothing to put back
         a = atoms.arrays
         if self.parallel:
             a.clear()

@@ -555,7 +555,7 @@ class ParallelLatticeSolid(LatticeSolid):
             inertia = INERTIA_FACTOR[self.dim] * self._m_all * self._r_all ** 2
         ctx = self._rows_context(atoms)
         load = gershgorin_load(self._springs(ctx), self._m_all, inertia,
-                               self._pair_rows(ctx))[:self.n_local]
+                               self._pair_rows(ctx), self._r_all)[:self.n_local]
         if len(load):
             k = int(np.argmax(load))
             mine = np.array([load[k], float(self._ids_all[k])])
