@@ -87,6 +87,20 @@ class BondTable:
         elif n == 0:
             pos_i, pos_j = self.id_i, self.id_j
             ok_i = ok_j = np.zeros(len(self), dtype=bool)
+        elif self._dense_span(ids):
+            # ids span a range not much larger than the rows (MPI: a rank's own and
+            # ghost ids): one table position-of-id instead of a sort + 2 searches
+            lo, hi = self._span
+            where = np.full(hi - lo + 1, -1, dtype=np.int64)
+            where[ids - lo] = np.arange(n)
+            if np.count_nonzero(where >= 0) != n:
+                sids = np.sort(ids)
+                dup = sids[1:][sids[1:] == sids[:-1]][:5]
+                raise ValueError("duplicate global particle ids in "
+                                 f"atoms.arrays['lsm_id']: {dup.tolist()}")
+            pos_i = where[self.id_i - lo]
+            pos_j = where[self.id_j - lo]
+            ok_i, ok_j = pos_i >= 0, pos_j >= 0
         else:
             order = np.argsort(ids, kind="stable")
             sids = ids[order]
@@ -115,6 +129,16 @@ class BondTable:
         self._ids_seen = ids.copy()
         return True
 
+    def _dense_span(self, ids):
+        """Whether a position-of-id table over the ids of ``ids`` and of the bonds
+        is at most a few times their number (then ``self._span = (lo, hi)``)."""
+        lo, hi = int(ids.min()), int(ids.max())
+        if len(self):
+            lo = min(lo, int(self.id_i.min()), int(self.id_j.min()))
+            hi = max(hi, int(self.id_i.max()), int(self.id_j.max()))
+        self._span = (lo, hi)
+        return hi - lo + 1 <= 4 * (len(ids) + len(self)) + 1024
+
     def break_events(self):
         """(break_step, id_i, id_j) of every broken bond, in order of breaking."""
         rows = np.flatnonzero(~self.intact)
@@ -129,3 +153,4 @@ class BondTable:
         return sum(getattr(self, n).nbytes for n in
                    ("id_i", "id_j", "r0", "k", "r_break", "intact", "break_step",
                     "i", "j", "r_now", "r_prev", "e_released"))
+
