@@ -77,6 +77,7 @@ from .exchange import Exchanger, layout_of
 # increments), sent with its atoms.arrays rows
 _QREF = "__lsm_q_ref"
 _BLOCKS = ("bond", "pair", "particle")
+_EMPTY = np.zeros(0, dtype=np.int64)
 
 
 class ParallelLatticeSolid(LatticeSolid):
@@ -119,6 +120,12 @@ class ParallelLatticeSolid(LatticeSolid):
         self._recvbuf = None
         self._x_build_local = None
         self.t_comm = 0.0     # seconds in per-step messages and reductions (incl. wait)
+        # rebuild cost (benchmarks): seconds in migration (particles and effect
+        # state rows) and in decoration (ghost layer, rows_changed); migrations that
+        # moved anything (a rank neither sending nor receiving particles skips)
+        self.t_migrate = 0.0
+        self.t_decorate = 0.0
+        self.nmigrations = 0
 
     # ------------------------------------------------------------- collective ASE glue
     def check_state(self, atoms, tol=1e-15):
@@ -309,7 +316,7 @@ class ParallelLatticeSolid(LatticeSolid):
                 self._q_ref_load = (part["id"], part["q_ref"])
             self._after_load = self._loaded
             self._loaded = None
-        self._migrate(atoms)
+        self._migrate(atoms, full=True)
         # ghosts first (a bond table is made over local + ghost rows: both holders of
         # a boundary bond see the same pairs), then the effects, then the halo their
         # state needs
@@ -325,7 +332,9 @@ class ParallelLatticeSolid(LatticeSolid):
 
     def _rebuild(self, atoms):
         self._migrate(atoms)
+        t0 = time.perf_counter()
         self._decorate(atoms, self._halo())
+        self.t_decorate += time.perf_counter() - t0
 
     def _check_halo(self, halo):
         w = self.domain.min_width()
@@ -345,17 +354,32 @@ class ParallelLatticeSolid(LatticeSolid):
         return self._check_halo(max(reach, 2.0 * self.r_max) + self.skin)
 
     # ------------------------------------------------------------------ migration
-    def _migrate(self, atoms):
+    def _migrate(self, atoms, full=False):
         """Send particles (all arrays) and the effect state rows that touch them to
-        their new owners."""
+        their new owners.
+
+        First one count message per neighbour (particles leaving to it). A rank that
+        sends and receives no particle keeps its arrays and every runtime's state as
+        they are (nothing it holds changes: a bond or contact is held by the owner of
+        an end, and no end changed owner here), so it calls no ``state()`` /
+        ``load_state()``; the rows exchange then runs only between neighbours with
+        traffic in either direction. ``full`` (a full preparation, e.g. after a loaded
+        state): always merge and re-install every runtime's blocks.
+        """
+        t_start = time.perf_counter()
         dom = self.domain
         a = atoms.arrays
         x = a["positions"]
         ids = a[ID]
-        own = dom.owner(x)
-        leave = own != dom.rank
         nbrs = dom.neighbours
-        if leave.any():
+        if nbrs:
+            own = dom.owner(x)
+            leave = own != dom.rank
+        else:
+            own = None
+            leave = np.zeros(len(ids), dtype=bool)
+        any_leave = bool(leave.any())
+        if any_leave:
             bad = leave & ~np.isin(own, nbrs)
             if bad.any():
                 k = np.flatnonzero(bad)[0]
@@ -379,25 +403,44 @@ class ParallelLatticeSolid(LatticeSolid):
             pa = dict(a)
             pa[_QREF] = self._local_q_ref(atoms)
             lay_p = layout_of(pa)
+        prow = {q: np.flatnonzero(own == q) if any_leave else _EMPTY for q in nbrs}
+        if nbrs and not full:
+            n_in = self.exchanger.counts({q: [len(prow[q])] for q in nbrs})
+            active = [q for q in nbrs if len(prow[q]) or n_in[q][0]]
+        else:
+            active = list(nbrs)
+        if not active and not full:
+            if rot:
+                self._q_ref = pa[_QREF]
+            self.n_local = len(atoms)
+            self.t_migrate += time.perf_counter() - t_start
+            return
+        self.nmigrations += 1
         # every runtime's keyed blocks (the same structure on every rank)
         states = [rt.state() for rt in self.runtimes]
         blocks_of = [[(kind, st[kind]) for kind in _BLOCKS if kind in st]
                      for st in states]
         flat = [(r, kind, blk) for r, bl in enumerate(blocks_of) for kind, blk in bl]
         layouts = [lay_p] + [layout_of(blk) for _, _, blk in flat]
+        gone_all = ids[leave]
+        touched = [keyed.touching_any(kind, blk, gone_all) if any_leave
+                   else np.zeros(keyed.nrows(blk), dtype=bool) for _, kind, blk in flat]
         send = {}
-        for q in nbrs:
-            prow = np.flatnonzero(own == q)
-            gone = ids[prow]
-            send[q] = [(pa, prow)] + [
-                (blk, np.flatnonzero(keyed.touching(kind, blk, gone)))
-                for _, kind, blk in flat]
-        got = self.exchanger.rows(send, layouts)
+        for q in active:
+            gone = ids[prow[q]]
+            rows_q = []
+            for b, (_, kind, blk) in enumerate(flat):
+                t = np.flatnonzero(touched[b])
+                if len(t) and len(active) > 1:
+                    t = t[keyed.touching_any(kind, keyed.take(blk, t), gone)]
+                rows_q.append((blk, t))
+            send[q] = [(pa, prow[q])] + rows_q
+        got = self.exchanger.rows(send, layouts, neighbours=active)
         stay = ~leave
         qr = pa.get(_QREF)
-        if leave.any() or any(len(got[q][0].get(ID, ())) for q in nbrs):
+        if any_leave or any(len(got[q][0].get(ID, ())) for q in active):
             for name in list(pa):
-                parts = [pa[name][stay]] + [got[q][0][name] for q in nbrs]
+                parts = [pa[name][stay]] + [got[q][0][name] for q in active]
                 merged_p = np.ascontiguousarray(np.concatenate(parts))
                 if name == _QREF:
                     qr = merged_p
@@ -406,22 +449,33 @@ class ParallelLatticeSolid(LatticeSolid):
         if rot:
             self._q_ref = qr           # local rows only until _decorate adds ghosts
         mine = a[ID]
+        changed = [full] * len(self.runtimes)
         for b, (r, kind, blk) in enumerate(flat):
-            recv = [got[q][1 + b] for q in nbrs]
+            recv = [got[q][1 + b] for q in active]
+            n_recv = sum(keyed.nrows(x) for x in recv)
+            if not (n_recv or touched[b].any() or full):
+                continue
+            changed[r] = True
             if kind == "particle":
-                own_rows = keyed.take(blk, np.flatnonzero(
-                    ~np.isin(blk["id"], ids[leave])))
+                own_rows = keyed.take(blk, np.flatnonzero(~touched[b])) \
+                    if touched[b].any() else blk
                 states[r][kind] = keyed.concat([own_rows] + recv)
+            elif kind == "bond":   # a rank holds every bond with an owned end
+                drop = np.zeros(len(touched[b]), dtype=bool)
+                t = np.flatnonzero(touched[b])
+                if len(t):
+                    drop[t] = ~keyed.touching_any(kind, keyed.take(blk, t), mine)
+                if full:
+                    drop |= ~keyed.touching_any(kind, blk, mine)
+                states[r][kind] = keyed.update(kind, blk, recv, drop)
             else:
-                merged = keyed.merge(kind, [blk] + recv)
-                if kind == "bond":   # a rank holds every bond with an owned end
-                    merged = keyed.take(merged, np.flatnonzero(
-                        keyed.held(kind, merged, mine)))
-                states[r][kind] = merged
-        for rt, st, bl in zip(self.runtimes, states, blocks_of):
-            if bl:
+                states[r][kind] = keyed.update(kind, blk, recv,
+                                               np.zeros(len(touched[b]), dtype=bool))
+        for rt, st, bl, ch in zip(self.runtimes, states, blocks_of, changed):
+            if bl and ch:
                 rt.load_state(st)
         self.n_local = len(atoms)
+        self.t_migrate += time.perf_counter() - t_start
 
     def _local_q_ref(self, atoms):
         """Committed orientations of the local rows (before a migration)."""
@@ -446,10 +500,8 @@ class ParallelLatticeSolid(LatticeSolid):
         a = atoms.arrays
         n = len(atoms)
         xl = np.ascontiguousarray(a["positions"])
-        xw = dom.wrap(xl)
-        h2 = halo * halo
-        export = {q: np.flatnonzero(dom.distance2_to(q, xw) < h2) for q in dom.neighbours}
-        mine = {"ids": a[ID], "mass": atoms.get_masses(), "positions": xl,
+        export = dom.export_lists(xl, halo)
+        mine = {"ids": a[ID], "mass": self._masses(atoms), "positions": xl,
                 "radius": a[RADIUS], "tags": atoms.get_tags().astype(np.int64)}
         rot = self.scene.rotational
         if rot:
@@ -479,7 +531,11 @@ class ParallelLatticeSolid(LatticeSolid):
             if rot:
                 qs.append(gq["quat"])
                 qrs.append(gq["q_ref"])
-        self._x_all = np.ascontiguousarray(np.concatenate(xs))
+        if (self._x_all is not None and len(self._x_all) == off and n == off
+                and np.shares_memory(xl, self._x_all)):
+            pass            # no ghosts, same rows (one rank): keep the buffer
+        else:
+            self._x_all = np.ascontiguousarray(np.concatenate(xs))
         self._r_all = np.ascontiguousarray(np.concatenate(rs))
         self._ids_all = np.ascontiguousarray(np.concatenate(ids), dtype=np.int64)
         self._m_all = np.ascontiguousarray(np.concatenate(ms))

@@ -188,6 +188,35 @@ class Decomposition:
             d2 += dd * dd
         return d2
 
+    def export_lists(self, x, halo):
+        """For every neighbour q: the rows of ``x`` (raw positions of this rank's
+        particles) within ``halo`` of q's box (the ghost rule), ascending.
+
+        Only rows within ``halo`` of a face of this rank's own box along a cut axis
+        can be near another box, so the distances are computed for those only (the
+        same lists as testing every row against every neighbour box)."""
+        nbrs = self.neighbours
+        if not nbrs:
+            return {}
+        x = np.asarray(x, dtype=float)
+        cand = np.zeros(len(x), dtype=bool)
+        xw_c = np.empty(len(x))
+        for d in range(3):
+            if self.grid[d] == 1:
+                continue
+            xd = x[:, d]
+            if self.per[d]:
+                L = self.length[d]
+                xw_c[:] = xd - L * np.floor(xd / L)     # as wrap()
+            else:
+                xw_c[:] = xd
+            cand |= (xw_c - self.box_lo[d]) < halo
+            cand |= (self.box_hi[d] - xw_c) < halo
+        rows = np.flatnonzero(cand)
+        xw = self.wrap(x[rows])
+        h2 = halo * halo
+        return {q: rows[self.distance2_to(q, xw) < h2] for q in nbrs}
+
     def min_width(self):
         """Smallest subdomain width along a cut axis (inf if nothing is cut)."""
         cut = self.grid > 1

@@ -64,13 +64,17 @@ class Exchanger:
         self.bytes_sent = 0
         self.messages_sent = 0
 
-    def counts(self, send_counts, width=1):
-        """Exchange int64 vectors of length ``width``: dict q -> received vector."""
+    def counts(self, send_counts, width=1, neighbours=None):
+        """Exchange int64 vectors of length ``width``: dict q -> received vector.
+
+        ``neighbours``: a subset of the neighbours (it must be symmetric: q lists
+        this rank iff this rank lists q); default all."""
+        nbrs = self.neighbours if neighbours is None else neighbours
         reqs, recv = [], {}
-        for q in self.neighbours:
+        for q in nbrs:
             recv[q] = np.zeros(width, dtype=np.int64)
             reqs.append(self.comm.Irecv(recv[q], source=q, tag=TAG_COUNT))
-        for q in self.neighbours:
+        for q in nbrs:
             v = np.ascontiguousarray(send_counts[q], dtype=np.int64)
             reqs.append(self.comm.Isend(v, dest=q, tag=TAG_COUNT))
             self.bytes_sent += v.nbytes
@@ -78,13 +82,14 @@ class Exchanger:
         MPI.Request.Waitall(reqs)
         return recv
 
-    def buffers(self, send, recv_nbytes, tag=TAG_ROWS):
+    def buffers(self, send, recv_nbytes, tag=TAG_ROWS, neighbours=None):
         """Exchange uint8 buffers: ``send[q]`` out, ``recv_nbytes[q]`` bytes in."""
+        nbrs = self.neighbours if neighbours is None else neighbours
         reqs, recv = [], {}
-        for q in self.neighbours:
+        for q in nbrs:
             recv[q] = np.empty(int(recv_nbytes[q]), dtype=np.uint8)
             reqs.append(self.comm.Irecv(recv[q], source=q, tag=tag))
-        for q in self.neighbours:
+        for q in nbrs:
             b = send[q]
             reqs.append(self.comm.Isend(b, dest=q, tag=tag))
             self.bytes_sent += b.nbytes
@@ -92,26 +97,28 @@ class Exchanger:
         MPI.Request.Waitall(reqs)
         return recv
 
-    def rows(self, blocks, layouts):
+    def rows(self, blocks, layouts, neighbours=None):
         """Send row blocks to every neighbour and receive theirs.
 
         blocks : dict q -> list (one per layout) of (arrays, rows) to send to q
         layouts : list of layouts (the same on every rank)
+        neighbours : the neighbours to talk to (a symmetric subset; default all)
         Returns dict q -> list of dicts name -> array (one per layout).
         """
+        nbrs = self.neighbours if neighbours is None else list(neighbours)
         nl = len(layouts)
         widths = [sum(lay[3] for lay in layout) for layout in layouts]
-        send_counts = {q: [len(rows) for _, rows in blocks[q]] for q in self.neighbours}
-        counts = self.counts(send_counts, width=nl)
+        send_counts = {q: [len(rows) for _, rows in blocks[q]] for q in nbrs}
+        counts = self.counts(send_counts, width=nl, neighbours=nbrs)
         send, nbytes = {}, {}
-        for q in self.neighbours:
+        for q in nbrs:
             parts = [pack_rows(arrs, layouts[k], rows)
                      for k, (arrs, rows) in enumerate(blocks[q])]
             send[q] = np.concatenate(parts) if parts else np.zeros(0, np.uint8)
             nbytes[q] = sum(int(counts[q][k]) * widths[k] for k in range(nl))
-        got = self.buffers(send, nbytes)
+        got = self.buffers(send, nbytes, neighbours=nbrs)
         out = {}
-        for q in self.neighbours:
+        for q in nbrs:
             off = 0
             res = []
             for k in range(nl):
