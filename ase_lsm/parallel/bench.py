@@ -1,17 +1,29 @@
 """Weak-scaling benchmark of the parallel backend (the paper's 256 x 256 per processor).
 
     python -m ase_lsm.parallel.bench [--per-rank 256 256] [--ranks 1 2] [--steps 40]
+    python -m ase_lsm.parallel.bench --moving --repeat 3      # moving particles
 
 For every rank count n the driver starts ``mpiexec -n n python -m
 ase_lsm.parallel.bench --worker ...`` (the venv's MPICH), which builds a triangular
 lattice of (n * nx) x ny particles (bonds only, k = 1, as the paper's wave benchmark),
-cut into n slabs along x, gives it a small seeded velocity field (a wave-like state:
-no rebuild is triggered), and times ``steps`` LSMVerlet steps after a warm-up. Reported
-per n: seconds per step (slowest rank, between two barriers), E = T_1 / T_n with T_1
-the *serial* LatticeSolid (no distribute) on one rank's problem, the parallel code at
-n = 1, and the point-to-point bytes each rank sends per step (ghost positions; plus
-three Allreduces of 1, 3 and ~10 float64 per step, listed separately), ghosts per rank
-and rebuilds.
+cut into n slabs along x, gives it a seeded velocity field and times ``steps``
+LSMVerlet steps after a warm-up. Two scenes:
+
+* default: a small velocity field (sigma 1e-3, dt 0.05, unbreakable bonds), a
+  wave-like state in which no rebuild is triggered;
+* ``--moving`` (issue 12): velocities of sigma 0.03 at dt 0.1, ``ElasticBond(k=1,
+  r_cut=1.5)`` (nothing breaks): particles pass half the skin every few steps, so
+  every few steps all ranks migrate particles (with their bond rows) and rebuild
+  their ghosts.
+
+Reported per n: seconds per step (slowest rank, between two barriers), E = T_1 / T_n
+with T_1 the *serial* LatticeSolid (no distribute) on one rank's problem, the
+point-to-point bytes each rank sends per step, ghosts per rank, rebuilds, and the
+cost of one rebuild split into migration (particles + effect state rows; counted on
+every rank, including ranks that had nothing to move) and decoration (halo, ghost
+exchange, ``rows_changed``), slowest rank. ``--repeat R`` runs the serial, 1-rank and
+n-rank jobs R times, interleaved (serial, 1, 2, serial, 1, 2, ...), and prints the
+ranges and the ratios per round: on a shared machine compare within a round.
 
 ``--json FILE`` writes the rows for docs. The lead's ``python -m ase_lsm.bench
 weak-scaling`` can call :func:`main`.
@@ -40,14 +52,17 @@ def _worker(args):
     atoms = lsm.lattice.triangular(nx * size, ny, pbc=args.pbc)
     n_global = len(atoms)
     rng = np.random.default_rng(1)
-    v = rng.normal(0.0, 1e-3, (n_global, 3))
+    sigma, dt, r_cut = (0.03, 0.1, 1.5) if args.moving else (1e-3, 0.05, None)
+    v = rng.normal(0.0, sigma, (n_global, 3))
     v[:, 2] = 0.0
     if args.mode != "serial":
         from ase_lsm.parallel import distribute
         atoms = distribute(atoms, grid=(size, 1, 1))
     atoms.set_momenta(v[atoms.arrays["lsm_id"]])
-    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
-    dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=r_cut)])
+    if args.general and args.mode != "serial":
+        atoms.calc.solo_shortcut = False     # one rank: the rebuild path all the same
+    dyn = lsm.md.LSMVerlet(atoms, timestep=dt)
     dyn.run(args.warmup)
     calc = atoms.calc
     ex = getattr(calc, "exchanger", None)
@@ -55,6 +70,9 @@ def _worker(args):
     m0 = ex.messages_sent if ex else 0
     r0 = getattr(calc, "nrebuilds", 0)
     c0 = getattr(calc, "t_comm", 0.0)
+    tm0 = getattr(calc, "t_migrate", 0.0)
+    td0 = getattr(calc, "t_decorate", 0.0)
+    nm0 = getattr(calc, "nmigrations", 0)
     if comm is not None:
         comm.Barrier()
     t0 = time.perf_counter()
@@ -69,6 +87,9 @@ def _worker(args):
            "comm_s_per_step": (getattr(calc, "t_comm", 0.0) - c0) / args.steps,
            "n_ghost": getattr(calc, "n_ghost", 0),
            "rebuilds": getattr(calc, "nrebuilds", 0) - r0,
+           "migrations": getattr(calc, "nmigrations", 0) - nm0,
+           "t_migrate": getattr(calc, "t_migrate", 0.0) - tm0,
+           "t_decorate": getattr(calc, "t_decorate", 0.0) - td0,
            "neighbours": len(atoms.domain.neighbours) if hasattr(atoms, "domain") else 0}
     rows = [row] if comm is None else comm.gather(row, root=0)
     if rank == 0:
@@ -159,6 +180,10 @@ def _launch(mode, n, args):
            "--steps", str(args.steps), "--warmup", str(args.warmup)]
     if args.pbc:
         cmd.append("--pbc")
+    if args.moving:
+        cmd.append("--moving")
+    if args.general:
+        cmd.append("--general")
     if mode != "serial":
         cmd = ["timeout", str(args.timeout), os.path.join(bindir, "mpiexec"), "-n",
                str(n)] + cmd
@@ -181,6 +206,14 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=40)
     ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument("--pbc", action="store_true", help="periodic x and y")
+    ap.add_argument("--moving", action="store_true",
+                    help="moving particles: v sigma 0.03 at dt 0.1, r_cut 1.5 "
+                    "(rebuilds every few steps)")
+    ap.add_argument("--general", action="store_true",
+                    help="one rank: take the rebuild path (migration + decoration at "
+                    "every half-skin) as with neighbours, to time it")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="rounds of serial / 1 rank / n ranks, interleaved")
     ap.add_argument("--timeout", type=int, default=600)
     ap.add_argument("--json", default=None, help="write the rows to this file")
     ap.add_argument("--model", action="store_true",
@@ -199,46 +232,95 @@ def main(argv=None):
         if args.tcalc is None:
             args.tcalc = args.t1
         return print_model(args)
+    return run_table(args)
+
+
+def _parallel_row(n, rows):
+    slow = max(r["s_per_step"] for r in rows)
+    nreb = max(r["rebuilds"] for r in rows)
+    return {"label": f"parallel, {n} rank{'s' if n > 1 else ''}",
+            "ranks": n, "n_global": rows[0]["n_global"],
+            "n_local": max(r["n_local"] for r in rows),
+            "s_per_step": slow,
+            "comm_s_per_step": max(r["comm_s_per_step"] for r in rows),
+            "bytes_per_step": max(r["bytes_per_step"] for r in rows),
+            "messages_per_step": max(r["messages_per_step"] for r in rows),
+            "n_ghost": max(r["n_ghost"] for r in rows),
+            "rebuilds": nreb,
+            "migrations": max(r.get("migrations", 0) for r in rows),
+            "migrate_s_per_rebuild": (max(r.get("t_migrate", 0.0) for r in rows)
+                                      / nreb if nreb else 0.0),
+            "decorate_s_per_rebuild": (max(r.get("t_decorate", 0.0) for r in rows)
+                                       / nreb if nreb else 0.0),
+            "neighbours": max(r["neighbours"] for r in rows)}
+
+
+def run_table(args):
     nx, ny = args.per_rank
+    scene = ("MOVING particles (v sigma 0.03, dt 0.1, ElasticBond k=1 r_cut=1.5)"
+             if args.moving else "near-static (v sigma 1e-3, dt 0.05, unbreakable)")
     print(f"weak scaling: {nx} x {ny} triangular lattice per rank, bonds only, "
-          f"{'periodic' if args.pbc else 'open'} boundaries, {args.steps} LSMVerlet "
-          f"steps after {args.warmup} warm-up, NUMBA_NUM_THREADS=1")
-    serial = _launch("serial", 1, args)[0]
-    t1 = serial["s_per_step"]
-    table = [dict(serial, label="serial LatticeSolid")]
-    load0 = os.getloadavg()[0]
-    for n in args.ranks:
-        rows = _launch("parallel", n, args)
-        slow = max(r["s_per_step"] for r in rows)
-        table.append({"label": f"parallel, {n} rank{'s' if n > 1 else ''}",
-                      "ranks": n, "n_global": rows[0]["n_global"],
-                      "n_local": max(r["n_local"] for r in rows),
-                      "s_per_step": slow,
-                      "comm_s_per_step": max(r["comm_s_per_step"] for r in rows),
-                      "bytes_per_step": max(r["bytes_per_step"] for r in rows),
-                      "messages_per_step": max(r["messages_per_step"] for r in rows),
-                      "n_ghost": max(r["n_ghost"] for r in rows),
-                      "rebuilds": max(r["rebuilds"] for r in rows),
-                      "neighbours": max(r["neighbours"] for r in rows)})
-    hdr = (f"{'run':22s} {'ranks':>5s} {'N total':>9s} {'N/rank':>8s} {'ms/step':>9s} "
-           f"{'comm ms':>8s} {'E=T1/Tn':>8s} {'bytes/step/rank':>16s} {'msgs':>5s} "
-           f"{'ghosts':>7s} {'rebuilds':>8s}")
-    print(hdr)
-    for r in table:
-        e = t1 / r["s_per_step"]
-        r["E"] = e
-        print(f"{r['label']:22s} {r['ranks']:5d} {r['n_global']:9d} {r['n_local']:8d} "
-              f"{1e3 * r['s_per_step']:9.2f} {1e3 * r.get('comm_s_per_step', 0):8.2f} "
-              f"{e:8.3f} {r['bytes_per_step']:16.0f} "
-              f"{r['messages_per_step']:5.1f} {r['n_ghost']:7d} {r['rebuilds']:8d}")
+          f"{scene}, {'periodic' if args.pbc else 'open'} boundaries, {args.steps} "
+          f"LSMVerlet steps after {args.warmup} warm-up, NUMBA_NUM_THREADS=1, "
+          f"{args.repeat} round(s) interleaved")
+    hdr = (f"{'run':22s} {'ranks':>5s} {'N total':>9s} {'N/rank':>8s} {'ms/step':>8s} "
+           f"{'comm ms':>7s} {'E=T1/Tn':>7s} {'B/step/rank':>11s} {'msgs':>4s} "
+           f"{'ghosts':>6s} {'rebuilds':>8s} {'migr.':>5s} {'ms/rebuild: migrate':>19s} "
+           f"{'decorate':>8s}")
+    table = []
+    rounds = []
+    for rd in range(args.repeat):
+        load0 = os.getloadavg()[0]
+        serial = _launch("serial", 1, args)[0]
+        t1 = serial["s_per_step"]
+        rows_rd = [dict(serial, label="serial LatticeSolid", round=rd + 1)]
+        for n in args.ranks:
+            rows_rd.append(dict(_parallel_row(n, _launch("parallel", n, args)),
+                                round=rd + 1))
+        print(f"round {rd + 1} (1 min load average at start {load0:.2f} on "
+              f"{os.cpu_count()} cores)")
+        print(hdr)
+        for r in rows_rd:
+            r["E"] = t1 / r["s_per_step"]
+            r["ratio_to_serial"] = r["s_per_step"] / t1
+            print(f"{r['label']:22s} {r['ranks']:5d} {r['n_global']:9d} "
+                  f"{r['n_local']:8d} {1e3 * r['s_per_step']:8.2f} "
+                  f"{1e3 * r.get('comm_s_per_step', 0):7.2f} {r['E']:7.3f} "
+                  f"{r['bytes_per_step']:11.0f} {r['messages_per_step']:4.1f} "
+                  f"{r['n_ghost']:6d} {r['rebuilds']:8d} {r.get('migrations', 0):5d} "
+                  f"{1e3 * r.get('migrate_s_per_rebuild', 0):19.2f} "
+                  f"{1e3 * r.get('decorate_s_per_rebuild', 0):8.2f}")
+        rounds.append(rows_rd)
+        table.extend(rows_rd)
+    print("summary over rounds (min - max; ratios taken within each round):")
+    print(f"  serial ms/step: {_rng([r[0]['s_per_step'] * 1e3 for r in rounds])}")
+    for k, n in enumerate(args.ranks):
+        ts = [r[1 + k]["s_per_step"] * 1e3 for r in rounds]
+        es = [r[1 + k]["E"] for r in rounds]
+        mg = [r[1 + k]["migrate_s_per_rebuild"] * 1e3 for r in rounds]
+        dc = [r[1 + k]["decorate_s_per_rebuild"] * 1e3 for r in rounds]
+        what = ("T_par(1 rank) / T_serial" if n == 1
+                else f"E = T_serial / T_par({n} ranks)")
+        vals = [1.0 / e for e in es] if n == 1 else es
+        print(f"  {n} rank(s): ms/step {_rng(ts)}; {what} {_rng(vals, 3)}; "
+              f"ms per rebuild: migrate {_rng(mg)}, decorate {_rng(dc)}")
     print("collectives per step besides: 3 Allreduce (1, 3 and 10 float64); 'comm ms' "
-          "= time in messages and reductions incl. waiting (slowest rank)")
-    print(f"load average (1 min) at start / end: {load0:.2f} / {os.getloadavg()[0]:.2f}"
-          f" on {os.cpu_count()} cores")
+          "= time in per-step messages and reductions incl. waiting (slowest rank); "
+          "'migr.' = rebuilds at which this rank moved particles or rows")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(table, fh, indent=1)
     return table
+
+
+def _rng(vals, nd=2):
+    vals = list(vals)
+    if not vals:
+        return "-"
+    lo, hi = min(vals), max(vals)
+    med = float(np.median(vals))
+    return (f"{lo:.{nd}f}" if len(vals) == 1
+            else f"{lo:.{nd}f} - {hi:.{nd}f} (median {med:.{nd}f})")
 
 
 if __name__ == "__main__":

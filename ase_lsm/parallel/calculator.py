@@ -100,6 +100,9 @@ class ParallelLatticeSolid(LatticeSolid):
     """
 
     routes_rotation = True     # orientations ride with the ghosts (see _decorate)
+    #: on a single subdomain (one rank) skip the half-skin rebuilds (nothing to
+    #: migrate, no ghost); False forces the general path (benchmarks, tests)
+    solo_shortcut = True
 
     def __init__(self, effects, comm=None, **kwargs):
         super().__init__(effects, **kwargs)
@@ -172,7 +175,11 @@ class ParallelLatticeSolid(LatticeSolid):
                                                "orientations"})
         if not full:
             self._sync_view(atoms)
-        moved = full or self._moved_half_skin(atoms)
+        # one subdomain (no neighbour: one rank): no ghost, nothing can migrate, so
+        # no rebuild is ever needed; the pair list keeps the serial half-skin rule
+        solo = (self.solo_shortcut and self.domain is not None
+                and not self.domain.neighbours)
+        moved = full or (not solo and self._moved_half_skin(atoms))
         commit = self._autocommit_wanted(atoms, properties)
         agree = [v for rt in self.runtimes for v in rt.agree()]
         halt = self.halt_reason
@@ -230,7 +237,8 @@ class ParallelLatticeSolid(LatticeSolid):
         ctx = self._context(self._x_all, self._r_all, self._ids_all, self._tags_all, n,
                             want_e_atom, want_vir, "positions" not in system_changes,
                             masses=self._masses(atoms))
-        _, parts = self._interactions(ctx, rebuild=rebuilt)
+        _, parts = self._interactions(ctx, rebuild=None if solo and not rebuilt
+                                      else rebuilt)
         self._site_effects(ctx, parts)          # body forces, walls: local rows
         self._record_evaluation(atoms)
         names = list(parts)
@@ -333,7 +341,7 @@ class ParallelLatticeSolid(LatticeSolid):
     def _rebuild(self, atoms):
         self._migrate(atoms)
         t0 = time.perf_counter()
-        self._decorate(atoms, self._halo())
+        self._decorate(atoms, self._halo(self._reach_global))
         self.t_decorate += time.perf_counter() - t0
 
     def _check_halo(self, halo):
@@ -346,11 +354,16 @@ class ParallelLatticeSolid(LatticeSolid):
                 "(distribute(atoms, grid=...)), a larger system, or a smaller skin")
         return halo
 
-    def _halo(self):
-        """Global max of the effects' reach (at least 2 R_max), plus the skin."""
+    def _local_reach(self):
         ctx = self._context(np.zeros((0, 3)), None, None, None, 0)
-        reach = max([rt.reach(ctx) for rt in self.runtimes], default=0.0)
-        reach = allreduce(self.comm, [reach], "max")[0]
+        return max([rt.reach(ctx) for rt in self.runtimes], default=0.0)
+
+    def _halo(self, reach=None):
+        """Global max of the effects' reach (at least 2 R_max), plus the skin;
+        ``reach``: that global max already reduced (a rebuild: in the migration's
+        reduction)."""
+        if reach is None:
+            reach = allreduce(self.comm, [self._local_reach()], "max")[0]
         return self._check_halo(max(reach, 2.0 * self.r_max) + self.skin)
 
     # ------------------------------------------------------------------ migration
@@ -391,8 +404,12 @@ class ParallelLatticeSolid(LatticeSolid):
         lay_p = layout_of(a)
         names = ",".join(f"{lay[0]}:{lay[1].str}{lay[2]}" for lay in lay_p)
         sig = [len(lay_p), sum(lay[3] for lay in lay_p), zlib.crc32(names.encode())]
-        g = allreduce(self.comm, sig + [-v for v in sig], "max")
-        if np.any(g[:3] != -g[3:]):
+        # (with the effects' reach: its global maximum does not change by
+        # migrating, every row being held somewhere before and after)
+        g = allreduce(self.comm, sig + [-v for v in sig] + [self._local_reach()],
+                      "max")
+        self._reach_global = float(g[6])
+        if np.any(g[:3] != -g[3:6]):
             raise LSMError("ranks hold different per-particle arrays (here: "
                            f"{sorted(a)}): set arrays on every rank, e.g. call "
                            "atoms.set_momenta on all ranks, not only on rank 0")
@@ -435,7 +452,7 @@ class ParallelLatticeSolid(LatticeSolid):
                     t = t[keyed.touching_any(kind, keyed.take(blk, t), gone)]
                 rows_q.append((blk, t))
             send[q] = [(pa, prow[q])] + rows_q
-        got = self.exchanger.rows(send, layouts, neighbours=active)
+        got = self.exchanger.rows_sized(send, layouts, neighbours=active)
         stay = ~leave
         qr = pa.get(_QREF)
         if any_leave or any(len(got[q][0].get(ID, ())) for q in active):
@@ -513,7 +530,8 @@ class ParallelLatticeSolid(LatticeSolid):
             mine["q_ref"] = (np.ascontiguousarray(qr[:n]) if qr is not None
                              and len(qr) >= n else mine["quat"].copy())
         lay = layout_of(mine)
-        got = self.exchanger.rows({q: [(mine, export[q])] for q in dom.neighbours}, [lay])
+        got = self.exchanger.rows_sized({q: [(mine, export[q])] for q in dom.neighbours},
+                                        [lay])
         xs, rs, ids, ms, ts = [xl], [a[RADIUS]], [a[ID]], [mine["mass"]], [mine["tags"]]
         qs, qrs = ([mine["quat"]], [mine["q_ref"]]) if rot else ([], [])
         slices = {}

@@ -164,11 +164,23 @@ class Decomposition:
 
     def owner(self, x):
         """Rank owning each position (N,) int64."""
-        xw = self.wrap(x)
-        c = np.floor((xw - self.lo) / self.width).astype(np.int64)
-        np.clip(c, 0, self.grid - 1, out=c)
+        x = np.asarray(x, dtype=float)
         g = self.grid
-        return (c[:, 0] * g[1] + c[:, 1]) * g[2] + c[:, 2]
+        out = np.zeros(len(x), dtype=np.int64)
+        stride = (g[1] * g[2], g[2], 1)
+        for d in range(3):
+            if g[d] == 1:
+                continue          # the one slab along d: coordinate 0 (as clipped)
+            xd = x[:, d]
+            if self.per[d]:
+                L = self.length[d]
+                xd = xd - L * np.floor(xd / L)          # as wrap()
+            c = np.floor((xd - self.lo[d]) / self.width[d]).astype(np.int64)
+            np.clip(c, 0, g[d] - 1, out=c)
+            if stride[d] != 1:
+                c *= stride[d]
+            out += c
+        return out
 
     def distance2_to(self, rank, xw):
         """Squared distance from wrapped positions to a rank's box (minimum image)."""

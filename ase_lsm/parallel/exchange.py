@@ -15,6 +15,7 @@ from mpi4py import MPI
 TAG_COUNT = 11
 TAG_ROWS = 12
 TAG_GHOST_X = 13
+TAG_ROWS_SIZED = 14
 
 
 def layout_of(arrays):
@@ -127,6 +128,45 @@ class Exchanger:
                 res.append(unpack_rows(got[q][off:off + nb], layouts[k], n))
                 off += nb
             out[q] = res
+        return out
+
+    def rows_sized(self, blocks, layouts, neighbours=None, tag=TAG_ROWS_SIZED):
+        """:meth:`rows` in one message per neighbour: the row counts travel in a
+        header of the same byte buffer, and the receiver learns the size from the
+        message itself (``Mprobe`` / ``Mrecv``), so there is no count round.
+
+        Same arguments and result as :meth:`rows`.
+        """
+        nbrs = self.neighbours if neighbours is None else list(neighbours)
+        nl = len(layouts)
+        widths = [sum(lay[3] for lay in layout) for layout in layouts]
+        reqs, sends = [], []
+        for q in nbrs:
+            head = np.array([len(rows) for _, rows in blocks[q]],
+                            dtype=np.int64).view(np.uint8)
+            parts = [head] + [pack_rows(arrs, layouts[k], rows)
+                              for k, (arrs, rows) in enumerate(blocks[q])]
+            b = np.concatenate(parts)
+            sends.append(b)
+            reqs.append(self.comm.Isend(b, dest=q, tag=tag))
+            self.bytes_sent += b.nbytes
+            self.messages_sent += 1
+        out = {}
+        for q in nbrs:
+            status = MPI.Status()
+            msg = self.comm.Mprobe(source=q, tag=tag, status=status)
+            buf = np.empty(status.Get_count(MPI.BYTE), dtype=np.uint8)
+            msg.Recv(buf)
+            counts = buf[:8 * nl].view(np.int64)
+            off = 8 * nl
+            res = []
+            for k in range(nl):
+                n = int(counts[k])
+                nb = n * widths[k]
+                res.append(unpack_rows(buf[off:off + nb], layouts[k], n))
+                off += nb
+            out[q] = res
+        MPI.Request.Waitall(reqs)
         return out
 
     def ghost_positions(self, x_all, export, recv_slices, sendbuf):

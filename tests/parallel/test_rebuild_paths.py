@@ -133,3 +133,20 @@ def test_export_lists_equal_the_full_distance_test(grid, per):
             assert fast.keys() == full.keys()
             for q in full:
                 assert np.array_equal(fast[q], full[q])
+
+
+@pytest.mark.parametrize("grid,per", [((2, 1, 1), (True, True, False)),
+                                      ((3, 2, 1), (True, False, False)),
+                                      ((2, 2, 2), (False, True, True))])
+def test_owner_equals_the_wrapped_grid_formula(grid, per):
+    rng = np.random.default_rng(4)
+    lo, hi = np.zeros(3), np.array([20.0, 18.0, 16.0])
+    dom = Decomposition(grid, lo, hi, per, 0)
+    x = rng.uniform(-25, 45, (5000, 3))
+    x[:10] = [0.0, 18.0, 16.0]                   # on the cell edges
+    xw = dom.wrap(x)
+    c = np.floor((xw - dom.lo) / dom.width).astype(np.int64)
+    np.clip(c, 0, dom.grid - 1, out=c)
+    g = dom.grid
+    ref = (c[:, 0] * g[1] + c[:, 1]) * g[2] + c[:, 2]
+    assert np.array_equal(dom.owner(x), ref)
