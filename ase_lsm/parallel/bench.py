@@ -38,7 +38,84 @@ import time
 import numpy as np
 
 
+def _scene(args, size, lsm):
+    """The benchmark scene on ``size`` slabs: (Atoms, effects, dt)."""
+    nx, ny = args.per_rank
+    atoms = lsm.lattice.triangular(nx * size, ny, pbc=args.pbc)
+    rng = np.random.default_rng(1)
+    sigma, dt, r_cut = (0.03, 0.1, 1.5) if args.moving else (1e-3, 0.05, None)
+    v = rng.normal(0.0, sigma, (len(atoms), 3))
+    v[:, 2] = 0.0
+    return atoms, v, [lsm.effects.ElasticBond(k=1.0, r_cut=r_cut)], dt
+
+
+def _paired_worker(args):
+    """Serial and parallel in one job, in alternating blocks of steps.
+
+    Every rank runs the serial LatticeSolid on one rank's problem (all ranks at once,
+    so the machine is as loaded as during the parallel blocks) and its share of the
+    n-rank parallel run, ``--block`` steps at a time, ``--blocks`` times each,
+    alternating; the ratio is taken block by block (the same minute of a shared
+    machine)."""
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    import ase_lsm as lsm
+    from mpi4py import MPI
+    from ase_lsm.parallel import distribute
+    comm = MPI.COMM_WORLD
+    size, rank = comm.Get_size(), comm.Get_rank()
+    runs = {}
+    for mode in ("serial", "parallel"):
+        atoms, v, effects, dt = _scene(args, 1 if mode == "serial" else size, lsm)
+        if mode == "parallel":
+            atoms = distribute(atoms, grid=(size, 1, 1))
+        atoms.set_momenta(v[atoms.arrays["lsm_id"]])
+        atoms.calc = lsm.LatticeSolid(effects)
+        if mode == "parallel" and args.general:
+            atoms.calc.solo_shortcut = False
+        if mode == "parallel":
+            atoms.calc.get_forces(atoms)    # (prepared: its exchanger exists)
+        dyn = lsm.md.LSMVerlet(atoms, timestep=dt)
+        dyn.run(args.warmup)
+        runs[mode] = (atoms, dyn)
+    calc = runs["parallel"][0].calc
+    ex = calc.exchanger
+    def counters():
+        return tuple(getattr(calc, k, 0) for k in (
+            "nrebuilds", "nmigrations", "t_migrate", "t_decorate", "t_comm")) + (
+            ex.bytes_sent if ex else 0, ex.messages_sent if ex else 0)
+    c0 = counters()
+    times = {"serial": [], "parallel": []}
+    for _ in range(args.blocks):
+        for mode in ("serial", "parallel"):
+            dyn = runs[mode][1]
+            comm.Barrier()
+            t0 = time.perf_counter()
+            dyn.run(args.block)
+            t = (time.perf_counter() - t0) / args.block
+            times[mode].append(comm.allreduce(t, op=MPI.MAX))
+    nsteps = args.blocks * args.block
+    c1 = counters()
+    d = [b - a for a, b in zip(c0, c1)]
+    nreb = max(d[0], 1)
+    mine = {"rebuilds": d[0], "migrations": d[1],
+            "migrate_ms_per_rebuild": 1e3 * d[2] / nreb,
+            "decorate_ms_per_rebuild": 1e3 * d[3] / nreb,
+            "comm_ms_per_step": 1e3 * d[4] / nsteps,
+            "bytes_per_step": d[5] / nsteps, "messages_per_step": d[6] / nsteps,
+            "n_ghost": calc.n_ghost, "n_local": len(runs["parallel"][0])}
+    n_global = runs["parallel"][0].get_global_number_of_atoms()    # (collective)
+    allr = comm.gather(mine, root=0)
+    if rank == 0:
+        row = {"ranks": size, "serial": times["serial"], "parallel": times["parallel"],
+               "n_global": int(n_global)}
+        for k in mine:
+            row[k] = max(r[k] for r in allr)
+        print("PAIRED " + json.dumps(row), flush=True)
+
+
 def _worker(args):
+    if args.mode == "paired":
+        return _paired_worker(args)
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     import ase_lsm as lsm
     nx, ny = args.per_rank
@@ -177,7 +254,8 @@ def _launch(mode, n, args):
     bindir = os.path.dirname(exe)
     cmd = [exe, "-m", "ase_lsm.parallel.bench", "--worker", "--mode", mode,
            "--per-rank", str(args.per_rank[0]), str(args.per_rank[1]),
-           "--steps", str(args.steps), "--warmup", str(args.warmup)]
+           "--steps", str(args.steps), "--warmup", str(args.warmup),
+           "--block", str(args.block), "--blocks", str(args.blocks)]
     if args.pbc:
         cmd.append("--pbc")
     if args.moving:
@@ -191,11 +269,12 @@ def _launch(mode, n, args):
     env["PATH"] = bindir + os.pathsep + env.get("PATH", "")
     env["NUMBA_NUM_THREADS"] = "1"
     p = subprocess.run(cmd, capture_output=True, text=True, env=env)
-    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("BENCH ")]
+    key = "PAIRED " if mode == "paired" else "BENCH "
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith(key)]
     if p.returncode or not lines:
         raise RuntimeError(f"benchmark run failed ({' '.join(cmd)}):\n"
                            f"{p.stdout[-2000:]}\n{p.stderr[-3000:]}")
-    return json.loads(lines[0][6:])
+    return json.loads(lines[0][len(key):])
 
 
 def main(argv=None):
@@ -212,6 +291,11 @@ def main(argv=None):
     ap.add_argument("--general", action="store_true",
                     help="one rank: take the rebuild path (migration + decoration at "
                     "every half-skin) as with neighbours, to time it")
+    ap.add_argument("--paired", action="store_true",
+                    help="serial and parallel in one job, alternating blocks of steps "
+                    "(robust ratios on a shared machine)")
+    ap.add_argument("--block", type=int, default=20, help="--paired: steps per block")
+    ap.add_argument("--blocks", type=int, default=6, help="--paired: blocks per mode")
     ap.add_argument("--repeat", type=int, default=1,
                     help="rounds of serial / 1 rank / n ranks, interleaved")
     ap.add_argument("--timeout", type=int, default=600)
@@ -232,7 +316,45 @@ def main(argv=None):
         if args.tcalc is None:
             args.tcalc = args.t1
         return print_model(args)
+    if args.paired:
+        return run_paired(args)
     return run_table(args)
+
+
+def run_paired(args):
+    nx, ny = args.per_rank
+    scene = ("MOVING particles (v sigma 0.03, dt 0.1, ElasticBond k=1 r_cut=1.5)"
+             if args.moving else "near-static (v sigma 1e-3, dt 0.05, unbreakable)")
+    print(f"paired: serial LatticeSolid on {nx} x {ny} (on every rank at once) and the "
+          f"parallel run on n x {nx} x {ny}, {scene}, in one job, alternating "
+          f"{args.blocks} blocks of {args.block} LSMVerlet steps each "
+          f"(after {args.warmup} warm-up); ratios per block (same minute); "
+          f"load average at start {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    out = []
+    print(f"{'ranks':>5s} {'serial ms/step':>22s} {'parallel ms/step':>22s} "
+          f"{'ratio T_par/T_ser per block':>30s} {'E':>6s} {'rebuilds':>8s} "
+          f"{'migr.':>5s} {'ms/rebuild migrate':>18s} {'decorate':>8s} "
+          f"{'comm ms':>7s} {'B/step':>7s} {'ghosts':>6s}")
+    for n in args.ranks:
+        r = _launch("paired", n, args)
+        ratio = [p / q for p, q in zip(r["parallel"], r["serial"])]
+        r["ratio"] = ratio
+        med = float(np.median(ratio))
+        r["E_median"] = 1.0 / med
+        print(f"{n:5d} {_rng([1e3 * t for t in r['serial']]):>22s} "
+              f"{_rng([1e3 * t for t in r['parallel']]):>22s} "
+              f"{_rng(ratio, 3):>30s} {1.0 / med:6.3f} {r['rebuilds']:8d} "
+              f"{r['migrations']:5d} {r['migrate_ms_per_rebuild']:18.2f} "
+              f"{r['decorate_ms_per_rebuild']:8.2f} {r['comm_ms_per_step']:7.2f} "
+              f"{r['bytes_per_step']:7.0f} {r['n_ghost']:6d}")
+        out.append(r)
+    print(f"load average at end {os.getloadavg()[0]:.2f}; E = 1 / median ratio "
+          "(weak-scaling efficiency against the serial code run concurrently); "
+          "ms/rebuild: slowest rank, waiting at the rebuild's messages included")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=1)
+    return out
 
 
 def _parallel_row(n, rows):
