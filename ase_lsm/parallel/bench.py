@@ -72,6 +72,8 @@ def _paired_worker(args):
         atoms.calc = lsm.LatticeSolid(effects)
         if mode == "parallel" and args.general:
             atoms.calc.solo_shortcut = False
+        if mode == "parallel" and args.split_wait:
+            atoms.calc.time_barrier = True
         if mode == "parallel":
             atoms.calc.get_forces(atoms)    # (prepared: its exchanger exists)
         dyn = lsm.md.LSMVerlet(atoms, timestep=dt)
@@ -81,7 +83,8 @@ def _paired_worker(args):
     ex = calc.exchanger
     def counters():
         return tuple(getattr(calc, k, 0) for k in (
-            "nrebuilds", "nmigrations", "t_migrate", "t_decorate", "t_comm")) + (
+            "nrebuilds", "nmigrations", "t_migrate", "t_decorate", "t_comm",
+            "t_rebuild_wait")) + (
             ex.bytes_sent if ex else 0, ex.messages_sent if ex else 0)
     c0 = counters()
     times = {"serial": [], "parallel": []}
@@ -101,7 +104,8 @@ def _paired_worker(args):
             "migrate_ms_per_rebuild": 1e3 * d[2] / nreb,
             "decorate_ms_per_rebuild": 1e3 * d[3] / nreb,
             "comm_ms_per_step": 1e3 * d[4] / nsteps,
-            "bytes_per_step": d[5] / nsteps, "messages_per_step": d[6] / nsteps,
+            "wait_ms_per_rebuild": 1e3 * d[5] / nreb,
+            "bytes_per_step": d[6] / nsteps, "messages_per_step": d[7] / nsteps,
             "n_ghost": calc.n_ghost, "n_local": len(runs["parallel"][0])}
     n_global = runs["parallel"][0].get_global_number_of_atoms()    # (collective)
     allr = comm.gather(mine, root=0)
@@ -262,6 +266,8 @@ def _launch(mode, n, args):
         cmd.append("--moving")
     if args.general:
         cmd.append("--general")
+    if args.split_wait:
+        cmd.append("--split-wait")
     if mode != "serial":
         cmd = ["timeout", str(args.timeout), os.path.join(bindir, "mpiexec"), "-n",
                str(n)] + cmd
@@ -291,6 +297,10 @@ def main(argv=None):
     ap.add_argument("--general", action="store_true",
                     help="one rank: take the rebuild path (migration + decoration at "
                     "every half-skin) as with neighbours, to time it")
+    ap.add_argument("--split-wait", action="store_true",
+                    help="--paired: a barrier before each rebuild, so that the "
+                    "migrate / decorate figures exclude the ranks' arrival skew "
+                    "(timed apart as 'wait')")
     ap.add_argument("--paired", action="store_true",
                     help="serial and parallel in one job, alternating blocks of steps "
                     "(robust ratios on a shared machine)")
@@ -334,7 +344,7 @@ def run_paired(args):
     print(f"{'ranks':>5s} {'serial ms/step':>22s} {'parallel ms/step':>22s} "
           f"{'ratio T_par/T_ser per block':>30s} {'E':>6s} {'rebuilds':>8s} "
           f"{'migr.':>5s} {'ms/rebuild migrate':>18s} {'decorate':>8s} "
-          f"{'comm ms':>7s} {'B/step':>7s} {'ghosts':>6s}")
+          f"{'wait':>6s} {'comm ms':>7s} {'B/step':>7s} {'ghosts':>6s}")
     for n in args.ranks:
         r = _launch("paired", n, args)
         ratio = [p / q for p, q in zip(r["parallel"], r["serial"])]
@@ -345,7 +355,8 @@ def run_paired(args):
               f"{_rng([1e3 * t for t in r['parallel']]):>22s} "
               f"{_rng(ratio, 3):>30s} {1.0 / med:6.3f} {r['rebuilds']:8d} "
               f"{r['migrations']:5d} {r['migrate_ms_per_rebuild']:18.2f} "
-              f"{r['decorate_ms_per_rebuild']:8.2f} {r['comm_ms_per_step']:7.2f} "
+              f"{r['decorate_ms_per_rebuild']:8.2f} "
+              f"{r.get('wait_ms_per_rebuild', 0.0):6.2f} {r['comm_ms_per_step']:7.2f} "
               f"{r['bytes_per_step']:7.0f} {r['n_ghost']:6d}")
         out.append(r)
     print(f"load average at end {os.getloadavg()[0]:.2f}; E = 1 / median ratio "

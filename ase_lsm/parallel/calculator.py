@@ -103,6 +103,8 @@ class ParallelLatticeSolid(LatticeSolid):
     #: on a single subdomain (one rank) skip the half-skin rebuilds (nothing to
     #: migrate, no ghost); False forces the general path (benchmarks, tests)
     solo_shortcut = True
+    #: benchmarks: a barrier before each rebuild, its wait timed apart
+    time_barrier = False
 
     def __init__(self, effects, comm=None, **kwargs):
         super().__init__(effects, **kwargs)
@@ -129,6 +131,7 @@ class ParallelLatticeSolid(LatticeSolid):
         self.t_migrate = 0.0
         self.t_decorate = 0.0
         self.nmigrations = 0
+        self.t_rebuild_wait = 0.0
 
     # ------------------------------------------------------------- collective ASE glue
     def check_state(self, atoms, tol=1e-15):
@@ -339,6 +342,12 @@ class ParallelLatticeSolid(LatticeSolid):
                              self.n_local, masses=self._masses(atoms))
 
     def _rebuild(self, atoms):
+        if self.time_barrier:
+            # benchmarks: ranks arrive at different times (the OS); wait here so that
+            # t_migrate / t_decorate are the rebuild's own cost (t_rebuild_wait)
+            t0 = time.perf_counter()
+            self.comm.Barrier()
+            self.t_rebuild_wait += time.perf_counter() - t0
         self._migrate(atoms)
         t0 = time.perf_counter()
         self._decorate(atoms, self._halo(self._reach_global))
