@@ -204,13 +204,20 @@ def face_counts(nx=256, ny=256, halo=None):
 
 def model(t1, tcalc, grids=((4, 2), (9, 3), (8, 8), (12, 9)), nx=256, ny=256,
           nets=(("InfiniBand (EDR/HDR)", 2e-6, 10e9),
-                ("switched 10 GbE", 20e-6, 1.1e9)), reductions=3):
+                ("switched 10 GbE", 20e-6, 1.1e9)), reductions=3,
+          t_rebuild=0.0, rebuild_every=None, rebuild_row_bytes=56):
     """The paper's eqs. 16-18 with this code's measured per-step volume.
 
     t_r = t_calc + max(C_total / B_global, n_max (alpha + C_pair / B_proc)) [+ the
     Allreduce latency 2 ceil(log2 P) alpha per reduction, which the paper's model
     omits]; switched network: B_global = P B_proc. C_pair: bytes one rank sends over
     one boundary per step (24 B per ghost row + 8 B count-free refresh).
+
+    Moving particles add the rebuild, amortised over ``rebuild_every`` steps:
+    ``t_rebuild`` (the measured compute of one migration + decoration on a rank,
+    its messages excluded) plus its messages: one Allreduce, a count round and the
+    ghost rows (``rebuild_row_bytes`` per row: id, mass, position, radius, tag) to
+    each of the n_max neighbours (a rows round for migrants is charged too).
     """
     counts, halo = face_counts(nx, ny)
     rows = []
@@ -229,27 +236,40 @@ def model(t1, tcalc, grids=((4, 2), (9, 3), (8, 8), (12, 9)), nx=256, ny=256,
         for name, alpha, bw in nets:
             t_p2p = max(c_total / (P * bw), nmax * (alpha + c_pair / bw))   # eq. 18
             t_red = reductions * 2 * int(np.ceil(np.log2(P))) * alpha
+            t_reb = 0.0
+            if rebuild_every:
+                c_reb = rebuild_row_bytes * max(counts["x"], counts["y"])
+                t_reb_msgs = (2 * int(np.ceil(np.log2(P))) * alpha
+                              + nmax * (3 * alpha + c_reb / bw))
+                t_reb = (t_rebuild + t_reb_msgs) / rebuild_every
             rows.append({"P": P, "grid": (gx, gy), "net": name, "n_max": nmax,
                          "bytes_rank": c_rank, "t_p2p": t_p2p, "t_red": t_red,
+                         "t_rebuild_per_step": t_reb,
                          "dup": dup, "E_paper": t1 / (tc + t_p2p),
-                         "E_with_reductions": t1 / (tc + t_p2p + t_red)})
+                         "E_with_reductions": t1 / (tc + t_p2p + t_red),
+                         "E_moving": t1 / (tc + t_p2p + t_red + t_reb)})
     return rows, counts, halo
 
 
 def print_model(args):
-    rows, counts, halo = model(args.t1, args.tcalc)
+    rows, counts, halo = model(args.t1, args.tcalc,
+                               t_rebuild=args.rebuild_ms * 1e-3,
+                               rebuild_every=args.rebuild_every)
     print(f"ghost rows exported per step (halo {halo:.3g}): x face {counts['x']}, "
           f"y face {counts['y']}, corner {counts['corner']} (24 B each)")
-    print(f"T_1 = {1e3 * args.t1:.3f} ms (serial), t_calc = {1e3 * args.tcalc:.3f} ms")
+    print(f"T_1 = {1e3 * args.t1:.3f} ms (serial), t_calc = {1e3 * args.tcalc:.3f} ms"
+          + (f", rebuild {args.rebuild_ms:.3g} ms every {args.rebuild_every:g} steps"
+             if args.rebuild_every else ""))
     print(f"{'P':>4s} {'grid':>8s} {'network':22s} {'n_max':>5s} {'kB/step/rank':>12s} "
-          f"{'dup %':>5s} {'t_p2p us':>9s} {'t_red us':>9s} {'E eq.16-18':>10s} "
-          f"{'E +reductions':>13s}")
+          f"{'dup %':>5s} {'t_p2p us':>9s} {'t_red us':>9s} {'t_reb us':>9s} "
+          f"{'E eq.16-18':>10s} {'E +reductions':>13s} {'E +rebuilds':>11s}")
     for r in rows:
         print(f"{r['P']:4d} {str(r['grid']):>8s} {r['net']:22s} {r['n_max']:5d} "
               f"{r['bytes_rank'] / 1e3:12.1f} {100 * r['dup']:5.2f} "
               f"{1e6 * r['t_p2p']:9.1f} "
-              f"{1e6 * r['t_red']:9.1f} {r['E_paper']:10.3f} "
-              f"{r['E_with_reductions']:13.3f}")
+              f"{1e6 * r['t_red']:9.1f} {1e6 * r['t_rebuild_per_step']:9.1f} "
+              f"{r['E_paper']:10.3f} "
+              f"{r['E_with_reductions']:13.3f} {r['E_moving']:11.3f}")
     return rows
 
 
@@ -314,6 +334,10 @@ def main(argv=None):
                     help="print the eqs. 16-18 prediction for 8, 27, 64, 108 ranks "
                     "from --t1 and --tcalc (seconds per step) instead of running")
     ap.add_argument("--t1", type=float, default=None)
+    ap.add_argument("--rebuild-ms", type=float, default=0.0,
+                    help="--model: compute of one rebuild on a rank [ms]")
+    ap.add_argument("--rebuild-every", type=float, default=None,
+                    help="--model: steps between rebuilds (moving particles)")
     ap.add_argument("--tcalc", type=float, default=None)
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--mode", default="parallel", help=argparse.SUPPRESS)
