@@ -46,6 +46,7 @@ def _scene(args, size, lsm):
     sigma, dt, r_cut = (0.03, 0.1, 1.5) if args.moving else (1e-3, 0.05, None)
     v = rng.normal(0.0, sigma, (len(atoms), 3))
     v[:, 2] = 0.0
+    v[:, 0] += args.drift      # a uniform drift: particles cross the rank boundaries
     return atoms, v, [lsm.effects.ElasticBond(k=1.0, r_cut=r_cut)], dt
 
 
@@ -136,6 +137,7 @@ def _worker(args):
     sigma, dt, r_cut = (0.03, 0.1, 1.5) if args.moving else (1e-3, 0.05, None)
     v = rng.normal(0.0, sigma, (n_global, 3))
     v[:, 2] = 0.0
+    v[:, 0] += args.drift
     if args.mode != "serial":
         from ase_lsm.parallel import distribute
         atoms = distribute(atoms, grid=(size, 1, 1))
@@ -286,6 +288,8 @@ def _launch(mode, n, args):
         cmd.append("--moving")
     if args.general:
         cmd.append("--general")
+    if args.drift:
+        cmd += ["--drift", str(args.drift)]
     if args.split_wait:
         cmd.append("--split-wait")
     if mode != "serial":
@@ -314,6 +318,9 @@ def main(argv=None):
     ap.add_argument("--moving", action="store_true",
                     help="moving particles: v sigma 0.03 at dt 0.1, r_cut 1.5 "
                     "(rebuilds every few steps)")
+    ap.add_argument("--drift", type=float, default=0.0,
+                    help="add this x velocity to every particle (a moving block: "
+                    "particles migrate at every rebuild)")
     ap.add_argument("--general", action="store_true",
                     help="one rank: take the rebuild path (migration + decoration at "
                     "every half-skin) as with neighbours, to time it")
