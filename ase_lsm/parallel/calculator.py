@@ -105,6 +105,8 @@ class ParallelLatticeSolid(LatticeSolid):
     solo_shortcut = True
     #: benchmarks: a barrier before each rebuild, its wait timed apart
     time_barrier = False
+    #: post the per-step ghost refresh before the flags reduction (False: after it)
+    overlap_refresh = True
 
     def __init__(self, effects, comm=None, **kwargs):
         super().__init__(effects, **kwargs)
@@ -123,6 +125,7 @@ class ParallelLatticeSolid(LatticeSolid):
         self._q_all = None      # orientations of local + ghost rows (rotational scenes)
         self._q_ref_load = None  # committed orientations by id, from a loaded state
         self._recvbuf = None
+        self._export = None
         self._x_build_local = None
         self.t_comm = 0.0     # seconds in per-step messages and reductions (incl. wait)
         # rebuild cost (benchmarks): seconds in migration (particles and effect
@@ -190,7 +193,14 @@ class ParallelLatticeSolid(LatticeSolid):
         vec = [float(full), float(moved), float(commit), float(halt is not None)] \
             + agree + [-v for v in agree]
         t0 = time.perf_counter()
+        # the ghost refresh travels during the flags reduction (every rank posts it
+        # once decorated, whatever the flags decide: on a rebuild the rows received
+        # are simply replaced), so a step synchronises once there, not twice
+        refresh = self._start_refresh(atoms) if self._refresh_ready() else None
         flags = allreduce(self.comm, vec, "max")
+        if refresh is not None:
+            refresh_ok = not (flags[0] or flags[1])
+            self.exchanger.finish_ghost_refresh(refresh, install=refresh_ok)
         self.t_comm += time.perf_counter() - t0
         if flags[3]:
             # the stability guard stops the run here, on every rank at once
@@ -215,18 +225,8 @@ class ParallelLatticeSolid(LatticeSolid):
             self._rebuild(atoms)
             rebuilt = True
         else:
-            rot = self.scene.rotational
-            if rot:
-                self._q_all[:self.n_local] = atoms.arrays[QUAT]
-            t0 = time.perf_counter()
-            if rot:     # orientations in the same message as the positions
-                self.exchanger.ghost_state(self._x_all, self._q_all, self._export,
-                                           self._ghost_slices, self._sendbuf,
-                                           self._recvbuf)
-            else:
-                self.exchanger.ghost_positions(self._x_all, self._export,
-                                               self._ghost_slices, self._sendbuf)
-            self.t_comm += time.perf_counter() - t0
+            if refresh is None:
+                self._refresh_now(atoms)
             rebuilt = False
         if self.scene.rotational:
             self._q_rows = self._q_all
@@ -277,6 +277,38 @@ class ParallelLatticeSolid(LatticeSolid):
         else:
             self._update_snapshot(atoms)
         self._apply_after_load(atoms)
+
+    def _refresh_ready(self):
+        """The ghost layer exists (the same on every rank: decoration is
+        collective)."""
+        return (self.overlap_refresh and self._x_all is not None
+                and getattr(self, "_export", None) is not None
+                and bool(self.domain.neighbours))
+
+    def _start_refresh(self, atoms):
+        rot = self.scene.rotational
+        if rot:
+            q = atoms.arrays.get(QUAT)
+            if q is not None and len(q) == self.n_local:
+                self._q_all[:self.n_local] = q
+        return self.exchanger.start_ghost_refresh(
+            self._x_all, self._q_all if rot else None, self._export,
+            self._ghost_slices, self._sendbuf, self._recvbuf)
+
+    def _refresh_now(self, atoms):
+        """Ghost positions (and orientations) refreshed, one message per neighbour."""
+        rot = self.scene.rotational
+        if rot:
+            self._q_all[:self.n_local] = atoms.arrays[QUAT]
+        t0 = time.perf_counter()
+        if rot:     # orientations in the same message as the positions
+            self.exchanger.ghost_state(self._x_all, self._q_all, self._export,
+                                       self._ghost_slices, self._sendbuf,
+                                       self._recvbuf)
+        else:
+            self.exchanger.ghost_positions(self._x_all, self._export,
+                                           self._ghost_slices, self._sendbuf)
+        self.t_comm += time.perf_counter() - t0
 
     def _sync_view(self, atoms):
         """Keep atoms.arrays['positions'] a view of the local rows of the buffer."""

@@ -169,6 +169,46 @@ class Exchanger:
         MPI.Request.Waitall(reqs)
         return out
 
+    def start_ghost_refresh(self, x_all, q_all, export, recv_slices, sendbuf,
+                            recvbuf):
+        """Post the per-step refresh (:meth:`ghost_positions`, or with ``q_all``
+        :meth:`ghost_state`) without waiting: returns a handle for
+        :meth:`finish_ghost_refresh`. Lets the messages travel while the caller is in
+        a collective (the per-step flags ``Allreduce``)."""
+        reqs = []
+        rot = q_all is not None
+        for q in self.neighbours:
+            sl = recv_slices[q]
+            if sl.stop > sl.start:
+                dst = recvbuf[q] if rot else x_all[sl]
+                reqs.append(self.comm.Irecv(dst, source=q, tag=TAG_GHOST_X))
+        for q in self.neighbours:
+            e = export[q]
+            if len(e):
+                b = sendbuf[q]
+                if rot:
+                    b[:, :3] = x_all[e]
+                    b[:, 3:] = q_all[e]
+                else:
+                    np.take(x_all, e, axis=0, out=b)
+                reqs.append(self.comm.Isend(b, dest=q, tag=TAG_GHOST_X))
+                self.bytes_sent += b.nbytes
+                self.messages_sent += 1
+        return reqs, x_all, q_all, recv_slices, recvbuf
+
+    def finish_ghost_refresh(self, handle, install=True):
+        """Wait for a posted refresh; ``install``: (rotational) copy the received rows
+        into the ghost rows (positions are received in place)."""
+        reqs, x_all, q_all, recv_slices, recvbuf = handle
+        MPI.Request.Waitall(reqs)
+        if install and q_all is not None:
+            for q in self.neighbours:
+                sl = recv_slices[q]
+                if sl.stop > sl.start:
+                    rb = recvbuf[q]
+                    x_all[sl] = rb[:, :3]
+                    q_all[sl] = rb[:, 3:]
+
     def ghost_positions(self, x_all, export, recv_slices, sendbuf):
         """Per-step refresh: x of exported rows out, ghost rows of x_all in (in place).
 
