@@ -76,7 +76,7 @@ class BondRuntime(Runtime):
             return
         if len(ctx.x) > ctx.n_local:
             try:
-                t.localize(ctx.ids, allow_missing=~t.intact, force=True)
+                t.localize(ctx.ids, allow_missing=~t.intact)
             except ValueError as err:
                 raise ctx.error(
                     f"an intact bond's far end is not within the ghost halo "
