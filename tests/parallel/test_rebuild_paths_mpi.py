@@ -1,0 +1,57 @@
+"""MPI: the overlapped and the sequential ghost refresh give bitwise the same run,
+and that run matches serial, with ranks skipping rebuilds at which they move
+nothing (rebuild_paths_mpi.py, through mpi_helpers.run_mpi)."""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import ase_lsm as lsm
+from mpi_helpers import ROOT, mpi_env, run_mpi
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+@pytest.mark.mpi
+def test_rebuild_paths_agree_on_two_ranks():
+    subprocess.run([sys.executable, os.path.join(HERE, "equivalence.py"), "warm"],
+                   capture_output=True, text=True, env=mpi_env(False), cwd=ROOT,
+                   timeout=300, check=True)
+    p = run_mpi([sys.executable, os.path.join(HERE, "rebuild_paths_mpi.py")], n=2,
+                timeout=200, env=mpi_env(False))
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT rebuild_paths")]
+    assert p.returncode == 0 and len(lines) == 1, (
+        f"rc={p.returncode}\n{p.stdout[-2000:]}\n{p.stderr[-4000:]}")
+
+
+def test_one_rank_general_rebuild_path_is_bitwise_the_serial_run():
+    # solo_shortcut = False: a single subdomain migrates and decorates at every
+    # half-skin like a rank with neighbours; the default skips those rebuilds
+    def make():
+        a = lsm.lattice.triangular(16, 12, pbc=True)
+        rng = np.random.default_rng(4)
+        a.set_momenta(rng.normal(0, 0.05, (len(a), 3)) * [1, 1, 0])
+        return a
+
+    def effects():
+        return [lsm.effects.ElasticBond(k=1.0, r_cut=1.02), lsm.effects.Repulsion(k=1.0)]
+
+    s = make()
+    s.calc = lsm.LatticeSolid(effects())
+    lsm.md.LSMVerlet(s, timestep=0.05).run(100)
+    for shortcut in (True, False):
+        p = lsm.parallel.distribute(make())
+        p.calc = lsm.LatticeSolid(effects())
+        p.calc.solo_shortcut = shortcut
+        lsm.md.LSMVerlet(p, timestep=0.05).run(100)
+        assert np.array_equal(p.calc.bonds.break_step, s.calc.bonds.break_step)
+        if shortcut:
+            assert np.array_equal(p.positions, s.positions)
+            assert p.calc.nrebuilds == 2     # the first preparation only (2 decorations)
+        else:
+            # the pair list is rebuilt at the ghost rebuilds (its order may differ
+            # from serial: contact sums to round-off)
+            assert np.allclose(p.positions, s.positions, rtol=0, atol=1e-10)
+            assert p.calc.nrebuilds > 3 and p.calc.t_decorate > 0
