@@ -13,7 +13,11 @@ Every rank runs the same script and the same ASE dynamics on the particles it ow
    momenta, masses, radius, lsm_id, user arrays) and every bond row of a leaving
    particle travel with it; then *decorate with ghosts*: each neighbour is sent the
    ids, radii, masses and positions of the particles within the halo of its box;
-   otherwise only the ghost positions are refreshed (one message per neighbour);
+   otherwise only the ghost positions are refreshed (one message per neighbour,
+   posted before the flags reduction of step 1 and completed after it). A rank that
+   sends and receives no particle at a migration leaves every runtime's state as it
+   is (one count message per neighbour tells); on a single subdomain (one rank) no
+   half-skin rebuild is done at all (``solo_shortcut``);
 4. the serial kernels run on the local + ghost rows (``n_local`` rows first): bonds
    with a ghost end are evaluated on both ranks from bit-identical positions (ghosts
    carry the owner's raw coordinates; the kernels apply the minimum image as in
