@@ -13,7 +13,11 @@ Every rank runs the same script and the same ASE dynamics on the particles it ow
    momenta, masses, radius, lsm_id, user arrays) and every bond row of a leaving
    particle travel with it; then *decorate with ghosts*: each neighbour is sent the
    ids, radii, masses and positions of the particles within the halo of its box;
-   otherwise only the ghost positions are refreshed (one message per neighbour);
+   otherwise only the ghost positions are refreshed (one message per neighbour,
+   posted before the flags reduction of step 1 and completed after it). A rank that
+   sends and receives no particle at a migration leaves every runtime's state as it
+   is (one count message per neighbour tells); on a single subdomain (one rank) no
+   half-skin rebuild is done at all (``solo_shortcut``);
 4. the serial kernels run on the local + ghost rows (``n_local`` rows first): bonds
    with a ghost end are evaluated on both ranks from bit-identical positions (ghosts
    carry the owner's raw coordinates; the kernels apply the minimum image as in
@@ -77,6 +81,7 @@ from .exchange import Exchanger, layout_of
 # increments), sent with its atoms.arrays rows
 _QREF = "__lsm_q_ref"
 _BLOCKS = ("bond", "pair", "particle")
+_EMPTY = np.zeros(0, dtype=np.int64)
 
 
 class ParallelLatticeSolid(LatticeSolid):
@@ -99,6 +104,13 @@ class ParallelLatticeSolid(LatticeSolid):
     """
 
     routes_rotation = True     # orientations ride with the ghosts (see _decorate)
+    #: on a single subdomain (one rank) skip the half-skin rebuilds (nothing to
+    #: migrate, no ghost); False forces the general path (benchmarks, tests)
+    solo_shortcut = True
+    #: benchmarks: a barrier before each rebuild, its wait timed apart
+    time_barrier = False
+    #: post the per-step ghost refresh before the flags reduction (False: after it)
+    overlap_refresh = True
 
     def __init__(self, effects, comm=None, **kwargs):
         super().__init__(effects, **kwargs)
@@ -117,8 +129,16 @@ class ParallelLatticeSolid(LatticeSolid):
         self._q_all = None      # orientations of local + ghost rows (rotational scenes)
         self._q_ref_load = None  # committed orientations by id, from a loaded state
         self._recvbuf = None
+        self._export = None
         self._x_build_local = None
         self.t_comm = 0.0     # seconds in per-step messages and reductions (incl. wait)
+        # rebuild cost (benchmarks): seconds in migration (particles and effect
+        # state rows) and in decoration (ghost layer, rows_changed); migrations that
+        # moved anything (a rank neither sending nor receiving particles skips)
+        self.t_migrate = 0.0
+        self.t_decorate = 0.0
+        self.nmigrations = 0
+        self.t_rebuild_wait = 0.0
 
     # ------------------------------------------------------------- collective ASE glue
     def check_state(self, atoms, tol=1e-15):
@@ -165,7 +185,11 @@ class ParallelLatticeSolid(LatticeSolid):
                                                "orientations"})
         if not full:
             self._sync_view(atoms)
-        moved = full or self._moved_half_skin(atoms)
+        # one subdomain (no neighbour: one rank): no ghost, nothing can migrate, so
+        # no rebuild is ever needed; the pair list keeps the serial half-skin rule
+        solo = (self.solo_shortcut and self.domain is not None
+                and not self.domain.neighbours)
+        moved = full or (not solo and self._moved_half_skin(atoms))
         commit = self._autocommit_wanted(atoms, properties)
         agree = [v for rt in self.runtimes for v in rt.agree()]
         halt = self.halt_reason
@@ -173,7 +197,14 @@ class ParallelLatticeSolid(LatticeSolid):
         vec = [float(full), float(moved), float(commit), float(halt is not None)] \
             + agree + [-v for v in agree]
         t0 = time.perf_counter()
+        # the ghost refresh travels during the flags reduction (every rank posts it
+        # once decorated, whatever the flags decide: on a rebuild the rows received
+        # are simply replaced), so a step synchronises once there, not twice
+        refresh = self._start_refresh(atoms) if self._refresh_ready() else None
         flags = allreduce(self.comm, vec, "max")
+        if refresh is not None:
+            refresh_ok = not (flags[0] or flags[1])
+            self.exchanger.finish_ghost_refresh(refresh, install=refresh_ok)
         self.t_comm += time.perf_counter() - t0
         if flags[3]:
             # the stability guard stops the run here, on every rank at once
@@ -198,18 +229,8 @@ class ParallelLatticeSolid(LatticeSolid):
             self._rebuild(atoms)
             rebuilt = True
         else:
-            rot = self.scene.rotational
-            if rot:
-                self._q_all[:self.n_local] = atoms.arrays[QUAT]
-            t0 = time.perf_counter()
-            if rot:     # orientations in the same message as the positions
-                self.exchanger.ghost_state(self._x_all, self._q_all, self._export,
-                                           self._ghost_slices, self._sendbuf,
-                                           self._recvbuf)
-            else:
-                self.exchanger.ghost_positions(self._x_all, self._export,
-                                               self._ghost_slices, self._sendbuf)
-            self.t_comm += time.perf_counter() - t0
+            if refresh is None:
+                self._refresh_now(atoms)
             rebuilt = False
         if self.scene.rotational:
             self._q_rows = self._q_all
@@ -224,7 +245,8 @@ class ParallelLatticeSolid(LatticeSolid):
                             want_e_atom, want_vir, "positions" not in system_changes,
                             masses=self._masses(atoms))
         ctx.want_stresses = "stresses" in properties
-        _, parts = self._interactions(ctx, rebuild=rebuilt)
+        _, parts = self._interactions(ctx, rebuild=None if solo and not rebuilt
+                                      else rebuilt)
         self._site_effects(ctx, parts)          # body forces, walls: local rows
         self._record_evaluation(atoms)
         names = list(parts)
@@ -260,6 +282,38 @@ class ParallelLatticeSolid(LatticeSolid):
         else:
             self._update_snapshot(atoms)
         self._apply_after_load(atoms)
+
+    def _refresh_ready(self):
+        """The ghost layer exists (the same on every rank: decoration is
+        collective)."""
+        return (self.overlap_refresh and self._x_all is not None
+                and getattr(self, "_export", None) is not None
+                and bool(self.domain.neighbours))
+
+    def _start_refresh(self, atoms):
+        rot = self.scene.rotational
+        if rot:
+            q = atoms.arrays.get(QUAT)
+            if q is not None and len(q) == self.n_local:
+                self._q_all[:self.n_local] = q
+        return self.exchanger.start_ghost_refresh(
+            self._x_all, self._q_all if rot else None, self._export,
+            self._ghost_slices, self._sendbuf, self._recvbuf)
+
+    def _refresh_now(self, atoms):
+        """Ghost positions (and orientations) refreshed, one message per neighbour."""
+        rot = self.scene.rotational
+        if rot:
+            self._q_all[:self.n_local] = atoms.arrays[QUAT]
+        t0 = time.perf_counter()
+        if rot:     # orientations in the same message as the positions
+            self.exchanger.ghost_state(self._x_all, self._q_all, self._export,
+                                       self._ghost_slices, self._sendbuf,
+                                       self._recvbuf)
+        else:
+            self.exchanger.ghost_positions(self._x_all, self._export,
+                                           self._ghost_slices, self._sendbuf)
+        self.t_comm += time.perf_counter() - t0
 
     def _sync_view(self, atoms):
         """Keep atoms.arrays['positions'] a view of the local rows of the buffer."""
@@ -310,7 +364,7 @@ class ParallelLatticeSolid(LatticeSolid):
                 self._q_ref_load = (part["id"], part["q_ref"])
             self._after_load = self._loaded
             self._loaded = None
-        self._migrate(atoms)
+        self._migrate(atoms, full=True)
         # ghosts first (a bond table is made over local + ghost rows: both holders of
         # a boundary bond see the same pairs), then the effects, then the halo their
         # state needs
@@ -325,8 +379,16 @@ class ParallelLatticeSolid(LatticeSolid):
                              self.n_local, masses=self._masses(atoms))
 
     def _rebuild(self, atoms):
+        if self.time_barrier:
+            # benchmarks: ranks arrive at different times (the OS); wait here so that
+            # t_migrate / t_decorate are the rebuild's own cost (t_rebuild_wait)
+            t0 = time.perf_counter()
+            self.comm.Barrier()
+            self.t_rebuild_wait += time.perf_counter() - t0
         self._migrate(atoms)
-        self._decorate(atoms, self._halo())
+        t0 = time.perf_counter()
+        self._decorate(atoms, self._halo(self._reach_global))
+        self.t_decorate += time.perf_counter() - t0
 
     def _check_halo(self, halo):
         w = self.domain.min_width()
@@ -338,25 +400,45 @@ class ParallelLatticeSolid(LatticeSolid):
                 "(distribute(atoms, grid=...)), a larger system, or a smaller skin")
         return halo
 
-    def _halo(self):
-        """Global max of the effects' reach (at least 2 R_max), plus the skin."""
+    def _local_reach(self):
         ctx = self._context(np.zeros((0, 3)), None, None, None, 0)
-        reach = max([rt.reach(ctx) for rt in self.runtimes], default=0.0)
-        reach = allreduce(self.comm, [reach], "max")[0]
+        return max([rt.reach(ctx) for rt in self.runtimes], default=0.0)
+
+    def _halo(self, reach=None):
+        """Global max of the effects' reach (at least 2 R_max), plus the skin;
+        ``reach``: that global max already reduced (a rebuild: in the migration's
+        reduction)."""
+        if reach is None:
+            reach = allreduce(self.comm, [self._local_reach()], "max")[0]
         return self._check_halo(max(reach, 2.0 * self.r_max) + self.skin)
 
     # ------------------------------------------------------------------ migration
-    def _migrate(self, atoms):
+    def _migrate(self, atoms, full=False):
         """Send particles (all arrays) and the effect state rows that touch them to
-        their new owners."""
+        their new owners.
+
+        First one count message per neighbour (particles leaving to it). A rank that
+        sends and receives no particle keeps its arrays and every runtime's state as
+        they are (nothing it holds changes: a bond or contact is held by the owner of
+        an end, and no end changed owner here), so it calls no ``state()`` /
+        ``load_state()``; the rows exchange then runs only between neighbours with
+        traffic in either direction. ``full`` (a full preparation, e.g. after a loaded
+        state): always merge and re-install every runtime's blocks.
+        """
+        t_start = time.perf_counter()
         dom = self.domain
         a = atoms.arrays
         x = a["positions"]
         ids = a[ID]
-        own = dom.owner(x)
-        leave = own != dom.rank
         nbrs = dom.neighbours
-        if leave.any():
+        if nbrs:
+            own = dom.owner(x)
+            leave = own != dom.rank
+        else:
+            own = None
+            leave = np.zeros(len(ids), dtype=bool)
+        any_leave = bool(leave.any())
+        if any_leave:
             bad = leave & ~np.isin(own, nbrs)
             if bad.any():
                 k = np.flatnonzero(bad)[0]
@@ -368,8 +450,12 @@ class ParallelLatticeSolid(LatticeSolid):
         lay_p = layout_of(a)
         names = ",".join(f"{lay[0]}:{lay[1].str}{lay[2]}" for lay in lay_p)
         sig = [len(lay_p), sum(lay[3] for lay in lay_p), zlib.crc32(names.encode())]
-        g = allreduce(self.comm, sig + [-v for v in sig], "max")
-        if np.any(g[:3] != -g[3:]):
+        # (with the effects' reach: its global maximum does not change by
+        # migrating, every row being held somewhere before and after)
+        g = allreduce(self.comm, sig + [-v for v in sig] + [self._local_reach()],
+                      "max")
+        self._reach_global = float(g[6])
+        if np.any(g[:3] != -g[3:6]):
             raise LSMError("ranks hold different per-particle arrays (here: "
                            f"{sorted(a)}): set arrays on every rank, e.g. call "
                            "atoms.set_momenta on all ranks, not only on rank 0")
@@ -380,25 +466,44 @@ class ParallelLatticeSolid(LatticeSolid):
             pa = dict(a)
             pa[_QREF] = self._local_q_ref(atoms)
             lay_p = layout_of(pa)
+        prow = {q: np.flatnonzero(own == q) if any_leave else _EMPTY for q in nbrs}
+        if nbrs and not full:
+            n_in = self.exchanger.counts({q: [len(prow[q])] for q in nbrs})
+            active = [q for q in nbrs if len(prow[q]) or n_in[q][0]]
+        else:
+            active = list(nbrs)
+        if not active and not full:
+            if rot:
+                self._q_ref = pa[_QREF]
+            self.n_local = len(atoms)
+            self.t_migrate += time.perf_counter() - t_start
+            return
+        self.nmigrations += 1
         # every runtime's keyed blocks (the same structure on every rank)
         states = [rt.state() for rt in self.runtimes]
         blocks_of = [[(kind, st[kind]) for kind in _BLOCKS if kind in st]
                      for st in states]
         flat = [(r, kind, blk) for r, bl in enumerate(blocks_of) for kind, blk in bl]
         layouts = [lay_p] + [layout_of(blk) for _, _, blk in flat]
+        gone_all = ids[leave]
+        touched = [keyed.touching_any(kind, blk, gone_all) if any_leave
+                   else np.zeros(keyed.nrows(blk), dtype=bool) for _, kind, blk in flat]
         send = {}
-        for q in nbrs:
-            prow = np.flatnonzero(own == q)
-            gone = ids[prow]
-            send[q] = [(pa, prow)] + [
-                (blk, np.flatnonzero(keyed.touching(kind, blk, gone)))
-                for _, kind, blk in flat]
-        got = self.exchanger.rows(send, layouts)
+        for q in active:
+            gone = ids[prow[q]]
+            rows_q = []
+            for b, (_, kind, blk) in enumerate(flat):
+                t = np.flatnonzero(touched[b])
+                if len(t) and len(active) > 1:
+                    t = t[keyed.touching_any(kind, keyed.take(blk, t), gone)]
+                rows_q.append((blk, t))
+            send[q] = [(pa, prow[q])] + rows_q
+        got = self.exchanger.rows_sized(send, layouts, neighbours=active)
         stay = ~leave
         qr = pa.get(_QREF)
-        if leave.any() or any(len(got[q][0].get(ID, ())) for q in nbrs):
+        if any_leave or any(len(got[q][0].get(ID, ())) for q in active):
             for name in list(pa):
-                parts = [pa[name][stay]] + [got[q][0][name] for q in nbrs]
+                parts = [pa[name][stay]] + [got[q][0][name] for q in active]
                 merged_p = np.ascontiguousarray(np.concatenate(parts))
                 if name == _QREF:
                     qr = merged_p
@@ -407,22 +512,33 @@ class ParallelLatticeSolid(LatticeSolid):
         if rot:
             self._q_ref = qr           # local rows only until _decorate adds ghosts
         mine = a[ID]
+        changed = [full] * len(self.runtimes)
         for b, (r, kind, blk) in enumerate(flat):
-            recv = [got[q][1 + b] for q in nbrs]
+            recv = [got[q][1 + b] for q in active]
+            n_recv = sum(keyed.nrows(x) for x in recv)
+            if not (n_recv or touched[b].any() or full):
+                continue
+            changed[r] = True
             if kind == "particle":
-                own_rows = keyed.take(blk, np.flatnonzero(
-                    ~np.isin(blk["id"], ids[leave])))
+                own_rows = keyed.take(blk, np.flatnonzero(~touched[b])) \
+                    if touched[b].any() else blk
                 states[r][kind] = keyed.concat([own_rows] + recv)
+            elif kind == "bond":   # a rank holds every bond with an owned end
+                drop = np.zeros(len(touched[b]), dtype=bool)
+                t = np.flatnonzero(touched[b])
+                if len(t):
+                    drop[t] = ~keyed.touching_any(kind, keyed.take(blk, t), mine)
+                if full:
+                    drop |= ~keyed.touching_any(kind, blk, mine)
+                states[r][kind] = keyed.update(kind, blk, recv, drop)
             else:
-                merged = keyed.merge(kind, [blk] + recv)
-                if kind == "bond":   # a rank holds every bond with an owned end
-                    merged = keyed.take(merged, np.flatnonzero(
-                        keyed.held(kind, merged, mine)))
-                states[r][kind] = merged
-        for rt, st, bl in zip(self.runtimes, states, blocks_of):
-            if bl:
+                states[r][kind] = keyed.update(kind, blk, recv,
+                                               np.zeros(len(touched[b]), dtype=bool))
+        for rt, st, bl, ch in zip(self.runtimes, states, blocks_of, changed):
+            if bl and ch:
                 rt.load_state(st)
         self.n_local = len(atoms)
+        self.t_migrate += time.perf_counter() - t_start
 
     def _local_q_ref(self, atoms):
         """Committed orientations of the local rows (before a migration)."""
@@ -447,10 +563,8 @@ class ParallelLatticeSolid(LatticeSolid):
         a = atoms.arrays
         n = len(atoms)
         xl = np.ascontiguousarray(a["positions"])
-        xw = dom.wrap(xl)
-        h2 = halo * halo
-        export = {q: np.flatnonzero(dom.distance2_to(q, xw) < h2) for q in dom.neighbours}
-        mine = {"ids": a[ID], "mass": atoms.get_masses(), "positions": xl,
+        export = dom.export_lists(xl, halo)
+        mine = {"ids": a[ID], "mass": self._masses(atoms), "positions": xl,
                 "radius": a[RADIUS], "tags": atoms.get_tags().astype(np.int64)}
         rot = self.scene.rotational
         if rot:
@@ -462,7 +576,8 @@ class ParallelLatticeSolid(LatticeSolid):
             mine["q_ref"] = (np.ascontiguousarray(qr[:n]) if qr is not None
                              and len(qr) >= n else mine["quat"].copy())
         lay = layout_of(mine)
-        got = self.exchanger.rows({q: [(mine, export[q])] for q in dom.neighbours}, [lay])
+        got = self.exchanger.rows_sized({q: [(mine, export[q])] for q in dom.neighbours},
+                                        [lay])
         xs, rs, ids, ms, ts = [xl], [a[RADIUS]], [a[ID]], [mine["mass"]], [mine["tags"]]
         qs, qrs = ([mine["quat"]], [mine["q_ref"]]) if rot else ([], [])
         slices = {}
@@ -480,7 +595,11 @@ class ParallelLatticeSolid(LatticeSolid):
             if rot:
                 qs.append(gq["quat"])
                 qrs.append(gq["q_ref"])
-        self._x_all = np.ascontiguousarray(np.concatenate(xs))
+        if (self._x_all is not None and len(self._x_all) == off and n == off
+                and np.shares_memory(xl, self._x_all)):
+            pass            # no ghosts, same rows (one rank): keep the buffer
+        else:
+            self._x_all = np.ascontiguousarray(np.concatenate(xs))
         self._r_all = np.ascontiguousarray(np.concatenate(rs))
         self._ids_all = np.ascontiguousarray(np.concatenate(ids), dtype=np.int64)
         self._m_all = np.ascontiguousarray(np.concatenate(ms))

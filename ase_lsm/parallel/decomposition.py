@@ -164,11 +164,23 @@ class Decomposition:
 
     def owner(self, x):
         """Rank owning each position (N,) int64."""
-        xw = self.wrap(x)
-        c = np.floor((xw - self.lo) / self.width).astype(np.int64)
-        np.clip(c, 0, self.grid - 1, out=c)
+        x = np.asarray(x, dtype=float)
         g = self.grid
-        return (c[:, 0] * g[1] + c[:, 1]) * g[2] + c[:, 2]
+        out = np.zeros(len(x), dtype=np.int64)
+        stride = (g[1] * g[2], g[2], 1)
+        for d in range(3):
+            if g[d] == 1:
+                continue          # the one slab along d: coordinate 0 (as clipped)
+            xd = x[:, d]
+            if self.per[d]:
+                L = self.length[d]
+                xd = xd - L * np.floor(xd / L)          # as wrap()
+            c = np.floor((xd - self.lo[d]) / self.width[d]).astype(np.int64)
+            np.clip(c, 0, g[d] - 1, out=c)
+            if stride[d] != 1:
+                c *= stride[d]
+            out += c
+        return out
 
     def distance2_to(self, rank, xw):
         """Squared distance from wrapped positions to a rank's box (minimum image)."""
@@ -187,6 +199,35 @@ class Decomposition:
                 dd = np.maximum(np.maximum(blo[d] - xd, xd - bhi[d]), 0.0)
             d2 += dd * dd
         return d2
+
+    def export_lists(self, x, halo):
+        """For every neighbour q: the rows of ``x`` (raw positions of this rank's
+        particles) within ``halo`` of q's box (the ghost rule), ascending.
+
+        Only rows within ``halo`` of a face of this rank's own box along a cut axis
+        can be near another box, so the distances are computed for those only (the
+        same lists as testing every row against every neighbour box)."""
+        nbrs = self.neighbours
+        if not nbrs:
+            return {}
+        x = np.asarray(x, dtype=float)
+        cand = np.zeros(len(x), dtype=bool)
+        xw_c = np.empty(len(x))
+        for d in range(3):
+            if self.grid[d] == 1:
+                continue
+            xd = x[:, d]
+            if self.per[d]:
+                L = self.length[d]
+                xw_c[:] = xd - L * np.floor(xd / L)     # as wrap()
+            else:
+                xw_c[:] = xd
+            cand |= (xw_c - self.box_lo[d]) < halo
+            cand |= (self.box_hi[d] - xw_c) < halo
+        rows = np.flatnonzero(cand)
+        xw = self.wrap(x[rows])
+        h2 = halo * halo
+        return {q: rows[self.distance2_to(q, xw) < h2] for q in nbrs}
 
     def min_width(self):
         """Smallest subdomain width along a cut axis (inf if nothing is cut)."""
