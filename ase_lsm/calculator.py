@@ -208,7 +208,12 @@ class LatticeSolid(Calculator):
         if self._dirty:
             self._dirty = False
             self._update_snapshot(atoms)
-            self._record_momenta(atoms)
+            if self._pending:
+                self._record_momenta(atoms)
+            else:
+                # (the momenta of an evaluation matter only for an auto-commit of
+                # its pending proposals: there are none)
+                self._p_eval = None
 
     def check_state(self, atoms, tol=1e-15):
         self.sync(atoms)
@@ -947,7 +952,9 @@ class LatticeSolid(Calculator):
         "particle": {"id", "forces"[, "q_ref", "q_eval"]}, "pairs": {...} or None,
         "effects": [runtime.state() per listed effect, scene order]}``.
         Columns that never change after they are made (a bond table's ids, rest
-        lengths, stiffness, breaking lengths) are shared, everything else copied.
+        lengths, stiffness, breaking lengths) are shared, and so are those written only
+        when a bond breaks (copied on write at the next break); everything else is
+        copied.
         ``particle`` rows are this process's particles in global-id order; ``pairs``
         (the Verlet list in its order, as global-id pairs, and the positions at its
         build: contact forces are summed in list order) is kept by a serial

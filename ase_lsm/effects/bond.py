@@ -46,7 +46,8 @@ class BondRuntime(Runtime):
         self.energy_released = 0.0
         self.n_broken = 0
         self.n_bonds = 0
-        self.inf_len = 0.0        # longest intact unbreakable bond at the last rebuild
+        self.inf_len = 0.0
+        self._shared = False     # break columns handed out by state() uncopied        # longest intact unbreakable bond at the last rebuild
         self._clear()
 
     def _clear(self):
@@ -121,6 +122,13 @@ class BondRuntime(Runtime):
                 pairs = pairs[(gi == gj) & (gi >= 0)]
             if n_local < len(x) and len(pairs):
                 pairs = pairs[np.minimum(pairs[:, 0], pairs[:, 1]) < n_local]
+            if len(ids) < 2 or bool(np.all(ids[1:] > ids[:-1])):
+                # increasing ids: the search's (i, j)-sorted pairs are already the
+                # table's (id_i, id_j) order (no sort, no temporaries of its size)
+                table = BondTable(ids[pairs[:, 0]], ids[pairs[:, 1]], 0.0,
+                                  self.effect.k, np.inf, ordered=True)
+                del pairs
+                return self._finish_table(ctx, table)
             id_pairs = np.stack([ids[pairs[:, 0]], ids[pairs[:, 1]]], axis=1) \
                 if len(pairs) else np.zeros((0, 2), dtype=np.int64)
         else:
@@ -133,8 +141,13 @@ class BondRuntime(Runtime):
         hi = np.maximum(id_pairs[:, 0], id_pairs[:, 1])
         order = np.lexsort((hi, lo))
         id_pairs = np.stack([lo[order], hi[order]], axis=1)
+        table = BondTable(id_pairs[:, 0], id_pairs[:, 1], 0.0, self.effect.k, np.inf)
+        return self._finish_table(ctx, table)
+
+    def _finish_table(self, ctx, table):
+        """Localize a new table and measure its rest lengths (stress-free start)."""
+        x, ids, n_local = ctx.x, ctx.ids, ctx.n_local
         eff = self.effect
-        table = BondTable(id_pairs[:, 0], id_pairs[:, 1], 0.0, eff.k, np.inf)
         try:
             table.localize(ids)
         except ValueError as err:
@@ -144,14 +157,16 @@ class BondRuntime(Runtime):
                     f"the initial ghost halo {ctx.halo:.6g} of each other's "
                     "subdomain)") from None
             raise
-        r0 = np.empty(len(table))
+        r0 = table.r0
         bond_lengths(x, table.i, table.j, ctx.box, ctx.per, r0)
         if np.any(r0 == 0):
             b = np.flatnonzero(r0 == 0)[0]
             raise ValueError(f"bond ({table.id_i[b]}, {table.id_j[b]}) joins two "
                              "coincident particles (distance 0): move them apart")
-        table.r0[:] = r0
-        table.r_break[:] = np.inf if eff.r_cut is None else eff.r_cut * r0
+        if eff.r_cut is None:
+            table.r_break[:] = np.inf
+        else:
+            np.multiply(r0, eff.r_cut, out=table.r_break)
         return table
 
     def _check_periodic(self, ctx):
@@ -230,6 +245,11 @@ class BondRuntime(Runtime):
         t = self.table
         t.r_prev, t.r_now = t.r_now, t.r_prev
         self.swap_buffers(t)
+        if len(self.staged) and self._shared:
+            # copy on write: a state() handed these columns out without copying
+            t.intact, t.break_step, t.e_released = (
+                t.intact.copy(), t.break_step.copy(), t.e_released.copy())
+            self._shared = False
         if len(self.staged):
             t.intact[self.staged] = False
             t.break_step[self.staged] = step
@@ -308,13 +328,18 @@ class BondRuntime(Runtime):
 
     #: columns never written after the table is made: a state shares them (no copy)
     static_columns = ("id_i", "id_j", "r0", "k", "r_break")
+    #: columns written only when a bond breaks: shared too, copied at the next break
+    #: (copy on write, :meth:`commit`)
+    break_columns = ("intact", "break_step", "e_released")
 
     def state(self):
         t = self.table
         if t is None:
             return {"global": self._globals()}
+        shared = self.static_columns + self.break_columns
+        self._shared = True
         # (r_now is an output of the last evaluation, rewritten by the next one)
-        cols = {c: getattr(t, c) if c in self.static_columns else getattr(t, c).copy()
+        cols = {c: getattr(t, c) if c in shared else getattr(t, c).copy()
                 for c in COLUMNS + self.extra_columns if c != "r_now"}
         return {"global": self._globals(), "bond": cols}
 
@@ -338,6 +363,7 @@ class BondRuntime(Runtime):
         if missing:
             raise ValueError(f"{self.effect.name} state lacks bond columns {missing}")
         t = BondTable.from_columns(cols)       # (copies every column)
+        self._shared = False
         for c in self.extra_columns:
             setattr(t, c, np.ascontiguousarray(cols[c]))
         t.totals = (self.n_bonds, self.n_broken)

@@ -235,6 +235,7 @@ class StabilityGuard:
         calc = atoms.calc
         a = atoms.arrays
         keep = a if self.parallel else {k: a[k] for k in self.DYNAMIC if k in a}
+        self.good = None        # (never two snapshots in memory at once)
         self.good = {"arrays": {k: v.copy() for k, v in keep.items()},
                      "ids": a[ID].copy(), "calc": calc.state_dict(),
                      "dyn_nsteps": self.dyn.nsteps, "n": len(atoms)}

@@ -23,11 +23,15 @@ COLUMNS = ("id_i", "id_j", "r0", "k", "r_break", "intact", "break_step", "r_now"
 
 
 class BondTable:
-    def __init__(self, id_i, id_j, r0, k, r_break):
+    def __init__(self, id_i, id_j, r0, k, r_break, ordered=False):
+        """``ordered``: id_i < id_j already holds (the arrays are kept, not copied)."""
         id_i = np.asarray(id_i, dtype=np.int64)
         id_j = np.asarray(id_j, dtype=np.int64)
-        lo = np.minimum(id_i, id_j)
-        hi = np.maximum(id_i, id_j)
+        if ordered:
+            lo, hi = id_i, id_j
+        else:
+            lo = np.minimum(id_i, id_j)
+            hi = np.maximum(id_i, id_j)
         self.id_i = lo
         self.id_j = hi
         n = len(lo)
