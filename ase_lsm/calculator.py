@@ -33,7 +33,7 @@ import numpy as np
 from ase.calculators.calculator import (Calculator, all_changes,
                                         PropertyNotImplementedError)
 
-from .effects.base import Context, _copy, _serial_reduce
+from .effects.base import Context, _copy
 from .errors import LSMError
 from .kernels.neighbors import bond_csr, mark_bonded_pairs
 from .kernels.integrate import (same_positions, same_values, rotational_kinetic,
@@ -364,7 +364,7 @@ class LatticeSolid(Calculator):
     def _reduce(self, values, op="sum"):
         """A sum (or max) of per-process values over all processes: serially the
         values themselves (the parallel subclass all-reduces)."""
-        return _serial_reduce(values, op)
+        return np.asarray(values, dtype=float)
 
     def _error(self, message):
         return LSMError(message)
@@ -754,14 +754,6 @@ class LatticeSolid(Calculator):
         """The (N, 3) torques of the last evaluation (rotational scenes), in place."""
         return self._tq
 
-    def moved_since_evaluation(self, atoms):
-        """True if this process's positions differ from those last evaluated (local;
-        :meth:`needs_forces` is the collective version)."""
-        self.sync(atoms)
-        s = self._snap
-        return s is None or not same_positions(atoms.arrays["positions"],
-                                               s["positions"])
-
     def row_positions(self, atoms):
         """Positions of the rows the bond table's local indices point at (serially
         the atoms' positions; under MPI local then ghost rows)."""
@@ -929,20 +921,6 @@ class LatticeSolid(Calculator):
         """Sum of a per-process scalar over all processes (the parallel subclass
         all-reduces; serially the value itself)."""
         return value
-
-    def needs_forces(self, atoms):
-        """True if the cached forces are not those of the atoms' current positions.
-
-        (Collective in the parallel subclass: every rank gets the same answer.)
-        """
-        self.sync(atoms)
-        s = self._snap
-        if s is None or not same_positions(atoms.arrays["positions"], s["positions"]):
-            return True
-        if s.get("quat") is not None and not np.array_equal(s["quat"],
-                                                            atoms.arrays.get(QUAT)):
-            return True         # an observer turned particles
-        return any(rt.inputs_changed() for rt in self.runtimes)
 
     # ------------------------------------------------------------ public state
     def state_dict(self):

@@ -165,10 +165,6 @@ def unrolled(ctx, i, j):
     return Context(**kw)
 
 
-def _serial_reduce(values, op="sum"):
-    return np.asarray(values, dtype=float)
-
-
 class Runtime:
     """Base class of an effect's runtime half (see the module docstring)."""
 

@@ -47,7 +47,8 @@ class BondRuntime(Runtime):
         self.n_broken = 0
         self.n_bonds = 0
         self.inf_len = 0.0
-        self._shared = False     # break columns handed out by state() uncopied        # longest intact unbreakable bond at the last rebuild
+        self._shared = False     # break columns handed out by state() uncopied
+        self._broken = None      # the kernel's output buffer of rows beyond breaking        # longest intact unbreakable bond at the last rebuild
         self._clear()
 
     def _clear(self):
@@ -183,7 +184,11 @@ class BondRuntime(Runtime):
     # -------------------------------------------------------------- evaluation
     def evaluate(self, ctx):
         t = self.table
-        broken = np.empty(len(t), dtype=np.int64)
+        broken = self._broken
+        if broken is None or len(broken) != len(t):
+            # (the kernel writes the rows it finds beyond breaking here: kept
+            # between steps, not allocated by each)
+            broken = self._broken = np.empty(len(t), dtype=np.int64)
         e, nb, bad = self._loop(ctx, t, broken)
         if bad >= 0:
             raise ctx.error(f"bonded particles {t.id_i[bad]} and {t.id_j[bad]} "

@@ -30,7 +30,3 @@ def peek_forces(atoms):
         f = calc.peek(atoms, ["forces"])["forces"]
     return np.array(f, dtype=float)
 
-
-def positions_with_ghosts(atoms):
-    """Positions that bond rows index: local rows, then (under MPI) ghost rows."""
-    return atoms.calc.row_positions(atoms)

@@ -116,9 +116,7 @@ def write_checkpoint(path, atoms, dyn=None, overwrite=False, comm=None):
                        energies=False)
         try:
             w.write()
-            # (the writer's open HDF5 file: the checkpoint adds its group to the
-            # frame it wrote; both are io's own)
-            _write_state(w._f, atoms, calc, dyn, data, state, info, cons)
+            _write_state(w.file, atoms, calc, dyn, data, state, info, cons)
         finally:
             w.close()
     _written(comm)

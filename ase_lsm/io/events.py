@@ -17,7 +17,6 @@ import warnings
 import numpy as np
 
 from ..kernels.bond_loop import bond_lengths
-from ._calc import positions_with_ghosts
 from ._gather import _serial, comm_of, is_root
 
 EVENT_COLUMNS = ("step", "id_i", "id_j", "position", "length", "energy")
@@ -112,7 +111,7 @@ class BreakEventLog:
                 warnings.warn("BreakEventLog is called less often than every step: "
                               "positions and energies of older breaks are those at "
                               "the call; attach it with interval=1", RuntimeWarning)
-            x = positions_with_ghosts(self.atoms)
+            x = calc.row_positions(self.atoms)     # (MPI: local then ghost rows)
             i, j = t.i[rows], t.j[rows]
             length = np.empty(len(rows))
             bond_lengths(x, i, j, calc.box, calc.per, length)

@@ -524,6 +524,12 @@ class H5MDWriter:
         self._f.flush()
 
     # --------------------------------------------------------------- closing
+    @property
+    def file(self):
+        """The open ``h5py.File`` (rank 0; None elsewhere or once closed): the
+        checkpoint writer adds its group to the frame written here."""
+        return self._f
+
     def close(self):
         """Write pending break events and close the file (collective under MPI)."""
         if self.events is not None and self.nframes:

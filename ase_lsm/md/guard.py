@@ -2,18 +2,21 @@
 
 :class:`ase_lsm.md.LSMVerlet` runs one by default. It checks
 
-* every step (under MPI the flags are reduced every second step): all forces finite
-  (NaN/inf), and no particle moving more than
-  ``max_step_fraction`` x its radius in one step (``|v| dt``; beyond ~R particles tunnel
-  through each other, lsm-physics.md 5.9; moving more than the skin is fine, the
-  neighbour list is checked before every evaluation);
+* every step, after the drift and before the force call: no particle moving more
+  than ``max_step_fraction`` x its radius in one step (``|v| dt``; beyond ~R
+  particles tunnel through each other, lsm-physics.md 5.9; moving more than the skin
+  is fine, the neighbour list is checked before every evaluation) and no NaN
+  velocity (under MPI the verdict rides in the calculator's first reduction);
+* every step, after it: all forces finite (NaN/inf; under MPI the flag is reduced
+  every second step);
 * every ``every`` steps: the energy budget total (kinetic + potential + released +
   dissipated - wall work, a constant of the dynamics) has not grown by more than
   ``energy_growth`` x the largest energy scale seen so far (an unstable mode grows
   exponentially, so this trips within a few checks; a source-free run cannot grow).
 
 Every ``snapshot_every`` steps whose energy check passed, it keeps an in-memory copy
-of the state (every array of the Atoms and the calculator's ``state_dict()``). On a failure it
+of the state (the arrays the dynamics change, under MPI the rank's whole share, and the
+calculator's ``state_dict()``). On a failure it
 puts that last good state back into the Atoms and the calculator, writes it as a
 checkpoint (``ase_lsm.io.write_checkpoint``; resumable with ``read_checkpoint``) to a
 file that does not exist yet (never overwriting one), and raises ``LSMError`` saying

@@ -19,8 +19,8 @@ Velocity-dependent effects see half-step momenta (as in ASE's VelocityVerlet).
 
 Under MPI (``ase_lsm.parallel``) the same loop runs on every rank on its own particles;
 the force call may migrate particles between ranks, so the step re-reads
-``atoms.arrays`` after it, and the "did an observer move particles" test is collective
-(``calc.needs_forces``).
+``atoms.arrays`` after it, and the state check after an observer ran is collective
+(``calc.check_state``).
 """
 import numpy as np
 from ase.md.verlet import VelocityVerlet

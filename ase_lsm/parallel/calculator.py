@@ -155,13 +155,6 @@ class ParallelLatticeSolid(LatticeSolid):
             changes = ["positions"]   # another rank changed: evaluate together
         return changes
 
-    def needs_forces(self, atoms):
-        self._sync_view(atoms)
-        local = super().needs_forces(atoms)
-        t0 = time.perf_counter()
-        out = bool(allreduce(self.comm, [1.0 if local else 0.0], "max")[0])
-        self.t_comm += time.perf_counter() - t0
-        return out
 
     def _reduce(self, values, op="sum"):
         return np.asarray(allreduce(self.comm, list(values), op), dtype=float)
@@ -250,7 +243,8 @@ class ParallelLatticeSolid(LatticeSolid):
         self._site_effects(ctx, parts)          # body forces, walls: local rows
         self._record_evaluation(atoms)
         names = list(parts)
-        local = [v for rt in self.runtimes for v in rt.reduce_local()]
+        per_rt = [rt.reduce_local() for rt in self.runtimes]
+        local = [v for vals in per_rt for v in vals]
         k = len(names)
         vec = np.zeros(k + len(local) + 6)
         vec[:k] = [parts[nm] for nm in names]
@@ -267,8 +261,8 @@ class ParallelLatticeSolid(LatticeSolid):
             raise LSMError("the energy is not finite: the run has gone unstable "
                            "(time step too large for the stiffness?)")
         off = k
-        for rt in self.runtimes:
-            m = len(rt.reduce_local())
+        for rt, vals in zip(self.runtimes, per_rt):
+            m = len(vals)
             if m:
                 rt.reduce_set(tot[off:off + m])
                 off += m
@@ -486,7 +480,7 @@ class ParallelLatticeSolid(LatticeSolid):
         flat = [(r, kind, blk) for r, bl in enumerate(blocks_of) for kind, blk in bl]
         layouts = [lay_p] + [layout_of(blk) for _, _, blk in flat]
         gone_all = ids[leave]
-        touched = [keyed.touching_any(kind, blk, gone_all) if any_leave
+        touched = [keyed.touching(kind, blk, gone_all) if any_leave
                    else np.zeros(keyed.nrows(blk), dtype=bool) for _, kind, blk in flat]
         send = {}
         for q in active:
@@ -495,7 +489,7 @@ class ParallelLatticeSolid(LatticeSolid):
             for b, (_, kind, blk) in enumerate(flat):
                 t = np.flatnonzero(touched[b])
                 if len(t) and len(active) > 1:
-                    t = t[keyed.touching_any(kind, keyed.take(blk, t), gone)]
+                    t = t[keyed.touching(kind, keyed.take(blk, t), gone)]
                 rows_q.append((blk, t))
             send[q] = [(pa, prow[q])] + rows_q
         got = self.exchanger.rows_sized(send, layouts, neighbours=active)
@@ -527,9 +521,9 @@ class ParallelLatticeSolid(LatticeSolid):
                 drop = np.zeros(len(touched[b]), dtype=bool)
                 t = np.flatnonzero(touched[b])
                 if len(t):
-                    drop[t] = ~keyed.touching_any(kind, keyed.take(blk, t), mine)
+                    drop[t] = ~keyed.touching(kind, keyed.take(blk, t), mine)
                 if full:
-                    drop |= ~keyed.touching_any(kind, blk, mine)
+                    drop |= ~keyed.touching(kind, blk, mine)
                 states[r][kind] = keyed.update(kind, blk, recv, drop)
             else:
                 states[r][kind] = keyed.update(kind, blk, recv,
@@ -652,7 +646,7 @@ class ParallelLatticeSolid(LatticeSolid):
         for kind in _BLOCKS:
             if kind in s:
                 out[kind] = keyed.take(s[kind], np.flatnonzero(
-                    keyed.held(kind, s[kind], ids)))
+                    keyed.touching(kind, s[kind], ids)))
         return out
 
     def _installs_pairs(self):

@@ -37,12 +37,9 @@ def concat(blocks):
             for k in blocks[0]}
 
 
-def merge(kind, blocks, sort=True):
-    """Concatenate blocks of one kind and keep one row per key (the first seen).
-
-    ``sort``: rows ordered by key (bond and pair tables are kept so); otherwise the
-    order of first appearance.
-    """
+def merge(kind, blocks):
+    """Concatenate blocks of one kind and keep one row per key (the first seen),
+    ordered by key (bond and pair tables are kept so)."""
     cat = concat(blocks)
     if not cat or kind not in KEYS:
         return cat
@@ -52,27 +49,13 @@ def merge(kind, blocks, sort=True):
         return cat
     order = np.lexsort(tuple(cat[k] for k in reversed(keys)))   # stable
     first = np.ones(n, dtype=bool)
-    sk = [cat[k][order] for k in keys]
-    first[1:] = np.zeros(n - 1, dtype=bool)
-    for s in sk:
-        first[1:] |= s[1:] != s[:-1]
-    rows = order[first]
-    if not sort:
-        rows = np.sort(rows)
-    return take(cat, rows)
-
-
-def touching(kind, block, ids):
-    """Rows of ``block`` with a key particle among ``ids`` (bool mask)."""
-    if not block:
-        return np.zeros(0, dtype=bool)
-    return np.logical_or.reduce([np.isin(block[k], ids) for k in KEYS[kind]])
-
-
-def held(kind, block, ids):
-    """Rows a process holding particles ``ids`` keeps: a bond or contact with an end
-    among them, a particle row that is one of them."""
-    return touching(kind, block, ids)
+    for k in keys:
+        s = cat[k][order]
+        if k == keys[0]:
+            first[1:] = s[1:] != s[:-1]
+        else:
+            first[1:] |= s[1:] != s[:-1]
+    return take(cat, order[first])
 
 
 # ------------------------------------------------------------------ fast paths
@@ -98,8 +81,9 @@ def id_mask(ids, values):
     return np.isin(values, ids)
 
 
-def touching_any(kind, block, ids):
-    """:func:`touching` through :func:`id_mask` (same result, faster)."""
+def touching(kind, block, ids):
+    """Rows of ``block`` with a key particle among ``ids`` (bool mask): the rows a
+    process holding particles ``ids`` keeps, and those that travel with them."""
     if not block:
         return np.zeros(0, dtype=bool)
     keys = KEYS[kind]

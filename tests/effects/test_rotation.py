@@ -438,7 +438,7 @@ def test_rotational_timestep_bound_is_safe_and_checked():
 def test_energy_budget_closes_with_breaking_rotational_bonds_and_friction():
     # FCC block of pre-rotated spheres, random velocities and spins: almost every
     # bond breaks (in tension, shear, bending, torsion, also under compression, where
-    # the contact law takes over the normal energy: calculator._rot_break_energy).
+    # the contact law takes over the normal energy: RotationalBondRuntime.break_energy).
     # kinetic + rotational + potential + released + dissipated is conserved; residual
     # measured 1.1e-3 at dt = 0.1 dt_crit, 3e-4 at 0.05 (second order in dt for the
     # breaks; friction contacts that separate add the O(dt) term of Friction).

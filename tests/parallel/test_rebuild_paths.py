@@ -3,8 +3,8 @@
 * ``BondTable.localize`` through a position-of-id table (dense id ranges: a rank's
   own and ghost ids) = the sort + search path, errors included;
 * ``state.rows.update`` (incremental merge of migrated rows into a sorted block) =
-  ``merge`` of all blocks then the held filter; ``touching_any`` / ``id_mask`` =
-  ``touching`` / ``np.isin``;
+  ``merge`` of all blocks then the held filter; ``id_mask`` / ``touching`` =
+  ``np.isin``;
 * ``Decomposition.export_lists`` (distances only for rows near a face) = every row
   tested against every neighbour box.
 """
@@ -88,8 +88,8 @@ def test_incremental_update_equals_merge_then_held(sorted_base):
                                                                    r["id_j"]])
                                                     for r in recv]))
         old = keyed.merge("bond", [base] + recv)
-        old = keyed.take(old, np.flatnonzero(keyed.held("bond", old, mine_all)))
-        drop = ~keyed.touching_any("bond", base, mine_all)
+        old = keyed.take(old, np.flatnonzero(keyed.touching("bond", old, mine_all)))
+        drop = ~keyed.touching("bond", base, mine_all)
         new = keyed.update("bond", base, recv, drop)
         assert sorted(new) == sorted(old)
         for k in old:
@@ -102,15 +102,15 @@ def test_update_without_changes_returns_the_block():
     assert keyed.update("bond", base, [], np.zeros(2, bool)) is base
 
 
-def test_id_mask_and_touching_any_equal_isin():
+def test_id_mask_and_touching_equal_isin():
     rng = np.random.default_rng(2)
     for span in (50, 10**12):
         v = rng.integers(0, span, 1000)
         ids = rng.choice(v, 30)
         assert np.array_equal(keyed.id_mask(ids, v), np.isin(v, ids))
         blk = {"lo": v, "hi": rng.integers(0, span, 1000)}
-        assert np.array_equal(keyed.touching_any("pair", blk, ids),
-                              keyed.touching("pair", blk, ids))
+        assert np.array_equal(keyed.touching("pair", blk, ids),
+                              np.isin(blk["lo"], ids) | np.isin(blk["hi"], ids))
     assert keyed.id_mask([], [1, 2]).tolist() == [False, False]
 
 
