@@ -136,8 +136,12 @@ class Context:
     virial (if ``want_vir``), ``box``, ``per``, ``dim``, ``nlist`` and ``pb`` (pair
     list, pair row -> bond row or -1), ``intact`` (bond rows intact after this
     evaluation's staging), ``still`` (particles have not moved since the last
-    evaluation), ``calc`` (the calculator: its public parameters), and
-    ``reduce(values, op)`` (a collective sum/max over ranks; serial: identity).
+    evaluation), ``calc`` (the calculator: its public parameters),
+    ``reduce(values, op)`` (a collective sum/max over ranks; serial: identity),
+    ``error(message)`` (the LSMError to raise, naming the rank under MPI), ``r_max``
+    and ``skin`` (global largest radius, Verlet skin), ``halo`` (MPI ghost halo or
+    None), ``pair_runtimes`` (the scene's contact laws, for a bond's break energy) and
+    ``want_stresses``.
     """
 
     def __init__(self, **kw):
