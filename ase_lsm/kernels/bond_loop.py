@@ -18,7 +18,7 @@ rows. Serial callers pass ``n_local = len(x)``: every weight is exactly 1.0.
 import numpy as np
 from numba import njit
 
-from .geometry import separation, separation_hoisted
+from .geometry import separation_hoisted
 from .quaternion import rotate, rotate_t
 
 
@@ -153,8 +153,10 @@ def bond_loop_2d(x, bi, bj, r0, k, r_break, intact, box, per,
 @njit(cache=True)
 def bond_lengths(x, bi, bj, box, per, out):
     """Current length of every bond (intact or not) into ``out``."""
+    px, py, pz = per[0], per[1], per[2]
+    lx, ly, lz = box[0], box[1], box[2]
     for b in range(bi.shape[0]):
-        dx, dy, dz = separation(x, bi[b], bj[b], box, per)
+        dx, dy, dz = separation_hoisted(x, bi[b], bj[b], px, py, pz, lx, ly, lz)
         out[b] = np.sqrt(dx * dx + dy * dy + dz * dz)
 
 
@@ -313,10 +315,12 @@ def rot_bond_frames(x, q, bi, bj, box, per, planar, frame):
     The common perpendicular direction is z in 2D (``planar``: twist then vanishes
     identically), otherwise e x (the axis least aligned with e), normalised.
     """
+    px, py, pz = per[0], per[1], per[2]
+    lx, ly, lz = box[0], box[1], box[2]
     for b in range(bi.shape[0]):
         i = bi[b]
         j = bj[b]
-        dx, dy, dz = separation(x, i, j, box, per)
+        dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
         r = np.sqrt(dx * dx + dy * dy + dz * dz)
         ex = dx / r
         ey = dy / r

@@ -20,7 +20,7 @@ bonded pairs, ``law`` row masks, virial) are those of the other pair loops.
 import numpy as np
 from numba import njit
 
-from .geometry import separation
+from .geometry import separation_hoisted
 from .quaternion import turned_minus_identity
 
 
@@ -30,6 +30,8 @@ def pair_law_loop(normal, p, x, radius, pi, pj, pb, sel, npairs, intact, box, pe
     """Forces of a history-free contact law. Returns (energy, bad_pair)."""
     e_tot = 0.0
     bad = -1
+    px, py, pz = per[0], per[1], per[2]
+    lx, ly, lz = box[0], box[1], box[2]
     for k in range(npairs):
         b = pb[k]
         if b >= 0 and intact[b]:
@@ -38,7 +40,7 @@ def pair_law_loop(normal, p, x, radius, pi, pj, pb, sel, npairs, intact, box, pe
             continue
         i = pi[k]
         j = pj[k]
-        dx, dy, dz = separation(x, i, j, box, per)
+        dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
         r2 = dx * dx + dy * dy + dz * dz
         rs = radius[i] + radius[j]
         if r2 >= rs * rs:
@@ -124,6 +126,8 @@ def frictional_loop(law, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, sel,
     e_tot = 0.0
     e_diss = 0.0
     bad = -1
+    px, py, pz = per[0], per[1], per[2]
+    lx, ly, lz = box[0], box[1], box[2]
     for k in range(npairs):
         new_active[k] = False
         new_slip[k] = False
@@ -138,7 +142,7 @@ def frictional_loop(law, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, sel,
         i = pi[k]
         j = pj[k]
         w = 1.0 if (i < n_local and j < n_local) else 0.5
-        dx, dy, dz = separation(x, i, j, box, per)
+        dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
         r2 = dx * dx + dy * dy + dz * dz
         rs = radius[i] + radius[j]
         if r2 >= rs * rs:
@@ -289,10 +293,12 @@ def law_stiffness(normal, p, x, radius, pi, pj, npairs, box, per, d_ref, kn, kt)
     """Tangent normal stiffness dF_n/dd and the law's shear stiffness per pair row, at
     the larger of the current overlap and ``d_ref`` R* (never zero for a law that
     stiffens with overlap), by a central difference of ``normal``."""
+    px, py, pz = per[0], per[1], per[2]
+    lx, ly, lz = box[0], box[1], box[2]
     for k in range(npairs):
         i = pi[k]
         j = pj[k]
-        dx, dy, dz = separation(x, i, j, box, per)
+        dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
         ri = radius[i]
         rj = radius[j]
         rs = ri + rj

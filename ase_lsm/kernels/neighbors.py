@@ -12,7 +12,7 @@ fewer than 3 cells), with d the minimum-image separation.
 import numpy as np
 from numba import njit
 
-from .geometry import separation, separation_hoisted
+from .geometry import separation_hoisted
 
 
 @njit(cache=True)
@@ -79,39 +79,55 @@ def build_pairs(x, radius, skin, ncell, per, box, cell_of, cell_start, order,
     ox = _axis_offsets(ncell[0], per[0])
     oy = _axis_offsets(ncell[1], per[1])
     oz = _axis_offsets(ncell[2], per[2])
-    ny = ncell[1]
-    nz = ncell[2]
+    # scalars, not array reads: numba cannot prove that the stores into out_i/out_j
+    # leave ncell/per/box unchanged, and re-reading them every candidate costs more
+    # than the distance test
+    nx, ny, nz = ncell[0], ncell[1], ncell[2]
+    px, py, pz = per[0], per[1], per[2]
+    lx, ly, lz = box[0], box[1], box[2]
     for s in range(order.shape[0]):
         i = order[s]
         c = cell_of[i]
         cz = c % nz
         cy = (c // nz) % ny
         cx = c // (nz * ny)
+        xi = x[i, 0]
+        yi = x[i, 1]
+        zi = x[i, 2]
+        ri = radius[i]
         for a in range(ox.shape[0]):
             gx = cx + ox[a]
-            if per[0]:
-                gx %= ncell[0]
-            elif gx < 0 or gx >= ncell[0]:
+            if px:
+                gx %= nx
+            elif gx < 0 or gx >= nx:
                 continue
             for b in range(oy.shape[0]):
                 gy = cy + oy[b]
-                if per[1]:
-                    gy %= ncell[1]
-                elif gy < 0 or gy >= ncell[1]:
+                if py:
+                    gy %= ny
+                elif gy < 0 or gy >= ny:
                     continue
                 for e in range(oz.shape[0]):
                     gz = cz + oz[e]
-                    if per[2]:
-                        gz %= ncell[2]
-                    elif gz < 0 or gz >= ncell[2]:
+                    if pz:
+                        gz %= nz
+                    elif gz < 0 or gz >= nz:
                         continue
                     g = (gx * ny + gy) * nz + gz
                     for t in range(cell_start[g], cell_start[g + 1]):
                         j = order[t]
                         if j <= i:
                             continue
-                        dx, dy, dz = separation(x, i, j, box, per)
-                        rc = radius[i] + radius[j] + skin
+                        dx = x[j, 0] - xi
+                        dy = x[j, 1] - yi
+                        dz = x[j, 2] - zi
+                        if px:
+                            dx -= lx * np.rint(dx / lx)
+                        if py:
+                            dy -= ly * np.rint(dy / ly)
+                        if pz:
+                            dz -= lz * np.rint(dz / lz)
+                        rc = ri + radius[j] + skin
                         if dx * dx + dy * dy + dz * dz < rc * rc:
                             if npair < cap:
                                 out_i[npair] = i

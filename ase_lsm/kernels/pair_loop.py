@@ -11,7 +11,7 @@ its energy and virial with weight 1/2; serial callers pass ``n_local = len(x)``.
 import numpy as np
 from numba import njit
 
-from .geometry import separation
+from .geometry import separation_hoisted
 
 
 @njit(cache=True)
@@ -26,6 +26,8 @@ def repulsion_loop(x, radius, pi, pj, pb, law, npairs, intact, k, box, per,
     e_tot = 0.0
     worst = 0.0
     bad = -1
+    px, py, pz = per[0], per[1], per[2]
+    lx, ly, lz = box[0], box[1], box[2]
     for p in range(npairs):
         b = pb[p]
         if b >= 0 and intact[b]:
@@ -34,7 +36,7 @@ def repulsion_loop(x, radius, pi, pj, pb, law, npairs, intact, k, box, per,
             continue
         i = pi[p]
         j = pj[p]
-        dx, dy, dz = separation(x, i, j, box, per)
+        dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
         r2 = dx * dx + dy * dy + dz * dz
         rs = radius[i] + radius[j]
         if r2 >= rs * rs:

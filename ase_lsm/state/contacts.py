@@ -13,6 +13,8 @@ touching pairs are carried to the new rows by global id pair (never by local ind
 """
 import numpy as np
 
+from ..kernels.history import remap_history
+
 
 class ContactTable:
     def __init__(self):
@@ -65,33 +67,22 @@ class ContactTable:
         """Re-attach committed history to a new pair list given by global ids.
 
         Vectors are carried in the canonical orientation (lower id -> higher id) and
-        turned to each new row's own orientation i -> j.
+        turned to each new row's own orientation i -> j (``kernels/history.py``:
+        a hash of the old active keys, one pass over each list).
         """
-        id_i = np.asarray(id_i, dtype=np.int64)
-        id_j = np.asarray(id_j, dtype=np.int64)
-        lo = np.minimum(id_i, id_j)
-        hi = np.maximum(id_i, id_j)
-        sign_new = np.where(id_i <= id_j, 1.0, -1.0)
+        id_i = np.ascontiguousarray(id_i, dtype=np.int64)
+        id_j = np.ascontiguousarray(id_j, dtype=np.int64)
         old_keys, old_sign = self.keys, self.sign
         ft, d0, slip, active = self.ft, self.d0, self.slip, self.active
-        self._alloc(len(lo))
-        if len(old_keys) and active.any() and len(lo):
-            keep = np.flatnonzero(active)
-            base = int(max(old_keys[keep].max(), hi.max())) + 1
-            ok = old_keys[keep, 0] * base + old_keys[keep, 1]
-            order = np.argsort(ok)
-            ok = ok[order]
-            nk = lo * base + hi
-            pos = np.minimum(np.searchsorted(ok, nk), len(ok) - 1)
-            hit = ok[pos] == nk
-            src = keep[order[pos[hit]]]
-            turn = (old_sign[src] * sign_new[hit])[:, None]
-            self.ft[hit] = ft[src] * turn
-            self.d0[hit] = d0[src] * turn
-            self.slip[hit] = slip[src]
-            self.active[hit] = True
-        self.keys = np.stack([lo, hi], axis=1)
-        self.sign = sign_new
+        self._alloc(len(id_i))
+        self.keys = np.empty((len(id_i), 2), dtype=np.int64)
+        self.sign = np.empty(len(id_i))
+        if len(old_keys) == 0:
+            old_keys = np.zeros((0, 2), dtype=np.int64)
+            old_sign = np.zeros(0)
+            active = np.zeros(0, dtype=np.bool_)
+        remap_history(old_keys, old_sign, ft, d0, slip, active, id_i, id_j,
+                      self.keys, self.sign, self.ft, self.d0, self.slip, self.active)
 
     def stage(self, e_diss):
         self.staged_diss = float(e_diss)

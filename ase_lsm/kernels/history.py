@@ -1,0 +1,91 @@
+"""Carry contact history to a rebuilt pair list, in O(pairs).
+
+The committed history of a contact is keyed by its particles' global ids
+``(lo, hi)``, lo < hi (``state/contacts.py``). After a rebuild each new pair row
+looks its key up in an open-addressing hash table of the old active rows (linear
+probing, capacity a power of two >= 2 x the active rows), instead of sorting the
+old keys and binary-searching them: one pass over each list, no temporaries of the
+lists' size beyond the table.
+"""
+import numpy as np
+from numba import njit
+
+_EMPTY = -1
+
+
+@njit(cache=True, inline="always")
+def _slot(lo, hi, mask):
+    # 64-bit mix of the two ids (splitmix64 finaliser on lo * phi + hi)
+    h = np.uint64(lo) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(hi)
+    h ^= h >> np.uint64(31)
+    h *= np.uint64(0xBF58476D1CE4E5B9)
+    h ^= h >> np.uint64(29)
+    return np.int64(h & np.uint64(mask))
+
+
+@njit(cache=True)
+def remap_history(old_keys, old_sign, ft, d0, slip, active, id_i, id_j,
+                  new_keys, new_sign, new_ft, new_d0, new_slip, new_active):
+    """Attach the old active rows' history to the new rows (given by global ids).
+
+    Writes ``new_keys`` (lo, hi), ``new_sign`` (+1 if id_i <= id_j else -1) for every
+    new row, and for a row whose key was active before: ``new_ft``, ``new_d0``
+    turned to the row's orientation (``old_sign * new_sign``), ``new_slip`` and
+    ``new_active = True``. Other rows must come zeroed. If an old key appears twice
+    (never in a half list), the first active row wins. Returns the number of rows
+    that found their history.
+    """
+    n_act = 0
+    for k in range(active.shape[0]):
+        if active[k]:
+            n_act += 1
+    cap = 16
+    while cap < 2 * n_act:
+        cap *= 2
+    mask = cap - 1
+    # slots (row, lo, hi) side by side: one cache line per probe
+    table = np.full((cap, 3), _EMPTY, dtype=np.int64)
+    for k in range(active.shape[0]):
+        if not active[k]:
+            continue
+        lo = old_keys[k, 0]
+        hi = old_keys[k, 1]
+        s = _slot(lo, hi, mask)
+        while True:
+            if table[s, 0] == _EMPTY:
+                table[s, 0] = k
+                table[s, 1] = lo
+                table[s, 2] = hi
+                break
+            if table[s, 1] == lo and table[s, 2] == hi:
+                break
+            s = (s + 1) & mask
+    found = 0
+    for m in range(id_i.shape[0]):
+        a = id_i[m]
+        b = id_j[m]
+        if a <= b:
+            lo, hi, sg = a, b, 1.0
+        else:
+            lo, hi, sg = b, a, -1.0
+        new_keys[m, 0] = lo
+        new_keys[m, 1] = hi
+        new_sign[m] = sg
+        if n_act == 0:
+            continue
+        s = _slot(lo, hi, mask)
+        while True:
+            t = table[s, 0]
+            if t == _EMPTY:
+                break
+            if table[s, 1] == lo and table[s, 2] == hi:
+                turn = old_sign[t] * sg
+                for d in range(3):
+                    new_ft[m, d] = ft[t, d] * turn
+                    new_d0[m, d] = d0[t, d] * turn
+                new_slip[m] = slip[t]
+                new_active[m] = True
+                found += 1
+                break
+            s = (s + 1) & mask
+    return found
