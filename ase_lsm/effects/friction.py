@@ -36,7 +36,7 @@ class FrictionRuntime(PairRuntime):
 
     def pairs_rebuilt(self, ctx):
         nl = ctx.nlist
-        self.table.remap(ctx.ids[nl.pi[:nl.npairs]], ctx.ids[nl.pj[:nl.npairs]])
+        self.table.remap(ctx.ids, nl.pi[:nl.npairs], nl.pj[:nl.npairs])
 
     def evaluate(self, ctx):
         nl = ctx.nlist
@@ -77,7 +77,8 @@ class FrictionRuntime(PairRuntime):
         # references suffice; the staged ones are written by every evaluation
         c = self.table
         out = super().stash()
-        out["committed"] = (c.ft, c.d0, c.slip, c.active, c.keys, c.sign)
+        out["committed"] = (c.ft, c.d0, c.slip, c.active, c.keys, c.sign, c.rows,
+                            c.row_ids)
         out["new"] = tuple(a.copy() for a in (c.new_ft, c.new_d0, c.new_slip,
                                               c.new_active))
         out["staged_diss"] = c.staged_diss
@@ -86,7 +87,8 @@ class FrictionRuntime(PairRuntime):
     def unstash(self, saved):
         super().unstash(saved)
         c = self.table
-        c.ft, c.d0, c.slip, c.active, c.keys, c.sign = saved["committed"]
+        (c.ft, c.d0, c.slip, c.active, c.keys, c.sign, c.rows,
+         c.row_ids) = saved["committed"]
         c.new_ft, c.new_d0, c.new_slip, c.new_active = saved["new"]
         c.staged_diss = saved["staged_diss"]
 

@@ -112,9 +112,9 @@ def bond_loop_2d(x, bi, bj, r0, k, r_break, intact, box, per,
         dx = x[j, 0] - x[i, 0]
         dy = x[j, 1] - x[i, 1]
         if px:
-            dx -= lx * np.rint(dx / lx)
+            dx -= lx * np.rint(dx * (1.0 / lx))
         if py:
-            dy -= ly * np.rint(dy / ly)
+            dy -= ly * np.rint(dy * (1.0 / ly))
         r = np.sqrt(dx * dx + dy * dy)
         r_now[b] = r
         if r > r_break[b]:

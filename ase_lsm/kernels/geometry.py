@@ -4,35 +4,24 @@ from numba import njit
 
 
 @njit(cache=True, inline="always")
-def separation(x, i, j, box, per):
+def separation_hoisted(x, i, j, px, py, pz, lx, ly, lz):
     """Vector x[j] - x[i], wrapped to the nearest periodic image on periodic axes.
 
-    box : (3,) float64, orthorhombic periodic lengths; per : (3,) bool.
-    """
+    The periodic flags and orthorhombic lengths come as scalars, read from the
+    ``per``/``box`` arrays once before the loop: numba cannot prove that force
+    stores leave those arrays unchanged, and re-reading them for every pair made
+    the wrap cost ~20 ns per pair (measured, granular scene)."""
     dx = x[j, 0] - x[i, 0]
     dy = x[j, 1] - x[i, 1]
     dz = x[j, 2] - x[i, 2]
-    if per[0]:
-        dx -= box[0] * np.rint(dx / box[0])
-    if per[1]:
-        dy -= box[1] * np.rint(dy / box[1])
-    if per[2]:
-        dz -= box[2] * np.rint(dz / box[2])
-    return dx, dy, dz
-
-
-@njit(cache=True, inline="always")
-def separation_hoisted(x, i, j, px, py, pz, lx, ly, lz):
-    """:func:`separation` with the periodic flags and lengths passed as scalars: loops
-    hoist them out of the loop body (numba cannot prove that force stores leave the
-    ``box``/``per`` arrays unchanged, so array reads would repeat every iteration)."""
-    dx = x[j, 0] - x[i, 0]
-    dy = x[j, 1] - x[i, 1]
-    dz = x[j, 2] - x[i, 2]
+    # 1 / l is loop-invariant (hoisted by the compiler): a multiply, not a divide.
+    # rint(d / l) and rint(d * (1 / l)) can only differ where d / l is within an
+    # ulp of a half-integer, i.e. |d| = l / 2 >= the interaction range (cells are
+    # refused below two ranges), so no interacting pair's image changes.
     if px:
-        dx -= lx * np.rint(dx / lx)
+        dx -= lx * np.rint(dx * (1.0 / lx))
     if py:
-        dy -= ly * np.rint(dy / ly)
+        dy -= ly * np.rint(dy * (1.0 / ly))
     if pz:
-        dz -= lz * np.rint(dz / lz)
+        dz -= lz * np.rint(dz * (1.0 / lz))
     return dx, dy, dz

@@ -89,3 +89,54 @@ def remap_history(old_keys, old_sign, ft, d0, slip, active, id_i, id_j,
                 break
             s = (s + 1) & mask
     return found
+
+
+@njit(cache=True)
+def remap_history_rows(old_ri, old_rj, old_sign, ft, d0, slip, active, n_rows,
+                       pi, pj, id_i, id_j, new_keys, new_sign, new_ft, new_d0,
+                       new_slip, new_active):
+    """:func:`remap_history` when the particle rows are those of the old list
+    (``old_ri, old_rj``: its local rows): the old active rows are bucketed by their
+    lower row (a counting sort, CSR) and each new row (``pi, pj``) scans the bucket
+    of its lower row. The same result as matching global ids, with the lists'
+    locality (no hashing). ``id_i, id_j``: global ids of the new rows."""
+    start = np.zeros(n_rows + 1, dtype=np.int64)
+    for k in range(active.shape[0]):
+        if active[k]:
+            start[min(old_ri[k], old_rj[k]) + 1] += 1
+    for a in range(n_rows):
+        start[a + 1] += start[a]
+    fill = start[:n_rows].copy()
+    entry = np.empty(start[n_rows], dtype=np.int64)
+    for k in range(active.shape[0]):
+        if active[k]:
+            a = min(old_ri[k], old_rj[k])
+            entry[fill[a]] = k
+            fill[a] += 1
+    found = 0
+    for m in range(pi.shape[0]):
+        a = id_i[m]
+        b = id_j[m]
+        if a <= b:
+            new_keys[m, 0] = a
+            new_keys[m, 1] = b
+            sg = 1.0
+        else:
+            new_keys[m, 0] = b
+            new_keys[m, 1] = a
+            sg = -1.0
+        new_sign[m] = sg
+        lo = min(pi[m], pj[m])
+        hi = max(pi[m], pj[m])
+        for e in range(start[lo], start[lo + 1]):
+            t = entry[e]
+            if max(old_ri[t], old_rj[t]) == hi:
+                turn = old_sign[t] * sg
+                for d in range(3):
+                    new_ft[m, d] = ft[t, d] * turn
+                    new_d0[m, d] = d0[t, d] * turn
+                new_slip[m] = slip[t]
+                new_active[m] = True
+                found += 1
+                break
+    return found

@@ -88,8 +88,12 @@ def damped_kick(p, f, m, h, alpha, damped, fixed, dim):
             fd = f[a, d]
             if not np.isfinite(fd):
                 ok = False
+            if not damped[a]:
+                # plain kick: nothing removed (the sum below would add exact zeros)
+                p[a, d] += h * fd
+                continue
             plain = p[a, d] + h * fd
-            if damped[a] and p[a, d] != 0.0:
+            if p[a, d] != 0.0:
                 fd -= alpha * abs(fd) * np.sign(p[a, d])
             new = p[a, d] + h * fd
             removed += 0.5 * (plain * plain - new * new) / m[a]

@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 
 from .geometry import separation_hoisted
-from .quaternion import turned_minus_identity
+from .quaternion import minus_identity, relative_rotation
 
 
 @njit(cache=True)
@@ -128,6 +128,12 @@ def frictional_loop(law, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, sel,
     bad = -1
     px, py, pz = per[0], per[1], per[2]
     lx, ly, lz = box[0], box[1], box[2]
+    # Pass 1, without data-dependent branches: clear the proposals and list the rows
+    # with work (touching, or touching at the committed step). About half the rows
+    # of a skin list do not touch; deciding that with a branch per row costs a
+    # misprediction each time (measured: the branch-free test takes half the time).
+    todo = np.empty(npairs, dtype=np.int64)
+    nw = 0
     for k in range(npairs):
         new_active[k] = False
         new_slip[k] = False
@@ -135,10 +141,19 @@ def frictional_loop(law, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, sel,
         new_ft[k, 1] = 0.0
         new_ft[k, 2] = 0.0
         b = pb[k]
-        if b >= 0 and intact[b]:
-            continue
-        if not sel[k]:
-            continue
+        skip = (b >= 0 and intact[b]) or not sel[k]
+        i = pi[k]
+        j = pj[k]
+        dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
+        rs = radius[i] + radius[j]
+        # not (r2 >= rs^2), so that a NaN separation reaches pass 2 and its forces
+        near = not (dx * dx + dy * dy + dz * dz >= rs * rs)
+        todo[nw] = k
+        nw += (near | active[k]) & (not skip)
+    # Pass 2: the contact law on those rows, in row order (the same operations in
+    # the same order as one loop over every row)
+    for t in range(nw):
+        k = todo[t]
         i = pi[k]
         j = pj[k]
         w = 1.0 if (i < n_local and j < n_local) else 0.5
@@ -202,18 +217,20 @@ def frictional_loop(law, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, sel,
                 # phi x (l0 + l)/2, matching velocity Verlet's trapezoidal kicks)
                 ci = radius[i] / rs
                 cj = radius[j] / rs
-                ax_, ay_, az_ = turned_minus_identity(q, q_ref, i, ci * d0[k, 0],
-                                                      ci * d0[k, 1], ci * d0[k, 2], False)
-                bx_, by_, bz_ = turned_minus_identity(q, q_ref, i, ci * dx, ci * dy,
-                                                      ci * dz, True)
+                # each particle's rotation once, applied to both levers
+                qw, qx, qy, qz = relative_rotation(q, q_ref, i)
+                ax_, ay_, az_ = minus_identity(qw, qx, qy, qz, ci * d0[k, 0],
+                                               ci * d0[k, 1], ci * d0[k, 2], False)
+                bx_, by_, bz_ = minus_identity(qw, qx, qy, qz, ci * dx, ci * dy,
+                                               ci * dz, True)
                 rix = 0.5 * (ax_ - bx_)
                 riy = 0.5 * (ay_ - by_)
                 riz = 0.5 * (az_ - bz_)
-                ax_, ay_, az_ = turned_minus_identity(q, q_ref, j, -cj * d0[k, 0],
-                                                      -cj * d0[k, 1], -cj * d0[k, 2],
-                                                      False)
-                bx_, by_, bz_ = turned_minus_identity(q, q_ref, j, -cj * dx, -cj * dy,
-                                                      -cj * dz, True)
+                qw, qx, qy, qz = relative_rotation(q, q_ref, j)
+                ax_, ay_, az_ = minus_identity(qw, qx, qy, qz, -cj * d0[k, 0],
+                                               -cj * d0[k, 1], -cj * d0[k, 2], False)
+                bx_, by_, bz_ = minus_identity(qw, qx, qy, qz, -cj * dx, -cj * dy,
+                                               -cj * dz, True)
                 ux += 0.5 * (ax_ - bx_) - rix
                 uy += 0.5 * (ay_ - by_) - riy
                 uz += 0.5 * (az_ - bz_) - riz

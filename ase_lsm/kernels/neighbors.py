@@ -66,6 +66,26 @@ def _axis_offsets(nd, periodic):
     return np.array([-1, 0, 1])
 
 
+@njit(cache=True, inline="always")
+def _z_runs(cz, nz, periodic):
+    """The z neighbour cells of cell row cz as at most two runs of consecutive
+    cells (lo0..hi0, then lo1..hi1; hi1 < lo1 if there is one), in the order of
+    :func:`_axis_offsets` (-1, 0, +1 with wrapping)."""
+    if not periodic:
+        return max(cz - 1, 0), min(cz + 1, nz - 1), 1, 0
+    if nz == 1:
+        return 0, 0, 1, 0
+    if nz == 2:
+        if cz == 0:
+            return 0, 1, 1, 0
+        return 1, 1, 0, 0
+    if cz == 0:
+        return nz - 1, nz - 1, 0, 1
+    if cz == nz - 1:
+        return nz - 2, nz - 1, 0, 0
+    return cz - 1, cz + 1, 1, 0
+
+
 @njit(cache=True)
 def build_pairs(x, radius, skin, ncell, per, box, cell_of, cell_start, order,
                 out_i, out_j):
@@ -78,7 +98,6 @@ def build_pairs(x, radius, skin, ncell, per, box, cell_of, cell_start, order,
     npair = 0
     ox = _axis_offsets(ncell[0], per[0])
     oy = _axis_offsets(ncell[1], per[1])
-    oz = _axis_offsets(ncell[2], per[2])
     # scalars, not array reads: numba cannot prove that the stores into out_i/out_j
     # leave ncell/per/box unchanged, and re-reading them every candidate costs more
     # than the distance test
@@ -95,26 +114,40 @@ def build_pairs(x, radius, skin, ncell, per, box, cell_of, cell_start, order,
         yi = x[i, 1]
         zi = x[i, 2]
         ri = radius[i]
+        zlo0, zhi0, zlo1, zhi1 = _z_runs(cz, nz, pz)
         for a in range(ox.shape[0]):
             gx = cx + ox[a]
-            if px:
-                gx %= nx
-            elif gx < 0 or gx >= nx:
-                continue
+            if gx < 0:
+                if not px:
+                    continue
+                gx += nx
+            elif gx >= nx:
+                if not px:
+                    continue
+                gx -= nx
             for b in range(oy.shape[0]):
                 gy = cy + oy[b]
-                if py:
-                    gy %= ny
-                elif gy < 0 or gy >= ny:
-                    continue
-                for e in range(oz.shape[0]):
-                    gz = cz + oz[e]
-                    if pz:
-                        gz %= nz
-                    elif gz < 0 or gz >= nz:
+                if gy < 0:
+                    if not py:
                         continue
-                    g = (gx * ny + gy) * nz + gz
-                    for t in range(cell_start[g], cell_start[g + 1]):
+                    gy += ny
+                elif gy >= ny:
+                    if not py:
+                        continue
+                    gy -= ny
+                # the z neighbours of a column are consecutive cells, so their
+                # particles are one run of `order` (two where z wraps)
+                base = (gx * ny + gy) * nz
+                for seg in range(2):
+                    if seg == 0:
+                        t0 = cell_start[base + zlo0]
+                        t1 = cell_start[base + zhi0 + 1]
+                    else:
+                        if zhi1 < zlo1:
+                            break
+                        t0 = cell_start[base + zlo1]
+                        t1 = cell_start[base + zhi1 + 1]
+                    for t in range(t0, t1):
                         j = order[t]
                         if j <= i:
                             continue
@@ -122,11 +155,11 @@ def build_pairs(x, radius, skin, ncell, per, box, cell_of, cell_start, order,
                         dy = x[j, 1] - yi
                         dz = x[j, 2] - zi
                         if px:
-                            dx -= lx * np.rint(dx / lx)
+                            dx -= lx * np.rint(dx * (1.0 / lx))
                         if py:
-                            dy -= ly * np.rint(dy / ly)
+                            dy -= ly * np.rint(dy * (1.0 / ly))
                         if pz:
-                            dz -= lz * np.rint(dz / lz)
+                            dz -= lz * np.rint(dz * (1.0 / lz))
                         rc = ri + radius[j] + skin
                         if dx * dx + dy * dy + dz * dz < rc * rc:
                             if npair < cap:

@@ -38,15 +38,22 @@ def rotate_t(q, a, vx, vy, vz):
 
 
 @njit(cache=True, inline="always")
-def turned_minus_identity(q, q_ref, a, vx, vy, vz, inverse):
-    """(Q - I) v, or (Q^T - I) v if ``inverse``, with Q = R(q[a]) R(q_ref[a])^T the
-    rotation of particle a since q_ref (world frame)."""
+def relative_rotation(q, q_ref, a):
+    """The unit quaternion of R(q[a]) R(q_ref[a])^T, the rotation of particle a since
+    q_ref (world frame), as a tuple (w, x, y, z)."""
     w1, x1, y1, z1 = q[a, 0], q[a, 1], q[a, 2], q[a, 3]
     w2, x2, y2, z2 = q_ref[a, 0], -q_ref[a, 1], -q_ref[a, 2], -q_ref[a, 3]
     w = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
     x = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
     y = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
     z = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+    return w, x, y, z
+
+
+@njit(cache=True, inline="always")
+def minus_identity(w, x, y, z, vx, vy, vz, inverse):
+    """(Q - I) v, or (Q^T - I) v if ``inverse``, for the rotation Q of the unit
+    quaternion (w, x, y, z)."""
     if inverse:
         x, y, z = -x, -y, -z
     tx = 2.0 * (y * vz - z * vy)
@@ -54,3 +61,4 @@ def turned_minus_identity(q, q_ref, a, vx, vy, vz, inverse):
     tz = 2.0 * (x * vy - y * vx)
     return (w * tx + (y * tz - z * ty), w * ty + (z * tx - x * tz),
             w * tz + (x * ty - y * tx))
+

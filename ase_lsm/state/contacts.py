@@ -13,7 +13,8 @@ touching pairs are carried to the new rows by global id pair (never by local ind
 """
 import numpy as np
 
-from ..kernels.history import remap_history
+from ..kernels.history import remap_history, remap_history_rows
+from ..kernels.integrate import same_values
 
 
 class ContactTable:
@@ -21,6 +22,10 @@ class ContactTable:
         self._alloc(0)
         self.keys = np.zeros((0, 2), dtype=np.int64)
         self.sign = np.zeros(0)
+        # local rows of the list the history is attached to, and the ids of the
+        # particle rows then (None: unknown, e.g. after install)
+        self.rows = np.zeros((0, 2), dtype=np.int64)
+        self.row_ids = None
         self.e_dissipated = 0.0      # committed frictional dissipation [energy]
         self.staged_diss = 0.0
 
@@ -58,31 +63,49 @@ class ContactTable:
         self.d0[:] = rows["d0"]
         self.slip[:] = rows["slip"]
         self.active[:] = True
+        self.rows = np.zeros((0, 2), dtype=np.int64)
+        self.row_ids = None
         self.staged_diss = 0.0
 
     def __len__(self):
         return len(self.ft)
 
-    def remap(self, id_i, id_j):
-        """Re-attach committed history to a new pair list given by global ids.
+    def remap(self, ids, pi, pj):
+        """Re-attach committed history to a new pair list: rows ``pi, pj`` (local)
+        of particles with global ids ``ids``.
 
-        Vectors are carried in the canonical orientation (lower id -> higher id) and
-        turned to each new row's own orientation i -> j (``kernels/history.py``:
-        a hash of the old active keys, one pass over each list).
+        History is matched by global id pair; vectors are carried in the canonical
+        orientation (lower id -> higher id) and turned to each new row's own
+        orientation i -> j. When the particle rows are those of the last remap
+        (same ids in the same rows: serial runs between rebuilds), the old rows are
+        bucketed by local row (``remap_history_rows``); otherwise (migration, a
+        loaded state) the old keys are hashed (``remap_history``). Both give the
+        same table.
         """
-        id_i = np.ascontiguousarray(id_i, dtype=np.int64)
-        id_j = np.ascontiguousarray(id_j, dtype=np.int64)
+        ids = np.ascontiguousarray(ids, dtype=np.int64)
+        pi = np.ascontiguousarray(pi, dtype=np.int64)
+        pj = np.ascontiguousarray(pj, dtype=np.int64)
+        id_i = ids[pi]
+        id_j = ids[pj]
         old_keys, old_sign = self.keys, self.sign
         ft, d0, slip, active = self.ft, self.d0, self.slip, self.active
-        self._alloc(len(id_i))
-        self.keys = np.empty((len(id_i), 2), dtype=np.int64)
-        self.sign = np.empty(len(id_i))
+        same_rows = self.row_ids is not None and same_values(self.row_ids, ids)
+        self._alloc(len(pi))
+        self.keys = np.empty((len(pi), 2), dtype=np.int64)
+        self.sign = np.empty(len(pi))
         if len(old_keys) == 0:
             old_keys = np.zeros((0, 2), dtype=np.int64)
             old_sign = np.zeros(0)
             active = np.zeros(0, dtype=np.bool_)
-        remap_history(old_keys, old_sign, ft, d0, slip, active, id_i, id_j,
-                      self.keys, self.sign, self.ft, self.d0, self.slip, self.active)
+        new = (self.keys, self.sign, self.ft, self.d0, self.slip, self.active)
+        if same_rows:
+            remap_history_rows(self.rows[:, 0], self.rows[:, 1], old_sign, ft, d0,
+                               slip, active, len(ids), pi, pj, id_i, id_j, *new)
+        else:
+            remap_history(old_keys, old_sign, ft, d0, slip, active, id_i, id_j,
+                          *new)
+        self.row_ids = ids.copy()
+        self.rows = np.stack([pi, pj], axis=1)
 
     def stage(self, e_diss):
         self.staged_diss = float(e_diss)
@@ -103,4 +126,6 @@ class ContactTable:
     def nbytes(self):
         return sum(a.nbytes for a in (self.ft, self.d0, self.slip, self.active,
                                       self.new_ft, self.new_d0, self.new_slip,
-                                      self.new_active, self.keys))
+                                      self.new_active, self.keys, self.sign,
+                                      self.rows)) + \
+            (0 if self.row_ids is None else self.row_ids.nbytes)
