@@ -38,17 +38,18 @@ def kick_drift(x, p, f, m, dt, dim):
     vmax2 = 0.0
     nan = False
     nd = 3 if dim == 3 else 2
+    # the fastest particle by |p|^2 > vmax^2 m^2: no division per component
+    # (the speed is for the guard; positions keep ASE's x + dt p / m)
     for a in range(x.shape[0]):
-        inv = m[a]
-        v2 = 0.0
+        ma = m[a]
+        p2 = 0.0
         for d in range(nd):
             p[a, d] += hdt * f[a, d]
-            x[a, d] = x[a, d] + dt * p[a, d] / inv
-            v = p[a, d] / inv
-            v2 += v * v
-        if v2 > vmax2:
-            vmax2 = v2
-        elif v2 != v2:
+            x[a, d] = x[a, d] + dt * p[a, d] / ma
+            p2 += p[a, d] * p[a, d]
+        if p2 > vmax2 * (ma * ma):
+            vmax2 = p2 / (ma * ma)
+        elif p2 != p2:
             nan = True          # a NaN velocity (input) must not hide as "slow"
     return np.nan if nan else np.sqrt(vmax2)
 
@@ -110,14 +111,14 @@ def drift(x, p, m, dt, fixed, dim):
     for a in range(x.shape[0]):
         if fixed[a]:
             continue
-        v2 = 0.0
+        ma = m[a]
+        p2 = 0.0
         for d in range(nd):
-            x[a, d] = x[a, d] + dt * p[a, d] / m[a]
-            v = p[a, d] / m[a]
-            v2 += v * v
-        if v2 > vmax2:
-            vmax2 = v2
-        elif v2 != v2:
+            x[a, d] = x[a, d] + dt * p[a, d] / ma
+            p2 += p[a, d] * p[a, d]
+        if p2 > vmax2 * (ma * ma):
+            vmax2 = p2 / (ma * ma)
+        elif p2 != p2:
             nan = True          # a NaN velocity (input) must not hide as "slow"
     return np.nan if nan else np.sqrt(vmax2)
 
