@@ -114,6 +114,8 @@ class LatticeSolid(Calculator):
         self._peeking = False
         self._deferring = False
         self._dirty = False
+        self._step_energy = True        # evaluate_step: compute the energy too?
+        self._energy_skipped = False    # the last evaluation skipped the energy
         #: set by the stability guard to stop before an evaluation (parallel: reduced)
         self.halt_reason = None
         self._p_eval = None
@@ -191,17 +193,43 @@ class LatticeSolid(Calculator):
             self.reset()
         return changed
 
-    def evaluate_step(self, atoms):
+    def evaluate_step(self, atoms, energy=True):
         """The integrators' in-place force evaluation at the positions their step
         wrote (``calculate(atoms, ["forces"], [])``); the records of the evaluated
         state (snapshot of positions and momenta for the cache check and the
         auto-commit) are completed later by :meth:`sync`, which the integrators call
-        before any other code runs (observers, the end of a run)."""
+        before any other code runs (observers, the end of a run).
+
+        ``energy=False``: forces only (the integrator knows nobody reads the energy
+        of this step: no observer due, no guard check, not the last step). The
+        effects then skip their energy sums (LAMMPS' ``eflag``: the loop-carried
+        sum costs ~25% of the bond loop); ``results`` holds no energy, and an
+        energy asked for later at this state is evaluated then (:meth:`get_property`).
+        """
         self._deferring = True
+        self._step_energy = bool(energy)
         try:
             self.calculate(atoms, ["forces"], [])
         finally:
             self._deferring = False
+            self._step_energy = True
+
+    def _wants_energy(self):
+        """Does this evaluation compute energies? Always, except an integrator's
+        ``evaluate_step(energy=False)``."""
+        return not (self._deferring and not self._step_energy)
+
+    def get_property(self, name, atoms=None, allow_calculation=True):
+        # an energy after a forces-only step, at the same state: evaluated without a
+        # trace (no proposal staged, nothing committed: the run is not perturbed),
+        # then kept with the step's results
+        if (self._energy_skipped and name in ("energy", "free_energy")
+                and name not in self.results and atoms is not None
+                and allow_calculation and not self.check_state(atoms)):
+            got = self.peek(atoms, ["energy", "free_energy", "energy_contributions"])
+            self.results.update(got)
+            self._energy_skipped = False
+        return super().get_property(name, atoms, allow_calculation)
 
     def sync(self, atoms):
         """Complete the records :meth:`evaluate_step` deferred (idempotent)."""
@@ -305,11 +333,11 @@ class LatticeSolid(Calculator):
                 self._q_ref = a[QUAT].copy()
         ctx = self._context(a["positions"], a.get(RADIUS), a[ID], self._tags, n,
                             want_e_atom, want_vir, "positions" not in system_changes,
-                            masses=self._masses(atoms))
+                            masses=self._masses(atoms), want_energy=self._wants_energy())
         ctx.want_stresses = "stresses" in properties
         energy, parts = self._interactions(ctx)
         energy += self._site_effects(ctx, parts)
-        if not np.isfinite(energy):
+        if ctx.want_energy and not np.isfinite(energy):
             raise LSMError("the energy is not finite: the run has gone unstable "
                            "(time step too large for the stiffness?)")
         defer = self._deferring and self._snap is not None and not (
@@ -327,8 +355,12 @@ class LatticeSolid(Calculator):
         self._apply_after_load(atoms)
 
     def _results(self, atoms, energy, parts, ctx, e_atom_rows=None):
-        self.results = {"energy": energy, "free_energy": energy,
-                        "forces": self._f, "energy_contributions": parts}
+        if ctx.want_energy:
+            self.results = {"energy": energy, "free_energy": energy,
+                            "forces": self._f, "energy_contributions": parts}
+        else:
+            self.results = {"forces": self._f}
+        self._energy_skipped = not ctx.want_energy
         if ctx.want_e_atom:
             self.results["energies"] = (ctx.e_atom if e_atom_rows is None
                                         else ctx.e_atom[:e_atom_rows])
@@ -346,10 +378,11 @@ class LatticeSolid(Calculator):
 
     # ------------------------------------------------------------- preparation
     def _context(self, x, r, ids, tags, n_local, want_e_atom=False, want_vir=False,
-                 still=False, masses=None):
+                 still=False, masses=None, want_energy=True):
         n = len(x)
         return Context(
             x=x, radius=r, ids=ids, tags=tags, n_local=n_local, masses=masses,
+            want_energy=want_energy or want_e_atom or want_vir,
             q=self._q_rows, q_ref=self._q_ref, f=self._f_rows(), tq=self._tq_all,
             e_atom=np.zeros(n) if want_e_atom else np.zeros(1),
             want_e_atom=want_e_atom, vir=np.zeros(6), want_vir=want_vir,
@@ -592,7 +625,7 @@ class LatticeSolid(Calculator):
                 energy += e
         if self.dim == 2:
             f[:, 2] = 0.0
-        if not np.isfinite(energy):
+        if ctx.want_energy and not np.isfinite(energy):
             raise LSMError("the energy is not finite: the run has gone unstable "
                            "(time step too large for the stiffness?)")
         self._pending = not self._positions_committed

@@ -221,3 +221,77 @@ def test_moving_wall_with_damping_and_initial_motion_starts_cleanly():
     dyn.run(20)
     assert atoms.calc.nsteps == 20 == dyn.nsteps      # the same step count
     assert atoms.calc.walls["w"].displacement[1] == pytest.approx(0.01 * 0.05 * 21)
+
+
+def granular_block(seed=3):
+    """Bonded block with breaking, friction history and repulsion (every energy
+    kernel that can skip its sum)."""
+    atoms = lsm.lattice.triangular(10, 10)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=1.02),
+                                   lsm.effects.Friction(k_n=1.0, k_s=0.3, mu_s=0.6,
+                                                        mu_d=0.5)])
+    rng = np.random.default_rng(seed)
+    atoms.set_momenta(rng.normal(0, 0.05, (len(atoms), 3)) * [1, 1, 0])
+    return atoms
+
+
+def test_steps_skip_the_energy_only_when_nobody_reads_it():
+    # Given a run of 12 steps with an observer every 5 and the guard's energy check
+    # every 4 steps, recording what each force call was asked for
+    atoms = granular_block()
+    dyn = lsm.md.LSMVerlet(atoms, timestep=0.05, check_interval=4,
+                           snapshot_interval=8)
+    asked = []
+    step = atoms.calc.evaluate_step
+    atoms.calc.evaluate_step = lambda a, energy=True: (asked.append(energy),
+                                                       step(a, energy))[1]
+    dyn.attach(lambda: None, interval=5)
+    dyn.run(12)
+    # Then exactly steps 4, 5, 8, 10 and 12 (the last) computed energies
+    assert [k + 1 for k, e in enumerate(asked) if e] == [4, 5, 8, 10, 12]
+    assert "energy" in atoms.calc.results
+
+
+def test_an_energy_asked_after_a_forces_only_step_leaves_the_run_unchanged():
+    # Given two identical runs; in one, a step evaluated forces only and then the
+    # energy is asked for at that state
+    def run(ask):
+        atoms = granular_block()
+        dyn = lsm.md.LSMVerlet(atoms, timestep=0.05, guard=False)
+        dyn.run(30)
+        calc = atoms.calc
+        e_full = atoms.get_potential_energy()
+        got = None
+        if ask:
+            calc.evaluate_step(atoms, energy=False)     # the same state again
+            assert "energy" not in calc.results
+            got = atoms.get_potential_energy()
+            parts = calc.results["energy_contributions"]
+        dyn.run(30)
+        return atoms, e_full, got, (parts if ask else None)
+    a, e_a, _, _ = run(False)
+    b, e_b, got, parts = run(True)
+    # Then the energy is the full evaluation's (same committed state), its parts are
+    # reported, and the continued run is bit for bit the unobserved one
+    assert got == e_b == e_a
+    assert set(parts) == {"ElasticBond", "Friction"}
+    assert a.calc.bonds.n_broken > 5
+    assert np.array_equal(a.positions, b.positions)
+    assert np.array_equal(a.get_momenta(), b.get_momenta())
+    ta, tb = a.calc.runtimes[1].table, b.calc.runtimes[1].table
+    assert ta.n_active > 10
+    assert np.array_equal(ta.ft, tb.ft) and np.array_equal(ta.d0, tb.d0)
+
+
+def test_forces_only_steps_give_the_trajectory_of_full_steps():
+    # irun() computes the energy at every step (the caller may read it), run() only
+    # when it is read: the trajectories are the same bit for bit
+    a, b = granular_block(), granular_block()
+    da = lsm.md.LSMVerlet(a, timestep=0.05, guard=False)
+    db = lsm.md.LSMVerlet(b, timestep=0.05, guard=False)
+    energies = [a.get_potential_energy() for _ in da.irun(40)]
+    db.run(40)
+    assert len(energies) == 41 and np.ptp(energies) > 0
+    assert np.array_equal(a.positions, b.positions)
+    assert np.array_equal(a.get_momenta(), b.get_momenta())
+    assert a.get_potential_energy() == b.get_potential_energy() == energies[-1]

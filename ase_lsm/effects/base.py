@@ -140,11 +140,14 @@ class Context:
     ``reduce(values, op)`` (a collective sum/max over ranks; serial: identity),
     ``error(message)`` (the LSMError to raise, naming the rank under MPI), ``r_max``
     and ``skin`` (global largest radius, Verlet skin), ``halo`` (MPI ghost halo or
-    None), ``pair_runtimes`` (the scene's contact laws, for a bond's break energy) and
-    ``want_stresses``.
+    None), ``pair_runtimes`` (the scene's contact laws, for a bond's break energy),
+    ``want_stresses`` and ``want_energy`` (False: the caller needs forces only, so an
+    effect may skip its energy sum and return anything; the calculator discards it.
+    Staged state, dissipation and break energies are always computed).
     """
 
     def __init__(self, **kw):
+        self.want_energy = True
         self.__dict__.update(kw)
 
 

@@ -220,7 +220,7 @@ class BondRuntime(Runtime):
         loop = bond_loop_2d if ctx.dim == 2 and not ctx.per[2] else bond_loop
         return loop(ctx.x, t.i, t.j, t.r0, t.k, t.r_break, t.intact, ctx.box,
                     ctx.per, ctx.f, ctx.e_atom, ctx.want_e_atom, ctx.vir,
-                    ctx.want_vir, broken, ctx.n_local, t.r_now)
+                    ctx.want_vir, broken, ctx.n_local, t.r_now, ctx.want_energy)
 
     def break_energy(self, ctx, staged):
         """Elastic energy breaking bonds hand over, as velocity Verlet sees it.

@@ -48,14 +48,14 @@ class FrictionRuntime(PairRuntime):
                 nl.npairs, ctx.intact, law.k_n, law.k_s, law.mu_s, law.mu_d, ctx.box,
                 ctx.per, c.ft, c.d0, c.slip, c.active, c.new_ft, c.new_d0,
                 c.new_slip, c.new_active, ctx.f, ctx.tq, ctx.e_atom,
-                ctx.want_e_atom, ctx.vir, ctx.want_vir, ctx.n_local)
+                ctx.want_e_atom, ctx.vir, ctx.want_vir, ctx.n_local, ctx.want_energy)
         else:
             e, e_diss, bad = friction_loop(
                 ctx.x, ctx.radius, nl.pi, nl.pj, ctx.pb, self.mask, nl.npairs,
                 ctx.intact, law.k_n, law.k_s, law.mu_s, law.mu_d, ctx.box, ctx.per,
                 c.ft, c.d0, c.slip, c.active, c.new_ft, c.new_d0, c.new_slip,
                 c.new_active, ctx.f, ctx.e_atom, ctx.want_e_atom, ctx.vir,
-                ctx.want_vir, ctx.n_local)
+                ctx.want_vir, ctx.n_local, ctx.want_energy)
         c.stage(e_diss)
         self.check_bad(ctx, bad)
         return e

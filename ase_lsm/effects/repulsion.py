@@ -34,7 +34,7 @@ class RepulsionRuntime(PairRuntime):
         e, worst, bad = repulsion_loop(
             ctx.x, ctx.radius, nl.pi, nl.pj, ctx.pb, self.mask, nl.npairs, ctx.intact,
             self.effect.k, ctx.box, ctx.per, ctx.f, ctx.e_atom, ctx.want_e_atom,
-            ctx.vir, ctx.want_vir, ctx.n_local)
+            ctx.vir, ctx.want_vir, ctx.n_local, ctx.want_energy)
         self.check_bad(ctx, bad)
         if worst > ctx.calc.overlap_warning and not self.warned:
             self.warned = True

@@ -543,6 +543,11 @@ class H5MDWriter:
         if self._f is not None:
             self._f.close()
             self._f = None
+        # drop every h5py object now: left in a reference cycle (writer <-> dynamics
+        # observer) they would be freed by the cyclic garbage collector, which can run
+        # in the middle of another HDF5 call, and HDF5 is not reentrant (an abort)
+        self.s = {}
+        self._ev = None
 
     def __enter__(self):
         return self

@@ -24,7 +24,8 @@ from .quaternion import rotate, rotate_t
 
 @njit(cache=True)
 def bond_loop(x, bi, bj, r0, k, r_break, intact, box, per,
-              f, e_atom, want_e_atom, vir, want_vir, broken, n_local, r_now):
+              f, e_atom, want_e_atom, vir, want_vir, broken, n_local, r_now,
+              want_e=True):
     """Accumulate bond forces into ``f`` (N, 3).
 
     Returns (energy, n_broken, bad_bond): ``broken[:n_broken]`` are the bond indices
@@ -43,6 +44,8 @@ def bond_loop(x, bi, bj, r0, k, r_break, intact, box, per,
     # rows as unsigned ints: numba then omits its negative-index wraparound on
     # every array access (~10% of the bond loop, measured)
     nloc = np.uint64(n_local)
+    serial = n_local >= x.shape[0]     # no ghost rows: every weight is 1
+    want_e = want_e or want_e_atom
     for b in range(bi.shape[0]):
         if not intact[b]:
             continue
@@ -69,12 +72,13 @@ def bond_loop(x, bi, bj, r0, k, r_break, intact, box, per,
         f[j, 0] -= fx
         f[j, 1] -= fy
         f[j, 2] -= fz
-        e = 0.5 * k[b] * s * s
-        w = 1.0 if (i < nloc and j < nloc) else 0.5
-        e_tot += w * e
-        if want_e_atom:
-            e_atom[i] += 0.5 * e
-            e_atom[j] += 0.5 * e
+        w = 1.0 if (serial or (i < nloc and j < nloc)) else 0.5
+        if want_e:
+            e = 0.5 * k[b] * s * s
+            e_tot += w * e
+            if want_e_atom:
+                e_atom[i] += 0.5 * e
+                e_atom[j] += 0.5 * e
         if want_vir:
             fw = w * fr
             v0 += fw * dx * dx
@@ -95,7 +99,8 @@ def bond_loop(x, bi, bj, r0, k, r_break, intact, box, per,
 
 @njit(cache=True)
 def bond_loop_2d(x, bi, bj, r0, k, r_break, intact, box, per,
-                 f, e_atom, want_e_atom, vir, want_vir, broken, n_local, r_now):
+                 f, e_atom, want_e_atom, vir, want_vir, broken, n_local, r_now,
+                 want_e=True):
     """:func:`bond_loop` for a planar model (every particle at the same z, z not
     periodic): z is neither read nor written (f[:, 2] untouched; the zz, yz, xz
     virial terms are 0). Bit for bit the same forces, energy, lengths and breaks as
@@ -110,6 +115,8 @@ def bond_loop_2d(x, bi, bj, r0, k, r_break, intact, box, per,
     # rows as unsigned ints: numba then omits its negative-index wraparound on
     # every array access (~10% of the bond loop, measured)
     nloc = np.uint64(n_local)
+    serial = n_local >= x.shape[0]     # no ghost rows: every weight is 1
+    want_e = want_e or want_e_atom
     for b in range(bi.shape[0]):
         if not intact[b]:
             continue
@@ -138,12 +145,13 @@ def bond_loop_2d(x, bi, bj, r0, k, r_break, intact, box, per,
         f[i, 1] += fy
         f[j, 0] -= fx
         f[j, 1] -= fy
-        e = 0.5 * k[b] * s * s
-        w = 1.0 if (i < nloc and j < nloc) else 0.5
-        e_tot += w * e
-        if want_e_atom:
-            e_atom[i] += 0.5 * e
-            e_atom[j] += 0.5 * e
+        w = 1.0 if (serial or (i < nloc and j < nloc)) else 0.5
+        if want_e:
+            e = 0.5 * k[b] * s * s
+            e_tot += w * e
+            if want_e_atom:
+                e_atom[i] += 0.5 * e
+                e_atom[j] += 0.5 * e
         if want_vir:
             fw = w * fr
             v0 += fw * dx * dx
@@ -199,6 +207,7 @@ def rot_bond_loop(x, q, bi, bj, r0, kn, ks, kb, kt, inv_strength, frame, intact,
     # rows as unsigned ints: numba then omits its negative-index wraparound on
     # every array access (~10% of the bond loop, measured)
     nloc = np.uint64(n_local)
+    serial = n_local >= x.shape[0]     # no ghost rows: every weight is 1
     for b in range(bi.shape[0]):
         if not intact[b]:
             continue
@@ -295,7 +304,7 @@ def rot_bond_loop(x, q, bi, bj, r0, kn, ks, kb, kt, inv_strength, frame, intact,
         tq[j, 0] -= (ajy * pjz - ajz * pjy) + (cjy * ujz - cjz * ujy)
         tq[j, 1] -= (ajz * pjx - ajx * pjz) + (cjz * ujx - cjx * ujz)
         tq[j, 2] -= (ajx * pjy - ajy * pjx) + (cjx * ujy - cjy * ujx)
-        w = 1.0 if (i < nloc and j < nloc) else 0.5
+        w = 1.0 if (serial or (i < nloc and j < nloc)) else 0.5
         e_tot += w * e
         if want_e_atom:
             e_atom[i] += 0.5 * e

@@ -35,6 +35,7 @@ def pair_law_loop(normal, p, x, radius, pi, pj, pb, sel, npairs, intact, box, pe
     # rows as unsigned ints: numba then omits its negative-index wraparound on
     # every array access (~10% of the bond loop, measured)
     nloc = np.uint64(n_local)
+    serial = n_local >= x.shape[0]     # no ghost rows: every weight is 1
     for k in range(npairs):
         b = pb[k]
         if b >= 0 and intact[b]:
@@ -63,7 +64,7 @@ def pair_law_loop(normal, p, x, radius, pi, pj, pb, sel, npairs, intact, box, pe
         f[j, 0] -= fx
         f[j, 1] -= fy
         f[j, 2] -= fz
-        w = 1.0 if (i < nloc and j < nloc) else 0.5
+        w = 1.0 if (serial or (i < nloc and j < nloc)) else 0.5
         e_tot += w * e
         if want_e_atom:
             e_atom[i] += 0.5 * e
@@ -114,7 +115,7 @@ def builtin_law(law, r, ri, rj, p):
 def frictional_loop(law, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, sel,
                     npairs, intact, box, per, ft, d0, slip, active, new_ft,
                     new_d0, new_slip, new_active, f, tq, e_atom, want_e_atom, vir,
-                    want_vir, n_local, rotational):
+                    want_vir, n_local, rotational, want_e=True):
     """A contact law with a Coulomb-capped incremental shear spring.
 
     The history algorithm, the objectivity of the turned spring and the slip work
@@ -140,6 +141,8 @@ def frictional_loop(law, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, sel,
     # rows as unsigned ints: numba then omits its negative-index wraparound on
     # every array access (~10% of the bond loop, measured)
     nloc = np.uint64(n_local)
+    serial = n_local >= x.shape[0]     # no ghost rows: every weight is 1
+    want_e = want_e or want_e_atom
     for k in range(npairs):
         new_active[k] = False
         new_slip[k] = False
@@ -162,7 +165,7 @@ def frictional_loop(law, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, sel,
         k = todo[t]
         i = np.uint64(pi[k])
         j = np.uint64(pj[k])
-        w = 1.0 if (i < nloc and j < nloc) else 0.5
+        w = 1.0 if (serial or (i < nloc and j < nloc)) else 0.5
         dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
         r2 = dx * dx + dy * dy + dz * dz
         rs = radius[i] + radius[j]
@@ -294,13 +297,14 @@ def frictional_loop(law, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, sel,
             tq[j, 0] += sj * txd
             tq[j, 1] += sj * tyd
             tq[j, 2] += sj * tzd
-        e = e_n
-        if kt > 0.0:
-            e += 0.5 * (tx * tx + ty * ty + tz * tz) / kt
-        e_tot += w * e
-        if want_e_atom:
-            e_atom[i] += 0.5 * e
-            e_atom[j] += 0.5 * e
+        if want_e:
+            e = e_n
+            if kt > 0.0:
+                e += 0.5 * (tx * tx + ty * ty + tz * tz) / kt
+            e_tot += w * e
+            if want_e_atom:
+                e_atom[i] += 0.5 * e
+                e_atom[j] += 0.5 * e
         if want_vir:
             vir[0] += w * dx * fx
             vir[1] += w * dy * fy

@@ -16,7 +16,7 @@ from .geometry import separation_hoisted
 
 @njit(cache=True)
 def repulsion_loop(x, radius, pi, pj, pb, law, npairs, intact, k, box, per,
-                   f, e_atom, want_e_atom, vir, want_vir, n_local):
+                   f, e_atom, want_e_atom, vir, want_vir, n_local, want_e=True):
     """Accumulate repulsion forces. Returns (energy, max_overlap_ratio, bad_pair).
 
     ``max_overlap_ratio`` is max(-g / (R_i + R_j)) over touching pairs (0 if none);
@@ -31,6 +31,8 @@ def repulsion_loop(x, radius, pi, pj, pb, law, npairs, intact, k, box, per,
     # rows as unsigned ints: numba then omits its negative-index wraparound on
     # every array access (~10% of the bond loop, measured)
     nloc = np.uint64(n_local)
+    serial = n_local >= x.shape[0]     # no ghost rows: every weight is 1
+    want_e = want_e or want_e_atom
     for p in range(npairs):
         b = pb[p]
         if b >= 0 and intact[b]:
@@ -61,12 +63,13 @@ def repulsion_loop(x, radius, pi, pj, pb, law, npairs, intact, k, box, per,
         f[j, 0] -= fx
         f[j, 1] -= fy
         f[j, 2] -= fz
-        e = 0.5 * k * g * g
-        w = 1.0 if (i < nloc and j < nloc) else 0.5
-        e_tot += w * e
-        if want_e_atom:
-            e_atom[i] += 0.5 * e
-            e_atom[j] += 0.5 * e
+        w = 1.0 if (serial or (i < nloc and j < nloc)) else 0.5
+        if want_e:
+            e = 0.5 * k * g * g
+            e_tot += w * e
+            if want_e_atom:
+                e_atom[i] += 0.5 * e
+                e_atom[j] += 0.5 * e
         if want_vir:
             fw = w * fr
             vir[0] += fw * dx * dx

@@ -98,9 +98,13 @@ class LSMVerlet(VelocityVerlet):
     def irun(self, steps=50):
         """ASE's generator: the caller's code runs at every yield, so the calculator's
         records are completed before each (see :meth:`run`)."""
-        for converged in self._irun(steps):
-            self.atoms.calc.sync(self.atoms)
-            yield converged
+        self._yields = True        # the caller may read anything after every step
+        try:
+            for converged in self._irun(steps):
+                self.atoms.calc.sync(self.atoms)
+                yield converged
+        finally:
+            self._yields = False
 
     def run(self, steps=50):
         """As ASE's, without handing control out between steps: the calculator's
@@ -114,6 +118,25 @@ class LSMVerlet(VelocityVerlet):
         finally:
             self.atoms.calc.sync(self.atoms)
         return converged
+
+    def _energy_due(self):
+        """Will anybody read the energy of the step being taken? An observer due
+        after it, the guard's energy check, the run's last step, or a caller of
+        :meth:`irun` (it gets control after every step). Otherwise the force call
+        skips the energy sums (LAMMPS computes energies only on ``thermo`` steps);
+        an energy asked for anyway is evaluated then, without perturbing the run
+        (``LatticeSolid.get_property``)."""
+        if getattr(self, "_yields", False):
+            return True
+        nxt = self.nsteps + 1
+        if nxt >= getattr(self, "max_steps", nxt):
+            return True
+        for _, interval, _, _ in self.observers:
+            if (interval > 0 and nxt % interval == 0) or (
+                    interval <= 0 and nxt == abs(interval)):
+                return True
+        guard = self.guard
+        return guard is not None and nxt % guard.every == 0
 
     def _irun(self, steps):
         if self.guard is not None:
@@ -249,7 +272,7 @@ class LSMVerlet(VelocityVerlet):
         try:
             if self.guard is not None:
                 self.guard.before_forces(vmax)
-            calc.evaluate_step(self.atoms)
+            calc.evaluate_step(self.atoms, energy=self._energy_due())
         except HaltRequested as halt:
             self.guard.fail(str(halt))          # (collective: every rank is here)
         except LSMError as err:

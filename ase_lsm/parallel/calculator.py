@@ -236,7 +236,7 @@ class ParallelLatticeSolid(LatticeSolid):
         n = self.n_local
         ctx = self._context(self._x_all, self._r_all, self._ids_all, self._tags_all, n,
                             want_e_atom, want_vir, "positions" not in system_changes,
-                            masses=self._masses(atoms))
+                            masses=self._masses(atoms), want_energy=self._wants_energy())
         ctx.want_stresses = "stresses" in properties
         _, parts = self._interactions(ctx, rebuild=None if solo and not rebuilt
                                       else rebuilt)
@@ -257,7 +257,7 @@ class ParallelLatticeSolid(LatticeSolid):
         energy = 0.0
         for nm in names:
             energy += parts[nm]
-        if not np.isfinite(energy):
+        if ctx.want_energy and not np.isfinite(energy):
             raise LSMError("the energy is not finite: the run has gone unstable "
                            "(time step too large for the stiffness?)")
         off = k
