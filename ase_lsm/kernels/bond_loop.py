@@ -46,11 +46,27 @@ def bond_loop(x, bi, bj, r0, k, r_break, intact, box, per,
     nloc = np.uint64(n_local)
     serial = n_local >= x.shape[0]     # no ghost rows: every weight is 1
     want_e = want_e or want_e_atom
+    # the force on i is carried in registers while consecutive bonds share their
+    # first particle (the table is sorted by it): the same additions in the same
+    # order as through memory, without a store-to-load dependency per bond
+    cur = np.uint64(0)
+    held = False
+    fix = fiy = fiz = 0.0
     for b in range(bi.shape[0]):
         if not intact[b]:
             continue
         i = np.uint64(bi[b])
         j = np.uint64(bj[b])
+        if not held or i != cur:
+            if held:
+                f[cur, 0] = fix
+                f[cur, 1] = fiy
+                f[cur, 2] = fiz
+            cur = i
+            held = True
+            fix = f[i, 0]
+            fiy = f[i, 1]
+            fiz = f[i, 2]
         dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
         r = np.sqrt(dx * dx + dy * dy + dz * dz)
         r_now[b] = r
@@ -66,9 +82,9 @@ def bond_loop(x, bi, bj, r0, k, r_break, intact, box, per,
         fx = fr * dx
         fy = fr * dy
         fz = fr * dz
-        f[i, 0] += fx
-        f[i, 1] += fy
-        f[i, 2] += fz
+        fix += fx
+        fiy += fy
+        fiz += fz
         f[j, 0] -= fx
         f[j, 1] -= fy
         f[j, 2] -= fz
@@ -87,6 +103,10 @@ def bond_loop(x, bi, bj, r0, k, r_break, intact, box, per,
             v3 += fw * dy * dz
             v4 += fw * dx * dz
             v5 += fw * dx * dy
+    if held:
+        f[cur, 0] = fix
+        f[cur, 1] = fiy
+        f[cur, 2] = fiz
     if want_vir:
         vir[0] += v0
         vir[1] += v1
@@ -117,11 +137,25 @@ def bond_loop_2d(x, bi, bj, r0, k, r_break, intact, box, per,
     nloc = np.uint64(n_local)
     serial = n_local >= x.shape[0]     # no ghost rows: every weight is 1
     want_e = want_e or want_e_atom
+    # the force on i is carried in registers while consecutive bonds share their
+    # first particle (the table is sorted by it): the same additions in the same
+    # order as through memory, without a store-to-load dependency per bond
+    cur = np.uint64(0)
+    held = False
+    fix = fiy = 0.0
     for b in range(bi.shape[0]):
         if not intact[b]:
             continue
         i = np.uint64(bi[b])
         j = np.uint64(bj[b])
+        if not held or i != cur:
+            if held:
+                f[cur, 0] = fix
+                f[cur, 1] = fiy
+            cur = i
+            held = True
+            fix = f[i, 0]
+            fiy = f[i, 1]
         dx = x[j, 0] - x[i, 0]
         dy = x[j, 1] - x[i, 1]
         if px:
@@ -141,8 +175,8 @@ def bond_loop_2d(x, bi, bj, r0, k, r_break, intact, box, per,
         fr = k[b] * s / r
         fx = fr * dx
         fy = fr * dy
-        f[i, 0] += fx
-        f[i, 1] += fy
+        fix += fx
+        fiy += fy
         f[j, 0] -= fx
         f[j, 1] -= fy
         w = 1.0 if (serial or (i < nloc and j < nloc)) else 0.5
@@ -157,6 +191,9 @@ def bond_loop_2d(x, bi, bj, r0, k, r_break, intact, box, per,
             v0 += fw * dx * dx
             v1 += fw * dy * dy
             v5 += fw * dx * dy
+    if held:
+        f[cur, 0] = fix
+        f[cur, 1] = fiy
     if want_vir:
         vir[0] += v0
         vir[1] += v1
