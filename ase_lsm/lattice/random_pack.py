@@ -42,6 +42,17 @@ retired (or at ``max_particles``). Retiring cells instead of counting global fai
 concentrates the late probes on the remaining gaps and keeps the total work O(N): an
 attempt costs O(1) (a fixed stencil of cells), and there are ~10-20 per particle.
 
+Memory access
+-------------
+The probes are uniformly random over the box, so beyond ~1e5 particles every
+attempt's cells are cache misses. The random numbers of the next attempts are drawn
+in advance (the same stream in the same order: the packing is unchanged) and the
+cells of the next attempt are prefetched while the current one computes (see
+:func:`_prefetch_stencil`); each cell keeps up to ``_SLOTS = 6`` particles inline,
+cache-line aligned (a fuller cell, ~0.2%, is read through its linked list of
+dependent loads). The candidate test tries first the particle that refused the
+previous candidate. None of this changes a packing bit for bit.
+
 Radius distribution
 -------------------
 Small particles fit into more gaps, so accepting every drawn ``r ~ U[rmin, rmax]``
@@ -81,7 +92,10 @@ loosen the packing near them, so small walled 3D boxes are less dense (0.51 for 
 import math
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from ..state.memory import refuse_huge
 from .particles import make_particles
@@ -99,6 +113,35 @@ _BYTES_PER_CAP = 40 + 32 + 64
 # ---------------------------------------------------------------------------------
 # cell grid helpers
 # ---------------------------------------------------------------------------------
+@intrinsic
+def _prefetch(typingctx, arr, idx):
+    """Hint the CPU to load element ``idx`` (flat index) of C-contiguous ``arr``
+    into the cache (LLVM ``llvm.prefetch``: read, keep in every level).
+
+    A hint only: nothing waits for it and no value changes. The address is not
+    checked (a prefetch never faults, and no load is made through it).
+    """
+    if not (isinstance(arr, types.Array) and arr.layout == "C"
+            and isinstance(idx, types.Integer)):
+        return None
+    sig = types.void(arr, idx)
+
+    def codegen(context, builder, signature, args):
+        aryty, idxty = signature.args
+        ary = context.make_array(aryty)(context, builder, args[0])
+        i = context.cast(builder, args[1], idxty, types.intp)
+        ptr = builder.gep(ary.data, [i])
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
+        # (the typed-pointer name; LLVM with opaque pointers remangles it to .p0)
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0i8")
+        builder.call(fn, [builder.bitcast(ptr, i8p), i32(0), i32(3), i32(1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 @njit(cache=True)
 def _cell_id(x, L, ncell, dim):
     """Flat cell index of point x (clamped into the grid)."""
@@ -252,6 +295,48 @@ def _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr, slots, count
                         ng += 1
                     j = nxt[j]
     return ng
+
+
+@njit(cache=True)
+def _prefetch_stencil(P, Rs, L, ncell, per, dim, slots, count, lines):
+    """Prefetch what :func:`_gather` (P, Rs) will read first: the count and inline
+    slots of the cells it visits (the same cells, corners of the stencil skipped).
+
+    Called for the *next* attempt, whose probe point is known in advance (its
+    random numbers are drawn ahead, see :func:`_pack`): the ~70 cells of an attempt
+    are scattered over the grid (the probes are uniformly random), so beyond ~1e5
+    particles each was a cache miss waited for in turn. Each (x, y) column of the
+    stencil is one contiguous run of cells along z.
+    """
+    lo0, hi0, w0 = _axis_range(P[0], Rs, L[0], ncell[0], per[0])
+    lo1, hi1, w1 = _axis_range(P[1], Rs, L[1], ncell[1], per[1])
+    if dim == 3:
+        lo2, hi2, w2 = _axis_range(P[2], Rs, L[2], ncell[2], per[2])
+    else:
+        lo2, hi2, w2 = 0, 0, False
+    h0 = L[0] / ncell[0]
+    h1 = L[1] / ncell[1]
+    lim2 = Rs * Rs * (1.0 + 1e-9) + 1e-9 * (h0 * h0 + h1 * h1)
+    nd = slots.shape[1] * slots.shape[2]          # doubles per cell
+    for ix in range(lo0, hi0 + 1):
+        cx = ix % ncell[0] if w0 else ix
+        ex = 0.0 if (per[0] and not w0) else max(ix * h0 - P[0],
+                                                 P[0] - (ix + 1) * h0, 0.0)
+        if ex * ex > lim2:
+            continue
+        for iy in range(lo1, hi1 + 1):
+            cy = iy % ncell[1] if w1 else iy
+            ey = 0.0 if (per[1] and not w1) else max(iy * h1 - P[1],
+                                                     P[1] - (iy + 1) * h1, 0.0)
+            if ex * ex + ey * ey > lim2:
+                continue
+            base = (cx * ncell[1] + cy) * ncell[2]
+            for iz in range(lo2, hi2 + 1):
+                c = base + (iz % ncell[2] if w2 else iz)
+                if iz == lo2 or iz == hi2 or w2:
+                    _prefetch(count, c)
+                for q in range(lines):
+                    _prefetch(slots, c * nd + 8 * q)
 
 
 @njit(cache=True)
@@ -531,14 +616,25 @@ def _keep(cand, nq, P, r, h2, L, per, dim, qbuf, dbuf, nbuf):
 
 
 @njit(cache=True)
-def _free(Q, r, gx, gr, ng, obj, k, tol):
-    """No gathered particle overlaps a radius-r sphere at Q by more than tol.
+def _free(Q, r, gx, gr, ng, obj, k, tol, first):
+    """-1 if no gathered particle overlaps a radius-r sphere at Q by more than tol,
+    else the index of one that does.
 
-    The k nearest objects (most likely to overlap) are tested first. (The overlap
-    test is written out twice rather than called: see :func:`_gather`.)
+    Gathered particle ``first`` (the one that refused the previous candidate of
+    the attempt, if >= 0) is tested first, then the k nearest objects, then all:
+    the candidates of an attempt lie close together, so one particle often refuses
+    several; the answer (free or not) does not depend on the order. (The overlap
+    test is written out rather than called: see :func:`_gather`.)
     """
     qx, qy, qz = Q[0], Q[1], Q[2]
     f = 1.0 - tol
+    if first >= 0:
+        dx = qx - gx[first, 0]
+        dy = qy - gx[first, 1]
+        dz = qz - gx[first, 2]
+        lim = (r + gr[first]) * f
+        if dx * dx + dy * dy + dz * dz < lim * lim:
+            return first
     for i in range(k):
         j = obj[i]
         if j >= 0:
@@ -547,20 +643,21 @@ def _free(Q, r, gx, gr, ng, obj, k, tol):
             dz = qz - gx[j, 2]
             lim = (r + gr[j]) * f
             if dx * dx + dy * dy + dz * dz < lim * lim:
-                return False
+                return j
     for j in range(ng):
         dx = qx - gx[j, 0]
         dy = qy - gx[j, 1]
         dz = qz - gx[j, 2]
         lim = (r + gr[j]) * f
         if dx * dx + dy * dy + dz * dz < lim * lim:
-            return False
-    return True
+            return j
+    return -1
 
 
 @njit(cache=True)
-def _draw_radius(rng, hist, n, rmin, rmax, slack):
-    """Radius from U[rmin, rmax] with a cap on over-represented radii.
+def _draw_radius(ub, ui, hist, n, rmin, rmax, slack):
+    """Radius from U[rmin, rmax] with a cap on over-represented radii; ub and ui
+    are uniform random numbers in [0, 1) (bin choice, place within the bin).
 
     Bin b of the accepted-radius histogram (hist, n entries so far) is chosen with
     weight max((1 + slack) T - hist[b], 0), T = (n + nbin) / nbin being the count of a
@@ -573,13 +670,13 @@ def _draw_radius(rng, hist, n, rmin, rmax, slack):
     wsum = 0.0
     for b in range(nb):
         wsum += max(cap - hist[b], 0.0)
-    u = rng.random() * wsum
+    u = ub * wsum
     b = 0
     acc = max(cap - hist[0], 0.0)
     while acc < u and b < nb - 1:
         b += 1
         acc += max(cap - hist[b], 0.0)
-    return rmin + (rmax - rmin) * (b + rng.random()) / nb
+    return rmin + (rmax - rmin) * (b + ui) / nb
 
 
 # ---------------------------------------------------------------------------------
@@ -587,7 +684,7 @@ def _draw_radius(rng, hist, n, rmin, rmax, slack):
 # ---------------------------------------------------------------------------------
 @njit(cache=True)
 def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
-          fail_cell, slack, gbuf, bs, use_blocks, work, slots):
+          fail_cell, slack, gbuf, bs, use_blocks, work, slots, pf_lines):
     """Insertion-by-tangency packing; pos[:n0], rad[:n0] hold seed particles.
 
     ``work``: (head, nxt, count) int64 buffers of ncells, cap, ncells entries and
@@ -640,16 +737,45 @@ def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
     nact = ntot
     fails = np.zeros(ntot, np.int64)
     hist = np.zeros(_NBIN, np.int64)
+    # The random numbers of an attempt (cell, radius bin, place in the bin, dim
+    # coordinates) are drawn _AHEAD attempts in advance, in the same order as if
+    # drawn when used (the stream, hence the packing, is unchanged), so that the
+    # next attempt's cells can be prefetched while this one computes: row
+    # a % (_AHEAD + 1) of ``ahead`` holds attempt a's numbers.
+    nr = 3 + dim
+    na = _AHEAD + 1
+    ahead = np.zeros((na, 6))
+    for t in range(_AHEAD):
+        for q in range(nr):
+            ahead[t, q] = rng.random()
+    Pn = np.zeros(3)
+    rsmax = 2.0 * rmax + h
     attempts = 0
     while n < cap and nact > 0:
+        row = attempts % na
+        for q in range(nr):                      # attempt + _AHEAD's numbers
+            ahead[(attempts + _AHEAD) % na, q] = rng.random()
         attempts += 1
-        slot = min(int(rng.random() * nact), nact - 1)
+        # prefetch: the active-list entry of the attempt after next; the grid
+        # cells of the next attempt (as long as no cell is retired meanwhile)
+        nrow = attempts % na
+        _prefetch(active, min(int(ahead[(attempts + 1) % na, 0] * nact), nact - 1))
+        ncl = active[min(int(ahead[nrow, 0] * nact), nact - 1)]
+        if pf_lines >= 0:
+            Pn[0] = (ncl // (ncell[1] * ncell[2]) + ahead[nrow, 3]) * (L[0] / ncell[0])
+            Pn[1] = ((ncl // ncell[2]) % ncell[1] + ahead[nrow, 4]) * (L[1] / ncell[1])
+            if dim == 3:
+                Pn[2] = (ncl % ncell[2] + ahead[nrow, 5]) * (L[2] / ncell[2])
+            _prefetch_stencil(Pn, rsmax, L, ncell, per, dim, slots, count, pf_lines)
+        _prefetch(fails, ncl)
+        slot = min(int(ahead[row, 0] * nact), nact - 1)
         cell = active[slot]
         ci = (cell // (ncell[1] * ncell[2]), (cell // ncell[2]) % ncell[1],
               cell % ncell[2])
-        r = _draw_radius(rng, hist, n - n0, rmin, rmax, slack)
+        r = _draw_radius(ahead[row, 1], ahead[row, 2], hist, n - n0, rmin, rmax,
+                         slack)
         for a in range(dim):
-            P[a] = (ci[a] + rng.random()) * (L[a] / ncell[a])
+            P[a] = (ci[a] + ahead[row, 3 + a]) * (L[a] / ncell[a])
         Rs = r + rmax + h
         # --- nearest particle and projection onto it ---
         ng = _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr,
@@ -657,6 +783,8 @@ def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
         best = 1e300
         for a in range(3):
             bdir[a] = 0.0
+        # (the candidate objects of the unmoved P are listed in the same pass)
+        no = 0
         for j in range(ng):
             dist = math.sqrt(gx[j, 0] ** 2 + gx[j, 1] ** 2 + gx[j, 2] ** 2)
             s = dist - gr[j]
@@ -664,6 +792,10 @@ def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
                 best = s
                 for a in range(3):
                     bdir[a] = gx[j, a] / dist
+            if s - r <= h:
+                obj[no] = j
+                sval[no] = s - r
+                no += 1
         if best >= r + h:            # nothing close: search further out
             if use_blocks:
                 best = _nearest_blocks(P, pos, rad, head, nxt, L, ncell, per, dim,
@@ -678,15 +810,15 @@ def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
                     P[a] -= L[a] * np.floor(P[a] / L[a])
             ng = _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr,
                          slots, count)
-        # --- candidate objects: particles and walls within reach of P ---
-        no = 0
-        for j in range(ng):
-            dist = math.sqrt(gx[j, 0] ** 2 + gx[j, 1] ** 2 + gx[j, 2] ** 2)
-            s = dist - gr[j] - r
-            if s <= h:
-                obj[no] = j
-                sval[no] = s
-                no += 1
+            # --- candidate objects: particles and walls within reach of P ---
+            no = 0
+            for j in range(ng):
+                dist = math.sqrt(gx[j, 0] ** 2 + gx[j, 1] ** 2 + gx[j, 2] ** 2)
+                s = dist - gr[j] - r
+                if s <= h:
+                    obj[no] = j
+                    sval[no] = s
+                    no += 1
         for a in range(dim):
             if not per[a]:
                 wall_ax[2 * a] = a
@@ -731,22 +863,22 @@ def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
                                        dim, cand)
                         nbuf = _keep(cand, nq, P, r, h2, L, per, dim, qbuf, dbuf,
                                      nbuf)
-        # the closest overlap-free candidate (checked in order of distance)
+        # the closest overlap-free candidate: every candidate nearer than the best
+        # free one so far is tested (the same choice as testing them sorted by
+        # distance, without the sort: most attempts fail, i.e. test all of them)
         found = False
+        blocker = -1
+        dbest = 1e300
         for it in range(nbuf):
-            m = it
-            for j in range(it + 1, nbuf):
-                if dbuf[j] < dbuf[m]:
-                    m = j
-            if m != it:
-                dbuf[it], dbuf[m] = dbuf[m], dbuf[it]
-                for a in range(3):
-                    qbuf[it, a], qbuf[m, a] = qbuf[m, a], qbuf[it, a]
-            if _free(qbuf[it], r, gx, gr, ng, obj, k, tol):
-                found = True
-                for a in range(3):
-                    best_q[a] = qbuf[it, a]
-                break
+            if dbuf[it] < dbest:
+                j = _free(qbuf[it], r, gx, gr, ng, obj, k, tol, blocker)
+                if j < 0:
+                    found = True
+                    dbest = dbuf[it]
+                    for a in range(3):
+                        best_q[a] = qbuf[it, a]
+                else:
+                    blocker = j
         if not found:
             fails[cell] += 1
             if fails[cell] >= fail_cell:
@@ -780,7 +912,20 @@ def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
 #: nearest one (the same packings; "rings" is the original search, kept for tests)
 _SEARCH = "blocks"
 #: inline particle slots per grid cell (see _gather; 0: linked lists only)
-_SLOTS = 4
+_SLOTS = 6
+#: cache lines of each cell's slots prefetched for the next attempt (see _pack)
+_PF_LINES = 2
+
+
+def _aligned_empty(shape, align=64):
+    """np.empty(shape) whose data starts on an ``align``-byte boundary (a cache
+    line), so that a cell's slots occupy whole lines."""
+    n = int(np.prod(shape))
+    buf = np.empty(n + align // 8)
+    off = (-buf.ctypes.data % align) // 8
+    return buf[off:off + n].reshape(shape)
+#: attempts whose random numbers are drawn in advance (prefetching, see _pack)
+_AHEAD = 2
 
 
 def _block_edge(ncell, dim):
@@ -941,7 +1086,8 @@ def random_packing(size, rmin, rmax, dim=3, seed=0, density=1.0, mass=None,
                  ncell, pos, rad, n0, cap, _FAIL_CELL, _SLACK, gbuf,
                  _block_edge(ncell, dim), _SEARCH == "blocks",
                  (np.empty(ncells, np.int64), np.empty(cap, np.int64),
-                  np.empty(ncells, np.int64)), np.empty((ncells, _SLOTS, 4)))
+                  np.empty(ncells, np.int64)), _aligned_empty((ncells, _SLOTS, 4)),
+                 _PF_LINES)
     pos = pos[:n].copy()
     rad = rad[:n].copy()
     if mass is None:
