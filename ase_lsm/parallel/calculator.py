@@ -67,7 +67,7 @@ import zlib
 
 import numpy as np
 
-from ..calculator import LatticeSolid, LSMError
+from ..calculator import LatticeSolid, LSMError, _STEP_CHANGES
 from ..errors import HaltRequested
 from ..kernels.neighbors import max_displacement2
 from ..lattice.particles import ID, RADIUS, QUAT, INERTIA_FACTOR
@@ -241,7 +241,11 @@ class ParallelLatticeSolid(LatticeSolid):
         _, parts = self._interactions(ctx, rebuild=None if solo and not rebuilt
                                       else rebuilt)
         self._site_effects(ctx, parts)          # body forces, walls: local rows
-        self._record_evaluation(atoms)
+        # the integrators' step: the snapshot and momenta records wait for sync(),
+        # as serially (no per-step copies), unless this evaluation rebuilt the rows
+        defer = (self._deferring and self._snap is not None and not rebuilt
+                 and not set(system_changes) - _STEP_CHANGES)
+        self._record_evaluation(atoms, momenta=not defer)
         names = list(parts)
         per_rt = [rt.reduce_local() for rt in self.runtimes]
         local = [v for vals in per_rt for v in vals]
@@ -270,9 +274,10 @@ class ParallelLatticeSolid(LatticeSolid):
         for rt in self.runtimes:
             rt.finish(ctx)
         self._results(atoms, energy, parts, ctx, e_atom_rows=n)
-        if self._snap is None or rebuilt or set(system_changes) - {
-                "positions", "momenta", "orientations", "inputs"}:
+        if self._snap is None or rebuilt or set(system_changes) - _STEP_CHANGES:
             self._snapshot(atoms)
+        elif defer:
+            self._dirty = True          # (completed by sync)
         else:
             self._update_snapshot(atoms)
         self._apply_after_load(atoms)
