@@ -96,6 +96,13 @@ def test_explicit_bonds_array_and_missing_particle_error():
     atoms2.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)], bonds=[[0, 7]])
     with pytest.raises(ValueError, match=r"\(0, 7\)"):
         atoms2.get_forces()
+    # a negative id is no particle either (it once passed as the last row, and as an
+    # unsigned row it would write before the force array)
+    for bad in ([[0, -1]], [[-2, 1]]):
+        atoms3 = atoms.copy()
+        atoms3.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)], bonds=bad)
+        with pytest.raises(ValueError, match=r"not in the Atoms: \(-?\d, -?\d\)"):
+            atoms3.get_forces()
 
 
 def test_scene_builds_only_what_its_effects_need():

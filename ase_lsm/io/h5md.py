@@ -543,9 +543,9 @@ class H5MDWriter:
         if self._f is not None:
             self._f.close()
             self._f = None
-        # drop every h5py object now: left in a reference cycle (writer <-> dynamics
-        # observer) they would be freed by the cyclic garbage collector, which can run
-        # in the middle of another HDF5 call, and HDF5 is not reentrant (an abort)
+        # drop the datasets with the file: a writer is usually in a reference cycle
+        # (writer <-> dynamics observer), so they would otherwise live until the
+        # cyclic garbage collector gets to it
         self.s = {}
         self._ev = None
 

@@ -96,7 +96,10 @@ class BondTable:
         n = len(ids)
         if n and np.array_equal(ids, np.arange(n)):
             pos_i, pos_j = self.id_i, self.id_j
-            ok_i, ok_j = pos_i < n, pos_j < n
+            # (a negative id is no particle: as a row it would address memory
+            # before the arrays in the kernels)
+            ok_i = (pos_i >= 0) & (pos_i < n)
+            ok_j = (pos_j >= 0) & (pos_j < n)
         elif n == 0:
             pos_i, pos_j = self.id_i, self.id_j
             ok_i = ok_j = np.zeros(len(self), dtype=bool)
