@@ -188,13 +188,17 @@ class ParallelLatticeSolid(LatticeSolid):
         halt = self.halt_reason
         self.halt_reason = None
         vec = [float(full), float(moved), float(commit), float(halt is not None)] \
-            + agree + [-v for v in agree]
+            + agree + [-v for v in agree] + [float(self._wants_energy())]
         t0 = time.perf_counter()
         # the ghost refresh travels during the flags reduction (every rank posts it
         # once decorated, whatever the flags decide: on a rebuild the rows received
         # are simply replaced), so a step synchronises once there, not twice
         refresh = self._start_refresh(atoms) if self._refresh_ready() else None
         flags = allreduce(self.comm, vec, "max")
+        # the energy is summed over ranks: computed on every rank if any wants it
+        # (an observer attached on one rank only must not get a partial sum)
+        want_energy = bool(flags[-1] > 0)
+        flags = flags[:-1]
         if refresh is not None:
             refresh_ok = not (flags[0] or flags[1])
             self.exchanger.finish_ghost_refresh(refresh, install=refresh_ok)
@@ -236,7 +240,7 @@ class ParallelLatticeSolid(LatticeSolid):
         n = self.n_local
         ctx = self._context(self._x_all, self._r_all, self._ids_all, self._tags_all, n,
                             want_e_atom, want_vir, "positions" not in system_changes,
-                            masses=self._masses(atoms), want_energy=self._wants_energy())
+                            masses=self._masses(atoms), want_energy=want_energy)
         ctx.want_stresses = "stresses" in properties
         _, parts = self._interactions(ctx, rebuild=None if solo and not rebuilt
                                       else rebuilt)
