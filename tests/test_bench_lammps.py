@@ -54,3 +54,22 @@ def test_tiny_lammps_job_runs(scene, size):
     atoms, _, _ = bl.build(scene, size)
     assert r["n"] == len(atoms) and r["steps"] == 5 and r["procs"] == 1
     assert r["wall"] > 0 and np.isfinite(r["pss"])
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("scene,size", [("tri2d", 16), ("granular", 6)])
+def test_mpi_worker_reports_the_whole_scene(scene, size):
+    # the ase_lsm side of `--ranks 2`: every rank builds the scene, keeps its part,
+    # runs it; rank 0 prints the figures of the whole system
+    import json
+    import sys
+    from mpi_helpers import mpi_env, run_mpi
+    code = ("from ase_lsm.bench.lammps import _mpi_worker; "
+            f"_mpi_worker({scene!r}, 5, {size})")
+    p = run_mpi([sys.executable, "-c", code], n=2, timeout=200, env=mpi_env(False))
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("MPIRESULT ")]
+    assert p.returncode == 0 and len(lines) == 1, (p.stdout[-2000:], p.stderr[-3000:])
+    r = json.loads(lines[0].split(" ", 1)[1])
+    atoms, _, _ = bl.build(scene, size)
+    assert r["procs"] == 2 and r["steps"] == 5 and r["n"] == len(atoms)
+    assert r["wall"] > 0 and r["pss"] == pytest.approx(r["n"] * 5 / r["wall"])

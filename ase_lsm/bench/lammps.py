@@ -242,12 +242,15 @@ def lammps_input(scene, data, steps, dt):
     return "\n".join(lines) + "\n"
 
 
-def run_lammps(scene, steps, size=None, workdir=None):
-    """Particle-steps per second of LAMMPS on a scene, or None without LAMMPS."""
+def run_lammps(scene, steps, size=None, workdir=None, ranks=1):
+    """Particle-steps per second of LAMMPS on a scene (on ``ranks`` MPI ranks), or
+    None without LAMMPS."""
     found = find_lammps()
     if found is None:
         return None
     cmd, env = found
+    if ranks > 1:
+        cmd = [_mpiexec(), "-n", str(ranks)] + cmd
     atoms, dt, _ = build(scene, size)
     atoms.get_forces()           # bonded scenes: the bond table to hand over
     with tempfile.TemporaryDirectory(dir=workdir) as tmp:
@@ -272,6 +275,63 @@ def run_lammps(scene, steps, size=None, workdir=None):
             "pss": natoms * nsteps / wall, "procs": int(procs)}
 
 
+# --------------------------------------------------------------------- MPI
+def _mpiexec():
+    exe = shutil.which("mpiexec", path=os.path.dirname(sys.executable) + os.pathsep
+                       + os.environ.get("PATH", ""))
+    if exe is None:
+        raise RuntimeError("--ranks needs mpiexec (the mpich wheel installs it next "
+                           "to python)")
+    return exe
+
+
+def run_ase_lsm_mpi(scene, steps, ranks, size=None):
+    """Particle-steps per second of ase_lsm on ``ranks`` MPI ranks (spatial
+    decomposition, ``ase_lsm.parallel.distribute``), timed like :func:`run_ase_lsm`
+    (3 warm-up steps; barriers around the timed steps)."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1",
+               MPIR_CVAR_ENABLE_HEAVY_YIELD="1")
+    code = ("from ase_lsm.bench.lammps import _mpi_worker; "
+            f"_mpi_worker({scene!r}, {int(steps)}, {size!r})")
+    proc = subprocess.run([_mpiexec(), "-n", str(ranks), sys.executable, "-c", code],
+                          capture_output=True, text=True, env=env, timeout=3600)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("MPIRESULT ")]
+    if proc.returncode != 0 or len(lines) != 1:
+        raise RuntimeError(f"ase_lsm on {ranks} ranks failed on {scene}:\n"
+                           f"{proc.stdout[-2000:]}{proc.stderr[-3000:]}")
+    import json
+    return json.loads(lines[0].split(" ", 1)[1])
+
+
+def _mpi_worker(scene, steps, size=None):
+    """One rank of :func:`run_ase_lsm_mpi`: every rank builds the scene, keeps its
+    part and runs it; rank 0 prints the figures."""
+    import json
+    import ase_lsm as lsm
+    from ase_lsm.parallel import distribute, world
+    comm = world()
+    atoms, dt, kind = build(scene, size)
+    serial_calc = atoms.calc
+    n = len(atoms)
+    atoms = distribute(atoms, comm=comm)
+    atoms.calc = lsm.LatticeSolid(list(serial_calc.scene.effects),
+                                  skin=SKIN if scene in ("granular", "rotating")
+                                  else None)
+    atoms.get_forces()
+    cls = {"lsm": lsm.md.LSMVerlet, "rot": lsm.md.RotationalVerlet}[kind]
+    dyn = cls(atoms, timestep=dt)
+    dyn.run(3)
+    comm.Barrier()
+    t0 = time.perf_counter()
+    dyn.run(steps)
+    comm.Barrier()
+    wall = time.perf_counter() - t0
+    if comm.Get_rank() == 0:
+        print("MPIRESULT " + json.dumps({"n": n, "steps": steps, "wall": wall,
+                                          "pss": n * steps / wall,
+                                          "procs": comm.Get_size()}), flush=True)
+
+
 # --------------------------------------------------------------------- command
 def table(rows, version):
     out = ["| scene | N | steps | code | driver | wall [s] | particle-steps/s "
@@ -290,14 +350,19 @@ def run(args):
     from .throughput import warm
     warm()
     rows = []
+    ranks = getattr(args, "ranks", 1)
+    on = f", {ranks} ranks" if ranks > 1 else ""
     for scene in args.scenes:
         steps = args.steps or DEFAULT_STEPS[scene]
-        lmp = run_lammps(scene, steps) if version else None
-        drivers = ["lsm", "ase"] if scene in ("tri2d", "fcc3d") else [None]
+        lmp = run_lammps(scene, steps, ranks=ranks) if version else None
+        drivers = (["lsm", "ase"] if scene in ("tri2d", "fcc3d") and ranks == 1
+                   else [None])
         for drv in drivers:
-            r = run_ase_lsm(scene, steps, drv)
+            r = (run_ase_lsm(scene, steps, drv) if ranks == 1
+                 else run_ase_lsm_mpi(scene, steps, ranks))
             name = {"ase": "ASE VelocityVerlet", "lsm": "LSMVerlet",
-                    None: "RotationalVerlet" if scene == "rotating" else "LSMVerlet"}
+                    None: ("RotationalVerlet" if scene == "rotating"
+                           else "LSMVerlet") + on}
             ratio = f"{r['pss'] / lmp['pss']:.2f}" if lmp else "-"
             rows.append(dict(r, scene=scene, code="ase_lsm", driver=name[drv],
                              ratio=ratio))
@@ -305,7 +370,7 @@ def run(args):
                   f"{r['pss']:.3g} particle-steps/s  ratio {ratio}", flush=True)
         if lmp:
             drv = {"tri2d": "fix nve + enforce2d", "fcc3d": "fix nve",
-                   "granular": "fix nve", "rotating": "fix nve/sphere"}[scene]
+                   "granular": "fix nve", "rotating": "fix nve/sphere"}[scene] + on
             rows.append(dict(lmp, scene=scene, code=f"LAMMPS {version}", driver=drv,
                              ratio="1"))
             print(f"{scene:9s} LAMMPS  {drv:18s} N={lmp['n']} "
@@ -316,11 +381,19 @@ def run(args):
     if args.out:
         from .report import machine_line, write_section
         cmd = "python -m ase_lsm.bench lammps" + (f" --steps {args.steps}"
-                                                  if args.steps else "")
-        text = ("## ase_lsm against LAMMPS\n\n" + machine_line(cmd) +
-                " Scenes and LAMMPS styles: `ase_lsm/bench/lammps.py`.\n\n" + tab)
-        write_section(args.out, "lammps", text)
-        print(f"wrote section 'lammps' of {args.out}")
+                                                  if args.steps else "") + (
+            f" --ranks {ranks}" if ranks > 1 else "")
+        title = "## ase_lsm against LAMMPS" + (f" on {ranks} MPI ranks" if ranks > 1
+                                                else "")
+        section = "lammps" if ranks == 1 else f"lammps-{ranks}ranks"
+        text = (title + "\n\n" + machine_line(cmd) +
+                " Scenes and LAMMPS styles: `ase_lsm/bench/lammps.py`." + (
+                    " Both codes on the same number of MPI ranks, the same whole "
+                    "scene (strong scaling); ase_lsm decomposes space with "
+                    "`ase_lsm.parallel.distribute`." if ranks > 1 else "")
+                + "\n\n" + tab)
+        write_section(args.out, section, text)
+        print(f"wrote section '{section}' of {args.out}")
     return 0
 
 
@@ -330,11 +403,15 @@ def add_parser(sub):
                    help="steps per scene (default: " + ", ".join(
                        f"{k} {v}" for k, v in DEFAULT_STEPS.items()) + ")")
     p.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES))
+    p.add_argument("--ranks", type=int, default=1,
+                   help="run both codes on this many MPI ranks (mpiexec; ase_lsm "
+                   "with LSMVerlet/RotationalVerlet only)")
     p.add_argument("--out", default=None,
-                   help="write the table into this markdown file's 'lammps' section")
+                   help="write the table into this markdown file's 'lammps' section "
+                   "('lammps-<N>ranks' with --ranks N)")
     p.set_defaults(func=run)
 
 
 if __name__ == "__main__":
     sys.exit(run(__import__("argparse").Namespace(scenes=list(SCENES), steps=None,
-                                                  out=None)))
+                                                  out=None, ranks=1)))
