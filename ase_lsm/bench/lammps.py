@@ -52,6 +52,22 @@ SKIN = 0.1
 
 
 # --------------------------------------------------------------------- scenes
+def calculator(scene):
+    """A new LatticeSolid with the scene's effects (and contact skin)."""
+    import ase_lsm as lsm
+    if scene in ("tri2d", "fcc3d"):
+        return lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
+    if scene in ("granular", "rotating"):
+        fric = lsm.effects.RotationalFriction if scene == "rotating" \
+            else lsm.effects.Friction
+        eff = [fric(k_n=KN, k_s=KS, mu_s=MU, mu_d=MU),
+               lsm.effects.Gravity(g=(0.0, 0.0, -1.0)),
+               lsm.effects.ElasticWall(label="floor", origin=(0, 0, 0),
+                                       normal=(0, 0, 1), k=KN)]
+        return lsm.LatticeSolid(eff, skin=SKIN)
+    raise ValueError(f"unknown scene {scene!r}; choose from {list(SCENES)}")
+
+
 def build(scene, size=None):
     """(atoms, dt, driver) of a scene; ``size`` overrides the lattice size (tests)."""
     import ase_lsm as lsm
@@ -63,7 +79,7 @@ def build(scene, size=None):
         else:
             n = size or 29
             atoms = lsm.lattice.fcc(n, n, n)
-        atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
+        atoms.calc = calculator(scene)
         p = rng.normal(0.0, 0.002, (len(atoms), 3))
         if scene == "tri2d":
             p[:, 2] = 0.0
@@ -80,15 +96,9 @@ def build(scene, size=None):
         cell = [n * a, n * a, n * a + 10.0]
         atoms = lsm.lattice.make_particles(pos, r, m, cell=cell,
                                            pbc=(True, True, False))
-        fric = lsm.effects.RotationalFriction if scene == "rotating" \
-            else lsm.effects.Friction
-        eff = [fric(k_n=KN, k_s=KS, mu_s=MU, mu_d=MU),
-               lsm.effects.Gravity(g=(0.0, 0.0, -1.0)),
-               lsm.effects.ElasticWall(label="floor", origin=(0, 0, 0),
-                                       normal=(0, 0, 1), k=KN)]
         if scene == "rotating":
             lsm.lattice.add_rotation(atoms)
-        atoms.calc = lsm.LatticeSolid(eff, skin=SKIN)
+        atoms.calc = calculator(scene)
         return atoms, 0.002, "rot" if scene == "rotating" else "lsm"
     raise ValueError(f"unknown scene {scene!r}; choose from {list(SCENES)}")
 
@@ -311,12 +321,9 @@ def _mpi_worker(scene, steps, size=None):
     from ase_lsm.parallel import distribute, world
     comm = world()
     atoms, dt, kind = build(scene, size)
-    serial_calc = atoms.calc
     n = len(atoms)
     atoms = distribute(atoms, comm=comm)
-    atoms.calc = lsm.LatticeSolid(list(serial_calc.scene.effects),
-                                  skin=SKIN if scene in ("granular", "rotating")
-                                  else None)
+    atoms.calc = calculator(scene)
     atoms.get_forces()
     cls = {"lsm": lsm.md.LSMVerlet, "rot": lsm.md.RotationalVerlet}[kind]
     dyn = cls(atoms, timestep=dt)

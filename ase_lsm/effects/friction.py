@@ -29,6 +29,7 @@ class FrictionRuntime(PairRuntime):
     def __init__(self, effect):
         super().__init__(effect)
         self.table = ContactTable()
+        self._todo = None
 
     @property
     def energy_dissipated(self):
@@ -37,6 +38,12 @@ class FrictionRuntime(PairRuntime):
     def pairs_rebuilt(self, ctx):
         nl = ctx.nlist
         self.table.remap(ctx.ids, nl.pi[:nl.npairs], nl.pj[:nl.npairs])
+
+    def scratch(self, npairs):
+        """The contact loop's row list (int64, >= npairs rows), kept between steps."""
+        if self._todo is None or len(self._todo) < npairs:
+            self._todo = np.empty(max(npairs, 16), dtype=np.int64)
+        return self._todo
 
     def evaluate(self, ctx):
         nl = ctx.nlist
@@ -48,14 +55,15 @@ class FrictionRuntime(PairRuntime):
                 nl.npairs, ctx.intact, law.k_n, law.k_s, law.mu_s, law.mu_d, ctx.box,
                 ctx.per, c.ft, c.d0, c.slip, c.active, c.new_ft, c.new_d0,
                 c.new_slip, c.new_active, ctx.f, ctx.tq, ctx.e_atom,
-                ctx.want_e_atom, ctx.vir, ctx.want_vir, ctx.n_local, ctx.want_energy)
+                ctx.want_e_atom, ctx.vir, ctx.want_vir, ctx.n_local,
+                self.scratch(nl.npairs), ctx.want_energy)
         else:
             e, e_diss, bad = friction_loop(
                 ctx.x, ctx.radius, nl.pi, nl.pj, ctx.pb, self.mask, nl.npairs,
                 ctx.intact, law.k_n, law.k_s, law.mu_s, law.mu_d, ctx.box, ctx.per,
                 c.ft, c.d0, c.slip, c.active, c.new_ft, c.new_d0, c.new_slip,
                 c.new_active, ctx.f, ctx.e_atom, ctx.want_e_atom, ctx.vir,
-                ctx.want_vir, ctx.n_local, ctx.want_energy)
+                ctx.want_vir, ctx.n_local, self.scratch(nl.npairs), ctx.want_energy)
         c.stage(e_diss)
         self.check_bad(ctx, bad)
         return e

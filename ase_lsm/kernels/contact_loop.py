@@ -34,7 +34,7 @@ from .law_loop import LINEAR, frictional_loop
 
 def friction_loop(x, radius, pi, pj, pb, law, npairs, intact, kn, ks, mu_s, mu_d,
                   box, per, ft, d0, slip, active, new_ft, new_d0, new_slip,
-                  new_active, f, e_atom, want_e_atom, vir, want_vir, n_local,
+                  new_active, f, e_atom, want_e_atom, vir, want_vir, n_local, todo,
                   want_e=True):
     """Returns (elastic energy, energy dissipated by slip, bad_pair).
 
@@ -47,13 +47,13 @@ def friction_loop(x, radius, pi, pj, pb, law, npairs, intact, kn, ks, mu_s, mu_d
                                none, radius, pi, pj, pb, law, npairs, intact, box, per,
                                ft, d0, slip, active, new_ft, new_d0, new_slip,
                                new_active, f, f, e_atom, want_e_atom, vir, want_vir,
-                               n_local, False, want_e)
+                               n_local, False, todo, want_e)
 
 
 def rot_friction_loop(x, q, q_ref, radius, pi, pj, pb, law, npairs, intact, kn, ks,
                       mu_s, mu_d, box, per, ft, d0, slip, active, new_ft, new_d0,
                       new_slip, new_active, f, tq, e_atom, want_e_atom, vir,
-                      want_vir, n_local, want_e=True):
+                      want_vir, n_local, todo, want_e=True):
     """:func:`friction_loop` with particle rotation (ESyS RotFriction).
 
     The tangential relative displacement is that of the two material points at the
@@ -71,4 +71,4 @@ def rot_friction_loop(x, q, q_ref, radius, pi, pj, pb, law, npairs, intact, kn, 
                                q_ref, radius, pi, pj, pb, law, npairs, intact, box, per,
                                ft, d0, slip, active, new_ft, new_d0, new_slip,
                                new_active, f, tq, e_atom, want_e_atom, vir, want_vir,
-                               n_local, True, want_e)
+                               n_local, True, todo, want_e)

@@ -23,6 +23,32 @@ def _slot(lo, hi, mask):
     return np.int64(h & np.uint64(mask))
 
 
+@njit(cache=True, inline="always")
+def _key(m, id_i, id_j, new_keys, new_sign):
+    """Write row m's canonical key (lo, hi) and orientation sign; returns them."""
+    a = id_i[m]
+    b = id_j[m]
+    if a <= b:
+        lo, hi, sg = a, b, 1.0
+    else:
+        lo, hi, sg = b, a, -1.0
+    new_keys[m, 0] = lo
+    new_keys[m, 1] = hi
+    new_sign[m] = sg
+    return lo, hi, sg
+
+
+@njit(cache=True, inline="always")
+def _carry(t, m, sg, old_sign, ft, d0, slip, new_ft, new_d0, new_slip, new_active):
+    """Old row t's history into new row m, turned to the new row's orientation."""
+    turn = old_sign[t] * sg
+    for d in range(3):
+        new_ft[m, d] = ft[t, d] * turn
+        new_d0[m, d] = d0[t, d] * turn
+    new_slip[m] = slip[t]
+    new_active[m] = True
+
+
 @njit(cache=True)
 def remap_history(old_keys, old_sign, ft, d0, slip, active, id_i, id_j,
                   new_keys, new_sign, new_ft, new_d0, new_slip, new_active):
@@ -62,15 +88,7 @@ def remap_history(old_keys, old_sign, ft, d0, slip, active, id_i, id_j,
             s = (s + 1) & mask
     found = 0
     for m in range(id_i.shape[0]):
-        a = id_i[m]
-        b = id_j[m]
-        if a <= b:
-            lo, hi, sg = a, b, 1.0
-        else:
-            lo, hi, sg = b, a, -1.0
-        new_keys[m, 0] = lo
-        new_keys[m, 1] = hi
-        new_sign[m] = sg
+        lo, hi, sg = _key(m, id_i, id_j, new_keys, new_sign)
         if n_act == 0:
             continue
         s = _slot(lo, hi, mask)
@@ -79,12 +97,8 @@ def remap_history(old_keys, old_sign, ft, d0, slip, active, id_i, id_j,
             if t == _EMPTY:
                 break
             if table[s, 1] == lo and table[s, 2] == hi:
-                turn = old_sign[t] * sg
-                for d in range(3):
-                    new_ft[m, d] = ft[t, d] * turn
-                    new_d0[m, d] = d0[t, d] * turn
-                new_slip[m] = slip[t]
-                new_active[m] = True
+                _carry(t, m, sg, old_sign, ft, d0, slip, new_ft, new_d0, new_slip,
+                       new_active)
                 found += 1
                 break
             s = (s + 1) & mask
@@ -115,28 +129,14 @@ def remap_history_rows(old_ri, old_rj, old_sign, ft, d0, slip, active, n_rows,
             fill[a] += 1
     found = 0
     for m in range(pi.shape[0]):
-        a = id_i[m]
-        b = id_j[m]
-        if a <= b:
-            new_keys[m, 0] = a
-            new_keys[m, 1] = b
-            sg = 1.0
-        else:
-            new_keys[m, 0] = b
-            new_keys[m, 1] = a
-            sg = -1.0
-        new_sign[m] = sg
+        _, _, sg = _key(m, id_i, id_j, new_keys, new_sign)
         lo = min(pi[m], pj[m])
         hi = max(pi[m], pj[m])
         for e in range(start[lo], start[lo + 1]):
             t = entry[e]
             if max(old_ri[t], old_rj[t]) == hi:
-                turn = old_sign[t] * sg
-                for d in range(3):
-                    new_ft[m, d] = ft[t, d] * turn
-                    new_d0[m, d] = d0[t, d] * turn
-                new_slip[m] = slip[t]
-                new_active[m] = True
+                _carry(t, m, sg, old_sign, ft, d0, slip, new_ft, new_d0, new_slip,
+                       new_active)
                 found += 1
                 break
     return found

@@ -115,7 +115,7 @@ def builtin_law(law, r, ri, rj, p):
 def frictional_loop(law, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, sel,
                     npairs, intact, box, per, ft, d0, slip, active, new_ft,
                     new_d0, new_slip, new_active, f, tq, e_atom, want_e_atom, vir,
-                    want_vir, n_local, rotational, want_e=True):
+                    want_vir, n_local, rotational, todo, want_e=True):
     """A contact law with a Coulomb-capped incremental shear spring.
 
     The history algorithm, the objectivity of the turned spring and the slip work
@@ -124,7 +124,8 @@ def frictional_loop(law, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, sel,
     overlap. A lost contact dissipates its spring's energy at the committed step,
     ``|ft|^2 / 2 kt(d0)``. ``rotational`` adds the contact-point rotation (from the
     quaternion increments ``q`` vs ``q_ref``) to the tangential displacement, and
-    the torques ``l x Ft``.
+    the torques ``l x Ft``. ``todo``: int64 scratch of at least ``npairs`` rows (the
+    caller keeps it between steps).
     Returns (elastic energy, energy dissipated, bad_pair).
     """
     e_tot = 0.0
@@ -136,7 +137,6 @@ def frictional_loop(law, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, sel,
     # with work (touching, or touching at the committed step). About half the rows
     # of a skin list do not touch; deciding that with a branch per row costs a
     # misprediction each time (measured: the branch-free test takes half the time).
-    todo = np.empty(npairs, dtype=np.int64)
     nw = 0
     # rows as unsigned ints: numba then omits its negative-index wraparound on
     # every array access (~10% of the bond loop, measured)

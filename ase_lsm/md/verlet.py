@@ -66,6 +66,7 @@ class LSMVerlet(VelocityVerlet):
                  check_interval=None, rescue="lsm_rescue.h5", snapshot_interval=None,
                  **kwargs):
         super().__init__(atoms, timestep=timestep, **kwargs)
+        self._yields = False       # inside irun(): the caller may read anything
         calc = atoms.calc
         if calc is None or not hasattr(calc, "commit"):
             raise TypeError("LSMVerlet needs atoms.calc to be an ase_lsm.LatticeSolid")
@@ -98,7 +99,7 @@ class LSMVerlet(VelocityVerlet):
     def irun(self, steps=50):
         """ASE's generator: the caller's code runs at every yield, so the calculator's
         records are completed before each (see :meth:`run`)."""
-        self._yields = True        # the caller may read anything after every step
+        self._yields = True
         try:
             for converged in self._irun(steps):
                 self.atoms.calc.sync(self.atoms)
@@ -126,10 +127,10 @@ class LSMVerlet(VelocityVerlet):
         skips the energy sums (LAMMPS computes energies only on ``thermo`` steps);
         an energy asked for anyway is evaluated then, without perturbing the run
         (``LatticeSolid.get_property``)."""
-        if getattr(self, "_yields", False):
+        if self._yields:
             return True
         nxt = self.nsteps + 1
-        if nxt >= getattr(self, "max_steps", nxt):
+        if nxt >= getattr(self, "max_steps", nxt):   # (set by ASE's irun)
             return True
         for _, interval, _, _ in self.observers:
             if (interval > 0 and nxt % interval == 0) or (
