@@ -35,9 +35,9 @@ from ase.calculators.calculator import (Calculator, all_changes,
 
 from .effects.base import Context, _copy
 from .errors import LSMError
-from .kernels.neighbors import bond_csr, mark_bonded_pairs
-from .kernels.integrate import (same_positions, same_values, rotational_kinetic,
-                                translational_kinetic)
+from .kernels.neighbors import bond_csr, mark_bonded_pairs, max_displacement2
+from .kernels.integrate import (NO_REFERENCE, same_positions, same_values,
+                                rotational_kinetic, translational_kinetic)
 from .lattice.particles import ID, RADIUS, DIM, QUAT, OMEGA, moment_of_inertia
 from .scene import Scene
 from .stability import gershgorin_load
@@ -115,6 +115,7 @@ class LatticeSolid(Calculator):
         self._deferring = False
         self._dirty = False
         self._step_energy = True        # evaluate_step: compute the energy too?
+        self._moved = None              # evaluate_step: the drift's displacement
         self._energy_skipped = False    # the last evaluation skipped the energy
         #: set by the stability guard to stop before an evaluation (parallel: reduced)
         self.halt_reason = None
@@ -193,7 +194,7 @@ class LatticeSolid(Calculator):
             self.reset()
         return changed
 
-    def evaluate_step(self, atoms, energy=True):
+    def evaluate_step(self, atoms, energy=True, moved=None):
         """The integrators' in-place force evaluation at the positions their step
         wrote (``calculate(atoms, ["forces"], [])``); the records of the evaluated
         state (snapshot of positions and momenta for the cache check and the
@@ -208,11 +209,35 @@ class LatticeSolid(Calculator):
         """
         self._deferring = True
         self._step_energy = bool(energy)
+        self._moved = moved
         try:
             self.calculate(atoms, ["forces"], [])
         finally:
             self._deferring = False
             self._step_energy = True
+            self._moved = None
+
+    def skin_reference(self, x):
+        """The positions the half-skin rebuild test compares ``x`` with (the pair
+        list's build positions), or ``NO_REFERENCE`` if there are none with the rows
+        of ``x``. An integrator measures the largest displacement from them in its
+        drift and hands ``(reference, max |x - reference|^2)`` to
+        :meth:`evaluate_step` as ``moved``: the test then costs no pass of its own.
+        The figure is used only if ``reference`` is still the object the test would
+        read (a rebuild or a re-preparation replaces it)."""
+        nl = self.nlist
+        ref = nl.x_build if nl is not None else None
+        return ref if ref is not None and ref.shape == x.shape else NO_REFERENCE
+
+    def _moved_beyond(self, ref, x, half_skin):
+        """Has a row of ``x`` moved more than ``half_skin`` from ``ref``? Taken from
+        the drift's measurement when it was made against this very ``ref``."""
+        if ref is None or ref.shape != x.shape:
+            return True
+        hint = self._moved
+        if hint is not None and hint[0] is ref and hint[1] >= 0.0:
+            return hint[1] > half_skin * half_skin
+        return max_displacement2(x, ref) > half_skin * half_skin
 
     def _wants_energy(self):
         """Does this evaluation compute energies? Always, except an integrator's
@@ -637,7 +662,9 @@ class LatticeSolid(Calculator):
         bond table and the laws' selections."""
         nl = self.nlist
         x = ctx.x
-        if nl.needs_rebuild(x) if rebuild is None else rebuild:
+        if rebuild is None:
+            rebuild = self._moved_beyond(nl.x_build, x, 0.5 * nl.skin)
+        if rebuild:
             nl.build(x, ctx.radius, self.box, self.per)
             self._pairs_built(ctx.n_local)
             self._relink = True

@@ -5,6 +5,7 @@ from ase.calculators.fd import calculate_numerical_forces
 from ase.md.verlet import VelocityVerlet
 
 import ase_lsm as lsm
+from ase_lsm.kernels.neighbors import max_displacement2
 from tests.conftest import two_particles
 
 
@@ -250,8 +251,8 @@ def test_steps_skip_the_energy_only_when_nobody_reads_it():
                            snapshot_interval=8)
     asked = []
     step = atoms.calc.evaluate_step
-    atoms.calc.evaluate_step = lambda a, energy=True: (asked.append(energy),
-                                                       step(a, energy))[1]
+    atoms.calc.evaluate_step = lambda a, energy=True, **kw: (asked.append(energy),
+                                                             step(a, energy, **kw))[1]
     dyn.attach(lambda: None, interval=5)
     dyn.run(12)
     # Then exactly steps 4, 5, 8, 10 and 12 (the last) computed energies
@@ -302,3 +303,46 @@ def test_forces_only_steps_give_the_trajectory_of_full_steps():
     assert np.array_equal(a.positions, b.positions)
     assert np.array_equal(a.get_momenta(), b.get_momenta())
     assert a.get_potential_energy() == b.get_potential_energy() == energies[-1]
+
+
+def test_drift_measured_rebuilds_are_the_calculators_own():
+    # Given the granular block run by LSMVerlet (the drift measures the half-skin
+    # displacement) and by ASE's VelocityVerlet (the calculator measures it itself)
+    runs = []
+    for dyn_cls in (lsm.md.LSMVerlet, VelocityVerlet):
+        atoms = granular_block()
+        dyn = dyn_cls(atoms, timestep=0.05)
+        builds = []
+        for _ in range(60):
+            dyn.run(1)
+            builds.append(atoms.calc.nlist.nbuilds)
+        runs.append((builds, atoms.positions.copy()))
+    # Then the pair list is rebuilt at the same steps (several times), and the
+    # trajectories are bit for bit the same
+    assert runs[0][0] == runs[1][0] and runs[0][0][-1] >= 4
+    assert np.array_equal(runs[0][1], runs[1][1])
+
+
+def test_a_displacement_measured_against_another_reference_is_ignored():
+    # Given a prepared block whose particle 0 then moves by a whole skin
+    atoms = granular_block()
+    calc = atoms.calc
+    calc.get_forces(atoms)
+    n0 = calc.nlist.nbuilds
+    atoms.arrays["positions"][0, 0] += calc.nlist.skin
+    # When a step's evaluation is handed "moved 0" measured against a copy of the
+    # reference (not the reference itself, e.g. made before a rebuild)
+    stale = calc.nlist.x_build.copy()
+    calc.evaluate_step(atoms, moved=(stale, 0.0))
+    # Then the calculator measures itself and rebuilds
+    assert calc.nlist.nbuilds == n0 + 1
+    # and against its own reference the figure handed over is taken as measured (no
+    # pass of its own: here "moved 0" although particle 1 moved by a skin, so no
+    # rebuild; the integrators hand over what their drift measured)
+    ref = calc.skin_reference(atoms.positions)
+    assert ref is calc.nlist.x_build
+    atoms.arrays["positions"][1, 0] += calc.nlist.skin
+    calc.evaluate_step(atoms, moved=(ref, 0.0))
+    assert calc.nlist.nbuilds == n0 + 1
+    calc.evaluate_step(atoms, moved=(ref, max_displacement2(atoms.positions, ref)))
+    assert calc.nlist.nbuilds == n0 + 2

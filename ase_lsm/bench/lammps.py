@@ -38,6 +38,8 @@ import time
 
 import numpy as np
 
+from ..parallel.bench import mpi_env
+
 SCENES = {
     "tri2d": "2D bonded triangular 256 x 256",
     "fcc3d": "3D bonded FCC 29^3 cells",
@@ -261,6 +263,7 @@ def run_lammps(scene, steps, size=None, workdir=None, ranks=1):
     cmd, env = found
     if ranks > 1:
         cmd = [_mpiexec(), "-n", str(ranks)] + cmd
+        env = mpi_env(env, ranks)
     atoms, dt, _ = build(scene, size)
     atoms.get_forces()           # bonded scenes: the bond table to hand over
     with tempfile.TemporaryDirectory(dir=workdir) as tmp:
@@ -299,8 +302,7 @@ def run_ase_lsm_mpi(scene, steps, ranks, size=None):
     """Particle-steps per second of ase_lsm on ``ranks`` MPI ranks (spatial
     decomposition, ``ase_lsm.parallel.distribute``), timed like :func:`run_ase_lsm`
     (3 warm-up steps; barriers around the timed steps)."""
-    env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1",
-               MPIR_CVAR_ENABLE_HEAVY_YIELD="1")
+    env = mpi_env(os.environ, ranks)
     code = ("from ase_lsm.bench.lammps import _mpi_worker; "
             f"_mpi_worker({scene!r}, {int(steps)}, {size!r})")
     proc = subprocess.run([_mpiexec(), "-n", str(ranks), sys.executable, "-c", code],

@@ -6,6 +6,9 @@ Doing the same operations in the same order keeps LSMVerlet bit-for-bit equal to
 import numpy as np
 from numba import njit
 
+#: ``x_ref`` of :func:`kick_drift` / :func:`drift` when there is nothing to compare
+NO_REFERENCE = np.zeros((0, 3))
+
 
 @njit(cache=True)
 def same_positions(x, x_ref):
@@ -31,13 +34,21 @@ def same_values(a, b):
 
 
 @njit(cache=True)
-def kick_drift(x, p, f, m, dt, dim):
-    """p += dt/2 f; x += dt p / m. Returns max |p|/m (for the fast-particle guard;
-    NaN if a velocity is NaN)."""
+def kick_drift(x, p, f, m, dt, dim, x_ref):
+    """p += dt/2 f; x += dt p / m. Returns (max |p|/m, for the fast-particle guard;
+    NaN if a velocity is NaN) and max |x - x_ref|^2 after the drift (the half-skin
+    test, -1.0 when ``x_ref`` has not the rows of ``x``: pass ``NO_REFERENCE``).
+
+    The displacement is computed as :func:`~ase_lsm.kernels.neighbors.max_displacement2`
+    computes it (same operations, same order), in the same pass: the calculator's
+    rebuild decision is the one it would take itself, without its own pass over
+    memory."""
     hdt = 0.5 * dt
     vmax2 = 0.0
     nan = False
     nd = 3 if dim == 3 else 2
+    track = x_ref.shape[0] == x.shape[0]
+    dmax2 = 0.0 if track else -1.0
     # the fastest particle by |p|^2 > vmax^2 m^2: no division per component
     # (the speed is for the guard; positions keep ASE's x + dt p / m)
     for a in range(x.shape[0]):
@@ -51,7 +62,14 @@ def kick_drift(x, p, f, m, dt, dim):
             vmax2 = p2 / (ma * ma)
         elif p2 != p2:
             nan = True          # a NaN velocity (input) must not hide as "slow"
-    return np.nan if nan else np.sqrt(vmax2)
+        if track:
+            dx = x[a, 0] - x_ref[a, 0]
+            dy = x[a, 1] - x_ref[a, 1]
+            dz = x[a, 2] - x_ref[a, 2]
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 > dmax2:
+                dmax2 = d2
+    return (np.nan if nan else np.sqrt(vmax2)), dmax2
 
 
 @njit(cache=True)
@@ -103,24 +121,34 @@ def damped_kick(p, f, m, h, alpha, damped, fixed, dim):
 
 
 @njit(cache=True)
-def drift(x, p, m, dt, fixed, dim):
-    """x += dt p / m on free particles. Returns max |p|/m (NaN if one is NaN)."""
+def drift(x, p, m, dt, fixed, dim, x_ref):
+    """x += dt p / m on free particles. Returns (max |p|/m, NaN if one is NaN;
+    max |x - x_ref|^2 over every particle, fixed ones included, -1.0 without a
+    reference), as :func:`kick_drift`."""
     vmax2 = 0.0
     nan = False
     nd = 3 if dim == 3 else 2
+    track = x_ref.shape[0] == x.shape[0]
+    dmax2 = 0.0 if track else -1.0
     for a in range(x.shape[0]):
-        if fixed[a]:
-            continue
-        ma = m[a]
-        p2 = 0.0
-        for d in range(nd):
-            x[a, d] = x[a, d] + dt * p[a, d] / ma
-            p2 += p[a, d] * p[a, d]
-        if p2 > vmax2 * (ma * ma):
-            vmax2 = p2 / (ma * ma)
-        elif p2 != p2:
-            nan = True          # a NaN velocity (input) must not hide as "slow"
-    return np.nan if nan else np.sqrt(vmax2)
+        if not fixed[a]:
+            ma = m[a]
+            p2 = 0.0
+            for d in range(nd):
+                x[a, d] = x[a, d] + dt * p[a, d] / ma
+                p2 += p[a, d] * p[a, d]
+            if p2 > vmax2 * (ma * ma):
+                vmax2 = p2 / (ma * ma)
+            elif p2 != p2:
+                nan = True          # a NaN velocity (input) must not hide as "slow"
+        if track:
+            dx = x[a, 0] - x_ref[a, 0]
+            dy = x[a, 1] - x_ref[a, 1]
+            dz = x[a, 2] - x_ref[a, 2]
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 > dmax2:
+                dmax2 = d2
+    return (np.nan if nan else np.sqrt(vmax2)), dmax2
 
 
 @njit(cache=True)

@@ -235,8 +235,9 @@ class LSMVerlet(VelocityVerlet):
         dim = calc.dim
         if not atoms.constraints and not calc.scene.damping:
             # bit-for-bit ASE VelocityVerlet
-            vmax = kick_drift(x, p, calc.force_buffer, m, self.dt, dim)
-            self._forces(calc, vmax)
+            ref = calc.skin_reference(x)
+            vmax, d2 = kick_drift(x, p, calc.force_buffer, m, self.dt, dim, ref)
+            self._forces(calc, vmax, (ref, d2))
             # Under MPI the force call may migrate particles (len(atoms) changes and
             # every array of atoms.arrays is replaced): fetch the momenta again.
             p = a["momenta"]
@@ -245,9 +246,10 @@ class LSMVerlet(VelocityVerlet):
             fixed, damped, alpha, viscous = self._masks(calc)
             h = 0.5 * self.dt
             e1, _ = damped_kick(p, calc.force_buffer, m, h, alpha, damped, fixed, dim)
-            vmax = drift(x, p, m, self.dt, fixed, dim)
+            ref = calc.skin_reference(x)
+            vmax, d2 = drift(x, p, m, self.dt, fixed, dim, ref)
             n = len(atoms)
-            self._forces(calc, vmax)
+            self._forces(calc, vmax, (ref, d2))
             p = a["momenta"]             # (MPI: migration replaces the arrays)
             if len(atoms) != n or not np.shares_memory(m, a.get("masses", m)):
                 m = a["masses"] if "masses" in a else atoms.get_masses()
@@ -266,14 +268,16 @@ class LSMVerlet(VelocityVerlet):
             calc.commit(new_step=True)
         return calc.force_buffer
 
-    def _forces(self, calc, vmax):
+    def _forces(self, calc, vmax, moved=None):
         """The in-place force evaluation. The guard first checks the drift's speed
         (under MPI the verdict rides in the calculator's first reduction, so every rank
-        stops at the same point); a blow-up found inside goes to the guard."""
+        stops at the same point); a blow-up found inside goes to the guard.
+        ``moved``: (skin reference, max squared displacement from it) measured by the
+        drift (:meth:`~ase_lsm.LatticeSolid.skin_reference`)."""
         try:
             if self.guard is not None:
                 self.guard.before_forces(vmax)
-            calc.evaluate_step(self.atoms, energy=self._energy_due())
+            calc.evaluate_step(self.atoms, energy=self._energy_due(), moved=moved)
         except HaltRequested as halt:
             self.guard.fail(str(halt))          # (collective: every rank is here)
         except LSMError as err:
@@ -347,10 +351,11 @@ class RotationalVerlet(LSMVerlet):
         h = 0.5 * self.dt
         e1, _ = damped_kick(p, calc.force_buffer, m, h, alpha, damped, fixed, dim)
         r1, _ = rot_kick(w, calc.torque_buffer, inv_i, h, alpha, damped, fixed, dim)
-        vmax = drift(x, p, m, self.dt, fixed, dim)
+        ref = calc.skin_reference(x)
+        vmax, d2 = drift(x, p, m, self.dt, fixed, dim, ref)
         rotate_drift(q, w, self.dt, fixed)
         n = len(atoms)
-        self._forces(calc, vmax)
+        self._forces(calc, vmax, (ref, d2))
         # Under MPI the force call may migrate particles (len(atoms) changes and every
         # array of atoms.arrays is replaced): fetch the state again
         if len(atoms) != n or not np.shares_memory(p, a["momenta"]):

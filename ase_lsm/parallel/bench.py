@@ -275,6 +275,19 @@ def print_model(args):
     return rows
 
 
+def mpi_env(env, ranks):
+    """``env`` for a job of ``ranks`` MPI ranks, the same for both codes: one thread
+    per rank, and MPICH's heavy yield only when the ranks outnumber the cores.
+
+    Heavy yield (``MPIR_CVAR_ENABLE_HEAVY_YIELD=1``) sleeps in every wait: measured
+    here, one small ``Allreduce`` on 2 ranks takes 3.3 us without it and 325 us with
+    it. It pays only when ranks share a core (busy-waiting ranks would starve
+    each other), so it is set then and cleared otherwise."""
+    env = dict(env, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
+    env["MPIR_CVAR_ENABLE_HEAVY_YIELD"] = "1" if ranks > (os.cpu_count() or 1) else "0"
+    return env
+
+
 def _launch(mode, n, args):
     exe = sys.executable
     bindir = os.path.dirname(exe)
@@ -295,9 +308,8 @@ def _launch(mode, n, args):
     if mode != "serial":
         cmd = ["timeout", str(args.timeout), os.path.join(bindir, "mpiexec"), "-n",
                str(n)] + cmd
-    env = dict(os.environ)
+    env = mpi_env(os.environ, 1 if mode == "serial" else n)
     env["PATH"] = bindir + os.pathsep + env.get("PATH", "")
-    env["NUMBA_NUM_THREADS"] = "1"
     p = subprocess.run(cmd, capture_output=True, text=True, env=env)
     key = "PAIRED " if mode == "paired" else "BENCH "
     lines = [ln for ln in p.stdout.splitlines() if ln.startswith(key)]

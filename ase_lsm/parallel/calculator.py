@@ -69,7 +69,7 @@ import numpy as np
 
 from ..calculator import LatticeSolid, LSMError, _STEP_CHANGES
 from ..errors import HaltRequested
-from ..kernels.neighbors import max_displacement2
+from ..kernels.integrate import NO_REFERENCE
 from ..lattice.particles import ID, RADIUS, QUAT, INERTIA_FACTOR
 from ..state import NeighborList
 from ..state import rows as keyed
@@ -178,10 +178,7 @@ class ParallelLatticeSolid(LatticeSolid):
                                                "orientations"})
         if not full:
             self._sync_view(atoms)
-        # one subdomain (no neighbour: one rank): no ghost, nothing can migrate, so
-        # no rebuild is ever needed; the pair list keeps the serial half-skin rule
-        solo = (self.solo_shortcut and self.domain is not None
-                and not self.domain.neighbours)
+        solo = self._solo()
         moved = full or (not solo and self._moved_half_skin(atoms))
         commit = self._autocommit_wanted(atoms, properties)
         agree = [v for rt in self.runtimes for v in rt.agree()]
@@ -331,11 +328,22 @@ class ParallelLatticeSolid(LatticeSolid):
             atoms.arrays["positions"] = self._x_all[:self.n_local]
 
     def _moved_half_skin(self, atoms):
+        return self._moved_beyond(self._x_build_local, atoms.arrays["positions"],
+                                  0.5 * self.skin)
+
+    def _solo(self):
+        """One subdomain (no neighbour: one rank): no ghost, nothing can migrate, so
+        no rebuild is ever needed; the pair list keeps the serial half-skin rule."""
+        return (self.solo_shortcut and self.domain is not None
+                and not self.domain.neighbours)
+
+    def skin_reference(self, x):
+        # the rebuild test compares the local rows with their positions at the last
+        # rebuild (on one subdomain: the pair list's, as serially)
+        if self._solo():
+            return super().skin_reference(x)
         xb = self._x_build_local
-        x = atoms.arrays["positions"]
-        if xb is None or xb.shape != x.shape:
-            return True
-        return max_displacement2(x, xb) > (0.5 * self.skin) ** 2
+        return xb if xb is not None and xb.shape == x.shape else NO_REFERENCE
 
     # ---------------------------------------------------------------- preparation
     def _prepare_parallel(self, atoms):
