@@ -20,7 +20,7 @@ import numpy as np
 
 from .base import Effect, Runtime, Springs, positive, unrolled
 from .selection import as_tags
-from ..kernels.bond_loop import bond_loop, bond_loop_2d, bond_lengths
+from ..kernels.bond_loop import bond_loop, bond_loop_2d, bond_lengths, intact_reach
 from ..state.bonds import BondTable, COLUMNS
 from ..state.neighbors import touching_pairs
 
@@ -316,15 +316,10 @@ class BondRuntime(Runtime):
         t = self.table
         if t is None:
             return 2.0 * ctx.r_max * (1.0 + ctx.calc.bond_tol)
-        reach = 0.0
-        if len(t):
-            ok = t.intact
-            fin = ok & np.isfinite(t.r_break)
-            if fin.any():
-                reach = float(t.r_break[fin].max())
-            if (ok & ~np.isfinite(t.r_break)).any():
-                reach = max(reach, self.inf_len + ctx.skin)
-        return reach
+        reach, unbreakable = intact_reach(t.intact, t.r_break)
+        if unbreakable:
+            reach = max(reach, self.inf_len + ctx.skin)
+        return float(reach)
 
     def springs(self, ctx):
         t = self.table          # (the table's columns, no copies: rows = intact)

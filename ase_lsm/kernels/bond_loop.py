@@ -402,3 +402,20 @@ def rot_bond_frames(x, q, bi, bj, box, per, planar, frame):
         frame[b, 6], frame[b, 7], frame[b, 8] = v[0], v[1], v[2]
         v = rotate_t(q, j, cx, cy, cz)
         frame[b, 9], frame[b, 10], frame[b, 11] = v[0], v[1], v[2]
+
+
+@njit(cache=True)
+def intact_reach(intact, r_break):
+    """(largest finite ``r_break`` of an intact bond, 0.0 if none; True if an intact
+    bond has no finite ``r_break``): the bond reach of a rebuild in one pass."""
+    reach = 0.0
+    unbreakable = False
+    for b in range(intact.shape[0]):
+        if intact[b]:
+            rb = r_break[b]
+            if np.isfinite(rb):
+                if rb > reach:
+                    reach = rb
+            else:
+                unbreakable = True
+    return reach, unbreakable

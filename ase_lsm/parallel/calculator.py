@@ -131,6 +131,7 @@ class ParallelLatticeSolid(LatticeSolid):
         self._recvbuf = None
         self._export = None
         self._x_build_local = None
+        self._rows_replaced = True   # the last migration changed the local rows
         self.t_comm = 0.0     # seconds in per-step messages and reductions (incl. wait)
         # rebuild cost (benchmarks): seconds in migration (particles and effect
         # state rows) and in decoration (ghost layer, rows_changed); migrations that
@@ -216,16 +217,18 @@ class ParallelLatticeSolid(LatticeSolid):
             self._refuse_autocommit()      # the same on every rank (global flag)
             self.commit()
         self._note_positions(system_changes)
+        # rebuilt: new ghost rows; rows_new: the local rows themselves changed
+        # (particles came or went), so the records of the evaluated state start anew
         if flags[0]:
             self._prepare_parallel(atoms)
-            rebuilt = True
+            rebuilt = rows_new = True
         elif flags[1]:
             self._rebuild(atoms)
-            rebuilt = True
+            rebuilt, rows_new = True, self._rows_replaced
         else:
             if refresh is None:
                 self._refresh_now(atoms)
-            rebuilt = False
+            rebuilt = rows_new = False
         if self.scene.rotational:
             self._q_rows = self._q_all
             if self._q_ref is None or len(self._q_ref) != len(self._q_all):
@@ -243,8 +246,8 @@ class ParallelLatticeSolid(LatticeSolid):
                                       else rebuilt)
         self._site_effects(ctx, parts)          # body forces, walls: local rows
         # the integrators' step: the snapshot and momenta records wait for sync(),
-        # as serially (no per-step copies), unless this evaluation rebuilt the rows
-        defer = (self._deferring and self._snap is not None and not rebuilt
+        # as serially (no per-step copies), unless the local rows changed
+        defer = (self._deferring and self._snap is not None and not rows_new
                  and not set(system_changes) - _STEP_CHANGES)
         self._record_evaluation(atoms, momenta=not defer)
         names = list(parts)
@@ -275,7 +278,7 @@ class ParallelLatticeSolid(LatticeSolid):
         for rt in self.runtimes:
             rt.finish(ctx)
         self._results(atoms, energy, parts, ctx, e_atom_rows=n)
-        if self._snap is None or rebuilt or set(system_changes) - _STEP_CHANGES:
+        if self._snap is None or rows_new or set(system_changes) - _STEP_CHANGES:
             self._snapshot(atoms)
         elif defer:
             self._dirty = True          # (completed by sync)
@@ -385,6 +388,17 @@ class ParallelLatticeSolid(LatticeSolid):
             rt.prepare(ctx)
         self._decorate(atoms, self._halo())
 
+    def _default_skin(self, r_min):
+        """Without a pair law there is no pair list: the skin is only the ghost
+        halo's margin, which sets how often particles are migrated and ghosts
+        rebuilt. Its default is then 0.6 R_min (LAMMPS' lj default of 0.3 sigma,
+        with sigma = 2 R) instead of the pair list's 0.3 R_min. On the moving 2D
+        benchmark (2 ranks of 256 x 256, ``parallel.bench --moving``) that is 9
+        rebuilds in 200 steps instead of 28, for 9% more ghosts."""
+        if self._skin_arg is None and not self.scene.pair_laws:
+            return 0.6 * r_min
+        return super()._default_skin(r_min)
+
     def _rows_context(self, atoms):
         return self._context(self._x_all, self._r_all, self._ids_all, self._tags_all,
                              self.n_local, masses=self._masses(atoms))
@@ -437,6 +451,7 @@ class ParallelLatticeSolid(LatticeSolid):
         state): always merge and re-install every runtime's blocks.
         """
         t_start = time.perf_counter()
+        self._rows_replaced = True
         dom = self.domain
         a = atoms.arrays
         x = a["positions"]
@@ -486,6 +501,7 @@ class ParallelLatticeSolid(LatticeSolid):
         if not active and not full:
             if rot:
                 self._q_ref = pa[_QREF]
+            self._rows_replaced = False     # the same particles in the same rows
             self.n_local = len(atoms)
             self.t_migrate += time.perf_counter() - t_start
             return
@@ -512,6 +528,8 @@ class ParallelLatticeSolid(LatticeSolid):
         got = self.exchanger.rows_sized(send, layouts, neighbours=active)
         stay = ~leave
         qr = pa.get(_QREF)
+        self._rows_replaced = full or any_leave or any(
+            len(got[q][0].get(ID, ())) for q in active)
         if any_leave or any(len(got[q][0].get(ID, ())) for q in active):
             for name in list(pa):
                 parts = [pa[name][stay]] + [got[q][0][name] for q in active]

@@ -17,6 +17,7 @@ import numpy as np
 from mpi4py import MPI
 
 from ..effects.selection import integer
+from ..kernels.domain import owner_ranks
 
 _GRID_FIX = ("grid=(gx, gy, gz) gives the subdomains per axis: three positive integers "
              "whose product is the number of ranks (grid=None chooses one)")
@@ -164,22 +165,9 @@ class Decomposition:
 
     def owner(self, x):
         """Rank owning each position (N,) int64."""
-        x = np.asarray(x, dtype=float)
-        g = self.grid
-        out = np.zeros(len(x), dtype=np.int64)
-        stride = (g[1] * g[2], g[2], 1)
-        for d in range(3):
-            if g[d] == 1:
-                continue          # the one slab along d: coordinate 0 (as clipped)
-            xd = x[:, d]
-            if self.per[d]:
-                L = self.length[d]
-                xd = xd - L * np.floor(xd / L)          # as wrap()
-            c = np.floor((xd - self.lo[d]) / self.width[d]).astype(np.int64)
-            np.clip(c, 0, g[d] - 1, out=c)
-            if stride[d] != 1:
-                c *= stride[d]
-            out += c
+        x = np.ascontiguousarray(x, dtype=float)
+        out = np.empty(len(x), dtype=np.int64)
+        owner_ranks(x, self.grid, self.lo, self.width, self.per, self.length, out)
         return out
 
     def distance2_to(self, rank, xw):

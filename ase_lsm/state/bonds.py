@@ -17,6 +17,10 @@ handed over when it broke (0 while intact; their sum is ``calc.energy_released``
 """
 import numpy as np
 
+from ..kernels.domain import localize_dense
+
+_NONE_MISSING = np.zeros(0, dtype=np.bool_)
+
 #: the persistent columns (what a checkpoint stores and MPI migration moves)
 COLUMNS = ("id_i", "id_j", "r0", "k", "r_break", "intact", "break_step", "r_now",
            "r_prev", "e_released")
@@ -103,9 +107,13 @@ class BondTable:
         elif n == 0:
             pos_i, pos_j = self.id_i, self.id_j
             ok_i = ok_j = np.zeros(len(self), dtype=bool)
-        elif self._dense_span(ids):
+        elif self._dense_span(ids) and self._localized_dense(ids, allow_missing):
             # ids span a range not much larger than the rows (MPI: a rank's own and
-            # ghost ids): one table position-of-id instead of a sort + 2 searches
+            # ghost ids): one table position-of-id instead of a sort + 2 searches,
+            # in one kernel pass (a failure is reported by the numpy path below)
+            self._ids_seen = ids.copy()
+            return True
+        elif self._dense_span(ids):
             lo, hi = self._span
             where = np.full(hi - lo + 1, -1, dtype=np.int64)
             where[ids - lo] = np.arange(n)
@@ -143,6 +151,20 @@ class BondTable:
         self.i = np.ascontiguousarray(pos_i, dtype=np.int64)
         self.j = np.ascontiguousarray(pos_j, dtype=np.int64)
         self._ids_seen = ids.copy()
+        return True
+
+    def _localized_dense(self, ids, allow_missing):
+        """The dense path in one kernel; False (nothing changed) on a duplicate id
+        or a missing end, which the numpy path then reports."""
+        lo, hi = self._span
+        where = np.empty(hi - lo + 1, dtype=np.int64)
+        am = _NONE_MISSING if allow_missing is None else np.ascontiguousarray(
+            allow_missing, dtype=np.bool_)
+        pos_i = np.empty(len(self), dtype=np.int64)
+        pos_j = np.empty(len(self), dtype=np.int64)
+        if localize_dense(ids, lo, self.id_i, self.id_j, am, where, pos_i, pos_j) != -1:
+            return False
+        self.i, self.j = pos_i, pos_j
         return True
 
     def _dense_span(self, ids):

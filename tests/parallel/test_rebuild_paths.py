@@ -144,8 +144,12 @@ def test_owner_equals_the_wrapped_grid_formula(grid, per):
     dom = Decomposition(grid, lo, hi, per, 0)
     x = rng.uniform(-25, 45, (5000, 3))
     x[:10] = [0.0, 18.0, 16.0]                   # on the cell edges
-    xw = dom.wrap(x)
-    c = np.floor((xw - dom.lo) / dom.width).astype(np.int64)
+    x[10:13] = [[np.nan, 1.0, 1.0], [1.0, np.inf, 1.0], [1.0, 1.0, -np.inf]]
+    with np.errstate(invalid="ignore"):
+        xw = dom.wrap(x)
+        c = np.floor((xw - dom.lo) / dom.width)
+    c[~np.isfinite(c)] = 0                       # (a blown-up run: slab 0)
+    c = c.astype(np.int64)
     np.clip(c, 0, dom.grid - 1, out=c)
     g = dom.grid
     ref = (c[:, 0] * g[1] + c[:, 1]) * g[2] + c[:, 2]

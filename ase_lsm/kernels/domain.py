@@ -1,0 +1,67 @@
+"""Domain decomposition kernels: the owner rank of each position on a regular grid,
+and bond ends mapped from global ids to rows (one pass each)."""
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def owner_ranks(x, grid, lo, width, per, length, out):
+    """``out[a]``: the rank owning ``x[a]`` (``ase_lsm.parallel.decomposition``).
+
+    Along each cut axis d the coordinate is wrapped into ``[0, L_d)`` on a periodic
+    axis (``x - L floor(x / L)``), its slab is ``floor((x - lo) / width)`` clipped to
+    ``[0, grid_d - 1]`` (the edge slabs of an open axis extend to infinity), and a
+    non-finite coordinate counts as slab 0. Rank = ``(cx * gy + cy) * gz + cz``."""
+    s = (grid[1] * grid[2], grid[2], 1)
+    for a in range(x.shape[0]):
+        r = 0
+        for d in range(3):
+            g = grid[d]
+            if g == 1:
+                continue
+            xd = x[a, d]
+            if per[d]:
+                ln = length[d]
+                xd = xd - ln * np.floor(xd / ln)
+            c = np.floor((xd - lo[d]) / width[d])
+            k = 0
+            if c >= g:
+                k = g - 1 if np.isfinite(c) else 0
+            elif c > 0.0:
+                k = int(c)
+            r += k * s[d]
+        out[a] = r
+
+
+@njit(cache=True)
+def localize_dense(ids, lo, id_i, id_j, allow_missing, where, out_i, out_j):
+    """Rows of the bond ends ``id_i``, ``id_j`` among ``ids`` through a position-of-id
+    table ``where`` (length: the id span from ``lo``), as ``BondTable.localize``'s
+    dense path. A row of ``allow_missing`` (length 0: none) may lack one end: the
+    absent end then gets the present end's row.
+
+    Returns -1 if every end was found, -2 if ``ids`` has a duplicate, else the first
+    bond row with an end missing (the caller then reports, nothing is to be used)."""
+    for k in range(where.shape[0]):
+        where[k] = -1
+    for a in range(ids.shape[0]):
+        s = ids[a] - lo
+        if where[s] >= 0:
+            return -2
+        where[s] = a
+    use_missing = allow_missing.shape[0] == id_i.shape[0]
+    first_bad = -1
+    for b in range(id_i.shape[0]):
+        pi = where[id_i[b] - lo]
+        pj = where[id_j[b] - lo]
+        if pi < 0 or pj < 0:
+            if use_missing and allow_missing[b] and (pi >= 0 or pj >= 0):
+                if pi < 0:
+                    pi = pj
+                else:
+                    pj = pi
+            elif first_bad < 0:
+                first_bad = b
+        out_i[b] = pi
+        out_j[b] = pj
+    return first_bad
