@@ -46,3 +46,17 @@ def test_bond_loop_2d_is_bond_loop_bit_for_bit(pbc, ghosts):
     assert np.all(new[5][[2, 3, 4]] == 0.0)
     np.testing.assert_array_equal(ref[6], new[6])
     np.testing.assert_array_equal(ref[7][t.intact], new[7][t.intact])
+
+
+def test_intact_reach_is_the_largest_finite_break_length_of_intact_bonds():
+    from ase_lsm.kernels.bond_loop import intact_reach
+    rng = np.random.default_rng(5)
+    r_break = rng.uniform(1.0, 2.0, 1000)
+    intact = rng.random(1000) < 0.7
+    k = int(np.argmax(np.where(intact, -np.inf, r_break)))   # longest broken one
+    r_break[k] = 5.0                                        # does not count
+    assert intact_reach(intact, r_break) == (r_break[intact].max(), False)
+    r_break[np.flatnonzero(intact)[3]] = np.inf             # an unbreakable bond
+    assert intact_reach(intact, r_break) == (r_break[intact & np.isfinite(r_break)]
+                                             .max(), True)
+    assert intact_reach(np.zeros(0, bool), np.zeros(0)) == (0.0, False)
