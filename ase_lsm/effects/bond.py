@@ -20,7 +20,8 @@ import numpy as np
 
 from .base import Effect, Runtime, Springs, positive, unrolled
 from .selection import as_tags
-from ..kernels.bond_loop import bond_loop, bond_loop_2d, bond_lengths, intact_reach
+from ..kernels.bond_loop import (bond_forces, bond_forces_2d, bond_loop, bond_loop_2d,
+                                 bond_lengths, intact_reach)
 from ..state.bonds import BondTable, COLUMNS
 from ..state.neighbors import touching_pairs
 
@@ -217,7 +218,11 @@ class BondRuntime(Runtime):
     def _loop(self, ctx, t, broken):
         # a 2D model keeps every particle at one z (validated, and the integrators
         # never move z): the planar kernel skips z, bit-identical to the 3D one
-        loop = bond_loop_2d if ctx.dim == 2 and not ctx.per[2] else bond_loop
+        planar = ctx.dim == 2 and not ctx.per[2]
+        if ctx.want_energy or ctx.want_e_atom or ctx.want_vir:
+            loop = bond_loop_2d if planar else bond_loop
+        else:       # nothing to tally: the loop without any tally code
+            loop = bond_forces_2d if planar else bond_forces
         return loop(ctx.x, t.i, t.j, t.r0, t.k, t.r_break, t.intact, ctx.box,
                     ctx.per, ctx.f, ctx.e_atom, ctx.want_e_atom, ctx.vir,
                     ctx.want_vir, broken, ctx.n_local, t.r_now, ctx.want_energy)

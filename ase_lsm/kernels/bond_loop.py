@@ -22,183 +22,210 @@ from .geometry import separation_hoisted
 from .quaternion import rotate, rotate_t
 
 
-@njit(cache=True)
-def bond_loop(x, bi, bj, r0, k, r_break, intact, box, per,
-              f, e_atom, want_e_atom, vir, want_vir, broken, n_local, r_now,
-              want_e=True):
-    """Accumulate bond forces into ``f`` (N, 3).
+def _make_bond_loop(tally):
+    """The 3D bond loop. ``tally`` False: forces, lengths and breaks only.
 
-    Returns (energy, n_broken, bad_bond): ``broken[:n_broken]`` are the bond indices
-    found beyond r_break; ``bad_bond`` is the index of a zero-length bond or -1.
-    ``r_now[b]`` receives the length of every intact bond (the energy accounting of
-    breaks needs the length at the previous step).
-    """
-    # periodic lengths and flags, and the virial sums, live in scalars: numba cannot
-    # prove that the force stores leave them unchanged, so array reads would repeat
-    px, py, pz = per[0], per[1], per[2]
-    lx, ly, lz = box[0], box[1], box[2]
-    e_tot = 0.0
-    v0 = v1 = v2 = v3 = v4 = v5 = 0.0
-    nb = 0
-    bad = -1
-    # rows as unsigned ints: numba then omits its negative-index wraparound on
-    # every array access (~10% of the bond loop, measured)
-    nloc = np.uint64(n_local)
-    serial = n_local >= x.shape[0]     # no ghost rows: every weight is 1
-    want_e = want_e or want_e_atom
-    # the force on i is carried in registers while consecutive bonds share their
-    # first particle (the table is sorted by it): the same additions in the same
-    # order as through memory, without a store-to-load dependency per bond
-    cur = np.uint64(0)
-    held = False
-    fix = fiy = fiz = 0.0
-    for b in range(bi.shape[0]):
-        if not intact[b]:
-            continue
-        i = np.uint64(bi[b])
-        j = np.uint64(bj[b])
-        if not held or i != cur:
-            if held:
-                f[cur, 0] = fix
-                f[cur, 1] = fiy
-                f[cur, 2] = fiz
-            cur = i
-            held = True
-            fix = f[i, 0]
-            fiy = f[i, 1]
-            fiz = f[i, 2]
-        dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
-        r = np.sqrt(dx * dx + dy * dy + dz * dz)
-        r_now[b] = r
-        if r > r_break[b]:
-            broken[nb] = b
-            nb += 1
-            continue
-        if r == 0.0:
-            bad = b
-            continue
-        s = r - r0[b]
-        fr = k[b] * s / r
-        fx = fr * dx
-        fy = fr * dy
-        fz = fr * dz
-        fix += fx
-        fiy += fy
-        fiz += fz
-        f[j, 0] -= fx
-        f[j, 1] -= fy
-        f[j, 2] -= fz
-        w = 1.0 if (serial or (i < nloc and j < nloc)) else 0.5
-        if want_e:
-            e = 0.5 * k[b] * s * s
-            e_tot += w * e
-            if want_e_atom:
-                e_atom[i] += 0.5 * e
-                e_atom[j] += 0.5 * e
+    ``tally`` is a closure constant, so numba compiles the tallies away: the
+    forces-only loop (LSMVerlet's steps nobody observes) carries no energy or virial
+    code, and with fewer live values it runs ~11% faster (5.2 against 5.9 ns per
+    bond, 3D FCC bench scene, the same forces bit for bit)."""
+    @njit(cache=True)
+    def loop(x, bi, bj, r0, k, r_break, intact, box, per,
+             f, e_atom, want_e_atom, vir, want_vir, broken, n_local, r_now,
+             want_e=True):
+        """Accumulate bond forces into ``f`` (N, 3).
+
+        Returns (energy, n_broken, bad_bond): ``broken[:n_broken]`` are the bond indices
+        found beyond r_break; ``bad_bond`` is the index of a zero-length bond or -1.
+        ``r_now[b]`` receives the length of every intact bond (the energy accounting of
+        breaks needs the length at the previous step).
+        """
+        # periodic lengths and flags, and the virial sums, live in scalars: numba cannot
+        # prove that the force stores leave them unchanged, so array reads would repeat
+        px, py, pz = per[0], per[1], per[2]
+        lx, ly, lz = box[0], box[1], box[2]
+        e_tot = 0.0
+        v0 = v1 = v2 = v3 = v4 = v5 = 0.0
+        nb = 0
+        bad = -1
+        # rows as unsigned ints: numba then omits its negative-index wraparound on
+        # every array access (~10% of the bond loop, measured)
+        nloc = np.uint64(n_local)
+        serial = n_local >= x.shape[0]     # no ghost rows: every weight is 1
+        # (tally False: constants, so every tally below is compiled away)
+        want_e = tally and (want_e or want_e_atom)
+        want_e_atom = tally and want_e_atom
+        want_vir = tally and want_vir
+        # the force on i is carried in registers while consecutive bonds share their
+        # first particle (the table is sorted by it): the same additions in the same
+        # order as through memory, without a store-to-load dependency per bond
+        cur = np.uint64(0)
+        held = False
+        fix = fiy = fiz = 0.0
+        for b in range(bi.shape[0]):
+            if not intact[b]:
+                continue
+            i = np.uint64(bi[b])
+            j = np.uint64(bj[b])
+            if not held or i != cur:
+                if held:
+                    f[cur, 0] = fix
+                    f[cur, 1] = fiy
+                    f[cur, 2] = fiz
+                cur = i
+                held = True
+                fix = f[i, 0]
+                fiy = f[i, 1]
+                fiz = f[i, 2]
+            dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
+            r = np.sqrt(dx * dx + dy * dy + dz * dz)
+            r_now[b] = r
+            if r > r_break[b]:
+                broken[nb] = b
+                nb += 1
+                continue
+            if r == 0.0:
+                bad = b
+                continue
+            s = r - r0[b]
+            fr = k[b] * s / r
+            fx = fr * dx
+            fy = fr * dy
+            fz = fr * dz
+            fix += fx
+            fiy += fy
+            fiz += fz
+            f[j, 0] -= fx
+            f[j, 1] -= fy
+            f[j, 2] -= fz
+            w = 1.0 if (serial or (i < nloc and j < nloc)) else 0.5
+            if want_e:
+                e = 0.5 * k[b] * s * s
+                e_tot += w * e
+                if want_e_atom:
+                    e_atom[i] += 0.5 * e
+                    e_atom[j] += 0.5 * e
+            if want_vir:
+                fw = w * fr
+                v0 += fw * dx * dx
+                v1 += fw * dy * dy
+                v2 += fw * dz * dz
+                v3 += fw * dy * dz
+                v4 += fw * dx * dz
+                v5 += fw * dx * dy
+        if held:
+            f[cur, 0] = fix
+            f[cur, 1] = fiy
+            f[cur, 2] = fiz
         if want_vir:
-            fw = w * fr
-            v0 += fw * dx * dx
-            v1 += fw * dy * dy
-            v2 += fw * dz * dz
-            v3 += fw * dy * dz
-            v4 += fw * dx * dz
-            v5 += fw * dx * dy
-    if held:
-        f[cur, 0] = fix
-        f[cur, 1] = fiy
-        f[cur, 2] = fiz
-    if want_vir:
-        vir[0] += v0
-        vir[1] += v1
-        vir[2] += v2
-        vir[3] += v3
-        vir[4] += v4
-        vir[5] += v5
-    return e_tot, nb, bad
+            vir[0] += v0
+            vir[1] += v1
+            vir[2] += v2
+            vir[3] += v3
+            vir[4] += v4
+            vir[5] += v5
+        return e_tot, nb, bad
+    return loop
 
 
-@njit(cache=True)
-def bond_loop_2d(x, bi, bj, r0, k, r_break, intact, box, per,
-                 f, e_atom, want_e_atom, vir, want_vir, broken, n_local, r_now,
-                 want_e=True):
-    """:func:`bond_loop` for a planar model (every particle at the same z, z not
-    periodic): z is neither read nor written (f[:, 2] untouched; the zz, yz, xz
-    virial terms are 0). Bit for bit the same forces, energy, lengths and breaks as
-    :func:`bond_loop` on such a model, since there dz = 0 adds exactly 0.
-    """
-    px, py = per[0], per[1]
-    lx, ly = box[0], box[1]
-    e_tot = 0.0
-    v0 = v1 = v5 = 0.0
-    nb = 0
-    bad = -1
-    # rows as unsigned ints: numba then omits its negative-index wraparound on
-    # every array access (~10% of the bond loop, measured)
-    nloc = np.uint64(n_local)
-    serial = n_local >= x.shape[0]     # no ghost rows: every weight is 1
-    want_e = want_e or want_e_atom
-    # the force on i is carried in registers while consecutive bonds share their
-    # first particle (the table is sorted by it): the same additions in the same
-    # order as through memory, without a store-to-load dependency per bond
-    cur = np.uint64(0)
-    held = False
-    fix = fiy = 0.0
-    for b in range(bi.shape[0]):
-        if not intact[b]:
-            continue
-        i = np.uint64(bi[b])
-        j = np.uint64(bj[b])
-        if not held or i != cur:
-            if held:
-                f[cur, 0] = fix
-                f[cur, 1] = fiy
-            cur = i
-            held = True
-            fix = f[i, 0]
-            fiy = f[i, 1]
-        dx = x[j, 0] - x[i, 0]
-        dy = x[j, 1] - x[i, 1]
-        if px:
-            dx -= lx * np.rint(dx * (1.0 / lx))
-        if py:
-            dy -= ly * np.rint(dy * (1.0 / ly))
-        r = np.sqrt(dx * dx + dy * dy)
-        r_now[b] = r
-        if r > r_break[b]:
-            broken[nb] = b
-            nb += 1
-            continue
-        if r == 0.0:
-            bad = b
-            continue
-        s = r - r0[b]
-        fr = k[b] * s / r
-        fx = fr * dx
-        fy = fr * dy
-        fix += fx
-        fiy += fy
-        f[j, 0] -= fx
-        f[j, 1] -= fy
-        w = 1.0 if (serial or (i < nloc and j < nloc)) else 0.5
-        if want_e:
-            e = 0.5 * k[b] * s * s
-            e_tot += w * e
-            if want_e_atom:
-                e_atom[i] += 0.5 * e
-                e_atom[j] += 0.5 * e
+def _make_bond_loop_2d(tally):
+    """The loop of :func:`bond_loop_2d`; ``tally`` as in :func:`_make_bond_loop`."""
+    @njit(cache=True)
+    def loop(x, bi, bj, r0, k, r_break, intact, box, per,
+             f, e_atom, want_e_atom, vir, want_vir, broken, n_local, r_now,
+             want_e=True):
+        """:func:`bond_loop` for a planar model (every particle at the same z, z not
+        periodic): z is neither read nor written (f[:, 2] untouched; the zz, yz, xz
+        virial terms are 0). Bit for bit the same forces, energy, lengths and breaks as
+        :func:`bond_loop` on such a model, since there dz = 0 adds exactly 0.
+        """
+        px, py = per[0], per[1]
+        lx, ly = box[0], box[1]
+        e_tot = 0.0
+        v0 = v1 = v5 = 0.0
+        nb = 0
+        bad = -1
+        # rows as unsigned ints: numba then omits its negative-index wraparound on
+        # every array access (~10% of the bond loop, measured)
+        nloc = np.uint64(n_local)
+        serial = n_local >= x.shape[0]     # no ghost rows: every weight is 1
+        # (tally False: constants, so every tally below is compiled away)
+        want_e = tally and (want_e or want_e_atom)
+        want_e_atom = tally and want_e_atom
+        want_vir = tally and want_vir
+        # the force on i is carried in registers while consecutive bonds share their
+        # first particle (the table is sorted by it): the same additions in the same
+        # order as through memory, without a store-to-load dependency per bond
+        cur = np.uint64(0)
+        held = False
+        fix = fiy = 0.0
+        for b in range(bi.shape[0]):
+            if not intact[b]:
+                continue
+            i = np.uint64(bi[b])
+            j = np.uint64(bj[b])
+            if not held or i != cur:
+                if held:
+                    f[cur, 0] = fix
+                    f[cur, 1] = fiy
+                cur = i
+                held = True
+                fix = f[i, 0]
+                fiy = f[i, 1]
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            if px:
+                dx -= lx * np.rint(dx * (1.0 / lx))
+            if py:
+                dy -= ly * np.rint(dy * (1.0 / ly))
+            r = np.sqrt(dx * dx + dy * dy)
+            r_now[b] = r
+            if r > r_break[b]:
+                broken[nb] = b
+                nb += 1
+                continue
+            if r == 0.0:
+                bad = b
+                continue
+            s = r - r0[b]
+            fr = k[b] * s / r
+            fx = fr * dx
+            fy = fr * dy
+            fix += fx
+            fiy += fy
+            f[j, 0] -= fx
+            f[j, 1] -= fy
+            w = 1.0 if (serial or (i < nloc and j < nloc)) else 0.5
+            if want_e:
+                e = 0.5 * k[b] * s * s
+                e_tot += w * e
+                if want_e_atom:
+                    e_atom[i] += 0.5 * e
+                    e_atom[j] += 0.5 * e
+            if want_vir:
+                fw = w * fr
+                v0 += fw * dx * dx
+                v1 += fw * dy * dy
+                v5 += fw * dx * dy
+        if held:
+            f[cur, 0] = fix
+            f[cur, 1] = fiy
         if want_vir:
-            fw = w * fr
-            v0 += fw * dx * dx
-            v1 += fw * dy * dy
-            v5 += fw * dx * dy
-    if held:
-        f[cur, 0] = fix
-        f[cur, 1] = fiy
-    if want_vir:
-        vir[0] += v0
-        vir[1] += v1
-        vir[5] += v5
-    return e_tot, nb, bad
+            vir[0] += v0
+            vir[1] += v1
+            vir[5] += v5
+        return e_tot, nb, bad
+    return loop
+
+
+#: accumulate bond forces (energy, per-particle energy and virial when asked)
+bond_loop = _make_bond_loop(True)
+#: :data:`bond_loop` for a planar model
+bond_loop_2d = _make_bond_loop_2d(True)
+#: forces, lengths and breaks only: the same arguments (the tally ones ignored, the
+#: energy returned is 0) and bit for bit the same forces as :data:`bond_loop`
+bond_forces = _make_bond_loop(False)
+bond_forces_2d = _make_bond_loop_2d(False)
 
 
 @njit(cache=True)

@@ -1,4 +1,6 @@
-"""``bond_loop_2d`` (planar models) is bit for bit ``bond_loop`` on a planar model.
+"""``bond_loop_2d`` (planar models) is bit for bit ``bond_loop`` on a planar model,
+and the forces-only loops (``bond_forces``, ``bond_forces_2d``) are bit for bit the
+forces, lengths and breaks of the tallying ones.
 
 In a planar model every z is equal, so dz = 0 and every z term the 3D kernel adds
 is an exact 0: forces (x, y), energy, per-particle energies, the xx, yy, xy virial,
@@ -8,7 +10,8 @@ import numpy as np
 import pytest
 
 import ase_lsm as lsm
-from ase_lsm.kernels.bond_loop import bond_loop, bond_loop_2d
+from ase_lsm.kernels.bond_loop import (bond_forces, bond_forces_2d, bond_loop,
+                                      bond_loop_2d)
 
 
 def run(kernel, x, t, box, per, n_local):
@@ -60,3 +63,33 @@ def test_intact_reach_is_the_largest_finite_break_length_of_intact_bonds():
     assert intact_reach(intact, r_break) == (r_break[intact & np.isfinite(r_break)]
                                              .max(), True)
     assert intact_reach(np.zeros(0, bool), np.zeros(0)) == (0.0, False)
+
+
+@pytest.mark.parametrize("planar", [False, True])
+@pytest.mark.parametrize("ghosts", [False, True])
+def test_forces_only_loops_are_the_tallying_loops_bit_for_bit(planar, ghosts):
+    # a 2D lattice (planar kernels) or an FCC block (3D), stretched so that some
+    # bonds break, some already broken, and with the last rows as if ghosts
+    if planar:
+        atoms = lsm.lattice.triangular(24, 20, pbc=True)
+    else:
+        atoms = lsm.lattice.fcc(6, 5, 4)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.3, r_cut=1.01)])
+    atoms.get_forces()
+    t = atoms.calc.bonds
+    t.intact[::13] = False
+    rng = np.random.default_rng(8)
+    x = atoms.positions.copy()
+    x[:, :2 if planar else 3] += rng.normal(0.0, 0.01, (len(x), 2 if planar else 3))
+    box, per = atoms.calc.box, atoms.calc.per
+    n_local = len(x) - 30 if ghosts else len(x)
+    tally, plain = (bond_loop_2d, bond_forces_2d) if planar else (bond_loop, bond_forces)
+    ref = run(tally, x, t, box, per, n_local)
+    new = run(plain, x, t, box, per, n_local)
+    assert ref[1] > 0 and ref[0] > 0.0            # breaks staged, energy tallied
+    assert new[0] == 0.0                          # (nothing tallied)
+    assert ref[1:3] == new[1:3]
+    np.testing.assert_array_equal(ref[3], new[3])
+    np.testing.assert_array_equal(ref[6], new[6])
+    np.testing.assert_array_equal(ref[7][t.intact], new[7][t.intact])
+    assert np.all(new[4] == 0.0) and np.all(new[5] == 0.0)
