@@ -346,3 +346,48 @@ def test_a_displacement_measured_against_another_reference_is_ignored():
     assert calc.nlist.nbuilds == n0 + 1
     calc.evaluate_step(atoms, moved=(ref, max_displacement2(atoms.positions, ref)))
     assert calc.nlist.nbuilds == n0 + 2
+
+
+@pytest.mark.parametrize("law", ["RotationalFriction", "HertzMindlin"])
+def test_forces_only_contact_steps_give_the_trajectory_of_full_steps(law):
+    # A 3D heap of overlapping polydisperse spheres settling under gravity (contacts
+    # open, close and slip), run with the energy at every step (irun) and forces only
+    # (run): the contact loop without tallies must give the same trajectory, contact
+    # history and dissipated energy bit for bit
+    def block():
+        rng = np.random.default_rng(2)
+        g = np.arange(5) * 0.9 + 0.45
+        pos = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+        r = rng.uniform(0.85, 0.95, len(pos)) / 2.0
+        atoms = lsm.lattice.make_particles(pos, r, r ** 3, cell=[4.5, 4.5, 20.0],
+                                           pbc=(True, True, False))
+        if law == "RotationalFriction":
+            lsm.lattice.add_rotation(atoms)
+            contact = lsm.effects.RotationalFriction(k_n=2000.0, k_s=600.0, mu_s=0.5,
+                                                     mu_d=0.4)
+        else:
+            contact = lsm.effects.HertzMindlin(E=2e4, nu=0.25, mu_s=0.5, mu_d=0.4)
+        atoms.calc = lsm.LatticeSolid(
+            [contact, lsm.effects.Gravity(g=(0.0, 0.0, -1.0)),
+             lsm.effects.ElasticWall(label="floor", origin=(0, 0, 0), normal=(0, 0, 1),
+                                     k=2000.0)], skin=0.1)
+        atoms.set_momenta(rng.normal(0.0, 0.2, (len(atoms), 3)) * r[:, None] ** 3)
+        return atoms
+    cls = lsm.md.RotationalVerlet if law == "RotationalFriction" else lsm.md.LSMVerlet
+    a, b = block(), block()
+    da, db = cls(a, timestep=0.002, guard=False), cls(b, timestep=0.002, guard=False)
+    energies, contacts = [], []
+    for _ in da.irun(300):
+        energies.append(a.get_potential_energy())
+        contacts.append(a.calc.runtimes[0].table.n_active)
+    db.run(300)
+    ta, tb = a.calc.runtimes[0].table, b.calc.runtimes[0].table
+    assert np.ptp(energies) > 0 and max(contacts) > 50 and ta.n_active > 0
+    assert a.calc.energy_dissipated > 0
+    assert np.array_equal(a.positions, b.positions)
+    assert np.array_equal(a.get_momenta(), b.get_momenta())
+    assert np.array_equal(ta.ft, tb.ft) and np.array_equal(ta.slip, tb.slip)
+    assert a.calc.energy_dissipated == b.calc.energy_dissipated
+    if law == "RotationalFriction":
+        assert np.array_equal(a.arrays["lsm_quat"], b.arrays["lsm_quat"])
+        assert np.array_equal(a.arrays["lsm_omega"], b.arrays["lsm_omega"])

@@ -36,7 +36,7 @@ import numpy as np
 from .base import Effect, Springs, number, positive
 from .friction import FrictionRuntime
 from .selection import as_tags, mask_of
-from ..kernels.law_loop import HERTZ_MINDLIN, frictional_loop
+from ..kernels.law_loop import HERTZ_MINDLIN, frictional_kernel
 
 #: overlap (as a fraction of R*) at which the stability bound takes the stiffness
 REFERENCE_OVERLAP = 0.05
@@ -58,7 +58,8 @@ class HertzMindlinRuntime(FrictionRuntime):
         q = ctx.q if e.rotational else _NO_Q
         q_ref = ctx.q_ref if e.rotational else _NO_Q
         tq = ctx.tq if e.rotational else ctx.f
-        en, e_diss, bad = frictional_loop(
+        loop = frictional_kernel(ctx.want_energy, ctx.want_e_atom, ctx.want_vir)
+        en, e_diss, bad = loop(
             HERTZ_MINDLIN, self.p, e.mu_s, e.mu_d, ctx.x, q, q_ref, ctx.radius,
             nl.pi, nl.pj, ctx.pb, self.mask, nl.npairs, ctx.intact, ctx.box, ctx.per,
             c.ft, c.d0, c.slip, c.active, c.new_ft, c.new_d0, c.new_slip, c.new_active,

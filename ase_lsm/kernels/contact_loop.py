@@ -29,7 +29,7 @@ loop for every contact law with a shear spring: HertzMindlin runs the same one).
 """
 import numpy as np
 
-from .law_loop import LINEAR, frictional_loop
+from .law_loop import LINEAR, frictional_kernel
 
 
 def friction_loop(x, radius, pi, pj, pb, law, npairs, intact, kn, ks, mu_s, mu_d,
@@ -43,11 +43,11 @@ def friction_loop(x, radius, pi, pj, pb, law, npairs, intact, kn, ks, mu_s, mu_d
     virial with weight 1/2, as in ``bond_loop``; serial callers pass len(x).
     """
     none = np.zeros((0, 4))
-    return frictional_loop(LINEAR, np.array([kn, ks]), mu_s, mu_d, x, none,
-                               none, radius, pi, pj, pb, law, npairs, intact, box, per,
-                               ft, d0, slip, active, new_ft, new_d0, new_slip,
-                               new_active, f, f, e_atom, want_e_atom, vir, want_vir,
-                               n_local, False, todo, want_e)
+    loop = frictional_kernel(want_e, want_e_atom, want_vir)
+    return loop(LINEAR, np.array([kn, ks]), mu_s, mu_d, x, none, none, radius, pi, pj,
+                pb, law, npairs, intact, box, per, ft, d0, slip, active, new_ft,
+                new_d0, new_slip, new_active, f, f, e_atom, want_e_atom, vir,
+                want_vir, n_local, False, todo, want_e)
 
 
 def rot_friction_loop(x, q, q_ref, radius, pi, pj, pb, law, npairs, intact, kn, ks,
@@ -67,8 +67,8 @@ def rot_friction_loop(x, q, q_ref, radius, pi, pj, pb, law, npairs, intact, kn, 
     Pure rolling moves the two material points together: no tangential force.
     Returns (elastic energy, energy dissipated by slip, bad_pair).
     """
-    return frictional_loop(LINEAR, np.array([kn, ks]), mu_s, mu_d, x, q,
-                               q_ref, radius, pi, pj, pb, law, npairs, intact, box, per,
-                               ft, d0, slip, active, new_ft, new_d0, new_slip,
-                               new_active, f, tq, e_atom, want_e_atom, vir, want_vir,
-                               n_local, True, todo, want_e)
+    loop = frictional_kernel(want_e, want_e_atom, want_vir)
+    return loop(LINEAR, np.array([kn, ks]), mu_s, mu_d, x, q, q_ref, radius, pi, pj,
+                pb, law, npairs, intact, box, per, ft, d0, slip, active, new_ft,
+                new_d0, new_slip, new_active, f, tq, e_atom, want_e_atom, vir,
+                want_vir, n_local, True, todo, want_e)

@@ -183,6 +183,31 @@ def rot_kick(w, tq, inv_inertia, h, alpha, damped, fixed, dim):
 
 
 @njit(cache=True)
+def rot_kick_plain(w, tq, inv_inertia, h, dim):
+    """:func:`rot_kick` without damping or fixed particles (the same arithmetic):
+    omega += h tq / I. Returns True if every torque is finite."""
+    ok = True
+    d0 = 2 if dim == 2 else 0
+    for a in range(w.shape[0]):
+        c = h * inv_inertia[a]
+        for d in range(d0, 3):
+            td = tq[a, d]
+            if not np.isfinite(td):
+                ok = False
+            w[a, d] += c * td
+    return ok
+
+
+@njit(cache=True)
+def inverse_inertia(m, radius, c, out):
+    """out = 1 / (c m R^2), as ``1.0 / lattice.moment_of_inertia(atoms)`` computes it
+    (the same operations), without its temporaries."""
+    for a in range(m.shape[0]):
+        out[a] = 1.0 / ((c * m[a]) * (radius[a] * radius[a]))
+    return out
+
+
+@njit(cache=True)
 def rotate_drift(q, w, dt, fixed):
     """q <- exp(omega dt) q: exact rotation by the angle |omega| dt about omega (world
     frame, left multiplication), then q <- q / |q| (removes rounding drift)."""

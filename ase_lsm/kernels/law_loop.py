@@ -111,208 +111,231 @@ def builtin_law(law, r, ri, rj, p):
     return linear_law(r, ri, rj, p)
 
 
-@njit(cache=True)
-def frictional_loop(law, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, sel,
-                    npairs, intact, box, per, ft, d0, slip, active, new_ft,
-                    new_d0, new_slip, new_active, f, tq, e_atom, want_e_atom, vir,
-                    want_vir, n_local, rotational, todo, want_e=True):
-    """A contact law with a Coulomb-capped incremental shear spring.
+def _make_frictional_loop(tally):
+    """:func:`frictional_loop`; ``tally`` False: without the energy and virial
+    tallies (a closure constant: compiled away, as ``bond_loop._make_bond_loop``)."""
+    @njit(cache=True)
+    def loop(law, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, sel,
+             npairs, intact, box, per, ft, d0, slip, active, new_ft,
+             new_d0, new_slip, new_active, f, tq, e_atom, want_e_atom, vir,
+             want_vir, n_local, rotational, todo, want_e=True):
+        """A contact law with a Coulomb-capped incremental shear spring.
 
-    The history algorithm, the objectivity of the turned spring and the slip work
-    are described in ``contact_loop.py``; ``fn`` and the spring stiffness ``kt`` come
-    from the built-in law ``law`` (LINEAR: Friction, HERTZ_MINDLIN) at the current
-    overlap. A lost contact dissipates its spring's energy at the committed step,
-    ``|ft|^2 / 2 kt(d0)``. ``rotational`` adds the contact-point rotation (from the
-    quaternion increments ``q`` vs ``q_ref``) to the tangential displacement, and
-    the torques ``l x Ft``. ``todo``: int64 scratch of at least ``npairs`` rows (the
-    caller keeps it between steps).
-    Returns (elastic energy, energy dissipated, bad_pair).
-    """
-    e_tot = 0.0
-    e_diss = 0.0
-    bad = -1
-    px, py, pz = per[0], per[1], per[2]
-    lx, ly, lz = box[0], box[1], box[2]
-    # Pass 1, without data-dependent branches: clear the proposals and list the rows
-    # with work (touching, or touching at the committed step). About half the rows
-    # of a skin list do not touch; deciding that with a branch per row costs a
-    # misprediction each time (measured: the branch-free test takes half the time).
-    nw = 0
-    # rows as unsigned ints: numba then omits its negative-index wraparound on
-    # every array access (~10% of the bond loop, measured)
-    nloc = np.uint64(n_local)
-    serial = n_local >= x.shape[0]     # no ghost rows: every weight is 1
-    want_e = want_e or want_e_atom
-    for k in range(npairs):
-        new_active[k] = False
-        new_slip[k] = False
-        new_ft[k, 0] = 0.0
-        new_ft[k, 1] = 0.0
-        new_ft[k, 2] = 0.0
-        b = pb[k]
-        skip = (b >= 0 and intact[b]) or not sel[k]
-        i = np.uint64(pi[k])
-        j = np.uint64(pj[k])
-        dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
-        rs = radius[i] + radius[j]
-        # not (r2 >= rs^2), so that a NaN separation reaches pass 2 and its forces
-        near = not (dx * dx + dy * dy + dz * dz >= rs * rs)
-        todo[nw] = k
-        nw += (near | active[k]) & (not skip)
-    # Pass 2: the contact law on those rows, in row order (the same operations in
-    # the same order as one loop over every row)
-    for t in range(nw):
-        k = todo[t]
-        i = np.uint64(pi[k])
-        j = np.uint64(pj[k])
-        w = 1.0 if (serial or (i < nloc and j < nloc)) else 0.5
-        dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
-        r2 = dx * dx + dy * dy + dz * dz
-        rs = radius[i] + radius[j]
-        if r2 >= rs * rs:
+        The history algorithm, the objectivity of the turned spring and the slip work
+        are described in ``contact_loop.py``; ``fn`` and the spring stiffness ``kt`` come
+        from the built-in law ``law`` (LINEAR: Friction, HERTZ_MINDLIN) at the current
+        overlap. A lost contact dissipates its spring's energy at the committed step,
+        ``|ft|^2 / 2 kt(d0)``. ``rotational`` adds the contact-point rotation (from the
+        quaternion increments ``q`` vs ``q_ref``) to the tangential displacement, and
+        the torques ``l x Ft``. ``todo``: int64 scratch of at least ``npairs`` rows (the
+        caller keeps it between steps).
+        Returns (elastic energy, energy dissipated, bad_pair).
+        """
+        e_tot = 0.0
+        e_diss = 0.0
+        bad = -1
+        px, py, pz = per[0], per[1], per[2]
+        lx, ly, lz = box[0], box[1], box[2]
+        # Pass 1, without data-dependent branches: clear the proposals and list the rows
+        # with work (touching, or touching at the committed step). About half the rows
+        # of a skin list do not touch; deciding that with a branch per row costs a
+        # misprediction each time (measured: the branch-free test takes half the time).
+        nw = 0
+        # rows as unsigned ints: numba then omits its negative-index wraparound on
+        # every array access (~10% of the bond loop, measured)
+        nloc = np.uint64(n_local)
+        serial = n_local >= x.shape[0]     # no ghost rows: every weight is 1
+        # (tally False: constants, so the energy and virial tallies are compiled away;
+        # the dissipation is always summed: the energy budget books it every step)
+        want_e = tally and (want_e or want_e_atom)
+        want_e_atom = tally and want_e_atom
+        want_vir = tally and want_vir
+        for k in range(npairs):
+            new_active[k] = False
+            new_slip[k] = False
+            new_ft[k, 0] = 0.0
+            new_ft[k, 1] = 0.0
+            new_ft[k, 2] = 0.0
+            b = pb[k]
+            skip = (b >= 0 and intact[b]) or not sel[k]
+            i = np.uint64(pi[k])
+            j = np.uint64(pj[k])
+            dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
+            rs = radius[i] + radius[j]
+            # not (r2 >= rs^2), so that a NaN separation reaches pass 2 and its forces
+            near = not (dx * dx + dy * dy + dz * dz >= rs * rs)
+            todo[nw] = k
+            nw += (near | active[k]) & (not skip)
+        # Pass 2: the contact law on those rows, in row order (the same operations in
+        # the same order as one loop over every row)
+        for t in range(nw):
+            k = todo[t]
+            i = np.uint64(pi[k])
+            j = np.uint64(pj[k])
+            w = 1.0 if (serial or (i < nloc and j < nloc)) else 0.5
+            dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
+            r2 = dx * dx + dy * dy + dz * dz
+            rs = radius[i] + radius[j]
+            if r2 >= rs * rs:
+                if active[k]:
+                    # contact lost: the spring's energy at the committed step is lost
+                    r_c = np.sqrt(d0[k, 0] ** 2 + d0[k, 1] ** 2 + d0[k, 2] ** 2)
+                    if r_c < rs:
+                        _, _, kt_c = builtin_law(law, r_c, radius[i], radius[j], p)
+                        if kt_c > 0.0:
+                            e_diss += w * 0.5 * (ft[k, 0] ** 2 + ft[k, 1] ** 2
+                                                 + ft[k, 2] ** 2) / kt_c
+                continue
+            if r2 == 0.0:
+                bad = k
+                continue
+            r = np.sqrt(r2)
+            nx = dx / r
+            ny = dy / r
+            nz = dz / r
+            fn, e_n, kt = builtin_law(law, r, radius[i], radius[j], p)
+            tx = 0.0
+            ty = 0.0
+            tz = 0.0
+            ox_r = 0.0
+            oy_r = 0.0
+            oz_r = 0.0
+            uxt = 0.0
+            uyt = 0.0
+            uzt = 0.0
+            mag0_sq = 0.0
             if active[k]:
-                # contact lost: the spring's energy at the committed step is lost
-                r_c = np.sqrt(d0[k, 0] ** 2 + d0[k, 1] ** 2 + d0[k, 2] ** 2)
-                if r_c < rs:
-                    _, _, kt_c = builtin_law(law, r_c, radius[i], radius[j], p)
-                    if kt_c > 0.0:
-                        e_diss += w * 0.5 * (ft[k, 0] ** 2 + ft[k, 1] ** 2
-                                             + ft[k, 2] ** 2) / kt_c
-            continue
-        if r2 == 0.0:
-            bad = k
-            continue
-        r = np.sqrt(r2)
-        nx = dx / r
-        ny = dy / r
-        nz = dz / r
-        fn, e_n, kt = builtin_law(law, r, radius[i], radius[j], p)
-        tx = 0.0
-        ty = 0.0
-        tz = 0.0
-        ox_r = 0.0
-        oy_r = 0.0
-        oz_r = 0.0
-        uxt = 0.0
-        uyt = 0.0
-        uzt = 0.0
-        mag0_sq = 0.0
-        if active[k]:
-            ox = ft[k, 0]
-            oy = ft[k, 1]
-            oz = ft[k, 2]
-            mag0 = np.sqrt(ox * ox + oy * oy + oz * oz)
-            on = ox * nx + oy * ny + oz * nz
-            ox -= on * nx
-            oy -= on * ny
-            oz -= on * nz
-            mag1 = np.sqrt(ox * ox + oy * oy + oz * oz)
-            if mag1 > 0.0:
-                s = mag0 / mag1
-                tx = ox * s
-                ty = oy * s
-                tz = oz * s
-            ox_r = tx
-            oy_r = ty
-            oz_r = tz
-            mag0_sq = mag0 * mag0
-            ux = dx - d0[k, 0]
-            uy = dy - d0[k, 1]
-            uz = dz - d0[k, 2]
+                ox = ft[k, 0]
+                oy = ft[k, 1]
+                oz = ft[k, 2]
+                mag0 = np.sqrt(ox * ox + oy * oy + oz * oz)
+                on = ox * nx + oy * ny + oz * nz
+                ox -= on * nx
+                oy -= on * ny
+                oz -= on * nz
+                mag1 = np.sqrt(ox * ox + oy * oy + oz * oz)
+                if mag1 > 0.0:
+                    s = mag0 / mag1
+                    tx = ox * s
+                    ty = oy * s
+                    tz = oz * s
+                ox_r = tx
+                oy_r = ty
+                oz_r = tz
+                mag0_sq = mag0 * mag0
+                ux = dx - d0[k, 0]
+                uy = dy - d0[k, 1]
+                uz = dz - d0[k, 2]
+                if rotational:
+                    # rotation of the material points at the contact since the committed
+                    # step, about the mean lever: ((Q - I) l0 - (Q^T - I) l) / 2 per
+                    # particle (exact for a rigid rotation of the pair; to first order
+                    # phi x (l0 + l)/2, matching velocity Verlet's trapezoidal kicks)
+                    ci = radius[i] / rs
+                    cj = radius[j] / rs
+                    # each particle's rotation once, applied to both levers
+                    qw, qx, qy, qz = relative_rotation(q, q_ref, i)
+                    ax_, ay_, az_ = minus_identity(qw, qx, qy, qz, ci * d0[k, 0],
+                                                   ci * d0[k, 1], ci * d0[k, 2], False)
+                    bx_, by_, bz_ = minus_identity(qw, qx, qy, qz, ci * dx, ci * dy,
+                                                   ci * dz, True)
+                    rix = 0.5 * (ax_ - bx_)
+                    riy = 0.5 * (ay_ - by_)
+                    riz = 0.5 * (az_ - bz_)
+                    qw, qx, qy, qz = relative_rotation(q, q_ref, j)
+                    ax_, ay_, az_ = minus_identity(qw, qx, qy, qz, -cj * d0[k, 0],
+                                                   -cj * d0[k, 1], -cj * d0[k, 2], False)
+                    bx_, by_, bz_ = minus_identity(qw, qx, qy, qz, -cj * dx, -cj * dy,
+                                                   -cj * dz, True)
+                    ux += 0.5 * (ax_ - bx_) - rix
+                    uy += 0.5 * (ay_ - by_) - riy
+                    uz += 0.5 * (az_ - bz_) - riz
+                un = ux * nx + uy * ny + uz * nz
+                uxt = ux - un * nx
+                uyt = uy - un * ny
+                uzt = uz - un * nz
+                tx += kt * uxt
+                ty += kt * uyt
+                tz += kt * uzt
+            mag = np.sqrt(tx * tx + ty * ty + tz * tz)
+            limit = (mu_d if slip[k] else mu_s) * fn
+            slipping = False
+            if mag > limit and mag > 0.0:
+                slipping = True
+                scale = mu_d * fn / mag
+                # the slip dissipates the trapezoidal work of the contact force over u_t
+                # minus the change of spring energy: what velocity Verlet's kicks
+                # transfer, so the energy budget closes to second order in dt
+                tx_s = tx * scale
+                ty_s = ty * scale
+                tz_s = tz * scale
+                work = 0.5 * ((ox_r + tx_s) * uxt + (oy_r + ty_s) * uyt
+                              + (oz_r + tz_s) * uzt)
+                e_diss += w * (work - 0.5 * ((mu_d * fn) ** 2 - mag0_sq) / kt)
+                tx = tx_s
+                ty = ty_s
+                tz = tz_s
+            new_active[k] = True
+            new_slip[k] = slipping
+            new_ft[k, 0] = tx
+            new_ft[k, 1] = ty
+            new_ft[k, 2] = tz
+            new_d0[k, 0] = dx
+            new_d0[k, 1] = dy
+            new_d0[k, 2] = dz
+            fx = -fn * nx + tx
+            fy = -fn * ny + ty
+            fz = -fn * nz + tz
+            f[i, 0] += fx
+            f[i, 1] += fy
+            f[i, 2] += fz
+            f[j, 0] -= fx
+            f[j, 1] -= fy
+            f[j, 2] -= fz
             if rotational:
-                # rotation of the material points at the contact since the committed
-                # step, about the mean lever: ((Q - I) l0 - (Q^T - I) l) / 2 per
-                # particle (exact for a rigid rotation of the pair; to first order
-                # phi x (l0 + l)/2, matching velocity Verlet's trapezoidal kicks)
-                ci = radius[i] / rs
-                cj = radius[j] / rs
-                # each particle's rotation once, applied to both levers
-                qw, qx, qy, qz = relative_rotation(q, q_ref, i)
-                ax_, ay_, az_ = minus_identity(qw, qx, qy, qz, ci * d0[k, 0],
-                                               ci * d0[k, 1], ci * d0[k, 2], False)
-                bx_, by_, bz_ = minus_identity(qw, qx, qy, qz, ci * dx, ci * dy,
-                                               ci * dz, True)
-                rix = 0.5 * (ax_ - bx_)
-                riy = 0.5 * (ay_ - by_)
-                riz = 0.5 * (az_ - bz_)
-                qw, qx, qy, qz = relative_rotation(q, q_ref, j)
-                ax_, ay_, az_ = minus_identity(qw, qx, qy, qz, -cj * d0[k, 0],
-                                               -cj * d0[k, 1], -cj * d0[k, 2], False)
-                bx_, by_, bz_ = minus_identity(qw, qx, qy, qz, -cj * dx, -cj * dy,
-                                               -cj * dz, True)
-                ux += 0.5 * (ax_ - bx_) - rix
-                uy += 0.5 * (ay_ - by_) - riy
-                uz += 0.5 * (az_ - bz_) - riz
-            un = ux * nx + uy * ny + uz * nz
-            uxt = ux - un * nx
-            uyt = uy - un * ny
-            uzt = uz - un * nz
-            tx += kt * uxt
-            ty += kt * uyt
-            tz += kt * uzt
-        mag = np.sqrt(tx * tx + ty * ty + tz * tz)
-        limit = (mu_d if slip[k] else mu_s) * fn
-        slipping = False
-        if mag > limit and mag > 0.0:
-            slipping = True
-            scale = mu_d * fn / mag
-            # the slip dissipates the trapezoidal work of the contact force over u_t
-            # minus the change of spring energy: what velocity Verlet's kicks
-            # transfer, so the energy budget closes to second order in dt
-            tx_s = tx * scale
-            ty_s = ty * scale
-            tz_s = tz * scale
-            work = 0.5 * ((ox_r + tx_s) * uxt + (oy_r + ty_s) * uyt
-                          + (oz_r + tz_s) * uzt)
-            e_diss += w * (work - 0.5 * ((mu_d * fn) ** 2 - mag0_sq) / kt)
-            tx = tx_s
-            ty = ty_s
-            tz = tz_s
-        new_active[k] = True
-        new_slip[k] = slipping
-        new_ft[k, 0] = tx
-        new_ft[k, 1] = ty
-        new_ft[k, 2] = tz
-        new_d0[k, 0] = dx
-        new_d0[k, 1] = dy
-        new_d0[k, 2] = dz
-        fx = -fn * nx + tx
-        fy = -fn * ny + ty
-        fz = -fn * nz + tz
-        f[i, 0] += fx
-        f[i, 1] += fy
-        f[i, 2] += fz
-        f[j, 0] -= fx
-        f[j, 1] -= fy
-        f[j, 2] -= fz
-        if rotational:
-            txd = dy * tz - dz * ty
-            tyd = dz * tx - dx * tz
-            tzd = dx * ty - dy * tx
-            si = radius[i] / rs
-            sj = radius[j] / rs
-            tq[i, 0] += si * txd
-            tq[i, 1] += si * tyd
-            tq[i, 2] += si * tzd
-            tq[j, 0] += sj * txd
-            tq[j, 1] += sj * tyd
-            tq[j, 2] += sj * tzd
-        if want_e:
-            e = e_n
-            if kt > 0.0:
-                e += 0.5 * (tx * tx + ty * ty + tz * tz) / kt
-            e_tot += w * e
-            if want_e_atom:
-                e_atom[i] += 0.5 * e
-                e_atom[j] += 0.5 * e
-        if want_vir:
-            vir[0] += w * dx * fx
-            vir[1] += w * dy * fy
-            vir[2] += w * dz * fz
-            vir[3] += w * dy * fz
-            vir[4] += w * dx * fz
-            vir[5] += w * dx * fy
-    return e_tot, e_diss, bad
+                txd = dy * tz - dz * ty
+                tyd = dz * tx - dx * tz
+                tzd = dx * ty - dy * tx
+                si = radius[i] / rs
+                sj = radius[j] / rs
+                tq[i, 0] += si * txd
+                tq[i, 1] += si * tyd
+                tq[i, 2] += si * tzd
+                tq[j, 0] += sj * txd
+                tq[j, 1] += sj * tyd
+                tq[j, 2] += sj * tzd
+            if want_e:
+                e = e_n
+                if kt > 0.0:
+                    e += 0.5 * (tx * tx + ty * ty + tz * tz) / kt
+                e_tot += w * e
+                if want_e_atom:
+                    e_atom[i] += 0.5 * e
+                    e_atom[j] += 0.5 * e
+            if want_vir:
+                vir[0] += w * dx * fx
+                vir[1] += w * dy * fy
+                vir[2] += w * dz * fz
+                vir[3] += w * dy * fz
+                vir[4] += w * dx * fz
+                vir[5] += w * dx * fy
+        return e_tot, e_diss, bad
+    return loop
+
+
+#: a contact law with a Coulomb-capped incremental shear spring
+frictional_loop = _make_frictional_loop(True)
+#: :data:`frictional_loop` without energy or virial tallies (the same arguments;
+#: the elastic energy returned is 0, the forces, torques, proposals and the
+#: dissipation are bit for bit those of :data:`frictional_loop`)
+frictional_forces = _make_frictional_loop(False)
+
+
+def frictional_kernel(want_e, want_e_atom, want_vir):
+    """The frictional loop for these flags: without tallies when nothing is
+    tallied."""
+    return frictional_loop if (want_e or want_e_atom or want_vir) \
+        else frictional_forces
 
 
 @njit(cache=True)

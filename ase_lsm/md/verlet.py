@@ -29,8 +29,8 @@ from ..errors import LSMError, HaltRequested
 from .guard import StabilityGuard
 from ..effects.selection import mask_of
 from ..kernels.integrate import (kick_drift, kick, damped_kick, drift, rot_kick,
-                                 rotate_drift)
-from ..lattice.particles import QUAT, OMEGA, moment_of_inertia
+                                 rot_kick_plain, inverse_inertia, rotate_drift)
+from ..lattice.particles import DIM, INERTIA_FACTOR, QUAT, OMEGA, RADIUS
 from ..kernels.particle_loop import viscous_damping
 
 
@@ -345,23 +345,37 @@ class RotationalVerlet(LSMVerlet):
         self._refresh(atoms, calc)
         x, p, q, w = a["positions"], a["momenta"], a[QUAT], a[OMEGA]
         m = a["masses"] if "masses" in a else atoms.get_masses()
-        inv_i = 1.0 / moment_of_inertia(atoms)
+        inv_i = self._inverse_inertia(atoms, m)
         dim = calc.dim
-        fixed, damped, alpha, viscous = self._masks(calc)
         h = 0.5 * self.dt
+        ref = calc.skin_reference(x)
+        n = len(atoms)
+        if not atoms.constraints and not calc.scene.damping:
+            # nothing clamped or damped: the plain kicks, the translational kick and
+            # drift in one pass (the same arithmetic as the general path below)
+            vmax, d2 = kick_drift(x, p, calc.force_buffer, m, self.dt, dim, ref)
+            rot_kick_plain(w, calc.torque_buffer, inv_i, h, dim)
+            rotate_drift(q, w, self.dt, np.zeros(n, dtype=np.bool_))
+            self._forces(calc, vmax, (ref, d2))
+            if len(atoms) != n or not np.shares_memory(p, a["momenta"]):
+                p, w = a["momenta"], a[OMEGA]           # (MPI: see below)
+                m = a["masses"] if "masses" in a else atoms.get_masses()
+                inv_i = self._inverse_inertia(atoms, m)
+            ok = kick(p, calc.force_buffer, self.dt, dim)
+            ok_t = rot_kick_plain(w, calc.torque_buffer, inv_i, h, dim)
+            return self._finish(calc, ok, ok_t, vmax, 0.0)
+        fixed, damped, alpha, viscous = self._masks(calc)
         e1, _ = damped_kick(p, calc.force_buffer, m, h, alpha, damped, fixed, dim)
         r1, _ = rot_kick(w, calc.torque_buffer, inv_i, h, alpha, damped, fixed, dim)
-        ref = calc.skin_reference(x)
         vmax, d2 = drift(x, p, m, self.dt, fixed, dim, ref)
         rotate_drift(q, w, self.dt, fixed)
-        n = len(atoms)
         self._forces(calc, vmax, (ref, d2))
         # Under MPI the force call may migrate particles (len(atoms) changes and every
         # array of atoms.arrays is replaced): fetch the state again
         if len(atoms) != n or not np.shares_memory(p, a["momenta"]):
             p, w = a["momenta"], a[OMEGA]
             m = a["masses"] if "masses" in a else atoms.get_masses()
-            inv_i = 1.0 / moment_of_inertia(atoms)
+            inv_i = self._inverse_inertia(atoms, m)
             fixed, damped, alpha, viscous = self._masks(calc)
         e2, ok = damped_kick(p, calc.force_buffer, m, h, alpha, damped, fixed, dim)
         r2, ok_t = rot_kick(w, calc.torque_buffer, inv_i, h, alpha, damped, fixed, dim)
@@ -371,6 +385,10 @@ class RotationalVerlet(LSMVerlet):
             before = 0.5 * np.sum((w[sel] ** 2).sum(axis=1) / inv_i[sel])
             w[sel] *= f
             e_d += before * (1.0 - f * f)
+        return self._finish(calc, ok, ok_t, vmax, e_d)
+
+    def _finish(self, calc, ok, ok_t, vmax, e_d):
+        """End of a step: the damped energy (if damping), commit, the guard."""
         if calc.scene.damping:
             # (MPI: the removed energy is summed over ranks, one reduction per step)
             calc.energy_damped += calc.global_sum(e_d)
@@ -383,3 +401,9 @@ class RotationalVerlet(LSMVerlet):
                            "the run has gone unstable")
         calc.commit(new_step=True)
         return calc.force_buffer
+
+    @staticmethod
+    def _inverse_inertia(atoms, m):
+        """1 / I per particle (``lattice.moment_of_inertia``), in one pass."""
+        c = INERTIA_FACTOR[int(atoms.info.get(DIM, 3))]
+        return inverse_inertia(m, atoms.arrays[RADIUS], c, np.empty(len(m)))
