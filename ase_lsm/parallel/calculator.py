@@ -207,7 +207,7 @@ class ParallelLatticeSolid(LatticeSolid):
                                 "fast (see its message)")
         flags = np.concatenate([flags[:3], flags[4:]])
         k = len(agree)
-        if np.any(flags[3:3 + k] != -flags[3 + k:3 + 2 * k]):
+        if k and np.any(flags[3:3 + k] != -flags[3 + k:3 + 2 * k]):
             bad = [rt.effect for rt in self.runtimes if rt.agree()]
             raise LSMError(f"{', '.join(repr(getattr(e, 'label', e.name)) for e in bad)}"
                            ": a wall is at different positions on different ranks: "
@@ -308,6 +308,8 @@ class ParallelLatticeSolid(LatticeSolid):
         rot = self.scene.rotational
         if rot:
             self._q_all[:self.n_local] = atoms.arrays[QUAT]
+        if not self.domain.neighbours:
+            return                  # (one subdomain: no ghost)
         t0 = time.perf_counter()
         if rot:     # orientations in the same message as the positions
             self.exchanger.ghost_state(self._x_all, self._q_all, self._export,

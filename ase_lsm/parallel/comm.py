@@ -144,11 +144,18 @@ def install_abort_hook(comm=None):
             setattr(builtins, name, _Quitter(getattr(builtins, name)))
 
 
+_OPS = {"sum": MPI.SUM, "max": MPI.MAX, "min": MPI.MIN}
+
+
 def allreduce(comm, values, op="sum"):
-    """Elementwise reduction of a small float64 vector over all ranks (uppercase)."""
+    """Elementwise reduction of a small float64 vector over all ranks (uppercase).
+    On a single rank the reduction is the vector itself (no MPI call: ~10 us per
+    step on the one-rank path)."""
+    mpi_op = _OPS[op]
+    if comm.Get_size() == 1:
+        return np.array(values, dtype=np.float64)
     v = np.ascontiguousarray(values, dtype=np.float64)
     out = np.empty_like(v)
-    mpi_op = {"sum": MPI.SUM, "max": MPI.MAX, "min": MPI.MIN}[op]
     comm.Allreduce(v, out, op=mpi_op)
     return out
 
