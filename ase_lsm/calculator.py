@@ -859,7 +859,7 @@ class LatticeSolid(Calculator):
             out.add("rotation")
         return frozenset(out)
 
-    def energy_budget(self, atoms):
+    def energy_budget(self, atoms, evaluated=False):
         """Energy terms of the run; ``total`` is conserved by the dynamics.
 
         ``kinetic + potential + released + dissipated - wall_work``: potential includes
@@ -868,8 +868,16 @@ class LatticeSolid(Calculator):
         particles by moving walls. With rotational particles (``lsm_omega``),
         ``kinetic_rotational`` = sum I |omega|^2 / 2 is listed and included in
         ``total``.
+
+        ``evaluated``: the caller knows the atoms are at the state of the last
+        evaluation (the guard's check right after an integrator's step), so a
+        potential energy in ``results`` is taken without ASE's state comparison (a
+        pass over every array: ~1 ms on 65k particles).
         """
-        ep = atoms.get_potential_energy()     # (first: validates a changed state)
+        if evaluated and "energy" in self.results:
+            ep = self.results["energy"]
+        else:
+            ep = atoms.get_potential_energy()  # (first: validates a changed state)
         p = atoms.arrays.get("momenta")
         # (under MPI the sums over all ranks, like atoms.get_kinetic_energy())
         ek = 0.0 if p is None else self.global_sum(

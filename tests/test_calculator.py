@@ -391,3 +391,29 @@ def test_forces_only_contact_steps_give_the_trajectory_of_full_steps(law):
     if law == "RotationalFriction":
         assert np.array_equal(a.arrays["lsm_quat"], b.arrays["lsm_quat"])
         assert np.array_equal(a.arrays["lsm_omega"], b.arrays["lsm_omega"])
+
+
+def test_the_guards_energy_check_after_a_step_compares_no_state():
+    # Given a run with the guard's energy check every 4 steps and no observer
+    atoms = granular_block()
+    dyn = lsm.md.LSMVerlet(atoms, timestep=0.05, check_interval=4)
+    dyn.run(2)
+    calc = atoms.calc
+    calls = []
+    orig = calc.check_state
+    calc.check_state = lambda a, *args, **kw: (calls.append(1), orig(a, *args, **kw))[1]
+    per_run = []
+    for steps in (16, 32):
+        checks, n0 = dyn.guard.checks, len(calls)
+        dyn.run(steps)
+        assert dyn.guard.checks == checks + steps // 4
+        per_run.append(len(calls) - n0)
+    # Then the checks ran without ASE's state comparison: a run compares the state
+    # twice at its start (the guard's new reference and the first step: the user may
+    # have changed the state between runs), however many checks it makes; and the
+    # budget they read is the one a full query gives
+    assert per_run == [2, 2]
+    calc.check_state = orig
+    b_full = calc.energy_budget(atoms)
+    b_step = calc.energy_budget(atoms, evaluated=True)
+    assert b_full == b_step and np.isfinite(b_full["total"])

@@ -158,7 +158,7 @@ class StabilityGuard:
                 self.driven = True
                 self._moved = False
         if calc.nsteps % self.every == 0:
-            self._check_energy()
+            self._check_energy(evaluated=True)
 
     def start(self):
         """The reference energy and the first good state (at the run's start).
@@ -195,9 +195,10 @@ class StabilityGuard:
         if set(changes) - {"momenta"}:
             self._moved = True
 
-    def _check_energy(self):
+    def _check_energy(self, evaluated=False):
+        """``evaluated``: called right after a step (its evaluation is the state)."""
         atoms = self.dyn.atoms
-        b = atoms.calc.energy_budget(atoms)
+        b = atoms.calc.energy_budget(atoms, evaluated=evaluated)
         total = b["total"]
         if not np.isfinite(total):
             self.fail("the energy is not finite")
