@@ -51,7 +51,10 @@ cells of the next attempt are prefetched while the current one computes (see
 :func:`_prefetch_stencil`); each cell keeps up to ``_SLOTS = 6`` particles inline,
 cache-line aligned (a fuller cell, ~0.2%, is read through its linked list of
 dependent loads). The candidate test tries first the particle that refused the
-previous candidate. None of this changes a packing bit for bit.
+previous candidate. The kernels use numba's ``error_model="numpy"``: a float
+division has no zero test of its own (a degenerate tangency gives inf / NaN
+candidates, which every distance test refuses, instead of a ZeroDivisionError):
+2.5% of the time at 1e5 particles. None of this changes a packing bit for bit.
 
 Radius distribution
 -------------------
@@ -142,7 +145,7 @@ def _prefetch(typingctx, arr, idx):
     return sig, codegen
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cell_id(x, L, ncell, dim):
     """Flat cell index of point x (clamped into the grid)."""
     idx = 0
@@ -159,7 +162,7 @@ def _cell_id(x, L, ncell, dim):
     return idx
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _insert(i, pos, rad, head, nxt, L, ncell, dim, blk, blist, slots, count):
     """File particle i (pos[i], rad[i] set) in its cell: the cell's linked list, its
     inline slots (see :func:`_gather`), and mark the cell's block occupied (see
@@ -183,7 +186,7 @@ def _insert(i, pos, rad, head, nxt, L, ncell, dim, blk, blist, slots, count):
         blk[4] += 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _axis_range(x, Rs, La, na, pa):
     """Cell range [lo, hi] along one axis covering x +- Rs; wrap says use modulo."""
     hc = La / na
@@ -196,7 +199,7 @@ def _axis_range(x, Rs, La, na, pa):
     return max(c - m, 0), min(c + m, na - 1), False
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr, slots, count):
     """Particles whose centre is within Rs of P: relative centres gx and radii gr.
 
@@ -297,7 +300,7 @@ def _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr, slots, count
     return ng
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _prefetch_stencil(P, Rs, L, ncell, per, dim, slots, count, lines):
     """Prefetch what :func:`_gather` (P, Rs) will read first: the count and inline
     slots of the cells it visits (the same cells, corners of the stencil skipped).
@@ -339,7 +342,7 @@ def _prefetch_stencil(P, Rs, L, ncell, per, dim, slots, count, lines):
                     _prefetch(slots, c * nd + 8 * q)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _ring_cell(P, cx, cy, cz, pos, rad, head, nxt, L, ncell, per, dim, best, bdir):
     """Update the nearest-surface search with cell (cx, cy, cz) (unwrapped indices)."""
     if per[0]:
@@ -376,7 +379,7 @@ def _ring_cell(P, cx, cy, cz, pos, rad, head, nxt, L, ncell, per, dim, best, bdi
     return best
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _nearest_ring(P, pos, rad, head, nxt, L, ncell, per, dim, rmax, best, bdir):
     """Smallest surface distance from P to a particle (expanding Chebyshev rings).
 
@@ -412,7 +415,7 @@ def _nearest_ring(P, pos, rad, head, nxt, L, ncell, per, dim, rmax, best, bdir):
     return best
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _nearest_blocks(P, pos, rad, head, nxt, L, ncell, per, dim, rmax, best, bdir,
                     blk, blist, lb):
     """:func:`_nearest_ring`'s answer (the smallest surface distance from P to a
@@ -490,7 +493,7 @@ def _nearest_blocks(P, pos, rad, head, nxt, L, ncell, per, dim, rmax, best, bdir
 # ---------------------------------------------------------------------------------
 # tangency solver
 # ---------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _touching(combo, nc, obj, gx, gr, wall_ax, wall_val, r, dim, out):
     """Centres Q (relative to P) of radius-r spheres touching the ``dim`` objects.
 
@@ -593,7 +596,7 @@ def _touching(combo, nc, obj, gx, gr, wall_ax, wall_val, r, dim, out):
     return 2 if sq > 0.0 else 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _keep(cand, nq, P, r, h2, L, per, dim, qbuf, dbuf, nbuf):
     """Append the candidates within h of P that lie inside the walls to qbuf."""
     eps = 1e-9 * r
@@ -615,7 +618,7 @@ def _keep(cand, nq, P, r, h2, L, per, dim, qbuf, dbuf, nbuf):
     return nbuf
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _free(Q, r, gx, gr, ng, obj, k, tol, first):
     """-1 if no gathered particle overlaps a radius-r sphere at Q by more than tol,
     else the index of one that does.
@@ -654,7 +657,7 @@ def _free(Q, r, gx, gr, ng, obj, k, tol, first):
     return -1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _draw_radius(ub, ui, hist, n, rmin, rmax, slack):
     """Radius from U[rmin, rmax] with a cap on over-represented radii; ub and ui
     are uniform random numbers in [0, 1) (bin choice, place within the bin).
@@ -682,7 +685,7 @@ def _draw_radius(ub, ui, hist, n, rmin, rmax, slack):
 # ---------------------------------------------------------------------------------
 # main loop
 # ---------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
           fail_cell, slack, gbuf, bs, use_blocks, work, slots, pf_lines):
     """Insertion-by-tangency packing; pos[:n0], rad[:n0] hold seed particles.
