@@ -157,7 +157,12 @@ def _make_frictional_loop(tally):
             new_ft[k, 1] = 0.0
             new_ft[k, 2] = 0.0
             b = pb[k]
-            skip = (b >= 0 and intact[b]) or not sel[k]
+            # a row joined by an intact bond, or of another law, has no contact: a
+            # branch, but a predictable one (in a bonded sample nearly every row is
+            # bonded, in a granular one none), and it spares those rows the
+            # positions' gathers
+            if (b >= 0 and intact[b]) or not sel[k]:
+                continue
             i = np.uint64(pi[k])
             j = np.uint64(pj[k])
             dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
@@ -165,7 +170,7 @@ def _make_frictional_loop(tally):
             # not (r2 >= rs^2), so that a NaN separation reaches pass 2 and its forces
             near = not (dx * dx + dy * dy + dz * dz >= rs * rs)
             todo[nw] = k
-            nw += (near | active[k]) & (not skip)
+            nw += near | active[k]
         # Pass 2: the contact law on those rows, in row order (the same operations in
         # the same order as one loop over every row)
         for t in range(nw):
