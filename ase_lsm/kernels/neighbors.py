@@ -262,30 +262,30 @@ def max_displacement2(x, x_ref):
 
 @njit(cache=True)
 def bond_csr(n, bi, bj, start, other, index):
-    """Per-particle adjacency of the bond table (both directions)."""
+    """Per-particle adjacency of the bond table, each bond listed once, under its
+    smaller row (``other`` the larger; pairs of a pair list have i < j): the bonds of
+    row a are ``index[start[a]:start[a + 1]]``, in table order."""
     nb = bi.shape[0]
     for a in range(n + 1):
         start[a] = 0
     for b in range(nb):
-        start[bi[b] + 1] += 1
-        start[bj[b] + 1] += 1
+        start[min(bi[b], bj[b]) + 1] += 1
     for a in range(n):
         start[a + 1] += start[a]
     fill = start[:n].copy()
     for b in range(nb):
         i = bi[b]
         j = bj[b]
-        other[fill[i]] = j
-        index[fill[i]] = b
-        fill[i] += 1
-        other[fill[j]] = i
-        index[fill[j]] = b
-        fill[j] += 1
+        lo = min(i, j)
+        other[fill[lo]] = max(i, j)
+        index[fill[lo]] = b
+        fill[lo] += 1
 
 
 @njit(cache=True)
 def mark_bonded_pairs(pi, pj, npairs, start, other, index, pb):
-    """pb[p] = index of the bond joining pair p, or -1."""
+    """pb[p] = index of the (first, in table order) bond joining pair p, or -1;
+    pairs have pi < pj (:func:`bond_csr` lists a bond under its smaller row)."""
     for p in range(npairs):
         i = pi[p]
         j = pj[p]

@@ -84,3 +84,34 @@ def test_rebuild_only_after_half_skin_displacement():
     assert not nl.needs_rebuild(x)
     x[7, 0] += 0.002
     assert nl.needs_rebuild(x)
+
+
+def test_pairs_find_the_first_bond_joining_them():
+    # A bond table in any row order (ghost rows: i > j happens), with a duplicate
+    # bond and half-missing rows (i == j), against a dictionary of bonds
+    from ase_lsm.kernels.neighbors import bond_csr, mark_bonded_pairs
+    rng = np.random.default_rng(6)
+    n = 400
+    bi = rng.integers(0, n, 3000)
+    bj = rng.integers(0, n, 3000)
+    bj[:50] = bi[:50]                                    # i == j rows
+    bi[60], bj[60] = bi[70], bj[70]                      # a duplicate bond
+    first = {}
+    for b in range(len(bi)):
+        first.setdefault((min(bi[b], bj[b]), max(bi[b], bj[b])), b)
+    pi = rng.integers(0, n - 1, 5000)
+    pj = pi + rng.integers(1, 30, 5000)
+    keep = pj < n
+    pi, pj = pi[keep], pj[keep]
+    pi = np.concatenate([pi, np.minimum(bi[100:400], bj[100:400])])
+    pj = np.concatenate([pj, np.maximum(bi[100:400], bj[100:400])])
+    ok = pi < pj
+    pi, pj = np.ascontiguousarray(pi[ok]), np.ascontiguousarray(pj[ok])
+    start = np.empty(n + 1, np.int64)
+    other = np.empty(len(bi), np.int64)
+    index = np.empty(len(bi), np.int64)
+    bond_csr(n, bi, bj, start, other, index)
+    pb = np.empty(len(pi), np.int64)
+    mark_bonded_pairs(pi, pj, len(pi), start, other, index, pb)
+    ref = np.array([first.get((a, b), -1) for a, b in zip(pi, pj)])
+    assert np.array_equal(pb, ref) and (ref >= 0).sum() > 250
