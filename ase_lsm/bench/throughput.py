@@ -1,7 +1,10 @@
 """Throughput: particle-steps per second and bytes per particle.
 
 Cases: 2D bonded triangular lattices (256 x 256, 512 x 512) and a 3D bonded FCC block
-of ~100k particles, each with and without Repulsion; driven by plain ASE
+of ~100k particles, each with bonds only, with Repulsion, and with Friction (the
+Lattice Solid Model's frictional contacts between particles whose bond broke, eq. 3
+of Abe, Place & Mora; a pair list of every bonded pair, so that a freed pair touches
+at once); driven by plain ASE
 ``VelocityVerlet`` and by ``ase_lsm.md.LSMVerlet`` (the fastest path). Particles get
 small random thermal velocities so the neighbour list sees real motion. Bytes per
 particle is the peak of traced allocations (numpy registers with tracemalloc) while the
@@ -19,11 +22,21 @@ CASES = {
 }
 
 
-def make_scene(lsm, case, repulsion, seed=0):
+#: the unbonded contact law of a scene: none, Repulsion, Friction
+CONTACTS = ("-", "Repulsion", "Friction")
+
+
+def contact_effect(lsm, contact):
+    if contact == "Repulsion":
+        return [lsm.effects.Repulsion(k=1.0)]
+    if contact == "Friction":
+        return [lsm.effects.Friction(k_n=1.0, k_s=0.3, mu_s=0.6, mu_d=0.5)]
+    return []
+
+
+def make_scene(lsm, case, contact, seed=0):
     atoms = CASES[case][1](lsm)
-    eff = [lsm.effects.ElasticBond(k=1.0, r_cut=1.05)]
-    if repulsion:
-        eff.append(lsm.effects.Repulsion(k=1.0))
+    eff = [lsm.effects.ElasticBond(k=1.0, r_cut=1.05)] + contact_effect(lsm, contact)
     atoms.calc = lsm.LatticeSolid(eff)
     rng = np.random.default_rng(seed)
     p = rng.normal(0, 0.002, (len(atoms), 3))
@@ -34,11 +47,11 @@ def make_scene(lsm, case, repulsion, seed=0):
     return atoms
 
 
-def run_case(case, repulsion, driver, steps, dt=0.05):
+def run_case(case, contact, driver, steps, dt=0.05):
     import ase_lsm as lsm
     from ase.md.verlet import VelocityVerlet
     tracemalloc.start()
-    atoms = make_scene(lsm, case, repulsion)
+    atoms = make_scene(lsm, case, contact)
     dyn_cls = VelocityVerlet if driver == "ase" else lsm.md.LSMVerlet
     dyn = dyn_cls(atoms, timestep=dt)
     dyn.run(2)   # warm-up (numba compiled already by the caller)
@@ -49,7 +62,7 @@ def run_case(case, repulsion, driver, steps, dt=0.05):
     tracemalloc.stop()
     n = len(atoms)
     calc = atoms.calc
-    return {"case": case, "repulsion": repulsion, "driver": driver, "n": n,
+    return {"case": case, "contact": contact, "driver": driver, "n": n,
             "steps": steps, "wall": wall, "pss": n * steps / wall,
             "bytes_per_particle": peak / n,
             "state_per_particle": state_bytes(atoms) / n,
@@ -65,22 +78,20 @@ def state_bytes(atoms):
 def warm():
     import ase_lsm as lsm
     from ase.md.verlet import VelocityVerlet
-    for rep in (False, True):
+    for contact in CONTACTS:
         a = lsm.lattice.triangular(8, 8)
-        eff = [lsm.effects.ElasticBond(k=1.0, r_cut=1.05)]
-        if rep:
-            eff.append(lsm.effects.Repulsion(k=1.0))
+        eff = [lsm.effects.ElasticBond(k=1.0, r_cut=1.05)] + contact_effect(lsm, contact)
         a.calc = lsm.LatticeSolid(eff)
         lsm.md.LSMVerlet(a, timestep=0.05).run(3)
         VelocityVerlet(a, timestep=0.05).run(3)
 
 
 def table(rows):
-    out = ["| scene | N | Repulsion | driver | steps | wall [s] | particle-steps/s "
+    out = ["| scene | N | contact law | driver | steps | wall [s] | particle-steps/s "
            "| peak bytes/particle | held bytes/particle | rebuilds |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        out.append(f"| {CASES[r['case']][0]} | {r['n']} | {'yes' if r['repulsion'] else 'no'}"
+        out.append(f"| {CASES[r['case']][0]} | {r['n']} | {r['contact']}"
                    f" | {'ASE VelocityVerlet' if r['driver'] == 'ase' else 'LSMVerlet'}"
                    f" | {r['steps']} | {r['wall']:.2f} | {r['pss']:.3g} "
                    f"| {r['bytes_per_particle']:.0f} | {r['state_per_particle']:.0f} "
@@ -92,11 +103,11 @@ def run(args):
     warm()
     rows = []
     for case in args.cases:
-        for rep in (False, True):
+        for contact in CONTACTS:
             for driver in args.drivers:
-                r = run_case(case, rep, driver, args.steps)
+                r = run_case(case, contact, driver, args.steps)
                 rows.append(r)
-                print(f"{case:8s} rep={int(rep)} {driver:4s} N={r['n']:7d} "
+                print(f"{case:8s} {contact:9s} {driver:4s} N={r['n']:7d} "
                       f"{r['pss']:.3g} particle-steps/s  {r['bytes_per_particle']:.0f} B/particle",
                       flush=True)
     print()
