@@ -116,7 +116,6 @@ class LatticeSolid(Calculator):
         self._dirty = False
         self._step_energy = True        # evaluate_step: compute the energy too?
         self._moved = None              # evaluate_step: the drift's displacement
-        self._bond_adjacency = None     # (t.i, t.j, n, CSR) for the pair -> bond map
         self._energy_skipped = False    # the last evaluation skipped the energy
         #: set by the stability guard to stop before an evaluation (parallel: reduced)
         self.halt_reason = None
@@ -722,17 +721,14 @@ class LatticeSolid(Calculator):
         pb = np.full(max(nl.npairs, 1), -1, dtype=np.int64)
         t = self._bond_rts[0].table if self._bond_rts else None
         if t is not None and len(t):
-            # the adjacency changes only with the table's rows (bonds break in
-            # place): kept while t.i, t.j are the same arrays (a re-localization or
-            # a new table replaces them), 16 B per bond
-            key = self._bond_adjacency
-            if key is None or key[0] is not t.i or key[1] is not t.j or key[2] != n:
-                start = np.empty(n + 1, dtype=np.int64)
-                other = np.empty(len(t), dtype=np.int64)
-                index = np.empty(len(t), dtype=np.int64)
-                bond_csr(n, t.i, t.j, start, other, index)
-                self._bond_adjacency = key = (t.i, t.j, n, start, other, index)
-            mark_bonded_pairs(nl.pi, nl.pj, nl.npairs, key[3], key[4], key[5], pb)
+            # (a temporary of 16 B per bond: each bond listed once; keeping it
+            # between rebuilds would save ~1.5 ms per rebuild at 196k bonds, for
+            # ~100 B per particle held in 3D)
+            start = np.empty(n + 1, dtype=np.int64)
+            other = np.empty(len(t), dtype=np.int64)
+            index = np.empty(len(t), dtype=np.int64)
+            bond_csr(n, t.i, t.j, start, other, index)
+            mark_bonded_pairs(nl.pi, nl.pj, nl.npairs, start, other, index, pb)
         return pb
 
     def _stress(self, atoms, vir):

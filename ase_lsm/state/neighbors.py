@@ -192,6 +192,12 @@ class NeighborList:
             if m <= len(self.pi):
                 break
             self._grow(int(1.25 * m) + 16)
+        if 2 * m + 1024 < len(self.pi):
+            # (the first build's capacity of 8 pairs per particle: 3 are used in a 2D
+            # lattice) keep 1.25 x the pairs between builds, not the capacity
+            cap = int(1.25 * m) + 16
+            self.pi = self.pi[:cap].copy()
+            self.pj = self.pj[:cap].copy()
         self.npairs = m
         self.x_build = x.copy()
         self.nbuilds += 1
