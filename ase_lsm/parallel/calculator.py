@@ -437,7 +437,15 @@ class ParallelLatticeSolid(LatticeSolid):
         reduction)."""
         if reach is None:
             reach = allreduce(self.comm, [self._local_reach()], "max")[0]
-        return self._check_halo(max(reach, 2.0 * self.r_max) + self.skin)
+        halo = max(reach, 2.0 * self.r_max) + self.skin
+        narrow = self.skin > 0.3 * self.r_min and not halo < self.domain.min_width()
+        if narrow and self._skin_arg is None and not self.scene.pair_laws:
+            # the wider no-pair default does not fit this subdomain: the pair list's
+            # default 0.3 R_min then (the same decision on every rank: the reach,
+            # radii and subdomain widths are global)
+            self.skin = 0.3 * self.r_min
+            halo = max(reach, 2.0 * self.r_max) + self.skin
+        return self._check_halo(halo)
 
     # ------------------------------------------------------------------ migration
     def _migrate(self, atoms, full=False):

@@ -305,6 +305,11 @@ CASES = {
                                       bonds_rep(1.05), steps=150, amp=0.005,
                                       setup=pull_apart, grid=(2, 1, 1),
                                       expect_broken=(8, 40), expect_cross=True),
+    # a sample only 4 columns wide on 2 ranks (subdomains 1.75 wide): the halo with
+    # the no-pair default skin 0.6 R_min (1.5 + 0.3) would not fit, with 0.3 R_min
+    # (1.65) it does, and the calculator falls back to it
+    "narrow": lambda: compare("narrow", lambda: lsm.lattice.triangular(4, 12),
+                              bonds_only(1.5), steps=60, amp=0.01, grid=(2, 1, 1)),
     "friction": lambda: compare(
         "friction", random_gas,
         lambda: [lsm.effects.Friction(k_n=1.0, k_s=0.8, mu_s=0.6, mu_d=0.5),

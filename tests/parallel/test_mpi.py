@@ -44,7 +44,7 @@ def result_line(p, case):
 @pytest.mark.mpi
 @pytest.mark.parametrize("case", ["bonded2d", "bonded3d", "periodic3d", "repulsion",
                                   "periodic", "migration", "boundary_break",
-                                  "friction", "damping", "on_boundary"])
+                                  "friction", "damping", "on_boundary", "narrow"])
 def test_two_ranks_match_serial_by_global_id(case):
     p, _ = run([case])
     line = result_line(p, case)
