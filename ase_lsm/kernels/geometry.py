@@ -25,3 +25,13 @@ def separation_hoisted(x, i, j, px, py, pz, lx, ly, lz):
     if pz:
         dz -= lz * np.rint(dz * (1.0 / lz))
     return dx, dy, dz
+
+
+@njit(cache=True, inline="always")
+def displacement2(x, x_ref, a):
+    """|x[a] - x_ref[a]|^2 (raw, unwrapped coordinates): the half-skin test's
+    measure, one definition for the drift kernels and ``max_displacement2``."""
+    dx = x[a, 0] - x_ref[a, 0]
+    dy = x[a, 1] - x_ref[a, 1]
+    dz = x[a, 2] - x_ref[a, 2]
+    return dx * dx + dy * dy + dz * dz

@@ -6,6 +6,8 @@ Doing the same operations in the same order keeps LSMVerlet bit-for-bit equal to
 import numpy as np
 from numba import njit
 
+from .geometry import displacement2
+
 #: ``x_ref`` of :func:`kick_drift` / :func:`drift` when there is nothing to compare
 NO_REFERENCE = np.zeros((0, 3))
 
@@ -39,10 +41,10 @@ def kick_drift(x, p, f, m, dt, dim, x_ref):
     NaN if a velocity is NaN) and max |x - x_ref|^2 after the drift (the half-skin
     test, -1.0 when ``x_ref`` has not the rows of ``x``: pass ``NO_REFERENCE``).
 
-    The displacement is computed as :func:`~ase_lsm.kernels.neighbors.max_displacement2`
-    computes it (same operations, same order), in the same pass: the calculator's
-    rebuild decision is the one it would take itself, without its own pass over
-    memory."""
+    The displacement is :func:`~ase_lsm.kernels.geometry.displacement2`, as in
+    :func:`~ase_lsm.kernels.neighbors.max_displacement2`, in the same pass: the
+    calculator's rebuild decision is the one it would take itself, without its own
+    pass over memory."""
     hdt = 0.5 * dt
     vmax2 = 0.0
     nan = False
@@ -63,10 +65,7 @@ def kick_drift(x, p, f, m, dt, dim, x_ref):
         elif p2 != p2:
             nan = True          # a NaN velocity (input) must not hide as "slow"
         if track:
-            dx = x[a, 0] - x_ref[a, 0]
-            dy = x[a, 1] - x_ref[a, 1]
-            dz = x[a, 2] - x_ref[a, 2]
-            d2 = dx * dx + dy * dy + dz * dz
+            d2 = displacement2(x, x_ref, a)
             if d2 > dmax2:
                 dmax2 = d2
     return (np.nan if nan else np.sqrt(vmax2)), dmax2
@@ -142,10 +141,7 @@ def drift(x, p, m, dt, fixed, dim, x_ref):
             elif p2 != p2:
                 nan = True          # a NaN velocity (input) must not hide as "slow"
         if track:
-            dx = x[a, 0] - x_ref[a, 0]
-            dy = x[a, 1] - x_ref[a, 1]
-            dz = x[a, 2] - x_ref[a, 2]
-            d2 = dx * dx + dy * dy + dz * dz
+            d2 = displacement2(x, x_ref, a)
             if d2 > dmax2:
                 dmax2 = d2
     return (np.nan if nan else np.sqrt(vmax2)), dmax2

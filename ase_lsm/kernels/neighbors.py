@@ -12,7 +12,7 @@ fewer than 3 cells), with d the minimum-image separation.
 import numpy as np
 from numba import njit
 
-from .geometry import separation_hoisted
+from .geometry import displacement2, separation_hoisted
 
 
 @njit(cache=True)
@@ -251,10 +251,7 @@ def max_displacement2(x, x_ref):
     """max_i |x_i - x_ref_i|^2 (raw, unwrapped coordinates)."""
     m = 0.0
     for a in range(x.shape[0]):
-        dx = x[a, 0] - x_ref[a, 0]
-        dy = x[a, 1] - x_ref[a, 1]
-        dz = x[a, 2] - x_ref[a, 2]
-        d2 = dx * dx + dy * dy + dz * dz
+        d2 = displacement2(x, x_ref, a)
         if d2 > m:
             m = d2
     return m
