@@ -150,3 +150,20 @@ def run_mpi(argv, n=2, timeout=120, env=None, cwd=ROOT, heavy_yield=True, grace=
     res.wall = time.perf_counter() - t0
     res.leftover = leftover
     return res
+
+
+def run_mpi_script(script, tag, n=2, timeout=200):
+    """Run one of ``tests/parallel``'s MPI scripts on ``n`` ranks (after warming the
+    numba cache serially, so that the ranks do not compile at once) and return its
+    one ``RESULT <tag>`` line. The script asserts its figures before printing that
+    line, so a clean exit with exactly one such line is the pass."""
+    here = os.path.join(ROOT, "tests", "parallel")
+    subprocess.run([sys.executable, os.path.join(here, "equivalence.py"), "warm"],
+                   capture_output=True, text=True, env=mpi_env(False), cwd=ROOT,
+                   timeout=300, check=True)
+    p = run_mpi([sys.executable, os.path.join(here, script)], n=n, timeout=timeout,
+                env=mpi_env(False))
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith(f"RESULT {tag}")]
+    assert p.returncode == 0 and len(lines) == 1, (
+        f"rc={p.returncode}\n{p.stdout[-2000:]}\n{p.stderr[-4000:]}")
+    return lines[0]

@@ -10,6 +10,8 @@ from .geometry import displacement2
 
 #: ``x_ref`` of :func:`kick_drift` / :func:`drift` when there is nothing to compare
 NO_REFERENCE = np.zeros((0, 3))
+#: ``fixed`` of :func:`rotate_drift` when nothing is clamped
+NO_FIXED = np.zeros(0, dtype=np.bool_)
 
 
 @njit(cache=True)
@@ -206,9 +208,11 @@ def inverse_inertia(m, radius, c, out):
 @njit(cache=True)
 def rotate_drift(q, w, dt, fixed):
     """q <- exp(omega dt) q: exact rotation by the angle |omega| dt about omega (world
-    frame, left multiplication), then q <- q / |q| (removes rounding drift)."""
+    frame, left multiplication), then q <- q / |q| (removes rounding drift).
+    ``fixed``: clamped particles, or ``NO_FIXED`` (none)."""
+    clamps = fixed.shape[0] == q.shape[0]
     for a in range(q.shape[0]):
-        if fixed[a]:
+        if clamps and fixed[a]:
             continue
         wx = w[a, 0]
         wy = w[a, 1]

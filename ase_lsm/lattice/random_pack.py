@@ -618,6 +618,18 @@ def _keep(cand, nq, P, r, h2, L, per, dim, qbuf, dbuf, nbuf):
     return nbuf
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _too_close(qx, qy, qz, r, cx, cy, cz, rc, f):
+    """A radius-r sphere at q overlaps the one of radius rc at c by more than the
+    tolerance (``f = 1 - tol``). Scalars only: inlined, no array reference counts
+    (see :func:`_gather`)."""
+    dx = qx - cx
+    dy = qy - cy
+    dz = qz - cz
+    lim = (r + rc) * f
+    return dx * dx + dy * dy + dz * dz < lim * lim
+
+
 @njit(cache=True, error_model="numpy")
 def _free(Q, r, gx, gr, ng, obj, k, tol, first):
     """-1 if no gathered particle overlaps a radius-r sphere at Q by more than tol,
@@ -626,33 +638,20 @@ def _free(Q, r, gx, gr, ng, obj, k, tol, first):
     Gathered particle ``first`` (the one that refused the previous candidate of
     the attempt, if >= 0) is tested first, then the k nearest objects, then all:
     the candidates of an attempt lie close together, so one particle often refuses
-    several; the answer (free or not) does not depend on the order. (The overlap
-    test is written out rather than called: see :func:`_gather`.)
+    several; the answer (free or not) does not depend on the order.
     """
     qx, qy, qz = Q[0], Q[1], Q[2]
     f = 1.0 - tol
-    if first >= 0:
-        dx = qx - gx[first, 0]
-        dy = qy - gx[first, 1]
-        dz = qz - gx[first, 2]
-        lim = (r + gr[first]) * f
-        if dx * dx + dy * dy + dz * dz < lim * lim:
-            return first
+    if first >= 0 and _too_close(qx, qy, qz, r, gx[first, 0], gx[first, 1],
+                                 gx[first, 2], gr[first], f):
+        return first
     for i in range(k):
         j = obj[i]
-        if j >= 0:
-            dx = qx - gx[j, 0]
-            dy = qy - gx[j, 1]
-            dz = qz - gx[j, 2]
-            lim = (r + gr[j]) * f
-            if dx * dx + dy * dy + dz * dz < lim * lim:
-                return j
+        if j >= 0 and _too_close(qx, qy, qz, r, gx[j, 0], gx[j, 1], gx[j, 2], gr[j],
+                                 f):
+            return j
     for j in range(ng):
-        dx = qx - gx[j, 0]
-        dy = qy - gx[j, 1]
-        dz = qz - gx[j, 2]
-        lim = (r + gr[j]) * f
-        if dx * dx + dy * dy + dz * dz < lim * lim:
+        if _too_close(qx, qy, qz, r, gx[j, 0], gx[j, 1], gx[j, 2], gr[j], f):
             return j
     return -1
 

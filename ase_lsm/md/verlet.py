@@ -29,7 +29,8 @@ from ..errors import LSMError, HaltRequested
 from .guard import StabilityGuard
 from ..effects.selection import mask_of
 from ..kernels.integrate import (kick_drift, kick, damped_kick, drift, rot_kick,
-                                 rot_kick_plain, inverse_inertia, rotate_drift)
+                                 rot_kick_plain, inverse_inertia, rotate_drift,
+                                 NO_FIXED)
 from ..lattice.particles import DIM, INERTIA_FACTOR, QUAT, OMEGA, RADIUS
 from ..kernels.particle_loop import viscous_damping
 
@@ -355,7 +356,7 @@ class RotationalVerlet(LSMVerlet):
             # drift in one pass (the same arithmetic as the general path below)
             vmax, d2 = kick_drift(x, p, calc.force_buffer, m, self.dt, dim, ref)
             rot_kick_plain(w, calc.torque_buffer, inv_i, h, dim)
-            rotate_drift(q, w, self.dt, np.zeros(n, dtype=np.bool_))
+            rotate_drift(q, w, self.dt, NO_FIXED)
             self._forces(calc, vmax, (ref, d2))
             if len(atoms) != n or not np.shares_memory(p, a["momenta"]):
                 p, w = a["momenta"], a[OMEGA]           # (MPI: see below)

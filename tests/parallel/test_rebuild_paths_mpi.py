@@ -1,29 +1,16 @@
 """MPI: the overlapped and the sequential ghost refresh give bitwise the same run,
 and that run matches serial, with ranks skipping rebuilds at which they move
-nothing (rebuild_paths_mpi.py, through mpi_helpers.run_mpi)."""
-import os
-import subprocess
-import sys
-
+nothing (rebuild_paths_mpi.py, through mpi_helpers.run_mpi_script)."""
 import numpy as np
 import pytest
 
 import ase_lsm as lsm
-from mpi_helpers import ROOT, mpi_env, run_mpi
-
-HERE = os.path.dirname(os.path.abspath(__file__))
+from mpi_helpers import run_mpi_script
 
 
 @pytest.mark.mpi
 def test_rebuild_paths_agree_on_two_ranks():
-    subprocess.run([sys.executable, os.path.join(HERE, "equivalence.py"), "warm"],
-                   capture_output=True, text=True, env=mpi_env(False), cwd=ROOT,
-                   timeout=300, check=True)
-    p = run_mpi([sys.executable, os.path.join(HERE, "rebuild_paths_mpi.py")], n=2,
-                timeout=200, env=mpi_env(False))
-    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT rebuild_paths")]
-    assert p.returncode == 0 and len(lines) == 1, (
-        f"rc={p.returncode}\n{p.stdout[-2000:]}\n{p.stderr[-4000:]}")
+    run_mpi_script("rebuild_paths_mpi.py", "rebuild_paths")
 
 
 def test_one_rank_general_rebuild_path_is_bitwise_the_serial_run():
