@@ -17,6 +17,7 @@ from .base import Effect, number, positive
 from .pair import PairRuntime
 from .selection import as_tags
 from ..kernels.contact_loop import friction_loop, rot_friction_loop
+from ..kernels.quaternion import relative_rotations
 from ..state.contacts import ContactTable
 
 
@@ -30,6 +31,7 @@ class FrictionRuntime(PairRuntime):
         super().__init__(effect)
         self.table = ContactTable()
         self._todo = None
+        self._dq = None
 
     @property
     def energy_dissipated(self):
@@ -45,13 +47,21 @@ class FrictionRuntime(PairRuntime):
             self._todo = np.empty(max(npairs, 16), dtype=np.int64)
         return self._todo
 
+    def rotations(self, ctx):
+        """Each row's rotation since the committed step (unit quaternions, rows x 4),
+        computed once per evaluation into a buffer kept between steps."""
+        n = len(ctx.q)
+        if self._dq is None or len(self._dq) != n:
+            self._dq = np.empty((n, 4))
+        return relative_rotations(ctx.q, ctx.q_ref, self._dq)
+
     def evaluate(self, ctx):
         nl = ctx.nlist
         c = self.table
         law = self.effect
         if law.rotational:
             e, e_diss, bad = rot_friction_loop(
-                ctx.x, ctx.q, ctx.q_ref, ctx.radius, nl.pi, nl.pj, ctx.pb, self.mask,
+                ctx.x, self.rotations(ctx), ctx.radius, nl.pi, nl.pj, ctx.pb, self.mask,
                 nl.npairs, ctx.intact, law.k_n, law.k_s, law.mu_s, law.mu_d, ctx.box,
                 ctx.per, c.ft, c.d0, c.slip, c.active, c.new_ft, c.new_d0,
                 c.new_slip, c.new_active, ctx.f, ctx.tq, ctx.e_atom,

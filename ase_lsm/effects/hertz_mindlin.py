@@ -36,6 +36,7 @@ import numpy as np
 from .base import Effect, Springs, number, positive
 from .friction import FrictionRuntime
 from .selection import as_tags, mask_of
+from ..kernels.contact_loop import NO_ROTATION
 from ..kernels.law_loop import HERTZ_MINDLIN, frictional_kernel
 
 #: overlap (as a fraction of R*) at which the stability bound takes the stiffness
@@ -55,12 +56,11 @@ class HertzMindlinRuntime(FrictionRuntime):
         nl = ctx.nlist
         c = self.table
         e = self.effect
-        q = ctx.q if e.rotational else _NO_Q
-        q_ref = ctx.q_ref if e.rotational else _NO_Q
+        dq = self.rotations(ctx) if e.rotational else NO_ROTATION
         tq = ctx.tq if e.rotational else ctx.f
         loop = frictional_kernel(ctx.want_energy, ctx.want_e_atom, ctx.want_vir)
         en, e_diss, bad = loop(
-            HERTZ_MINDLIN, self.p, e.mu_s, e.mu_d, ctx.x, q, q_ref, ctx.radius,
+            HERTZ_MINDLIN, self.p, e.mu_s, e.mu_d, ctx.x, dq, ctx.radius,
             nl.pi, nl.pj, ctx.pb, self.mask, nl.npairs, ctx.intact, ctx.box, ctx.per,
             c.ft, c.d0, c.slip, c.active, c.new_ft, c.new_d0, c.new_slip, c.new_active,
             ctx.f, tq, ctx.e_atom, ctx.want_e_atom, ctx.vir, ctx.want_vir, ctx.n_local,
@@ -97,8 +97,6 @@ class HertzMindlinRuntime(FrictionRuntime):
         en = 8.0 / 15.0 * self.effect.e_star * np.sqrt(rstar * d) * d * d
         return np.where(sel[i] & sel[j], en, 0.0)
 
-
-_NO_Q = np.zeros((0, 4))
 
 
 @dataclass(frozen=True)

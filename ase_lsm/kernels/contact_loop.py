@@ -31,6 +31,9 @@ import numpy as np
 
 from .law_loop import LINEAR, frictional_kernel
 
+#: the ``dq`` argument of a contact loop without rotation (not read)
+NO_ROTATION = np.zeros((0, 4))
+
 
 def friction_loop(x, radius, pi, pj, pb, law, npairs, intact, kn, ks, mu_s, mu_d,
                   box, per, ft, d0, slip, active, new_ft, new_d0, new_slip,
@@ -42,15 +45,14 @@ def friction_loop(x, radius, pi, pj, pb, law, npairs, intact, kn, ks, mu_s, mu_d
     ``n_local``: a pair with a ghost end (index >= n_local) counts its energies and
     virial with weight 1/2, as in ``bond_loop``; serial callers pass len(x).
     """
-    none = np.zeros((0, 4))
     loop = frictional_kernel(want_e, want_e_atom, want_vir)
-    return loop(LINEAR, np.array([kn, ks]), mu_s, mu_d, x, none, none, radius, pi, pj,
+    return loop(LINEAR, np.array([kn, ks]), mu_s, mu_d, x, NO_ROTATION, radius, pi, pj,
                 pb, law, npairs, intact, box, per, ft, d0, slip, active, new_ft,
                 new_d0, new_slip, new_active, f, f, e_atom, want_e_atom, vir,
                 want_vir, n_local, False, todo, want_e)
 
 
-def rot_friction_loop(x, q, q_ref, radius, pi, pj, pb, law, npairs, intact, kn, ks,
+def rot_friction_loop(x, dq, radius, pi, pj, pb, law, npairs, intact, kn, ks,
                       mu_s, mu_d, box, per, ft, d0, slip, active, new_ft, new_d0,
                       new_slip, new_active, f, tq, e_atom, want_e_atom, vir,
                       want_vir, n_local, todo, want_e=True):
@@ -60,7 +62,8 @@ def rot_friction_loop(x, q, q_ref, radius, pi, pj, pb, law, npairs, intact, kn, 
     contact point ``x_c = x_i + l_i``, ``l_i = R_i / (R_i + R_j) d``,
     ``l_j = -R_j / (R_i + R_j) d`` (lsm-physics.md 1.5): ``u = (d - d0) + s_j - s_i``,
     ``s = ((Q - I) l0 - (Q^T - I) l) / 2``, with ``Q = R(q) R(q_ref)^T`` the rotation of
-    each particle since the last committed step and ``l0`` its lever then: to first
+    each particle since the last committed step (``dq``, rows x 4:
+    ``quaternion.relative_rotations``) and ``l0`` its lever then: to first
     order ``phi x (l0 + l) / 2``, exactly 0 for a rigidly rotating pair (orientations
     only, no omega or dt, like the positions). Torques ``l_i x Ft``
     on i and ``l_j x (-Ft)`` on j are added to ``tq``.
@@ -68,7 +71,7 @@ def rot_friction_loop(x, q, q_ref, radius, pi, pj, pb, law, npairs, intact, kn, 
     Returns (elastic energy, energy dissipated by slip, bad_pair).
     """
     loop = frictional_kernel(want_e, want_e_atom, want_vir)
-    return loop(LINEAR, np.array([kn, ks]), mu_s, mu_d, x, q, q_ref, radius, pi, pj,
+    return loop(LINEAR, np.array([kn, ks]), mu_s, mu_d, x, dq, radius, pi, pj,
                 pb, law, npairs, intact, box, per, ft, d0, slip, active, new_ft,
                 new_d0, new_slip, new_active, f, tq, e_atom, want_e_atom, vir,
                 want_vir, n_local, True, todo, want_e)

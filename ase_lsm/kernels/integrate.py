@@ -205,6 +205,25 @@ def inverse_inertia(m, radius, c, out):
     return out
 
 
+@njit(cache=True, inline="always")
+def half_turn(w2, dt):
+    """(cos(x), sin(x) / |omega|) of the half angle x = |omega| dt / 2, |omega|^2 = w2.
+
+    For x < 0.05 (a turn of less than 0.1 rad per step) by their Taylor series to
+    x^8 (the first omitted terms are below 3e-20 relative: the result is within an
+    ulp or two of libm's), without the calls to sin, cos and sqrt, which took half
+    of the rotational drift; larger turns call libm."""
+    h = 0.5 * dt
+    x2 = w2 * (h * h)
+    if x2 < 2.5e-3:
+        c = 1.0 - x2 * (0.5 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0 - x2 / 40320.0)))
+        s = h * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5040.0
+                                                                - x2 / 362880.0))))
+        return c, s
+    wn = np.sqrt(w2)
+    return np.cos(h * wn), np.sin(h * wn) / wn
+
+
 @njit(cache=True)
 def rotate_drift(q, w, dt, fixed):
     """q <- exp(omega dt) q: exact rotation by the angle |omega| dt about omega (world
@@ -217,12 +236,10 @@ def rotate_drift(q, w, dt, fixed):
         wx = w[a, 0]
         wy = w[a, 1]
         wz = w[a, 2]
-        wn = np.sqrt(wx * wx + wy * wy + wz * wz)
-        if wn == 0.0:
+        w2 = wx * wx + wy * wy + wz * wz
+        if w2 == 0.0:
             continue
-        half = 0.5 * wn * dt
-        c = np.cos(half)
-        s = np.sin(half) / wn
+        c, s = half_turn(w2, dt)
         ux = s * wx
         uy = s * wy
         uz = s * wz

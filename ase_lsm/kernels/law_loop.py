@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 
 from .geometry import separation_hoisted
-from .quaternion import minus_identity, relative_rotation
+from .quaternion import turned_levers
 
 
 @njit(cache=True)
@@ -115,7 +115,7 @@ def _make_frictional_loop(tally):
     """:func:`frictional_loop`; ``tally`` False: without the energy and virial
     tallies (a closure constant: compiled away, as ``bond_loop._make_bond_loop``)."""
     @njit(cache=True)
-    def loop(law, p, mu_s, mu_d, x, q, q_ref, radius, pi, pj, pb, sel,
+    def loop(law, p, mu_s, mu_d, x, dq, radius, pi, pj, pb, sel,
              npairs, intact, box, per, ft, d0, slip, active, new_ft,
              new_d0, new_slip, new_active, f, tq, e_atom, want_e_atom, vir,
              want_vir, n_local, rotational, todo, want_e=True):
@@ -125,9 +125,10 @@ def _make_frictional_loop(tally):
         are described in ``contact_loop.py``; ``fn`` and the spring stiffness ``kt`` come
         from the built-in law ``law`` (LINEAR: Friction, HERTZ_MINDLIN) at the current
         overlap. A lost contact dissipates its spring's energy at the committed step,
-        ``|ft|^2 / 2 kt(d0)``. ``rotational`` adds the contact-point rotation (from the
-        quaternion increments ``q`` vs ``q_ref``) to the tangential displacement, and
-        the torques ``l x Ft``. ``todo``: int64 scratch of at least ``npairs`` rows (the
+        ``|ft|^2 / 2 kt(d0)``. ``rotational`` adds the contact-point rotation to the tangential displacement, and
+        the torques ``l x Ft``; ``dq`` (rows, 4): each particle's rotation since the
+        committed step (``quaternion.relative_rotations``; unused if not
+        ``rotational``). ``todo``: int64 scratch of at least ``npairs`` rows (the
         caller keeps it between steps).
         Returns (elastic energy, energy dissipated, bad_pair).
         """
@@ -150,18 +151,22 @@ def _make_frictional_loop(tally):
         want_e = tally and (want_e or want_e_atom)
         want_e_atom = tally and want_e_atom
         want_vir = tally and want_vir
+        bonded = intact.shape[0] > 0    # no bond table: pb is all -1, not read
         for k in range(npairs):
             new_active[k] = False
             new_slip[k] = False
             new_ft[k, 0] = 0.0
             new_ft[k, 1] = 0.0
             new_ft[k, 2] = 0.0
-            b = pb[k]
             # a row joined by an intact bond, or of another law, has no contact: a
             # branch, but a predictable one (in a bonded sample nearly every row is
             # bonded, in a granular one none), and it spares those rows the
             # positions' gathers
-            if (b >= 0 and intact[b]) or not sel[k]:
+            if bonded:
+                b = pb[k]
+                if b >= 0 and intact[b]:
+                    continue
+            if not sel[k]:
                 continue
             i = np.uint64(pi[k])
             j = np.uint64(pj[k])
@@ -236,25 +241,24 @@ def _make_frictional_loop(tally):
                     # step, about the mean lever: ((Q - I) l0 - (Q^T - I) l) / 2 per
                     # particle (exact for a rigid rotation of the pair; to first order
                     # phi x (l0 + l)/2, matching velocity Verlet's trapezoidal kicks)
+                    # with l0 = c d0, l = c d (c = R_i / (R_i + R_j) for i,
+                    # -R_j / (R_i + R_j) for j): c x turned_levers(d0 + d, d0 - d)
+                    sx = d0[k, 0] + dx
+                    sy = d0[k, 1] + dy
+                    sz = d0[k, 2] + dz
+                    ex = -ux
+                    ey = -uy
+                    ez = -uz
+                    ax_, ay_, az_ = turned_levers(dq[i, 0], dq[i, 1], dq[i, 2], dq[i, 3],
+                                                  sx, sy, sz, ex, ey, ez)
+                    bx_, by_, bz_ = turned_levers(dq[j, 0], dq[j, 1], dq[j, 2], dq[j, 3],
+                                                  sx, sy, sz, ex, ey, ez)
                     ci = radius[i] / rs
                     cj = radius[j] / rs
-                    # each particle's rotation once, applied to both levers
-                    qw, qx, qy, qz = relative_rotation(q, q_ref, i)
-                    ax_, ay_, az_ = minus_identity(qw, qx, qy, qz, ci * d0[k, 0],
-                                                   ci * d0[k, 1], ci * d0[k, 2], False)
-                    bx_, by_, bz_ = minus_identity(qw, qx, qy, qz, ci * dx, ci * dy,
-                                                   ci * dz, True)
-                    rix = 0.5 * (ax_ - bx_)
-                    riy = 0.5 * (ay_ - by_)
-                    riz = 0.5 * (az_ - bz_)
-                    qw, qx, qy, qz = relative_rotation(q, q_ref, j)
-                    ax_, ay_, az_ = minus_identity(qw, qx, qy, qz, -cj * d0[k, 0],
-                                                   -cj * d0[k, 1], -cj * d0[k, 2], False)
-                    bx_, by_, bz_ = minus_identity(qw, qx, qy, qz, -cj * dx, -cj * dy,
-                                                   -cj * dz, True)
-                    ux += 0.5 * (ax_ - bx_) - rix
-                    uy += 0.5 * (ay_ - by_) - riy
-                    uz += 0.5 * (az_ - bz_) - riz
+                    # u += s_j - s_i
+                    ux -= cj * bx_ + ci * ax_
+                    uy -= cj * by_ + ci * ay_
+                    uz -= cj * bz_ + ci * az_
                 un = ux * nx + uy * ny + uz * nz
                 uxt = ux - un * nx
                 uyt = uy - un * ny

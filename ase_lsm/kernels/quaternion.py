@@ -50,15 +50,28 @@ def relative_rotation(q, q_ref, a):
     return w, x, y, z
 
 
-@njit(cache=True, inline="always")
-def minus_identity(w, x, y, z, vx, vy, vz, inverse):
-    """(Q - I) v, or (Q^T - I) v if ``inverse``, for the rotation Q of the unit
-    quaternion (w, x, y, z)."""
-    if inverse:
-        x, y, z = -x, -y, -z
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    return (w * tx + (y * tz - z * ty), w * ty + (z * tx - x * tz),
-            w * tz + (x * ty - y * tx))
+@njit(cache=True)
+def relative_rotations(q, q_ref, out):
+    """out[a] = :func:`relative_rotation` of every row a: each particle's rotation since
+    ``q_ref``, computed once per evaluation for the contact loops (which read it at
+    both ends of every touching pair). Returns ``out``."""
+    for a in range(q.shape[0]):
+        w, x, y, z = relative_rotation(q, q_ref, a)
+        out[a, 0] = w
+        out[a, 1] = x
+        out[a, 2] = y
+        out[a, 3] = z
+    return out
 
+
+@njit(cache=True, inline="always")
+def turned_levers(w, x, y, z, sx, sy, sz, ex, ey, ez):
+    """((Q - I) a - (Q^T - I) b) / 2 for the rotation Q of the unit quaternion
+    (w, x, y, z), given s = a + b and e = a - b: ``w u x s + u x (u x e)``, u = (x, y, z)
+    (from (Q - I) v = 2 w u x v + 2 u x (u x v), and u -> -u for Q^T)."""
+    cx = y * ez - z * ey
+    cy = z * ex - x * ez
+    cz = x * ey - y * ex
+    return (w * (y * sz - z * sy) + (y * cz - z * cy),
+            w * (z * sx - x * sz) + (z * cx - x * cz),
+            w * (x * sy - y * sx) + (x * cy - y * cx))

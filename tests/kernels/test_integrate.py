@@ -42,3 +42,17 @@ def test_drift_measures_fixed_particles_too():
     assert none == -1.0 and v == v0 and np.array_equal(x, x0)
     assert d2 == max_displacement2(x, ref)
     assert d2 == np.sum((x[3] - ref[3]) ** 2)   # the fixed one is the farthest
+
+
+def test_half_turn_series_agrees_with_libm_on_both_sides_of_its_switch():
+    # rotate_drift's (cos x, sin x / |w|) of the half angle x = |w| dt / 2: the Taylor
+    # series below x = 0.05 must equal libm's values to round-off (a couple of ulp:
+    # the first omitted term is below 3e-20 relative), and so must the libm branch
+    from ase_lsm.kernels.integrate import half_turn
+    dt = 0.01
+    for x in np.r_[np.geomspace(1e-9, 0.0499999, 200), 0.05, 0.0500001, 0.3, 1.0]:
+        w2 = (2.0 * x / dt) ** 2
+        c, s = half_turn(w2, dt)
+        wn = np.sqrt(w2)
+        assert abs(c - np.cos(x)) <= 4.5e-16
+        assert abs(s - np.sin(x) / wn) <= 4.5e-16 * abs(np.sin(x) / wn)
