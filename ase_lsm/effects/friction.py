@@ -91,24 +91,13 @@ class FrictionRuntime(PairRuntime):
         self.table.staged_diss = 0.0
 
     def stash(self):
-        # committed arrays are replaced (remap, commit), never written in place:
-        # references suffice; the staged ones are written by every evaluation
-        c = self.table
         out = super().stash()
-        out["committed"] = (c.ft, c.d0, c.slip, c.active, c.keys, c.sign, c.rows,
-                            c.row_ids)
-        out["new"] = tuple(a.copy() for a in (c.new_ft, c.new_d0, c.new_slip,
-                                              c.new_active))
-        out["staged_diss"] = c.staged_diss
+        out["table"] = self.table.stash()
         return out
 
     def unstash(self, saved):
         super().unstash(saved)
-        c = self.table
-        (c.ft, c.d0, c.slip, c.active, c.keys, c.sign, c.rows,
-         c.row_ids) = saved["committed"]
-        c.new_ft, c.new_d0, c.new_slip, c.new_active = saved["new"]
-        c.staged_diss = saved["staged_diss"]
+        self.table.unstash(saved["table"])
 
     def state(self):
         return {"global": {"e_dissipated": float(self.table.e_dissipated)},

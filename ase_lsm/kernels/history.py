@@ -39,9 +39,10 @@ def _key(m, id_i, id_j, new_keys, new_sign):
 
 
 @njit(cache=True, inline="always")
-def _carry(t, m, sg, old_sign, ft, d0, slip, new_ft, new_d0, new_slip, new_active):
-    """Old row t's history into new row m, turned to the new row's orientation."""
-    turn = old_sign[t] * sg
+def _carry(t, m, sg, old_sg, ft, d0, slip, new_ft, new_d0, new_slip, new_active):
+    """Old row t's history into new row m, turned to the new row's orientation
+    (``old_sg * sg``: the rows' orientation signs)."""
+    turn = old_sg * sg
     for d in range(3):
         new_ft[m, d] = ft[t, d] * turn
         new_d0[m, d] = d0[t, d] * turn
@@ -97,8 +98,8 @@ def remap_history(old_keys, old_sign, ft, d0, slip, active, id_i, id_j,
             if t == _EMPTY:
                 break
             if table[s, 1] == lo and table[s, 2] == hi:
-                _carry(t, m, sg, old_sign, ft, d0, slip, new_ft, new_d0, new_slip,
-                       new_active)
+                _carry(t, m, sg, old_sign[t], ft, d0, slip, new_ft, new_d0,
+                       new_slip, new_active)
                 found += 1
                 break
             s = (s + 1) & mask
@@ -106,14 +107,16 @@ def remap_history(old_keys, old_sign, ft, d0, slip, active, id_i, id_j,
 
 
 @njit(cache=True)
-def remap_history_rows(old_ri, old_rj, old_sign, ft, d0, slip, active, n_rows,
-                       pi, pj, id_i, id_j, new_keys, new_sign, new_ft, new_d0,
-                       new_slip, new_active):
+def remap_history_rows(old_ri, old_rj, ft, d0, slip, active, n_rows, pi, pj,
+                       new_ft, new_d0, new_slip, new_active):
     """:func:`remap_history` when the particle rows are those of the old list
     (``old_ri, old_rj``: its local rows): the old active rows are bucketed by their
     lower row (a counting sort, CSR) and each new row (``pi, pj``) scans the bucket
     of its lower row. The same result as matching global ids, with the lists'
-    locality (no hashing). ``id_i, id_j``: global ids of the new rows."""
+    locality (no hashing, no ids: a row that lists the pair the other way round is
+    turned, as ``old_sign * new_sign`` does). Writes every new row: a row without
+    history gets zeros and ``new_active = False`` (``new_*`` may come uninitialised).
+    Returns the number of rows that found their history."""
     start = np.zeros(n_rows + 1, dtype=np.int64)
     for k in range(active.shape[0]):
         if active[k]:
@@ -129,14 +132,21 @@ def remap_history_rows(old_ri, old_rj, old_sign, ft, d0, slip, active, n_rows,
             fill[a] += 1
     found = 0
     for m in range(pi.shape[0]):
-        _, _, sg = _key(m, id_i, id_j, new_keys, new_sign)
         lo = min(pi[m], pj[m])
         hi = max(pi[m], pj[m])
+        hit = False
         for e in range(start[lo], start[lo + 1]):
             t = entry[e]
             if max(old_ri[t], old_rj[t]) == hi:
-                _carry(t, m, sg, old_sign, ft, d0, slip, new_ft, new_d0, new_slip,
-                       new_active)
+                _carry(t, m, 1.0 if old_ri[t] == pi[m] else -1.0, 1.0, ft, d0, slip,
+                       new_ft, new_d0, new_slip, new_active)
                 found += 1
+                hit = True
                 break
+        if not hit:
+            for d in range(3):
+                new_ft[m, d] = 0.0
+                new_d0[m, d] = 0.0
+            new_slip[m] = False
+            new_active[m] = False
     return found

@@ -16,6 +16,28 @@ from .geometry import displacement2, separation_hoisted
 
 
 @njit(cache=True)
+def bounds(x, lo, hi):
+    """lo, hi = x.min(axis=0), x.max(axis=0) of an (N >= 1, 3) array in one pass
+    (numpy's strided reductions took ~1 ms each at 5e4 particles); NaN on an axis
+    with a NaN, as numpy."""
+    nan = np.zeros(3, dtype=np.bool_)
+    for d in range(3):
+        lo[d] = x[0, d]
+        hi[d] = x[0, d]
+    for a in range(x.shape[0]):
+        for d in range(3):
+            v = x[a, d]
+            lo[d] = min(lo[d], v)
+            hi[d] = max(hi[d], v)
+            nan[d] |= v != v
+    for d in range(3):
+        if nan[d]:
+            lo[d] = np.nan
+            hi[d] = np.nan
+    return lo, hi
+
+
+@njit(cache=True)
 def bin_particles(x, origin, h, ncell, per, box, cell_of, cell_start, order):
     """Counting sort of particles into cells.
 

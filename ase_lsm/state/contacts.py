@@ -18,10 +18,19 @@ from ..kernels.integrate import same_values
 
 
 class ContactTable:
+    """History columns over the rows of a pair list (see the module docstring).
+
+    A row's key (lo, hi) and orientation sign (+1 if the row runs lo -> hi) are not
+    stored: they follow from the local rows the table is attached to (``rows``) and the
+    global ids of those particle rows (``row_ids``), and are derived on demand
+    (:attr:`keys`, :attr:`sign`). Only a table installed from canonical rows (a loaded
+    state, before its first :meth:`remap`) holds them explicitly.
+    """
+
     def __init__(self):
         self._alloc(0)
-        self.keys = np.zeros((0, 2), dtype=np.int64)
-        self.sign = np.zeros(0)
+        self._keys = np.zeros((0, 2), dtype=np.int64)
+        self._sign = np.zeros(0)
         # local rows of the list the history is attached to, and the ids of the
         # particle rows then (None: unknown, e.g. after install)
         self.rows = np.zeros((0, 2), dtype=np.int64)
@@ -29,15 +38,34 @@ class ContactTable:
         self.e_dissipated = 0.0      # committed frictional dissipation [energy]
         self.staged_diss = 0.0
 
-    def _alloc(self, n):
-        self.ft = np.zeros((n, 3))
-        self.d0 = np.zeros((n, 3))
-        self.slip = np.zeros(n, dtype=np.bool_)
-        self.active = np.zeros(n, dtype=np.bool_)
+    def _alloc(self, n, committed=np.zeros):
+        self.ft = committed((n, 3))
+        self.d0 = committed((n, 3))
+        self.slip = committed(n, dtype=np.bool_)
+        self.active = committed(n, dtype=np.bool_)
         self.new_ft = np.zeros((n, 3))
         self.new_d0 = np.zeros((n, 3))
         self.new_slip = np.zeros(n, dtype=np.bool_)
         self.new_active = np.zeros(n, dtype=np.bool_)
+
+    @property
+    def keys(self):
+        """(P, 2) int64 global id pair (lo, hi) of every row."""
+        if self._keys is not None:
+            return self._keys
+        a, b = self._row_end_ids()
+        return np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1)
+
+    @property
+    def sign(self):
+        """(P,) +1.0 where the row runs lo -> hi, else -1.0."""
+        if self._sign is not None:
+            return self._sign
+        a, b = self._row_end_ids()
+        return np.where(a <= b, 1.0, -1.0)
+
+    def _row_end_ids(self):
+        return self.row_ids[self.rows[:, 0]], self.row_ids[self.rows[:, 1]]
 
     def canonical_rows(self):
         """Committed history of touching pairs, canonical (lower id -> higher id):
@@ -57,8 +85,8 @@ class ContactTable:
         :meth:`remap`."""
         n = len(rows["lo"])
         self._alloc(n)
-        self.keys = np.stack([rows["lo"], rows["hi"]], axis=1).astype(np.int64)
-        self.sign = np.ones(n)
+        self._keys = np.stack([rows["lo"], rows["hi"]], axis=1).astype(np.int64)
+        self._sign = np.ones(n)
         self.ft[:] = rows["ft"]
         self.d0[:] = rows["d0"]
         self.slip[:] = rows["slip"]
@@ -85,27 +113,47 @@ class ContactTable:
         ids = np.ascontiguousarray(ids, dtype=np.int64)
         pi = np.ascontiguousarray(pi, dtype=np.int64)
         pj = np.ascontiguousarray(pj, dtype=np.int64)
-        id_i = ids[pi]
-        id_j = ids[pj]
-        old_keys, old_sign = self.keys, self.sign
         ft, d0, slip, active = self.ft, self.d0, self.slip, self.active
         same_rows = self.row_ids is not None and same_values(self.row_ids, ids)
-        self._alloc(len(pi))
-        self.keys = np.empty((len(pi), 2), dtype=np.int64)
-        self.sign = np.empty(len(pi))
-        if len(old_keys) == 0:
-            old_keys = np.zeros((0, 2), dtype=np.int64)
-            old_sign = np.zeros(0)
-            active = np.zeros(0, dtype=np.bool_)
-        new = (self.keys, self.sign, self.ft, self.d0, self.slip, self.active)
         if same_rows:
-            remap_history_rows(self.rows[:, 0], self.rows[:, 1], old_sign, ft, d0,
-                               slip, active, len(ids), pi, pj, id_i, id_j, *new)
+            old_rows = self.rows
+            self._alloc(len(pi), committed=np.empty)   # every row written below
+            remap_history_rows(old_rows[:, 0], old_rows[:, 1], ft, d0, slip, active,
+                               len(ids), pi, pj, self.ft, self.d0, self.slip,
+                               self.active)
         else:
-            remap_history(old_keys, old_sign, ft, d0, slip, active, id_i, id_j,
-                          *new)
+            old_keys, old_sign = self.keys, self.sign
+            if len(old_keys) == 0:
+                old_keys = np.zeros((0, 2), dtype=np.int64)
+                old_sign = np.zeros(0)
+                active = np.zeros(0, dtype=np.bool_)
+            self._alloc(len(pi))
+            # (the new keys and signs the kernel writes are derived from now on)
+            remap_history(old_keys, old_sign, ft, d0, slip, active, ids[pi], ids[pj],
+                          np.empty((len(pi), 2), dtype=np.int64), np.empty(len(pi)),
+                          self.ft, self.d0, self.slip, self.active)
+        self._keys = self._sign = None
         self.row_ids = ids.copy()
-        self.rows = np.stack([pi, pj], axis=1)
+        rows = np.empty((len(pi), 2), dtype=np.int64)
+        rows[:, 0] = pi
+        rows[:, 1] = pj
+        self.rows = rows
+
+    def stash(self):
+        """Everything, to be put back by :meth:`unstash` (a peek between steps).
+        Committed arrays are replaced (remap, commit), never written in place:
+        references suffice; the staged ones are written by every evaluation."""
+        return {"committed": (self.ft, self.d0, self.slip, self.active, self._keys,
+                              self._sign, self.rows, self.row_ids),
+                "new": tuple(a.copy() for a in (self.new_ft, self.new_d0,
+                                                self.new_slip, self.new_active)),
+                "staged_diss": self.staged_diss}
+
+    def unstash(self, saved):
+        (self.ft, self.d0, self.slip, self.active, self._keys, self._sign, self.rows,
+         self.row_ids) = saved["committed"]
+        self.new_ft, self.new_d0, self.new_slip, self.new_active = saved["new"]
+        self.staged_diss = saved["staged_diss"]
 
     def stage(self, e_diss):
         self.staged_diss = float(e_diss)
@@ -126,6 +174,6 @@ class ContactTable:
     def nbytes(self):
         return sum(a.nbytes for a in (self.ft, self.d0, self.slip, self.active,
                                       self.new_ft, self.new_d0, self.new_slip,
-                                      self.new_active, self.keys, self.sign,
-                                      self.rows)) + \
+                                      self.new_active, self.rows)) + \
+            sum(a.nbytes for a in (self._keys, self._sign) if a is not None) + \
             (0 if self.row_ids is None else self.row_ids.nbytes)

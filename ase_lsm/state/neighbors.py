@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from ..kernels.neighbors import (bin_particles, build_pairs, max_displacement2,
+from ..kernels.neighbors import (bin_particles, bounds, build_pairs, max_displacement2,
                                  touching_pairs_sorted)
 from .memory import refuse_huge
 
@@ -37,8 +37,7 @@ def cell_grid(x, h_min, box, per):
     ncell = np.ones(3, dtype=np.int64)
     h = np.ones(3)
     if n:
-        lo = x.min(axis=0)
-        hi = x.max(axis=0)
+        lo, hi = bounds(x, np.empty(3), np.empty(3))
         # per axis at most `cap` cells (also keeps tiny radii from overflowing the
         # cell count); larger cells are always valid, only slower
         cap = 2 * n + 27

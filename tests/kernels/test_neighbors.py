@@ -115,3 +115,17 @@ def test_pairs_find_the_first_bond_joining_them():
     mark_bonded_pairs(pi, pj, len(pi), start, other, index, pb)
     ref = np.array([first.get((a, b), -1) for a, b in zip(pi, pj)])
     assert np.array_equal(pb, ref) and (ref >= 0).sum() > 250
+
+
+def test_bounds_equal_numpy_min_max_with_nans():
+    from ase_lsm.kernels.neighbors import bounds
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 1000):
+        x = rng.normal(0.0, 10.0, (n, 3))
+        lo, hi = bounds(x, np.empty(3), np.empty(3))
+        assert np.array_equal(lo, x.min(axis=0)) and np.array_equal(hi, x.max(axis=0))
+        x[n // 2, 1] = np.nan            # numpy's reductions propagate a NaN
+        lo, hi = bounds(x, np.empty(3), np.empty(3))
+        assert np.array_equal(lo, x.min(axis=0), equal_nan=True)
+        assert np.array_equal(hi, x.max(axis=0), equal_nan=True)
+        assert np.isnan(lo[1]) and np.isnan(hi[1]) and np.isfinite(lo[[0, 2]]).all()
