@@ -181,13 +181,33 @@ def rot_kick(w, tq, inv_inertia, h, alpha, damped, fixed, dim):
 
 
 @njit(cache=True)
-def rot_kick_plain(w, tq, inv_inertia, h, dim):
-    """:func:`rot_kick` without damping or fixed particles (the same arithmetic):
-    omega += h tq / I. Returns True if every torque is finite."""
+def rot_kick_drift(w, tq, m, radius, c_inertia, h, q, dt, dim):
+    """The plain rotational half kick and the free rotation in one pass:
+    omega += h tq / I (I = c_inertia m R^2, as :func:`inverse_inertia`), then
+    q <- exp(omega dt) q (:func:`rotate_drift`); the same arithmetic as those two
+    kernels. Returns True if every torque is finite."""
     ok = True
     d0 = 2 if dim == 2 else 0
     for a in range(w.shape[0]):
-        c = h * inv_inertia[a]
+        c = h * (1.0 / ((c_inertia * m[a]) * (radius[a] * radius[a])))
+        for d in range(d0, 3):
+            td = tq[a, d]
+            if not np.isfinite(td):
+                ok = False
+            w[a, d] += c * td
+        _turn(q, a, w[a, 0], w[a, 1], w[a, 2], dt)
+    return ok
+
+
+@njit(cache=True)
+def rot_kick_plain(w, tq, m, radius, c_inertia, h, dim):
+    """:func:`rot_kick` without damping or fixed particles (the same arithmetic):
+    omega += h tq / I, with 1 / I computed in the pass (as :func:`inverse_inertia`).
+    Returns True if every torque is finite."""
+    ok = True
+    d0 = 2 if dim == 2 else 0
+    for a in range(w.shape[0]):
+        c = h * (1.0 / ((c_inertia * m[a]) * (radius[a] * radius[a])))
         for d in range(d0, 3):
             td = tq[a, d]
             if not np.isfinite(td):
@@ -224,6 +244,31 @@ def half_turn(w2, dt):
     return np.cos(h * wn), np.sin(h * wn) / wn
 
 
+@njit(cache=True, inline="always")
+def _turn(q, a, wx, wy, wz, dt):
+    """q[a] <- exp(omega dt) q[a], normalised (:func:`rotate_drift`)."""
+    w2 = wx * wx + wy * wy + wz * wz
+    if w2 == 0.0:
+        return
+    c, s = half_turn(w2, dt)
+    ux = s * wx
+    uy = s * wy
+    uz = s * wz
+    qw = q[a, 0]
+    qx = q[a, 1]
+    qy = q[a, 2]
+    qz = q[a, 3]
+    nw = c * qw - ux * qx - uy * qy - uz * qz
+    nx = c * qx + ux * qw + uy * qz - uz * qy
+    ny = c * qy - ux * qz + uy * qw + uz * qx
+    nz = c * qz + ux * qy - uy * qx + uz * qw
+    inv = 1.0 / np.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    q[a, 0] = nw * inv
+    q[a, 1] = nx * inv
+    q[a, 2] = ny * inv
+    q[a, 3] = nz * inv
+
+
 @njit(cache=True)
 def rotate_drift(q, w, dt, fixed):
     """q <- exp(omega dt) q: exact rotation by the angle |omega| dt about omega (world
@@ -233,29 +278,7 @@ def rotate_drift(q, w, dt, fixed):
     for a in range(q.shape[0]):
         if clamps and fixed[a]:
             continue
-        wx = w[a, 0]
-        wy = w[a, 1]
-        wz = w[a, 2]
-        w2 = wx * wx + wy * wy + wz * wz
-        if w2 == 0.0:
-            continue
-        c, s = half_turn(w2, dt)
-        ux = s * wx
-        uy = s * wy
-        uz = s * wz
-        qw = q[a, 0]
-        qx = q[a, 1]
-        qy = q[a, 2]
-        qz = q[a, 3]
-        nw = c * qw - ux * qx - uy * qy - uz * qz
-        nx = c * qx + ux * qw + uy * qz - uz * qy
-        ny = c * qy - ux * qz + uy * qw + uz * qx
-        nz = c * qz + ux * qy - uy * qx + uz * qw
-        inv = 1.0 / np.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-        q[a, 0] = nw * inv
-        q[a, 1] = nx * inv
-        q[a, 2] = ny * inv
-        q[a, 3] = nz * inv
+        _turn(q, a, w[a, 0], w[a, 1], w[a, 2], dt)
 
 
 @njit(cache=True)

@@ -200,10 +200,13 @@ def _make_frictional_loop(tally):
                 bad = k
                 continue
             r = np.sqrt(r2)
-            nx = dx / r
-            ny = dy / r
-            nz = dz / r
-            fn, e_n, kt = builtin_law(law, r, radius[i], radius[j], p)
+            inv_r = 1.0 / r         # (one division, not three: off the critical path)
+            nx = dx * inv_r
+            ny = dy * inv_r
+            nz = dz * inv_r
+            ri = radius[i]
+            rj = radius[j]
+            fn, e_n, kt = builtin_law(law, r, ri, rj, p)
             tx = 0.0
             ty = 0.0
             tz = 0.0
@@ -253,8 +256,8 @@ def _make_frictional_loop(tally):
                                                   sx, sy, sz, ex, ey, ez)
                     bx_, by_, bz_ = turned_levers(dq[j, 0], dq[j, 1], dq[j, 2], dq[j, 3],
                                                   sx, sy, sz, ex, ey, ez)
-                    ci = radius[i] / rs
-                    cj = radius[j] / rs
+                    ci = ri / rs
+                    cj = rj / rs
                     # u += s_j - s_i
                     ux -= cj * bx_ + ci * ax_
                     uy -= cj * by_ + ci * ay_
@@ -305,8 +308,8 @@ def _make_frictional_loop(tally):
                 txd = dy * tz - dz * ty
                 tyd = dz * tx - dx * tz
                 tzd = dx * ty - dy * tx
-                si = radius[i] / rs
-                sj = radius[j] / rs
+                si = ri / rs
+                sj = rj / rs
                 tq[i, 0] += si * txd
                 tq[i, 1] += si * tyd
                 tq[i, 2] += si * tzd

@@ -29,8 +29,8 @@ from ..errors import LSMError, HaltRequested
 from .guard import StabilityGuard
 from ..effects.selection import mask_of
 from ..kernels.integrate import (kick_drift, kick, damped_kick, drift, rot_kick,
-                                 rot_kick_plain, inverse_inertia, rotate_drift,
-                                 NO_FIXED)
+                                 rot_kick_plain, rot_kick_drift, inverse_inertia,
+                                 rotate_drift)
 from ..lattice.particles import DIM, INERTIA_FACTOR, QUAT, OMEGA, RADIUS
 from ..kernels.particle_loop import viscous_damping
 
@@ -346,25 +346,25 @@ class RotationalVerlet(LSMVerlet):
         self._refresh(atoms, calc)
         x, p, q, w = a["positions"], a["momenta"], a[QUAT], a[OMEGA]
         m = a["masses"] if "masses" in a else atoms.get_masses()
-        inv_i = self._inverse_inertia(atoms, m)
         dim = calc.dim
         h = 0.5 * self.dt
         ref = calc.skin_reference(x)
         n = len(atoms)
         if not atoms.constraints and not calc.scene.damping:
             # nothing clamped or damped: the plain kicks, the translational kick and
-            # drift in one pass (the same arithmetic as the general path below)
+            # drift in one pass, the rotational kick and turn in another (the same
+            # arithmetic as the general path below)
+            c_i = INERTIA_FACTOR[int(atoms.info.get(DIM, 3))]
             vmax, d2 = kick_drift(x, p, calc.force_buffer, m, self.dt, dim, ref)
-            rot_kick_plain(w, calc.torque_buffer, inv_i, h, dim)
-            rotate_drift(q, w, self.dt, NO_FIXED)
+            rot_kick_drift(w, calc.torque_buffer, m, a[RADIUS], c_i, h, q, self.dt, dim)
             self._forces(calc, vmax, (ref, d2))
             if len(atoms) != n or not np.shares_memory(p, a["momenta"]):
                 p, w = a["momenta"], a[OMEGA]           # (MPI: see below)
                 m = a["masses"] if "masses" in a else atoms.get_masses()
-                inv_i = self._inverse_inertia(atoms, m)
             ok = kick(p, calc.force_buffer, self.dt, dim)
-            ok_t = rot_kick_plain(w, calc.torque_buffer, inv_i, h, dim)
+            ok_t = rot_kick_plain(w, calc.torque_buffer, m, a[RADIUS], c_i, h, dim)
             return self._finish(calc, ok, ok_t, vmax, 0.0)
+        inv_i = self._inverse_inertia(atoms, m)
         fixed, damped, alpha, viscous = self._masks(calc)
         e1, _ = damped_kick(p, calc.force_buffer, m, h, alpha, damped, fixed, dim)
         r1, _ = rot_kick(w, calc.torque_buffer, inv_i, h, alpha, damped, fixed, dim)
