@@ -52,7 +52,8 @@ Runtime hooks (all optional except ``evaluate`` for force effects)
 
         {"global": {name: value},                  # the same on every rank
          "bond": {"id_i", "id_j", columns...},     # one row per bond
-         "pair": {"lo", "hi", columns...},         # one row per contact (lo < hi)
+         "pair": {"lo", "hi", columns...},         # one row per contact (lo < hi),
+                                                   # in any order
          "particle": {"id", columns...}}           # one row per particle
 
     Checkpoints store and gather these blocks, MPI migration sends the rows that

@@ -150,3 +150,54 @@ def remap_history_rows(old_ri, old_rj, ft, d0, slip, active, n_rows, pi, pj,
             new_slip[m] = False
             new_active[m] = False
     return found
+
+
+@njit(cache=True)
+def canonical_history(ri, rj, row_ids, ft, d0, slip, active, lo, hi, ft_out, d0_out,
+                      slip_out):
+    """The active rows (rows ``ri, rj`` of particles with ids ``row_ids``) in the
+    canonical orientation, lower id -> higher id, in row order: ``lo, hi``, ``ft``
+    and ``d0`` turned (x -1 where the row runs the other way), ``slip``. The outputs
+    have one row per active row."""
+    c = 0
+    for k in range(active.shape[0]):
+        if not active[k]:
+            continue
+        a = row_ids[ri[k]]
+        b = row_ids[rj[k]]
+        sg = 1.0 if a <= b else -1.0
+        lo[c] = min(a, b)
+        hi[c] = max(a, b)
+        for d in range(3):
+            ft_out[c, d] = ft[k, d] * sg
+            d0_out[c, d] = d0[k, d] * sg
+        slip_out[c] = slip[k]
+        c += 1
+
+
+@njit(cache=True)
+def fresh_keys(kb, kr):
+    """Indices, in order, of the entries of ``kr`` whose value is neither in ``kb``
+    nor earlier in ``kr`` (int64 keys; one open-addressing set of both, linear
+    probing as :func:`remap_history`)."""
+    n = kb.shape[0] + kr.shape[0]
+    cap = 16
+    while cap < 2 * n:
+        cap *= 2
+    mask = cap - 1
+    used = np.zeros(cap, dtype=np.bool_)
+    slot = np.empty(cap, dtype=np.int64)
+    out = np.empty(kr.shape[0], dtype=np.int64)
+    c = 0
+    for t in range(n):
+        v = kb[t] if t < kb.shape[0] else kr[t - kb.shape[0]]
+        s = _slot(v, 0, mask)
+        while used[s] and slot[s] != v:
+            s = (s + 1) & mask
+        if not used[s]:
+            used[s] = True
+            slot[s] = v
+            if t >= kb.shape[0]:
+                out[c] = t - kb.shape[0]
+                c += 1
+    return out[:c]

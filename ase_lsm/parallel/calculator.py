@@ -570,9 +570,8 @@ class ParallelLatticeSolid(LatticeSolid):
                 if full:
                     drop |= ~keyed.touching(kind, blk, mine)
                 states[r][kind] = keyed.update(kind, blk, recv, drop)
-            else:
-                states[r][kind] = keyed.update(kind, blk, recv,
-                                               np.zeros(len(touched[b]), dtype=bool))
+            else:   # contacts: attached to the pair list by key, in any order
+                states[r][kind] = keyed.extend(kind, blk, recv)
         for rt, st, bl, ch in zip(self.runtimes, states, blocks_of, changed):
             if bl and ch:
                 rt.load_state(st)

@@ -13,7 +13,7 @@ touching pairs are carried to the new rows by global id pair (never by local ind
 """
 import numpy as np
 
-from ..kernels.history import remap_history, remap_history_rows
+from ..kernels.history import canonical_history, remap_history, remap_history_rows
 from ..kernels.integrate import same_values
 
 
@@ -71,9 +71,18 @@ class ContactTable:
         """Committed history of touching pairs, canonical (lower id -> higher id):
         ``lo, hi`` (int64), ``ft, d0`` ((C, 3), turned to the lo -> hi orientation),
         ``slip`` (bool)."""
+        if self._keys is None:             # derived keys: one pass over the rows
+            c = self.n_active
+            out = {"lo": np.empty(c, dtype=np.int64), "hi": np.empty(c, dtype=np.int64),
+                   "ft": np.empty((c, 3)), "d0": np.empty((c, 3)),
+                   "slip": np.empty(c, dtype=np.bool_)}
+            canonical_history(self.rows[:, 0], self.rows[:, 1], self.row_ids, self.ft,
+                              self.d0, self.slip, self.active, out["lo"], out["hi"],
+                              out["ft"], out["d0"], out["slip"])
+            return out
         act = np.flatnonzero(self.active)
-        sg = self.sign[act][:, None] if len(self.sign) else np.ones((len(act), 1))
-        keys = self.keys[act] if len(self.keys) else np.zeros((0, 2), dtype=np.int64)
+        sg = self._sign[act][:, None]
+        keys = self._keys[act]
         return {"lo": np.ascontiguousarray(keys[:, 0]),
                 "hi": np.ascontiguousarray(keys[:, 1]),
                 "ft": np.ascontiguousarray(self.ft[act] * sg),

@@ -18,6 +18,8 @@ particles (:func:`touching`) and keeps the rows a rank must hold (:func:`held`).
 """
 import numpy as np
 
+from ..kernels.history import fresh_keys
+
 KEYS = {"bond": ("id_i", "id_j"), "pair": ("lo", "hi"), "particle": ("id",)}
 
 
@@ -158,6 +160,28 @@ def update(kind, base, received, drop):
     if not len(new):
         return {k: np.ascontiguousarray(v) for k, v in base.items()}
     return {k: np.insert(v, pos, rc[k][new], axis=0) for k, v in base.items()}
+
+
+def extend(kind, base, received):
+    """``base`` (unique keys, any order) plus the rows of ``received`` whose key is
+    neither in it nor seen before among them (the first seen wins, as
+    :func:`merge`): one row per key, the base rows first in their order, then the
+    new rows. For blocks whose order carries no meaning (a contact table is attached
+    to its pair list by key), without sorting the base."""
+    received = [r for r in received if r and nrows(r)]
+    if not received:
+        return base
+    if not base:
+        return merge(kind, received)
+    span = _key_span(kind, [base] + received)
+    if span is None:
+        return merge(kind, [base] + received)
+    rc = concat(received)
+    new = fresh_keys(_combined_key(kind, base, span), _combined_key(kind, rc, span))
+    if not len(new):
+        return base
+    return {k: np.ascontiguousarray(np.concatenate([v, rc[k][new]]))
+            for k, v in base.items()}
 
 
 def _fallback(kind, base, received, drop):

@@ -79,3 +79,54 @@ def test_remap_of_an_empty_table_and_list():
     np.testing.assert_array_equal(c.keys, [[1, 3], [2, 9]])
     np.testing.assert_array_equal(c.sign, [-1.0, -1.0])
     assert not c.active.any()
+
+
+def test_canonical_rows_of_derived_and_installed_keys_agree():
+    # canonical_rows: the active rows turned to lo -> hi. A table attached to rows
+    # (keys derived from the rows' ids, one numba pass) and the same history
+    # installed from those canonical rows (explicit keys, numpy) give the same rows
+    rng = np.random.default_rng(5)
+    n = 300
+    ids = rng.choice(10 ** 6, size=n, replace=False)
+    rows = random_rows(rng, n, 2000)
+    flip = rng.random(len(rows)) < 0.5
+    pi = np.where(flip, rows[:, 1], rows[:, 0])
+    pj = np.where(flip, rows[:, 0], rows[:, 1])
+    c = ContactTable()
+    c.remap(ids, pi, pj)
+    m = len(pi)
+    c.ft[:] = rng.normal(size=(m, 3))
+    c.d0[:] = rng.normal(size=(m, 3))
+    c.slip[:] = rng.random(m) < 0.3
+    c.active[:] = rng.random(m) < 0.6
+    got = c.canonical_rows()
+    act = np.flatnonzero(c.active)
+    a, b = ids[pi[act]], ids[pj[act]]
+    sg = np.where(a <= b, 1.0, -1.0)[:, None]
+    want = {"lo": np.minimum(a, b), "hi": np.maximum(a, b), "ft": c.ft[act] * sg,
+            "d0": c.d0[act] * sg, "slip": c.slip[act]}
+    assert (sg < 0).any() and len(act) > 500
+    for k in want:
+        np.testing.assert_array_equal(got[k], want[k], err_msg=k)
+    c2 = ContactTable()
+    c2.install(got)
+    for k, v in c2.canonical_rows().items():
+        np.testing.assert_array_equal(v, want[k], err_msg=k)
+
+
+def test_fresh_keys_against_a_python_set():
+    from ase_lsm.kernels.history import fresh_keys
+    rng = np.random.default_rng(9)
+    for nb, nr in ((0, 0), (0, 50), (40, 0), (500, 300), (3000, 2000)):
+        kb = rng.choice(10 ** 12, size=nb, replace=False).astype(np.int64)
+        pool = np.r_[kb, rng.integers(0, 10 ** 12, nr)]
+        kr = rng.choice(pool, size=nr) if len(pool) else np.zeros(0, np.int64)
+        seen, want = set(kb.tolist()), []
+        for t, v in enumerate(kr.tolist()):
+            if v not in seen:
+                seen.add(v)
+                want.append(t)
+        got = fresh_keys(kb, kr.astype(np.int64))
+        assert got.tolist() == want
+        if nb and nr:
+            assert 0 < len(want) < nr          # both kinds of entry occur

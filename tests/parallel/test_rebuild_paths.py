@@ -3,8 +3,9 @@
 * ``BondTable.localize`` through a position-of-id table (dense id ranges: a rank's
   own and ghost ids) = the sort + search path, errors included;
 * ``state.rows.update`` (incremental merge of migrated rows into a sorted block) =
-  ``merge`` of all blocks then the held filter; ``id_mask`` / ``touching`` =
-  ``np.isin``;
+  ``merge`` of all blocks then the held filter; ``state.rows.extend`` (contact
+  blocks, any order) = ``merge`` up to the order of the rows; ``id_mask`` /
+  ``touching`` = ``np.isin``;
 * ``Decomposition.export_lists`` (distances only for rows near a face) = every row
   tested against every neighbour box.
 """
@@ -95,6 +96,31 @@ def test_incremental_update_equals_merge_then_held(sorted_base):
         for k in old:
             assert new[k].dtype == old[k].dtype
             assert np.array_equal(new[k], old[k]), (trial, k)
+
+
+def test_extend_equals_merge_up_to_row_order():
+    # the migration path of contact blocks: the base rows in their order, then the
+    # received rows with a new key (first seen wins, as merge); sorted by key it is
+    # merge's block, row for row
+    rng = np.random.default_rng(4)
+    for trial in range(200):
+        ids = np.arange(int(rng.integers(5, 200))) * int(rng.integers(1, 4))
+        base = keyed.merge("bond", [_block(rng, ids, int(rng.integers(0, 300)), True)])
+        if keyed.nrows(base) > 2:
+            base = keyed.take(base, rng.permutation(keyed.nrows(base)))
+        recv = [_block(rng, ids, int(rng.integers(0, 20)), True) for _ in range(2)]
+        if keyed.nrows(base):
+            recv.append(keyed.take(base, rng.choice(keyed.nrows(base), 3)))
+        blocks = [{"lo": b["id_i"], "hi": b["id_j"], "r0": b["r0"]}
+                  for b in [base] + recv]
+        new = keyed.extend("pair", blocks[0], blocks[1:])
+        nb = keyed.nrows(blocks[0])
+        for k in blocks[0]:
+            assert np.array_equal(new[k][:nb], blocks[0][k]), (trial, k)
+        old = keyed.merge("pair", blocks)
+        o = np.lexsort((new["hi"], new["lo"]))
+        for k in old:
+            assert np.array_equal(new[k][o], old[k]), (trial, k)
 
 
 def test_update_without_changes_returns_the_block():
