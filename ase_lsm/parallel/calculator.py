@@ -541,9 +541,18 @@ class ParallelLatticeSolid(LatticeSolid):
         self._rows_replaced = full or any_leave or any(
             len(got[q][0].get(ID, ())) for q in active)
         if any_leave or any(len(got[q][0].get(ID, ())) for q in active):
+            keep = np.flatnonzero(stay)     # (one index for every array: boolean
+            n_keep = len(keep)              # masks of 2D arrays took ~0.3 ms each)
             for name in list(pa):
-                parts = [pa[name][stay]] + [got[q][0][name] for q in active]
-                merged_p = np.ascontiguousarray(np.concatenate(parts))
+                incoming = [got[q][0][name] for q in active]
+                old = pa[name]
+                merged_p = np.empty((n_keep + sum(len(g) for g in incoming),)
+                                    + old.shape[1:], dtype=old.dtype)
+                np.take(old, keep, axis=0, out=merged_p[:n_keep])
+                at = n_keep
+                for g in incoming:
+                    merged_p[at:at + len(g)] = g
+                    at += len(g)
                 if name == _QREF:
                     qr = merged_p
                 else:
