@@ -245,7 +245,14 @@ class BondRuntime(Runtime):
         sp = rp - t.r0[staged]
         return np.where(np.isfinite(rp), 0.5 * k * sp * s, 0.5 * k * s * s)
 
+    def can_break(self):
+        """Can a bond of this effect break? (ElasticBond: a breaking length r_cut.)
+        An unbreakable table stages nothing, so it has nothing to sum over ranks."""
+        return getattr(self.effect, "r_cut", True) is not None
+
     def reduce_local(self):
+        if not self.can_break():
+            return []
         return [self.staged_energy, self.staged_count]
 
     def reduce_set(self, values):

@@ -95,6 +95,10 @@ class RotationalBondRuntime(BondRuntime):
             ctx.tq, ctx.e_atom, ctx.want_e_atom, ctx.vir, ctx.want_vir, broken,
             ctx.n_local, t.e_now, t.load, t.r_now)
 
+    def can_break(self):
+        """A rotational bond breaks by its strengths: unless every one is unlimited."""
+        return any(v > 0.0 for v in self.effect.inv_strengths)
+
     def swap_buffers(self, t):
         t.e_prev, t.e_now = t.e_now, t.e_prev
 

@@ -258,9 +258,15 @@ class ParallelLatticeSolid(LatticeSolid):
         vec[:k] = [parts[nm] for nm in names]
         vec[k:k + len(local)] = local
         vec[k + len(local):] = ctx.vir
-        t0 = time.perf_counter()
-        tot = allreduce(self.comm, vec, "sum")
-        self.t_comm += time.perf_counter() - t0
+        if ctx.want_energy or local:
+            t0 = time.perf_counter()
+            tot = allreduce(self.comm, vec, "sum")
+            self.t_comm += time.perf_counter() - t0
+        else:
+            # a forces-only step with nothing staged to sum (no break, slip or wall
+            # force can occur): energies and virial are not kept, so no reduction
+            # (the same decision on every rank: the effects and flags are global)
+            tot = vec
         parts = {nm: float(tot[i]) for i, nm in enumerate(names)}
         energy = 0.0
         for nm in names:
