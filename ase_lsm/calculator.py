@@ -116,6 +116,8 @@ class LatticeSolid(Calculator):
         self._dirty = False
         self._step_energy = True        # evaluate_step: compute the energy too?
         self._moved = None              # evaluate_step: the drift's displacement
+        self._turned = None             # evaluate_step: the drift's rotations
+        self._dq_hint = None            # (buffer of rotation_reference)
         self._energy_skipped = False    # the last evaluation skipped the energy
         #: set by the stability guard to stop before an evaluation (parallel: reduced)
         self.halt_reason = None
@@ -194,7 +196,7 @@ class LatticeSolid(Calculator):
             self.reset()
         return changed
 
-    def evaluate_step(self, atoms, energy=True, moved=None):
+    def evaluate_step(self, atoms, energy=True, moved=None, turned=None):
         """The integrators' in-place force evaluation at the positions their step
         wrote (``calculate(atoms, ["forces"], [])``); the records of the evaluated
         state (snapshot of positions and momenta for the cache check and the
@@ -206,16 +208,46 @@ class LatticeSolid(Calculator):
         effects then skip their energy sums (LAMMPS' ``eflag``: the loop-carried
         sum costs ~25% of the bond loop); ``results`` holds no energy, and an
         energy asked for later at this state is evaluated then (:meth:`get_property`).
+
+        ``moved``: see :meth:`skin_reference`; ``turned``: ``(q_ref, q, dq)``, see
+        :meth:`rotation_reference`.
         """
         self._deferring = True
         self._step_energy = bool(energy)
         self._moved = moved
+        self._turned = turned
         try:
             self.calculate(atoms, ["forces"], [])
         finally:
             self._deferring = False
             self._step_energy = True
             self._moved = None
+            self._turned = None
+
+    def rotation_reference(self, q):
+        """``(q_ref, dq)``: the committed orientations a rotational contact law
+        measures each particle's rotation from, and a buffer for those rotations,
+        or None (no such law, or no reference with the rows of ``q``). An integrator
+        that turns ``q`` can write ``dq`` = ``quaternion.relative_rotations(q,
+        q_ref)`` in the same pass and hand ``(q_ref, q, dq)`` to
+        :meth:`evaluate_step` as ``turned``: the law then reads it instead of
+        computing it. It is used only if ``q_ref`` and ``q`` are still the objects the
+        evaluation reads."""
+        qr = self._q_ref
+        if (qr is None or qr.shape != q.shape or self._q_rows is not q
+                or not any(e.rotational for e in self.scene.pair_laws)):
+            return None
+        if self._dq_hint is None or self._dq_hint.shape != q.shape:
+            self._dq_hint = np.empty(q.shape)
+        return qr, self._dq_hint
+
+    def _rotations_given(self):
+        """The drift's rotations since the committed step, if they are this
+        evaluation's (see :meth:`rotation_reference`), else None."""
+        t = self._turned
+        if t is not None and t[0] is self._q_ref and t[1] is self._q_rows:
+            return t[2]
+        return None
 
     def skin_reference(self, x):
         """The positions the half-skin rebuild test compares ``x`` with (the pair
@@ -414,7 +446,8 @@ class LatticeSolid(Calculator):
             box=self.box, per=self.per, dim=self.dim, nlist=self.nlist, pb=self._pb,
             intact=_NO_BONDS, still=still, calc=self, reduce=self._reduce,
             error=self._error, r_max=self.r_max, skin=self.skin,
-            halo=getattr(self, "halo", None), pair_runtimes=self._pair_rts)
+            halo=getattr(self, "halo", None), pair_runtimes=self._pair_rts,
+            dq=self._rotations_given())
 
     def _f_rows(self):
         return self._f

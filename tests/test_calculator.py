@@ -348,31 +348,36 @@ def test_a_displacement_measured_against_another_reference_is_ignored():
     assert calc.nlist.nbuilds == n0 + 2
 
 
+def settling_heap(law):
+    """A 3D heap of overlapping polydisperse spheres settling under gravity on a
+    floor (contacts open, close and slip)."""
+    rng = np.random.default_rng(2)
+    g = np.arange(5) * 0.9 + 0.45
+    pos = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    r = rng.uniform(0.85, 0.95, len(pos)) / 2.0
+    atoms = lsm.lattice.make_particles(pos, r, r ** 3, cell=[4.5, 4.5, 20.0],
+                                       pbc=(True, True, False))
+    if law == "RotationalFriction":
+        lsm.lattice.add_rotation(atoms)
+        contact = lsm.effects.RotationalFriction(k_n=2000.0, k_s=600.0, mu_s=0.5,
+                                                 mu_d=0.4)
+    else:
+        contact = lsm.effects.HertzMindlin(E=2e4, nu=0.25, mu_s=0.5, mu_d=0.4)
+    atoms.calc = lsm.LatticeSolid(
+        [contact, lsm.effects.Gravity(g=(0.0, 0.0, -1.0)),
+         lsm.effects.ElasticWall(label="floor", origin=(0, 0, 0), normal=(0, 0, 1),
+                                 k=2000.0)], skin=0.1)
+    atoms.set_momenta(rng.normal(0.0, 0.2, (len(atoms), 3)) * r[:, None] ** 3)
+    return atoms
+
+
 @pytest.mark.parametrize("law", ["RotationalFriction", "HertzMindlin"])
 def test_forces_only_contact_steps_give_the_trajectory_of_full_steps(law):
-    # A 3D heap of overlapping polydisperse spheres settling under gravity (contacts
-    # open, close and slip), run with the energy at every step (irun) and forces only
+    # The settling heap run with the energy at every step (irun) and forces only
     # (run): the contact loop without tallies must give the same trajectory, contact
     # history and dissipated energy bit for bit
     def block():
-        rng = np.random.default_rng(2)
-        g = np.arange(5) * 0.9 + 0.45
-        pos = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
-        r = rng.uniform(0.85, 0.95, len(pos)) / 2.0
-        atoms = lsm.lattice.make_particles(pos, r, r ** 3, cell=[4.5, 4.5, 20.0],
-                                           pbc=(True, True, False))
-        if law == "RotationalFriction":
-            lsm.lattice.add_rotation(atoms)
-            contact = lsm.effects.RotationalFriction(k_n=2000.0, k_s=600.0, mu_s=0.5,
-                                                     mu_d=0.4)
-        else:
-            contact = lsm.effects.HertzMindlin(E=2e4, nu=0.25, mu_s=0.5, mu_d=0.4)
-        atoms.calc = lsm.LatticeSolid(
-            [contact, lsm.effects.Gravity(g=(0.0, 0.0, -1.0)),
-             lsm.effects.ElasticWall(label="floor", origin=(0, 0, 0), normal=(0, 0, 1),
-                                     k=2000.0)], skin=0.1)
-        atoms.set_momenta(rng.normal(0.0, 0.2, (len(atoms), 3)) * r[:, None] ** 3)
-        return atoms
+        return settling_heap(law)
     cls = lsm.md.RotationalVerlet if law == "RotationalFriction" else lsm.md.LSMVerlet
     a, b = block(), block()
     da, db = cls(a, timestep=0.002, guard=False), cls(b, timestep=0.002, guard=False)
@@ -391,6 +396,39 @@ def test_forces_only_contact_steps_give_the_trajectory_of_full_steps(law):
     if law == "RotationalFriction":
         assert np.array_equal(a.arrays["lsm_quat"], b.arrays["lsm_quat"])
         assert np.array_equal(a.arrays["lsm_omega"], b.arrays["lsm_omega"])
+
+
+def test_rotations_measured_in_the_drift_are_the_laws_own(monkeypatch):
+    # Given the rotating heap run by RotationalVerlet, which measures each particle's
+    # rotation since the committed step in its drift (calc.rotation_reference), and
+    # the same run with that hint refused (the law computes the rotations itself)
+    import ase_lsm.effects.friction as friction
+    calls = []
+    real = friction.relative_rotations
+    monkeypatch.setattr(friction, "relative_rotations",
+                        lambda *a: calls.append(1) or real(*a))
+    a, b = settling_heap("RotationalFriction"), settling_heap("RotationalFriction")
+    b.calc.rotation_reference = lambda q: None
+    da = lsm.md.RotationalVerlet(a, timestep=0.002, guard=False)
+    db = lsm.md.RotationalVerlet(b, timestep=0.002, guard=False)
+    da.run(5)
+    calls.clear()
+    contacts = []
+    for _ in range(4):
+        da.run(50)
+        contacts.append(a.calc.runtimes[0].table.n_active)
+    # Then the law used the drift's figures (computed none itself) ...
+    assert calls == []
+    db.run(205)
+    assert len(calls) >= 200
+    # ... and the trajectories and contact histories are the same bit for bit
+    assert max(contacts) > 50 and a.calc.energy_dissipated > 0
+    assert np.array_equal(a.positions, b.positions)
+    assert np.array_equal(a.arrays["lsm_quat"], b.arrays["lsm_quat"])
+    assert np.array_equal(a.arrays["lsm_omega"], b.arrays["lsm_omega"])
+    ta, tb = a.calc.runtimes[0].table, b.calc.runtimes[0].table
+    assert np.array_equal(ta.ft, tb.ft) and np.array_equal(ta.d0, tb.d0)
+    assert a.calc.energy_dissipated == b.calc.energy_dissipated
 
 
 def test_the_guards_energy_check_after_a_step_compares_no_state():

@@ -132,7 +132,9 @@ class Context:
 
     Attributes: ``x`` (rows, 3) positions, ``radius``, ``ids`` (global), ``tags``,
     ``masses`` (local rows), ``q`` orientations (rotational scenes) and ``q_ref``
-    (orientations at the last committed step), ``f``, ``tq`` (rows, 3) force and
+    (orientations at the last committed step), ``dq`` (each row's rotation since
+    then, ``R(q) R(q_ref)^T`` as unit quaternions, when the integrator measured it in
+    its drift; else None), ``f``, ``tq`` (rows, 3) force and
     torque buffers, ``e_atom`` (per-row energies, if ``want_e_atom``), ``vir`` (6,)
     virial (if ``want_vir``), ``box``, ``per``, ``dim``, ``nlist`` and ``pb`` (pair
     list, pair row -> bond row or -1), ``intact`` (bond rows intact after this
@@ -149,6 +151,7 @@ class Context:
 
     def __init__(self, **kw):
         self.want_energy = True
+        self.dq = None
         self.__dict__.update(kw)
 
 
@@ -170,6 +173,7 @@ def unrolled(ctx, i, j):
         kw["q"] = np.ascontiguousarray(ctx.q[rows])
     if ctx.q_ref is not None and len(ctx.q_ref):
         kw["q_ref"] = np.ascontiguousarray(ctx.q_ref[rows])
+    kw["dq"] = None if ctx.dq is None else np.ascontiguousarray(ctx.dq[rows])
     return Context(**kw)
 
 

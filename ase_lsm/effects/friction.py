@@ -48,8 +48,11 @@ class FrictionRuntime(PairRuntime):
         return self._todo
 
     def rotations(self, ctx):
-        """Each row's rotation since the committed step (unit quaternions, rows x 4),
-        computed once per evaluation into a buffer kept between steps."""
+        """Each row's rotation since the committed step (unit quaternions, rows x 4):
+        the integrator's (``ctx.dq``), or computed once per evaluation into a buffer
+        kept between steps."""
+        if ctx.dq is not None and len(ctx.dq) == len(ctx.q):
+            return ctx.dq
         n = len(ctx.q)
         if self._dq is None or len(self._dq) != n:
             self._dq = np.empty((n, 4))

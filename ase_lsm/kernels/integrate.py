@@ -7,11 +7,14 @@ import numpy as np
 from numba import njit
 
 from .geometry import displacement2
+from .quaternion import relative_rotation
 
 #: ``x_ref`` of :func:`kick_drift` / :func:`drift` when there is nothing to compare
 NO_REFERENCE = np.zeros((0, 3))
 #: ``fixed`` of :func:`rotate_drift` when nothing is clamped
 NO_FIXED = np.zeros(0, dtype=np.bool_)
+#: ``q_ref`` / ``dq`` of :func:`rot_kick_drift` when no rotation is measured
+NO_QUAT = np.zeros((0, 4))
 
 
 @njit(cache=True)
@@ -181,13 +184,17 @@ def rot_kick(w, tq, inv_inertia, h, alpha, damped, fixed, dim):
 
 
 @njit(cache=True)
-def rot_kick_drift(w, tq, m, radius, c_inertia, h, q, dt, dim):
+def rot_kick_drift(w, tq, m, radius, c_inertia, h, q, dt, dim, q_ref, dq):
     """The plain rotational half kick and the free rotation in one pass:
     omega += h tq / I (I = c_inertia m R^2, as :func:`inverse_inertia`), then
     q <- exp(omega dt) q (:func:`rotate_drift`); the same arithmetic as those two
-    kernels. Returns True if every torque is finite."""
+    kernels. With a reference ``q_ref`` of q's rows (else ``NO_QUAT``), also each
+    particle's rotation since it, ``dq`` = :func:`~.quaternion.relative_rotations`
+    of the new q (what a rotational contact law reads). Returns True if every torque
+    is finite."""
     ok = True
     d0 = 2 if dim == 2 else 0
+    turned = q_ref.shape[0] == q.shape[0]
     for a in range(w.shape[0]):
         c = h * (1.0 / ((c_inertia * m[a]) * (radius[a] * radius[a])))
         for d in range(d0, 3):
@@ -196,6 +203,12 @@ def rot_kick_drift(w, tq, m, radius, c_inertia, h, q, dt, dim):
                 ok = False
             w[a, d] += c * td
         _turn(q, a, w[a, 0], w[a, 1], w[a, 2], dt)
+        if turned:
+            qw, qx, qy, qz = relative_rotation(q, q_ref, a)
+            dq[a, 0] = qw
+            dq[a, 1] = qx
+            dq[a, 2] = qy
+            dq[a, 3] = qz
     return ok
 
 

@@ -30,7 +30,7 @@ from .guard import StabilityGuard
 from ..effects.selection import mask_of
 from ..kernels.integrate import (kick_drift, kick, damped_kick, drift, rot_kick,
                                  rot_kick_plain, rot_kick_drift, inverse_inertia,
-                                 rotate_drift)
+                                 rotate_drift, NO_QUAT)
 from ..lattice.particles import DIM, INERTIA_FACTOR, QUAT, OMEGA, RADIUS
 from ..kernels.particle_loop import viscous_damping
 
@@ -269,16 +269,18 @@ class LSMVerlet(VelocityVerlet):
             calc.commit(new_step=True)
         return calc.force_buffer
 
-    def _forces(self, calc, vmax, moved=None):
+    def _forces(self, calc, vmax, moved=None, turned=None):
         """The in-place force evaluation. The guard first checks the drift's speed
         (under MPI the verdict rides in the calculator's first reduction, so every rank
         stops at the same point); a blow-up found inside goes to the guard.
         ``moved``: (skin reference, max squared displacement from it) measured by the
-        drift (:meth:`~ase_lsm.LatticeSolid.skin_reference`)."""
+        drift (:meth:`~ase_lsm.LatticeSolid.skin_reference`); ``turned``: the
+        rotations it measured (:meth:`~ase_lsm.LatticeSolid.rotation_reference`)."""
         try:
             if self.guard is not None:
                 self.guard.before_forces(vmax)
-            calc.evaluate_step(self.atoms, energy=self._energy_due(), moved=moved)
+            calc.evaluate_step(self.atoms, energy=self._energy_due(), moved=moved,
+                               turned=turned)
         except HaltRequested as halt:
             self.guard.fail(str(halt))          # (collective: every rank is here)
         except LSMError as err:
@@ -356,8 +358,12 @@ class RotationalVerlet(LSMVerlet):
             # arithmetic as the general path below)
             c_i = INERTIA_FACTOR[int(atoms.info.get(DIM, 3))]
             vmax, d2 = kick_drift(x, p, calc.force_buffer, m, self.dt, dim, ref)
-            rot_kick_drift(w, calc.torque_buffer, m, a[RADIUS], c_i, h, q, self.dt, dim)
-            self._forces(calc, vmax, (ref, d2))
+            hint = calc.rotation_reference(q)
+            q_ref, dq = hint if hint is not None else (NO_QUAT, NO_QUAT)
+            rot_kick_drift(w, calc.torque_buffer, m, a[RADIUS], c_i, h, q, self.dt, dim,
+                           q_ref, dq)
+            self._forces(calc, vmax, (ref, d2),
+                         None if hint is None else (q_ref, q, dq))
             if len(atoms) != n or not np.shares_memory(p, a["momenta"]):
                 p, w = a["momenta"], a[OMEGA]           # (MPI: see below)
                 m = a["masses"] if "masses" in a else atoms.get_masses()

@@ -348,6 +348,11 @@ class ParallelLatticeSolid(LatticeSolid):
         return (self.solo_shortcut and self.domain is not None
                 and not self.domain.neighbours)
 
+    def rotation_reference(self, q):
+        # the contact laws read the rotations of the ghost rows too: the drift's
+        # (local rows) would not do
+        return None
+
     def skin_reference(self, x):
         # the rebuild test compares the local rows with their positions at the last
         # rebuild (on one subdomain: the pair list's, as serially)
