@@ -125,11 +125,11 @@ def _make_frictional_loop(tally):
         are described in ``contact_loop.py``; ``fn`` and the spring stiffness ``kt`` come
         from the built-in law ``law`` (LINEAR: Friction, HERTZ_MINDLIN) at the current
         overlap. A lost contact dissipates its spring's energy at the committed step,
-        ``|ft|^2 / 2 kt(d0)``. ``rotational`` adds the contact-point rotation to the tangential displacement, and
-        the torques ``l x Ft``; ``dq`` (rows, 4): each particle's rotation since the
-        committed step (``quaternion.relative_rotations``; unused if not
-        ``rotational``). ``todo``: int64 scratch of at least ``npairs`` rows (the
-        caller keeps it between steps).
+        ``|ft|^2 / 2 kt(d0)``. ``rotational`` adds the contact-point rotation to the
+        tangential displacement, and the torques ``l x Ft``; ``dq`` (rows, 4): each
+        particle's rotation since the committed step
+        (``quaternion.relative_rotations``; unused if not ``rotational``). ``todo``:
+        int64 scratch of at least ``npairs`` rows (the caller keeps it between steps).
         Returns (elastic energy, energy dissipated, bad_pair).
         """
         e_tot = 0.0
