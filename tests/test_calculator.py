@@ -431,6 +431,24 @@ def test_rotations_measured_in_the_drift_are_the_laws_own(monkeypatch):
     assert a.calc.energy_dissipated == b.calc.energy_dissipated
 
 
+def test_rotational_verlet_plain_path_is_its_general_path():
+    # RotationalVerlet without clamps or damping runs fused kernels (kick and drift,
+    # rotational kick and turn with 1/I in the pass, the rotations measured in the
+    # drift); an empty FixAtoms sends the same heap through the general kernels
+    # (damped kicks, drift, rotate_drift with a clamp mask, the law's own rotations).
+    # Nothing is clamped or damped, so the arithmetic and the trajectory must be the
+    # same bit for bit
+    from ase.constraints import FixAtoms
+    a, b = settling_heap("RotationalFriction"), settling_heap("RotationalFriction")
+    b.set_constraint(FixAtoms(indices=[]))
+    lsm.md.RotationalVerlet(a, timestep=0.002, guard=False).run(150)
+    lsm.md.RotationalVerlet(b, timestep=0.002, guard=False).run(150)
+    assert a.calc.energy_dissipated > 0
+    for name in ("positions", "momenta", "lsm_quat", "lsm_omega"):
+        assert np.array_equal(a.arrays[name], b.arrays[name]), name
+    assert a.calc.energy_dissipated == b.calc.energy_dissipated
+
+
 def test_the_guards_energy_check_after_a_step_compares_no_state():
     # Given a run with the guard's energy check every 4 steps and no observer
     atoms = granular_block()
