@@ -36,10 +36,12 @@ def pair_law_loop(normal, p, x, radius, pi, pj, pb, sel, npairs, intact, box, pe
     # every array access (~10% of the bond loop, measured)
     nloc = np.uint64(n_local)
     serial = n_local >= x.shape[0]     # no ghost rows: every weight is 1
+    bonded = intact.shape[0] > 0       # no bond table: pb is all -1, not read
     for k in range(npairs):
-        b = pb[k]
-        if b >= 0 and intact[b]:
-            continue
+        if bonded:
+            b = pb[k]
+            if b >= 0 and intact[b]:
+                continue
         if not sel[k]:
             continue
         i = np.uint64(pi[k])

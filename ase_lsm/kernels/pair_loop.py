@@ -33,10 +33,12 @@ def repulsion_loop(x, radius, pi, pj, pb, law, npairs, intact, k, box, per,
     nloc = np.uint64(n_local)
     serial = n_local >= x.shape[0]     # no ghost rows: every weight is 1
     want_e = want_e or want_e_atom
+    bonded = intact.shape[0] > 0       # no bond table: pb is all -1, not read
     for p in range(npairs):
-        b = pb[p]
-        if b >= 0 and intact[b]:
-            continue
+        if bonded:
+            b = pb[p]
+            if b >= 0 and intact[b]:
+                continue
         if not law[p]:
             continue
         i = np.uint64(pi[p])
