@@ -24,18 +24,13 @@ def _slot(lo, hi, mask):
 
 
 @njit(cache=True, inline="always")
-def _key(m, id_i, id_j, new_keys, new_sign):
-    """Write row m's canonical key (lo, hi) and orientation sign; returns them."""
+def _key(m, id_i, id_j):
+    """Row m's canonical key (lo, hi) and orientation sign."""
     a = id_i[m]
     b = id_j[m]
     if a <= b:
-        lo, hi, sg = a, b, 1.0
-    else:
-        lo, hi, sg = b, a, -1.0
-    new_keys[m, 0] = lo
-    new_keys[m, 1] = hi
-    new_sign[m] = sg
-    return lo, hi, sg
+        return a, b, 1.0
+    return b, a, -1.0
 
 
 @njit(cache=True, inline="always")
@@ -52,15 +47,14 @@ def _carry(t, m, sg, old_sg, ft, d0, slip, new_ft, new_d0, new_slip, new_active)
 
 @njit(cache=True)
 def remap_history(old_keys, old_sign, ft, d0, slip, active, id_i, id_j,
-                  new_keys, new_sign, new_ft, new_d0, new_slip, new_active):
+                  new_ft, new_d0, new_slip, new_active):
     """Attach the old active rows' history to the new rows (given by global ids).
 
-    Writes ``new_keys`` (lo, hi), ``new_sign`` (+1 if id_i <= id_j else -1) for every
-    new row, and for a row whose key was active before: ``new_ft``, ``new_d0``
-    turned to the row's orientation (``old_sign * new_sign``), ``new_slip`` and
-    ``new_active = True``. Other rows must come zeroed. If an old key appears twice
-    (never in a half list), the first active row wins. Returns the number of rows
-    that found their history.
+    For a new row whose key (lo, hi) was active before, writes ``new_ft``, ``new_d0``
+    turned to the row's orientation (``old_sign * new_sign``, a row's sign being +1 if
+    id_i <= id_j else -1), ``new_slip`` and ``new_active = True``. Other rows must
+    come zeroed. If an old key appears twice (never in a half list), the first active
+    row wins. Returns the number of rows that found their history.
     """
     n_act = 0
     for k in range(active.shape[0]):
@@ -89,7 +83,7 @@ def remap_history(old_keys, old_sign, ft, d0, slip, active, id_i, id_j,
             s = (s + 1) & mask
     found = 0
     for m in range(id_i.shape[0]):
-        lo, hi, sg = _key(m, id_i, id_j, new_keys, new_sign)
+        lo, hi, sg = _key(m, id_i, id_j)
         if n_act == 0:
             continue
         s = _slot(lo, hi, mask)

@@ -137,9 +137,7 @@ class ContactTable:
                 old_sign = np.zeros(0)
                 active = np.zeros(0, dtype=np.bool_)
             self._alloc(len(pi))
-            # (the new keys and signs the kernel writes are derived from now on)
             remap_history(old_keys, old_sign, ft, d0, slip, active, ids[pi], ids[pj],
-                          np.empty((len(pi), 2), dtype=np.int64), np.empty(len(pi)),
                           self.ft, self.d0, self.slip, self.active)
         self._keys = self._sign = None
         self.row_ids = ids.copy()
