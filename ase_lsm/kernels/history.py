@@ -110,17 +110,18 @@ def remap_history_rows(old_ri, old_rj, ft, d0, slip, active, n_rows, pi, pj,
     locality (no hashing, no ids: a row that lists the pair the other way round is
     turned, as ``old_sign * new_sign`` does). Writes every new row: a row without
     history gets zeros and ``new_active = False`` (``new_*`` may come uninitialised).
-    Returns the number of rows that found their history."""
+    Returns the number of rows that found their history. An old row with a
+    negative row (:func:`translate_rows`: a particle no longer held) is skipped."""
     start = np.zeros(n_rows + 1, dtype=np.int64)
     for k in range(active.shape[0]):
-        if active[k]:
+        if active[k] and old_ri[k] >= 0 and old_rj[k] >= 0:
             start[min(old_ri[k], old_rj[k]) + 1] += 1
     for a in range(n_rows):
         start[a + 1] += start[a]
     fill = start[:n_rows].copy()
     entry = np.empty(start[n_rows], dtype=np.int64)
     for k in range(active.shape[0]):
-        if active[k]:
+        if active[k] and old_ri[k] >= 0 and old_rj[k] >= 0:
             a = min(old_ri[k], old_rj[k])
             entry[fill[a]] = k
             fill[a] += 1
@@ -144,6 +145,32 @@ def remap_history_rows(old_ri, old_rj, ft, d0, slip, active, n_rows, pi, pj,
             new_slip[m] = False
             new_active[m] = False
     return found
+
+
+@njit(cache=True)
+def translate_rows(ida, idb, active, new_ids, lo_id, span, out_i, out_j):
+    """The particle rows of the active old rows (their ends' ids ``ida -> idb``, in
+    the rows' orientation) in the new numbering (``new_ids``, all within
+    ``lo_id + [0, span)``), -1 where a particle is not among the new rows; inactive
+    rows get -1. Returns False (nothing to trust) if an id occurs twice among the new
+    rows (a periodic image held twice): the rows do not name the pair then, the ids
+    do (:func:`remap_history`)."""
+    pos = np.full(span, -1, dtype=np.int64)
+    for r in range(new_ids.shape[0]):
+        v = new_ids[r] - lo_id
+        if pos[v] >= 0:
+            return False
+        pos[v] = r
+    for k in range(active.shape[0]):
+        out_i[k] = -1
+        out_j[k] = -1
+        if active[k]:
+            a = ida[k] - lo_id
+            b = idb[k] - lo_id
+            if 0 <= a < span and 0 <= b < span:
+                out_i[k] = pos[a]
+                out_j[k] = pos[b]
+    return True
 
 
 @njit(cache=True)

@@ -13,7 +13,8 @@ touching pairs are carried to the new rows by global id pair (never by local ind
 """
 import numpy as np
 
-from ..kernels.history import canonical_history, remap_history, remap_history_rows
+from ..kernels.history import (canonical_history, remap_history, remap_history_rows,
+                               translate_rows)
 from ..kernels.integrate import same_values
 
 
@@ -115,17 +116,19 @@ class ContactTable:
         orientation (lower id -> higher id) and turned to each new row's own
         orientation i -> j. When the particle rows are those of the last remap
         (same ids in the same rows: serial runs between rebuilds), the old rows are
-        bucketed by local row (``remap_history_rows``); otherwise (migration, a
-        loaded state) the old keys are hashed (``remap_history``). Both give the
-        same table.
+        bucketed by local row (``remap_history_rows``); when they changed (an MPI
+        migration, a loaded state) the old rows are first translated to the new rows
+        through a dense id -> row table (``translate_rows``); with sparse ids or an id
+        held twice the old keys are hashed (``remap_history``). All give the same
+        table.
         """
         ids = np.ascontiguousarray(ids, dtype=np.int64)
         pi = np.ascontiguousarray(pi, dtype=np.int64)
         pj = np.ascontiguousarray(pj, dtype=np.int64)
         ft, d0, slip, active = self.ft, self.d0, self.slip, self.active
         same_rows = self.row_ids is not None and same_values(self.row_ids, ids)
-        if same_rows:
-            old_rows = self.rows
+        old_rows = self._translated(ids) if not same_rows else self.rows
+        if old_rows is not None:
             self._alloc(len(pi), committed=np.empty)   # every row written below
             remap_history_rows(old_rows[:, 0], old_rows[:, 1], ft, d0, slip, active,
                                len(ids), pi, pj, self.ft, self.d0, self.slip,
@@ -145,6 +148,26 @@ class ContactTable:
         rows[:, 0] = pi
         rows[:, 1] = pj
         self.rows = rows
+
+    def _translated(self, ids):
+        """The old rows in the numbering of the particle rows ``ids`` (-1: a particle
+        not among them), in their orientation, or None where only hashing the ids can
+        match the history: a sparse id range, or an id held twice."""
+        if len(ids) == 0 or len(self.active) == 0:
+            return None
+        lo, hi = int(ids.min()), int(ids.max())
+        span = hi - lo + 1
+        if span > 4 * len(ids) + (1 << 16):
+            return None
+        if self._keys is None:
+            a, b = self._row_end_ids()
+        else:                         # installed: the rows run lo -> hi where sign > 0
+            up = self._sign > 0
+            a = np.where(up, self._keys[:, 0], self._keys[:, 1])
+            b = np.where(up, self._keys[:, 1], self._keys[:, 0])
+        out = np.empty((len(self.active), 2), dtype=np.int64)
+        ok = translate_rows(a, b, self.active, ids, lo, span, out[:, 0], out[:, 1])
+        return out if ok else None
 
     def stash(self):
         """Everything, to be put back by :meth:`unstash` (a peek between steps).

@@ -36,12 +36,18 @@ def random_rows(rng, n, npairs):
     return np.array(sorted(pairs), dtype=np.int64)
 
 
+@pytest.mark.parametrize("ids_kind", ["sparse", "dense"])
 @pytest.mark.parametrize("renumber", [False, True])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_remap_matches_reference(seed, renumber):
+def test_remap_matches_reference(seed, renumber, ids_kind):
+    # renumbered rows: sparse ids are matched by hashing, dense ids (a rank's local
+    # and ghost ids) by translating the old rows through an id -> row table
     rng = np.random.default_rng(seed)
     n = 400
-    ids = rng.choice(10 ** 9, size=n, replace=False)       # sparse global ids
+    if ids_kind == "sparse":
+        ids = rng.choice(10 ** 9, size=n, replace=False)
+    else:
+        ids = rng.permutation(2 * n)[:n] + 1000
     rows = random_rows(rng, n, 3000)
     old = rows[rng.random(len(rows)) < 0.6]
     c = ContactTable()
@@ -68,6 +74,59 @@ def test_remap_matches_reference(seed, renumber):
     c.remap(ids, pi, pj)
     for name in ("ft", "d0", "slip", "active", "keys", "sign"):
         np.testing.assert_array_equal(getattr(c, name), want[name], err_msg=name)
+
+
+def test_remap_translates_rows_only_when_every_id_is_held_once():
+    # a renumbering that drops particles and holds one id twice (a periodic image):
+    # the translation refuses it and the ids are hashed; without the duplicate the
+    # rows are translated; both give the reference's history
+    rng = np.random.default_rng(11)
+    n = 300
+    ids = np.arange(n) + 50
+    rows = random_rows(rng, n, 2000)
+    c = ContactTable()
+    c.remap(ids, rows[:, 0], rows[:, 1])
+    m = len(rows)
+    c.ft[:] = rng.normal(size=(m, 3))
+    c.d0[:] = rng.normal(size=(m, 3))
+    c.slip[:] = rng.random(m) < 0.3
+    c.active[:] = rng.random(m) < 0.7
+    used = []
+    for dup in (False, True):
+        keep = np.flatnonzero(rng.random(n) < 0.8)          # some particles left
+        new_ids = ids[rng.permutation(keep)]
+        if dup:
+            new_ids = np.r_[new_ids, new_ids[0]]             # an id held twice
+        k = len(new_ids)
+        pairs = random_rows(rng, k, 1500)
+        d = ContactTable()
+        for name in ("ft", "d0", "slip", "active", "rows", "row_ids", "_keys", "_sign"):
+            setattr(d, name, getattr(c, name))
+        want = reference(c.keys, c.sign, c.ft, c.d0, c.slip, c.active,
+                         new_ids[pairs[:, 0]], new_ids[pairs[:, 1]])
+        assert want["active"].sum() > 20
+        used.append(d._translated(new_ids) is not None)     # the path remap takes
+        d.remap(new_ids, pairs[:, 0], pairs[:, 1])
+        for name in ("ft", "d0", "slip", "active", "keys", "sign"):
+            np.testing.assert_array_equal(getattr(d, name), want[name], err_msg=name)
+    assert used == [True, False]
+    # a table installed from canonical rows (a loaded state: explicit keys) is
+    # translated through its keys
+    keep = np.flatnonzero(rng.random(n) < 0.8)
+    new_ids = ids[rng.permutation(keep)]
+    pairs = random_rows(rng, len(new_ids), 1500)
+    flip = rng.random(len(pairs)) < 0.5
+    pi = np.where(flip, pairs[:, 1], pairs[:, 0])
+    pj = np.where(flip, pairs[:, 0], pairs[:, 1])
+    e = ContactTable()
+    e.install(c.canonical_rows())
+    assert e._translated(new_ids) is not None
+    want = reference(e.keys, e.sign, e.ft, e.d0, e.slip, e.active,
+                     new_ids[pi], new_ids[pj])
+    assert want["active"].sum() > 20 and (want["sign"] < 0).any()
+    e.remap(new_ids, pi, pj)
+    for name in ("ft", "d0", "slip", "active", "keys", "sign"):
+        np.testing.assert_array_equal(getattr(e, name), want[name], err_msg=name)
 
 
 def test_remap_of_an_empty_table_and_list():
