@@ -223,21 +223,22 @@ def _make_frictional_loop(tally):
                 ox = ft[k, 0]
                 oy = ft[k, 1]
                 oz = ft[k, 2]
-                mag0 = np.sqrt(ox * ox + oy * oy + oz * oz)
+                # (squared magnitudes and one square root of their ratio: a shorter
+                # chain of dependent square roots and divisions per contact)
+                mag0_sq = ox * ox + oy * oy + oz * oz
                 on = ox * nx + oy * ny + oz * nz
                 ox -= on * nx
                 oy -= on * ny
                 oz -= on * nz
-                mag1 = np.sqrt(ox * ox + oy * oy + oz * oz)
-                if mag1 > 0.0:
-                    s = mag0 / mag1
+                mag1_sq = ox * ox + oy * oy + oz * oz
+                if mag1_sq > 0.0:
+                    s = np.sqrt(mag0_sq / mag1_sq)
                     tx = ox * s
                     ty = oy * s
                     tz = oz * s
                 ox_r = tx
                 oy_r = ty
                 oz_r = tz
-                mag0_sq = mag0 * mag0
                 ux = dx - d0[k, 0]
                 uy = dy - d0[k, 1]
                 uz = dz - d0[k, 2]
@@ -271,12 +272,14 @@ def _make_frictional_loop(tally):
                 tx += kt * uxt
                 ty += kt * uyt
                 tz += kt * uzt
-            mag = np.sqrt(tx * tx + ty * ty + tz * tz)
+            # the Coulomb test on squares (fn >= 0 while touching): the magnitude's
+            # square root only for a slipping contact
+            mag_sq = tx * tx + ty * ty + tz * tz
             limit = (mu_d if slip[k] else mu_s) * fn
             slipping = False
-            if mag > limit and mag > 0.0:
+            if mag_sq > limit * limit and mag_sq > 0.0:
                 slipping = True
-                scale = mu_d * fn / mag
+                scale = mu_d * fn / np.sqrt(mag_sq)
                 # the slip dissipates the trapezoidal work of the contact force over u_t
                 # minus the change of spring energy: what velocity Verlet's kicks
                 # transfer, so the energy budget closes to second order in dt
