@@ -7,7 +7,7 @@ import numpy as np
 from numba import njit
 
 from .geometry import displacement2
-from .quaternion import relative_rotation
+from .quaternion import store_relative_rotation
 
 #: ``x_ref`` of :func:`kick_drift` / :func:`drift` when there is nothing to compare
 NO_REFERENCE = np.zeros((0, 3))
@@ -196,19 +196,10 @@ def rot_kick_drift(w, tq, m, radius, c_inertia, h, q, dt, dim, q_ref, dq):
     d0 = 2 if dim == 2 else 0
     turned = q_ref.shape[0] == q.shape[0]
     for a in range(w.shape[0]):
-        c = h * (1.0 / ((c_inertia * m[a]) * (radius[a] * radius[a])))
-        for d in range(d0, 3):
-            td = tq[a, d]
-            if not np.isfinite(td):
-                ok = False
-            w[a, d] += c * td
+        ok &= _rot_kick_one(w, tq, m, radius, c_inertia, h, d0, a)
         _turn(q, a, w[a, 0], w[a, 1], w[a, 2], dt)
         if turned:
-            qw, qx, qy, qz = relative_rotation(q, q_ref, a)
-            dq[a, 0] = qw
-            dq[a, 1] = qx
-            dq[a, 2] = qy
-            dq[a, 3] = qz
+            store_relative_rotation(q, q_ref, a, dq)
     return ok
 
 
@@ -220,12 +211,20 @@ def rot_kick_plain(w, tq, m, radius, c_inertia, h, dim):
     ok = True
     d0 = 2 if dim == 2 else 0
     for a in range(w.shape[0]):
-        c = h * (1.0 / ((c_inertia * m[a]) * (radius[a] * radius[a])))
-        for d in range(d0, 3):
-            td = tq[a, d]
-            if not np.isfinite(td):
-                ok = False
-            w[a, d] += c * td
+        ok &= _rot_kick_one(w, tq, m, radius, c_inertia, h, d0, a)
+    return ok
+
+
+@njit(cache=True, inline="always")
+def _rot_kick_one(w, tq, m, radius, c_inertia, h, d0, a):
+    """omega[a] += h tq[a] / I[a] on axes d0..2; False if a torque is not finite."""
+    c = h * (1.0 / ((c_inertia * m[a]) * (radius[a] * radius[a])))
+    ok = True
+    for d in range(d0, 3):
+        td = tq[a, d]
+        if not np.isfinite(td):
+            ok = False
+        w[a, d] += c * td
     return ok
 
 

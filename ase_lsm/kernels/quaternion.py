@@ -56,12 +56,18 @@ def relative_rotations(q, q_ref, out):
     ``q_ref``, computed once per evaluation for the contact loops (which read it at
     both ends of every touching pair). Returns ``out``."""
     for a in range(q.shape[0]):
-        w, x, y, z = relative_rotation(q, q_ref, a)
-        out[a, 0] = w
-        out[a, 1] = x
-        out[a, 2] = y
-        out[a, 3] = z
+        store_relative_rotation(q, q_ref, a, out)
     return out
+
+
+@njit(cache=True, inline="always")
+def store_relative_rotation(q, q_ref, a, out):
+    """out[a] = :func:`relative_rotation` of row a."""
+    w, x, y, z = relative_rotation(q, q_ref, a)
+    out[a, 0] = w
+    out[a, 1] = x
+    out[a, 2] = y
+    out[a, 3] = z
 
 
 @njit(cache=True, inline="always")
