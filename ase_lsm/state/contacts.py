@@ -38,12 +38,17 @@ class ContactTable:
         self.row_ids = None
         self.e_dissipated = 0.0      # committed frictional dissipation [energy]
         self.staged_diss = 0.0
+        # two sets of (ft, d0, slip, active) buffers with room to spare: a rebuild
+        # writes the carried history into the one the committed columns do not use
+        # and stages into the other, so that its columns are not new memory (fresh
+        # pages cost ~1.4 us each at first touch: ~1 ms per rebuild at 1.5e5 rows)
+        self._banks = [None, None]
 
-    def _alloc(self, n, committed=np.zeros):
-        self.ft = committed((n, 3))
-        self.d0 = committed((n, 3))
-        self.slip = committed(n, dtype=np.bool_)
-        self.active = committed(n, dtype=np.bool_)
+    def _alloc(self, n):
+        self.ft = np.zeros((n, 3))
+        self.d0 = np.zeros((n, 3))
+        self.slip = np.zeros(n, dtype=np.bool_)
+        self.active = np.zeros(n, dtype=np.bool_)
         self.new_ft = np.zeros((n, 3))
         self.new_d0 = np.zeros((n, 3))
         self.new_slip = np.zeros(n, dtype=np.bool_)
@@ -129,10 +134,15 @@ class ContactTable:
         same_rows = self.row_ids is not None and same_values(self.row_ids, ids)
         old_rows = self._translated(ids) if not same_rows else self.rows
         if old_rows is not None:
-            self._alloc(len(pi), committed=np.empty)   # every row written below
+            # every row is written below; the staged columns by the next evaluation
+            # (the contact loop clears each row's proposal first)
+            t = 1 if self._holds_committed(0) else 0
+            target = self._bank(t, len(pi))
             remap_history_rows(old_rows[:, 0], old_rows[:, 1], ft, d0, slip, active,
-                               len(ids), pi, pj, self.ft, self.d0, self.slip,
-                               self.active)
+                               len(ids), pi, pj, *target)
+            self.ft, self.d0, self.slip, self.active = target
+            (self.new_ft, self.new_d0, self.new_slip,
+             self.new_active) = self._bank(1 - t, len(pi))
         else:
             old_keys, old_sign = self.keys, self.sign
             if len(old_keys) == 0:
@@ -169,12 +179,27 @@ class ContactTable:
         ok = translate_rows(a, b, self.active, ids, lo, span, out[:, 0], out[:, 1])
         return out if ok else None
 
+    def _holds_committed(self, b):
+        """Are the committed columns views of buffer set b?"""
+        bank = self._banks[b]
+        return bank is not None and self.ft.base is bank[0]
+
+    def _bank(self, b, n):
+        """Views of n rows of buffer set b (grown to 1.25 n if it is smaller)."""
+        bank = self._banks[b]
+        if bank is None or len(bank[0]) < n:
+            cap = int(1.25 * n) + 16
+            bank = self._banks[b] = (np.empty((cap, 3)), np.empty((cap, 3)),
+                                     np.empty(cap, dtype=np.bool_),
+                                     np.empty(cap, dtype=np.bool_))
+        return tuple(a[:n] for a in bank)
+
     def stash(self):
-        """Everything, to be put back by :meth:`unstash` (a peek between steps).
-        Committed arrays are replaced (remap, commit), never written in place:
-        references suffice; the staged ones are written by every evaluation."""
-        return {"committed": (self.ft, self.d0, self.slip, self.active, self._keys,
-                              self._sign, self.rows, self.row_ids),
+        """Everything, to be put back by :meth:`unstash` (a peek between steps):
+        copies of the columns (a rebuild inside the peek reuses their buffers)."""
+        return {"committed": tuple(a.copy() for a in (self.ft, self.d0, self.slip,
+                                                      self.active))
+                + (self._keys, self._sign, self.rows, self.row_ids),
                 "new": tuple(a.copy() for a in (self.new_ft, self.new_d0,
                                                 self.new_slip, self.new_active)),
                 "staged_diss": self.staged_diss}
@@ -202,8 +227,15 @@ class ContactTable:
 
     @property
     def nbytes(self):
-        return sum(a.nbytes for a in (self.ft, self.d0, self.slip, self.active,
-                                      self.new_ft, self.new_d0, self.new_slip,
-                                      self.new_active, self.rows)) + \
-            sum(a.nbytes for a in (self._keys, self._sign) if a is not None) + \
-            (0 if self.row_ids is None else self.row_ids.nbytes)
+        # (each buffer once: the columns may be views of the spare-room buffers)
+        held = {}
+        for a in (self.ft, self.d0, self.slip, self.active, self.new_ft, self.new_d0,
+                  self.new_slip, self.new_active, self.rows, self._keys, self._sign,
+                  self.row_ids):
+            if a is not None:
+                base = a if a.base is None else a.base
+                held[id(base)] = base.nbytes
+        for bank in self._banks:
+            for a in bank or ():
+                held[id(a)] = a.nbytes
+        return sum(held.values())

@@ -189,3 +189,46 @@ def test_fresh_keys_against_a_python_set():
         assert got.tolist() == want
         if nb and nr:
             assert 0 < len(want) < nr          # both kinds of entry occur
+
+
+def test_consecutive_remaps_reuse_buffers_without_aliasing():
+    # rebuilds write the carried history into a buffer set the committed columns do
+    # not use and stage into the other; with commits in between (so the committed
+    # columns are such views when the next rebuild reads them), every remap must
+    # still give the reference's history, and a stash taken before a rebuild must
+    # give back exactly what it saw
+    rng = np.random.default_rng(21)
+    n = 300
+    ids = np.arange(n)
+    pool = random_rows(rng, n, 3000)
+    c = ContactTable()
+    rows = pool[rng.random(len(pool)) < 0.7]
+    c.remap(ids, rows[:, 0], rows[:, 1])
+    views = []
+    for step in range(6):
+        m = len(c.ft)
+        # an evaluation's proposals, committed
+        c.new_ft[:] = rng.normal(size=(m, 3))
+        c.new_d0[:] = rng.normal(size=(m, 3))
+        c.new_slip[:] = rng.random(m) < 0.3
+        c.new_active[:] = rng.random(m) < 0.7
+        c.commit()
+        saved = c.stash()
+        before = {k: getattr(c, k).copy() for k in ("ft", "d0", "slip", "active")}
+        rows = pool[rng.random(len(pool)) < 0.7]
+        want = reference(c.keys, c.sign, c.ft, c.d0, c.slip, c.active,
+                         ids[rows[:, 0]], ids[rows[:, 1]])
+        assert want["active"].sum() > 100
+        c.remap(ids, rows[:, 0], rows[:, 1])
+        for name in ("ft", "d0", "slip", "active"):
+            np.testing.assert_array_equal(getattr(c, name), want[name], err_msg=name)
+        views.append(c.ft.base is not None)
+        assert not np.shares_memory(c.ft, c.new_ft)
+        if step == 2:           # a peek that rebuilt and evaluated: put back
+            c.new_ft[:] = 7.0   # what was stashed (the staged columns reuse the
+            c.new_active[:] = True      # buffers the committed ones were in)
+            c.unstash(saved)
+            for k, v in before.items():
+                np.testing.assert_array_equal(getattr(c, k), v, err_msg=k)
+            c.remap(ids, rows[:, 0], rows[:, 1])
+    assert all(views)
