@@ -185,20 +185,23 @@ def rot_kick(w, tq, inv_inertia, h, alpha, damped, fixed, dim):
 
 @njit(cache=True)
 def rot_kick_drift(w, tq, m, radius, c_inertia, h, q, dt, dim, q_ref, dq):
-    """The plain rotational half kick and the free rotation in one pass:
+    """The plain rotational half kick and the free rotation in one call:
     omega += h tq / I (I = c_inertia m R^2, as :func:`inverse_inertia`), then
     q <- exp(omega dt) q (:func:`rotate_drift`); the same arithmetic as those two
     kernels. With a reference ``q_ref`` of q's rows (else ``NO_QUAT``), also each
     particle's rotation since it, ``dq`` = :func:`~.quaternion.relative_rotations`
     of the new q (what a rotational contact law reads). Returns True if every torque
     is finite."""
+    # three loops, not one: the kick's and the rotations' loops vectorize apart
+    # from the turn's branches (measured: 0.95 against 1.5 ms for 5e4 particles)
     ok = True
     d0 = 2 if dim == 2 else 0
-    turned = q_ref.shape[0] == q.shape[0]
     for a in range(w.shape[0]):
         ok &= _rot_kick_one(w, tq, m, radius, c_inertia, h, d0, a)
+    for a in range(w.shape[0]):
         _turn(q, a, w[a, 0], w[a, 1], w[a, 2], dt)
-        if turned:
+    if q_ref.shape[0] == q.shape[0]:
+        for a in range(w.shape[0]):
             store_relative_rotation(q, q_ref, a, dq)
     return ok
 
