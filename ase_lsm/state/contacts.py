@@ -185,10 +185,11 @@ class ContactTable:
         return bank is not None and self.ft.base is bank[0]
 
     def _bank(self, b, n):
-        """Views of n rows of buffer set b (grown to 1.25 n if it is smaller)."""
+        """Views of n rows of buffer set b (grown to 1.05 n if it is smaller: the
+        pair count drifts by about a percent between rebuilds)."""
         bank = self._banks[b]
         if bank is None or len(bank[0]) < n:
-            cap = int(1.25 * n) + 16
+            cap = int(1.05 * n) + 64
             bank = self._banks[b] = (np.empty((cap, 3)), np.empty((cap, 3)),
                                      np.empty(cap, dtype=np.bool_),
                                      np.empty(cap, dtype=np.bool_))
