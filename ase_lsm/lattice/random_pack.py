@@ -29,7 +29,9 @@ The packing grows from a seed of ``dim`` mutually touching particles at a random
    equations, i.e. a line ``Q(t) = Q0 + t u``, which is intersected with that sphere
    (a quadratic), so a subset gives at most two candidates. Subsets of walls only
    (corners) are skipped: every new particle touches at least one earlier particle,
-   so the contact network is connected by construction.
+   so the contact network is connected by construction. In 3D each (reference,
+   object) equation is formed once per attempt (``_plane_rows``), not once for each
+   of the subsets it occurs in (the same operations: the same packings).
 4. Keep the candidates within ``h = 2 rmax`` of ``P`` (less in a periodic box narrower
    than 8 rmax) that lie inside the box; insert
    the one closest to ``P`` that overlaps no particle by more than
@@ -493,6 +495,31 @@ def _nearest_blocks(P, pos, rad, head, nxt, L, ncell, per, dim, rmax, best, bdir
 # ---------------------------------------------------------------------------------
 # tangency solver
 # ---------------------------------------------------------------------------------
+@njit(cache=True, inline="always", error_model="numpy")
+def _plane(o, c0x, c0y, c0z, rho0, cc0, gx, gr, wall_ax, wall_val, r):
+    """(a, b) of the linear equation ``a . Q = b`` of object o against the reference
+    sphere (centre c0, radius rho0, cc0 = |c0|^2): for a particle, its sphere's
+    equation minus the reference's; for a wall ``-1 - w``, its plane."""
+    ax = ay = az = 0.0
+    if o >= 0:
+        rhoj = gr[o] + r
+        ax = 2.0 * (gx[o, 0] - c0x)
+        ay = 2.0 * (gx[o, 1] - c0y)
+        az = 2.0 * (gx[o, 2] - c0z)
+        bb = (rho0 * rho0 - rhoj * rhoj + gx[o, 0] * gx[o, 0]
+              + gx[o, 1] * gx[o, 1] + gx[o, 2] * gx[o, 2] - cc0)
+    else:
+        w = -1 - o
+        if wall_ax[w] == 0:
+            ax = 1.0
+        elif wall_ax[w] == 1:
+            ay = 1.0
+        else:
+            az = 1.0
+        bb = wall_val[w]
+    return ax, ay, az, bb
+
+
 @njit(cache=True, error_model="numpy")
 def _touching(combo, nc, obj, gx, gr, wall_ax, wall_val, r, dim, out):
     """Centres Q (relative to P) of radius-r spheres touching the ``dim`` objects.
@@ -523,23 +550,8 @@ def _touching(combo, nc, obj, gx, gr, wall_ax, wall_val, r, dim, out):
         o = obj[combo[i]]
         if o == ref:
             continue
-        ax = ay = az = 0.0
-        if o >= 0:
-            rhoj = gr[o] + r
-            ax = 2.0 * (gx[o, 0] - c0x)
-            ay = 2.0 * (gx[o, 1] - c0y)
-            az = 2.0 * (gx[o, 2] - c0z)
-            bb = (rho0 * rho0 - rhoj * rhoj + gx[o, 0] * gx[o, 0]
-                  + gx[o, 1] * gx[o, 1] + gx[o, 2] * gx[o, 2] - cc0)
-        else:
-            w = -1 - o
-            if wall_ax[w] == 0:
-                ax = 1.0
-            elif wall_ax[w] == 1:
-                ay = 1.0
-            else:
-                az = 1.0
-            bb = wall_val[w]
+        ax, ay, az, bb = _plane(o, c0x, c0y, c0z, rho0, cc0, gx, gr, wall_ax,
+                                wall_val, r)
         if ne == 0:
             a1x, a1y, a1z, b1 = ax, ay, az, bb
         else:
@@ -552,31 +564,38 @@ def _touching(combo, nc, obj, gx, gr, wall_ax, wall_val, r, dim, out):
             return 0
         q0x = b1 * a1x / aa
         q0y = b1 * a1y / aa
-        q0z = 0.0
         na = math.sqrt(aa)
-        ux = -a1y / na
-        uy = a1x / na
-        uz = 0.0
-    else:
-        ux = a1y * a2z - a1z * a2y
-        uy = a1z * a2x - a1x * a2z
-        uz = a1x * a2y - a1y * a2x
-        n11 = a1x * a1x + a1y * a1y + a1z * a1z
-        n22 = a2x * a2x + a2y * a2y + a2z * a2z
-        n12 = a1x * a2x + a1y * a2y + a1z * a2z
-        den = ux * ux + uy * uy + uz * uz
-        if den <= 1e-12 * n11 * n22 or den == 0.0:
-            return 0
-        f1 = (b1 * n22 - b2 * n12) / den
-        f2 = (b2 * n11 - b1 * n12) / den
-        q0x = f1 * a1x + f2 * a2x
-        q0y = f1 * a1y + f2 * a2y
-        q0z = f1 * a1z + f2 * a2z
-        nu = math.sqrt(den)
-        ux /= nu
-        uy /= nu
-        uz /= nu
-    # intersect the line with the reference sphere
+        return _on_sphere(q0x, q0y, 0.0, -a1y / na, a1x / na, 0.0, c0x, c0y, c0z,
+                          rho0, out)
+    return _solve3(a1x, a1y, a1z, b1, a2x, a2y, a2z, b2, c0x, c0y, c0z, rho0, out)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _solve3(a1x, a1y, a1z, b1, a2x, a2y, a2z, b2, c0x, c0y, c0z, rho0, out):
+    """The points of the line a1 . Q = b1, a2 . Q = b2 on the sphere |Q - c0| = rho0
+    (3D); writes up to two rows of ``out``, returns their number."""
+    ux = a1y * a2z - a1z * a2y
+    uy = a1z * a2x - a1x * a2z
+    uz = a1x * a2y - a1y * a2x
+    n11 = a1x * a1x + a1y * a1y + a1z * a1z
+    n22 = a2x * a2x + a2y * a2y + a2z * a2z
+    n12 = a1x * a2x + a1y * a2y + a1z * a2z
+    den = ux * ux + uy * uy + uz * uz
+    if den <= 1e-12 * n11 * n22 or den == 0.0:
+        return 0
+    f1 = (b1 * n22 - b2 * n12) / den
+    f2 = (b2 * n11 - b1 * n12) / den
+    q0x = f1 * a1x + f2 * a2x
+    q0y = f1 * a1y + f2 * a2y
+    q0z = f1 * a1z + f2 * a2z
+    nu = math.sqrt(den)
+    return _on_sphere(q0x, q0y, q0z, ux / nu, uy / nu, uz / nu, c0x, c0y, c0z, rho0,
+                      out)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _on_sphere(q0x, q0y, q0z, ux, uy, uz, c0x, c0y, c0z, rho0, out):
+    """The points q0 + t u (u a unit vector) on the sphere |Q - c0| = rho0."""
     wx = q0x - c0x
     wy = q0y - c0y
     wz = q0z - c0z
@@ -594,6 +613,52 @@ def _touching(combo, nc, obj, gx, gr, wall_ax, wall_val, r, dim, out):
     out[1, 1] = q0y + t * uy
     out[1, 2] = q0z + t * uz
     return 2 if sq > 0.0 else 1
+
+
+@njit(cache=True, error_model="numpy")
+def _plane_rows(k, obj, gx, gr, wall_ax, wall_val, r, rows):
+    """The linear equations :func:`_touching` forms, once per attempt instead of once
+    per subset: ``rows[i, j]`` = (a, b) of object j relative to the reference
+    particle i (``a . Q = b``), for j > i when j is a particle (its sphere minus
+    i's), for every j when j is a wall (its plane: the same for any reference). The
+    same operations as :func:`_touching`'s, so the same numbers."""
+    for i in range(k):
+        ref = obj[i]
+        if ref < 0:
+            continue
+        c0x = gx[ref, 0]
+        c0y = gx[ref, 1]
+        c0z = gx[ref, 2]
+        rho0 = gr[ref] + r
+        cc0 = c0x * c0x + c0y * c0y + c0z * c0z
+        for j in range(k):
+            o = obj[j]
+            if j == i or (o >= 0 and j < i):
+                continue
+            ax, ay, az, bb = _plane(o, c0x, c0y, c0z, rho0, cc0, gx, gr, wall_ax,
+                                    wall_val, r)
+            rows[i, j, 0] = ax
+            rows[i, j, 1] = ay
+            rows[i, j, 2] = az
+            rows[i, j, 3] = bb
+
+
+@njit(cache=True, error_model="numpy")
+def _touching_rows(i0, i1, i2, obj, gx, gr, r, rows, out):
+    """:func:`_touching` of the 3D subset (i0 < i1 < i2) from :func:`_plane_rows`."""
+    if obj[i0] >= 0:
+        ref, e1, e2 = i0, i1, i2
+    elif obj[i1] >= 0:
+        ref, e1, e2 = i1, i0, i2
+    elif obj[i2] >= 0:
+        ref, e1, e2 = i2, i0, i1
+    else:
+        return 0                  # only walls (a corner): refused, as _touching
+    o = obj[ref]
+    return _solve3(rows[ref, e1, 0], rows[ref, e1, 1], rows[ref, e1, 2],
+                   rows[ref, e1, 3], rows[ref, e2, 0], rows[ref, e2, 1],
+                   rows[ref, e2, 2], rows[ref, e2, 3], gx[o, 0], gx[o, 1], gx[o, 2],
+                   gr[o] + r, out)
 
 
 @njit(cache=True, error_model="numpy")
@@ -728,6 +793,7 @@ def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
     bdir = np.zeros(3)
     cand = np.zeros((2, 3))
     combo = np.zeros(3, np.int64)
+    rows = np.zeros((kn, kn, 4))
     nbmax = 2 * kn * (kn - 1) * (kn - 2) // 6 + 2 * kn * kn
     qbuf = np.zeros((nbmax, 3))
     dbuf = np.zeros(nbmax)
@@ -855,14 +921,11 @@ def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
                                    cand)
                     nbuf = _keep(cand, nq, P, r, h2, L, per, dim, qbuf, dbuf, nbuf)
         else:
+            _plane_rows(k, obj, gx, gr, wall_ax, wall_val, r, rows)
             for i0 in range(k):
                 for i1 in range(i0 + 1, k):
                     for i2 in range(i1 + 1, k):
-                        combo[0] = i0
-                        combo[1] = i1
-                        combo[2] = i2
-                        nq = _touching(combo, 3, obj, gx, gr, wall_ax, wall_val, r,
-                                       dim, cand)
+                        nq = _touching_rows(i0, i1, i2, obj, gx, gr, r, rows, cand)
                         nbuf = _keep(cand, nq, P, r, h2, L, per, dim, qbuf, dbuf,
                                      nbuf)
         # the closest overlap-free candidate: every candidate nearer than the best
