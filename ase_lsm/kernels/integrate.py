@@ -11,8 +11,6 @@ from .quaternion import store_relative_rotation
 
 #: ``x_ref`` of :func:`kick_drift` / :func:`drift` when there is nothing to compare
 NO_REFERENCE = np.zeros((0, 3))
-#: ``fixed`` of :func:`rotate_drift` when nothing is clamped
-NO_FIXED = np.zeros(0, dtype=np.bool_)
 #: ``q_ref`` / ``dq`` of :func:`rot_kick_drift` when no rotation is measured
 NO_QUAT = np.zeros((0, 4))
 
@@ -288,7 +286,7 @@ def _turn(q, a, wx, wy, wz, dt):
 def rotate_drift(q, w, dt, fixed):
     """q <- exp(omega dt) q: exact rotation by the angle |omega| dt about omega (world
     frame, left multiplication), then q <- q / |q| (removes rounding drift).
-    ``fixed``: clamped particles, or ``NO_FIXED`` (none)."""
+    ``fixed``: clamped particles (a mask of the rows, or a length-0 array: none)."""
     clamps = fixed.shape[0] == q.shape[0]
     for a in range(q.shape[0]):
         if clamps and fixed[a]:
