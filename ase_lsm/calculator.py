@@ -234,8 +234,8 @@ class LatticeSolid(Calculator):
         computing it. It is used only if ``q_ref`` and ``q`` are still the objects the
         evaluation reads."""
         qr = self._q_ref
-        if (qr is None or qr.shape != q.shape or self._q_rows is not q
-                or not any(e.rotational for e in self.scene.pair_laws)):
+        if (not self.scene.rotational_contacts or qr is None or qr.shape != q.shape
+                or self._q_rows is not q):
             return None
         if self._dq_hint is None or self._dq_hint.shape != q.shape:
             self._dq_hint = np.empty(q.shape)

@@ -66,6 +66,8 @@ class Scene:
         self.damping = self.of_kind("integrator")
         self.needs_velocities = any(e.needs_velocities for e in effects)
         self.rotational = any(e.rotational for e in effects)
+        #: a contact law reads the particles' rotations since the committed step
+        self.rotational_contacts = any(e.rotational for e in self.pair_laws)
         req = set()
         if self.bond is not None:
             req.add("bond_table")

@@ -45,6 +45,16 @@ def _carry(t, m, sg, old_sg, ft, d0, slip, new_ft, new_d0, new_slip, new_active)
     new_active[m] = True
 
 
+@njit(cache=True, inline="always")
+def _no_history(m, new_ft, new_d0, new_slip, new_active):
+    """New row m starts without history (zeros, inactive)."""
+    for d in range(3):
+        new_ft[m, d] = 0.0
+        new_d0[m, d] = 0.0
+    new_slip[m] = False
+    new_active[m] = False
+
+
 @njit(cache=True)
 def remap_history(old_keys, old_sign, ft, d0, slip, active, id_i, id_j,
                   new_ft, new_d0, new_slip, new_active):
@@ -52,9 +62,10 @@ def remap_history(old_keys, old_sign, ft, d0, slip, active, id_i, id_j,
 
     For a new row whose key (lo, hi) was active before, writes ``new_ft``, ``new_d0``
     turned to the row's orientation (``old_sign * new_sign``, a row's sign being +1 if
-    id_i <= id_j else -1), ``new_slip`` and ``new_active = True``. Other rows must
-    come zeroed. If an old key appears twice (never in a half list), the first active
-    row wins. Returns the number of rows that found their history.
+    id_i <= id_j else -1), ``new_slip`` and ``new_active = True``; every other row
+    gets zeros and ``new_active = False`` (``new_*`` may come uninitialised). If an
+    old key appears twice (never in a half list), the first active row wins. Returns
+    the number of rows that found their history.
     """
     n_act = 0
     for k in range(active.shape[0]):
@@ -84,10 +95,9 @@ def remap_history(old_keys, old_sign, ft, d0, slip, active, id_i, id_j,
     found = 0
     for m in range(id_i.shape[0]):
         lo, hi, sg = _key(m, id_i, id_j)
-        if n_act == 0:
-            continue
+        hit = False
         s = _slot(lo, hi, mask)
-        while True:
+        while n_act:
             t = table[s, 0]
             if t == _EMPTY:
                 break
@@ -95,8 +105,11 @@ def remap_history(old_keys, old_sign, ft, d0, slip, active, id_i, id_j,
                 _carry(t, m, sg, old_sign[t], ft, d0, slip, new_ft, new_d0,
                        new_slip, new_active)
                 found += 1
+                hit = True
                 break
             s = (s + 1) & mask
+        if not hit:
+            _no_history(m, new_ft, new_d0, new_slip, new_active)
     return found
 
 
@@ -111,7 +124,8 @@ def remap_history_rows(old_ri, old_rj, ft, d0, slip, active, n_rows, pi, pj,
     turned, as ``old_sign * new_sign`` does). Writes every new row: a row without
     history gets zeros and ``new_active = False`` (``new_*`` may come uninitialised).
     Returns the number of rows that found their history. An old row with a
-    negative row (:func:`translate_rows`: a particle no longer held) is skipped."""
+    negative row (a particle no longer held, ``ContactTable`` after a migration) is
+    skipped."""
     start = np.zeros(n_rows + 1, dtype=np.int64)
     for k in range(active.shape[0]):
         if active[k] and old_ri[k] >= 0 and old_rj[k] >= 0:
@@ -139,38 +153,8 @@ def remap_history_rows(old_ri, old_rj, ft, d0, slip, active, n_rows, pi, pj,
                 hit = True
                 break
         if not hit:
-            for d in range(3):
-                new_ft[m, d] = 0.0
-                new_d0[m, d] = 0.0
-            new_slip[m] = False
-            new_active[m] = False
+            _no_history(m, new_ft, new_d0, new_slip, new_active)
     return found
-
-
-@njit(cache=True)
-def translate_rows(ida, idb, active, new_ids, lo_id, span, out_i, out_j):
-    """The particle rows of the active old rows (their ends' ids ``ida -> idb``, in
-    the rows' orientation) in the new numbering (``new_ids``, all within
-    ``lo_id + [0, span)``), -1 where a particle is not among the new rows; inactive
-    rows get -1. Returns False (nothing to trust) if an id occurs twice among the new
-    rows (a periodic image held twice): the rows do not name the pair then, the ids
-    do (:func:`remap_history`)."""
-    pos = np.full(span, -1, dtype=np.int64)
-    for r in range(new_ids.shape[0]):
-        v = new_ids[r] - lo_id
-        if pos[v] >= 0:
-            return False
-        pos[v] = r
-    for k in range(active.shape[0]):
-        out_i[k] = -1
-        out_j[k] = -1
-        if active[k]:
-            a = ida[k] - lo_id
-            b = idb[k] - lo_id
-            if 0 <= a < span and 0 <= b < span:
-                out_i[k] = pos[a]
-                out_j[k] = pos[b]
-    return True
 
 
 @njit(cache=True)

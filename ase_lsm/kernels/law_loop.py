@@ -154,6 +154,8 @@ def _make_frictional_loop(tally):
         want_e_atom = tally and want_e_atom
         want_vir = tally and want_vir
         bonded = intact.shape[0] > 0    # no bond table: pb is all -1, not read
+        # (written out in each loop: as an inline helper taking the arrays it made
+        # the contact loop 2.5-3x slower, measured)
         for k in range(npairs):
             new_active[k] = False
             new_slip[k] = False

@@ -13,9 +13,11 @@ touching pairs are carried to the new rows by global id pair (never by local ind
 """
 import numpy as np
 
-from ..kernels.history import (canonical_history, remap_history, remap_history_rows,
-                               translate_rows)
+from ..kernels.domain import localize_dense
+from ..kernels.history import canonical_history, remap_history, remap_history_rows
 from ..kernels.integrate import same_values
+
+_NO_MISSING = np.zeros(0, dtype=np.bool_)     # (localize_dense: no end may be absent)
 
 
 class ContactTable:
@@ -123,7 +125,8 @@ class ContactTable:
         (same ids in the same rows: serial runs between rebuilds), the old rows are
         bucketed by local row (``remap_history_rows``); when they changed (an MPI
         migration, a loaded state) the old rows are first translated to the new rows
-        through a dense id -> row table (``translate_rows``); with sparse ids or an id
+        through a dense id -> row table (``kernels.domain.localize_dense``, as a bond
+        table is localized); with sparse ids or an id
         held twice the old keys are hashed (``remap_history``). All give the same
         table.
         """
@@ -132,26 +135,23 @@ class ContactTable:
         pj = np.ascontiguousarray(pj, dtype=np.int64)
         ft, d0, slip, active = self.ft, self.d0, self.slip, self.active
         same_rows = self.row_ids is not None and same_values(self.row_ids, ids)
-        old_rows = self._translated(ids) if not same_rows else self.rows
+        old_rows = (self.rows[:, 0], self.rows[:, 1]) if same_rows \
+            else self._translated(ids)
+        # the kernels write every row (history or zeros) into the buffer set the
+        # committed columns do not use; the staged columns go to the other set and
+        # are written by the next evaluation (the contact loop clears each row's
+        # proposal first)
+        t = 1 if self._holds_committed(0) else 0
+        target = self._bank(t, len(pi))
         if old_rows is not None:
-            # every row is written below; the staged columns by the next evaluation
-            # (the contact loop clears each row's proposal first)
-            t = 1 if self._holds_committed(0) else 0
-            target = self._bank(t, len(pi))
-            remap_history_rows(old_rows[:, 0], old_rows[:, 1], ft, d0, slip, active,
+            remap_history_rows(old_rows[0], old_rows[1], ft, d0, slip, active,
                                len(ids), pi, pj, *target)
-            self.ft, self.d0, self.slip, self.active = target
-            (self.new_ft, self.new_d0, self.new_slip,
-             self.new_active) = self._bank(1 - t, len(pi))
         else:
-            old_keys, old_sign = self.keys, self.sign
-            if len(old_keys) == 0:
-                old_keys = np.zeros((0, 2), dtype=np.int64)
-                old_sign = np.zeros(0)
-                active = np.zeros(0, dtype=np.bool_)
-            self._alloc(len(pi))
-            remap_history(old_keys, old_sign, ft, d0, slip, active, ids[pi], ids[pj],
-                          self.ft, self.d0, self.slip, self.active)
+            remap_history(self.keys, self.sign, ft, d0, slip, active, ids[pi],
+                          ids[pj], *target)
+        self.ft, self.d0, self.slip, self.active = target
+        self.new_ft, self.new_d0, self.new_slip, self.new_active = self._bank(
+            1 - t, len(pi))
         self._keys = self._sign = None
         self.row_ids = ids.copy()
         rows = np.empty((len(pi), 2), dtype=np.int64)
@@ -160,14 +160,11 @@ class ContactTable:
         self.rows = rows
 
     def _translated(self, ids):
-        """The old rows in the numbering of the particle rows ``ids`` (-1: a particle
-        not among them), in their orientation, or None where only hashing the ids can
-        match the history: a sparse id range, or an id held twice."""
+        """The old rows (their two columns) in the numbering of the particle rows
+        ``ids`` (-1: a particle not among them), in their orientation, or None where
+        only hashing the ids can match the history: a sparse id range, or an id held
+        twice (a periodic image), where rows do not name a pair."""
         if len(ids) == 0 or len(self.active) == 0:
-            return None
-        lo, hi = int(ids.min()), int(ids.max())
-        span = hi - lo + 1
-        if span > 4 * len(ids) + (1 << 16):
             return None
         if self._keys is None:
             a, b = self._row_end_ids()
@@ -175,9 +172,15 @@ class ContactTable:
             up = self._sign > 0
             a = np.where(up, self._keys[:, 0], self._keys[:, 1])
             b = np.where(up, self._keys[:, 1], self._keys[:, 0])
-        out = np.empty((len(self.active), 2), dtype=np.int64)
-        ok = translate_rows(a, b, self.active, ids, lo, span, out[:, 0], out[:, 1])
-        return out if ok else None
+        lo = min(int(ids.min()), int(a.min()), int(b.min()))
+        hi = max(int(ids.max()), int(a.max()), int(b.max()))
+        if hi - lo + 1 > 4 * (len(ids) + len(a)) + 1024:    # (as a bond table's)
+            return None
+        ri = np.empty(len(a), dtype=np.int64)
+        rj = np.empty(len(a), dtype=np.int64)
+        found = localize_dense(ids, lo, a, b, _NO_MISSING,
+                               np.empty(hi - lo + 1, dtype=np.int64), ri, rj)
+        return None if found == -2 else (ri, rj)
 
     def _holds_committed(self, b):
         """Are the committed columns views of buffer set b?"""

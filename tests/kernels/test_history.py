@@ -76,10 +76,18 @@ def test_remap_matches_reference(seed, renumber, ids_kind):
         np.testing.assert_array_equal(getattr(c, name), want[name], err_msg=name)
 
 
-def test_remap_translates_rows_only_when_every_id_is_held_once():
+def test_remap_translates_rows_only_when_every_id_is_held_once(monkeypatch):
     # a renumbering that drops particles and holds one id twice (a periodic image):
     # the translation refuses it and the ids are hashed; without the duplicate the
     # rows are translated; both give the reference's history
+    import copy
+    from ase_lsm.state import contacts
+    trusted, real = [], contacts.localize_dense
+    def spy(*a):                              # -2: an id held twice, rows refused
+        found = real(*a)
+        trusted.append(found != -2)
+        return found
+    monkeypatch.setattr(contacts, "localize_dense", spy)
     rng = np.random.default_rng(11)
     n = 300
     ids = np.arange(n) + 50
@@ -91,7 +99,7 @@ def test_remap_translates_rows_only_when_every_id_is_held_once():
     c.d0[:] = rng.normal(size=(m, 3))
     c.slip[:] = rng.random(m) < 0.3
     c.active[:] = rng.random(m) < 0.7
-    used = []
+    trusted.clear()
     for dup in (False, True):
         keep = np.flatnonzero(rng.random(n) < 0.8)          # some particles left
         new_ids = ids[rng.permutation(keep)]
@@ -99,17 +107,14 @@ def test_remap_translates_rows_only_when_every_id_is_held_once():
             new_ids = np.r_[new_ids, new_ids[0]]             # an id held twice
         k = len(new_ids)
         pairs = random_rows(rng, k, 1500)
-        d = ContactTable()
-        for name in ("ft", "d0", "slip", "active", "rows", "row_ids", "_keys", "_sign"):
-            setattr(d, name, getattr(c, name))
+        d = copy.deepcopy(c)
         want = reference(c.keys, c.sign, c.ft, c.d0, c.slip, c.active,
                          new_ids[pairs[:, 0]], new_ids[pairs[:, 1]])
         assert want["active"].sum() > 20
-        used.append(d._translated(new_ids) is not None)     # the path remap takes
         d.remap(new_ids, pairs[:, 0], pairs[:, 1])
         for name in ("ft", "d0", "slip", "active", "keys", "sign"):
             np.testing.assert_array_equal(getattr(d, name), want[name], err_msg=name)
-    assert used == [True, False]
+    assert trusted == [True, False]          # translated, then refused (hashed)
     # a table installed from canonical rows (a loaded state: explicit keys) is
     # translated through its keys
     keep = np.flatnonzero(rng.random(n) < 0.8)
@@ -120,11 +125,12 @@ def test_remap_translates_rows_only_when_every_id_is_held_once():
     pj = np.where(flip, pairs[:, 0], pairs[:, 1])
     e = ContactTable()
     e.install(c.canonical_rows())
-    assert e._translated(new_ids) is not None
     want = reference(e.keys, e.sign, e.ft, e.d0, e.slip, e.active,
                      new_ids[pi], new_ids[pj])
     assert want["active"].sum() > 20 and (want["sign"] < 0).any()
+    trusted.clear()
     e.remap(new_ids, pi, pj)
+    assert trusted == [True]
     for name in ("ft", "d0", "slip", "active", "keys", "sign"):
         np.testing.assert_array_equal(getattr(e, name), want[name], err_msg=name)
 
