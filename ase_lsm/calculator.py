@@ -35,6 +35,7 @@ from ase.calculators.calculator import (Calculator, all_changes,
 
 from .effects.base import Context, _copy
 from .errors import LSMError
+from .kernels.geometry import finite_and_planar
 from .kernels.neighbors import bond_csr, mark_bonded_pairs, max_displacement2
 from .kernels.integrate import (NO_REFERENCE, same_positions, same_values,
                                 rotational_kinetic, translational_kinetic)
@@ -372,9 +373,8 @@ class LatticeSolid(Calculator):
         want_e_atom = "energies" in properties
         want_vir = "stress" in properties
         a = atoms.arrays
-        if "positions" in system_changes and (
-                not np.isfinite(a["positions"]).all()
-                or (self.dim == 2 and np.ptp(a["positions"][:, 2]) != 0.0)):
+        if "positions" in system_changes and not finite_and_planar(
+                a["positions"], self.dim == 2):
             # (positions set from outside, through ASE's cache check; the integrators'
             # own steps pass no changes, keep 2D models planar and are checked by the
             # guard)

@@ -73,3 +73,57 @@ def test_mpi_worker_reports_the_whole_scene(scene, size):
     atoms, _, _ = bl.build(scene, size)
     assert r["procs"] == 2 and r["steps"] == 5 and r["n"] == len(atoms)
     assert r["wall"] > 0 and r["pss"] == pytest.approx(r["n"] * 5 / r["wall"])
+    # the particles each rank owns, together the whole scene
+    assert len(r["per_rank"]) == 2 and sum(r["per_rank"]) == r["n"]
+    assert min(r["per_rank"]) > 0
+
+
+@pytest.mark.mpi
+def test_weak_round_runs_both_problems():
+    # one round of `bench weak` on a tiny lattice: the serial problem is one rank's,
+    # the parallel one that repeated along x, split evenly
+    from ase_lsm.bench.weak import efficiency, one_round
+    # (each MPI job under a timeout: a deadlock fails the test)
+    got = one_round("tri2d", 2, 3, 0.03, bl.find_lammps() is not None, cells=(12, 8),
+                    timeout=200)
+    for code, (s, p) in got.items():
+        assert s["n"] == 96 and p["n"] == 192, code
+        assert np.isfinite(efficiency(s, p, 2)) and efficiency(s, p, 2) > 0
+    assert got["ase_lsm"][1]["per_rank"] == [96, 96]
+
+
+def test_scene_sizes_per_axis_and_speed():
+    # bench weak repeats one rank's problem along x: cells per axis, and the issue's
+    # moving particles (thermal speed 0.03 instead of 0.002)
+    atoms, _, _ = bl.build("tri2d", (8, 4), speed=0.03)
+    assert len(atoms) == 32
+    slow, _, _ = bl.build("tri2d", (8, 4))
+    v, v0 = atoms.get_velocities(), slow.get_velocities()
+    # the same normal draws, scaled: 0.03 / 0.002 = 15
+    np.testing.assert_allclose(v[:, :2], 15.0 * v0[:, :2], rtol=1e-12)
+    assert np.all(v[:, 2] == 0.0)
+    fcc, _, _ = bl.build("fcc3d", (2, 1, 1))
+    assert len(fcc) == len(bl.build("fcc3d", 1)[0]) * 2
+    with pytest.raises(ValueError, match="cell counts"):
+        bl.build("tri2d", (4, 4, 4))
+    from ase_lsm.bench.weak import problem
+    assert problem((256, 256), 2) == (512, 256)
+    assert problem((29, 29, 29), 3) == (87, 29, 29)
+
+
+def test_floor_driver_integrates_with_fixed_forces():
+    # "ASE alone": ASE VelocityVerlet with forces that cost nothing; the particles
+    # still move (x += dt p / m + ...), so the row times a real step of ASE's
+    atoms, dt, _ = bl.build("tri2d", 6)
+    r = bl.run_ase_lsm("tri2d", 4, driver="floor", size=6)
+    assert r["n"] == len(atoms) and r["steps"] == 4 and np.isfinite(r["pss"])
+    from ase.md.verlet import VelocityVerlet
+    atoms.get_forces()
+    f = atoms.get_forces()
+    x0 = atoms.positions.copy()
+    p0 = atoms.get_momenta()
+    atoms.calc = bl._FixedForces(f)
+    VelocityVerlet(atoms, timestep=dt).run(1)
+    np.testing.assert_allclose(atoms.positions,
+                               x0 + dt * (p0 + 0.5 * dt * f) / atoms.get_masses()[:, None],
+                               rtol=0, atol=1e-15)

@@ -27,6 +27,10 @@ the ``lammps`` Python package (whose MPI library comes from the ``mpich`` wheel)
 Without it only the ase_lsm figures are printed. LAMMPS' time is its ``Loop time``
 (setup excluded); ase_lsm's is the wall time of the same number of steps after a
 warm-up of 3 steps (numba compiled, first neighbour list and bonds built).
+
+On the bonded scenes a third row, "ASE alone", times ASE VelocityVerlet's own step
+with forces that cost nothing (handed back with no state check and no copy): the
+ceiling of any calculator driven by plain ASE VelocityVerlet, in the same run.
 """
 import os
 import re
@@ -70,19 +74,22 @@ def calculator(scene):
     raise ValueError(f"unknown scene {scene!r}; choose from {list(SCENES)}")
 
 
-def build(scene, size=None):
-    """(atoms, dt, driver) of a scene; ``size`` overrides the lattice size (tests)."""
+def build(scene, size=None, speed=None):
+    """(atoms, dt, driver) of a scene; ``size`` overrides the lattice size (an int,
+    or cells per axis: (nx, ny) for tri2d, (nx, ny, nz) for fcc3d); ``speed``
+    overrides the bonded scenes' thermal speed (0.002)."""
     import ase_lsm as lsm
     rng = np.random.default_rng(0)
     if scene in ("tri2d", "fcc3d"):
-        if scene == "tri2d":
-            n = size or 256
-            atoms = lsm.lattice.triangular(n, n)
-        else:
-            n = size or 29
-            atoms = lsm.lattice.fcc(n, n, n)
+        nd = 2 if scene == "tri2d" else 3
+        n = size or (256 if scene == "tri2d" else 29)
+        cells = tuple(n) if np.ndim(n) else (n,) * nd
+        if len(cells) != nd:
+            raise ValueError(f"size of {scene} is an int or {nd} cell counts, got {size!r}")
+        atoms = (lsm.lattice.triangular(*cells) if scene == "tri2d"
+                 else lsm.lattice.fcc(*cells))
         atoms.calc = calculator(scene)
-        p = rng.normal(0.0, 0.002, (len(atoms), 3))
+        p = rng.normal(0.0, 0.002 if speed is None else speed, (len(atoms), 3))
         if scene == "tri2d":
             p[:, 2] = 0.0
         atoms.set_momenta(p)
@@ -105,12 +112,29 @@ def build(scene, size=None):
     raise ValueError(f"unknown scene {scene!r}; choose from {list(SCENES)}")
 
 
-def run_ase_lsm(scene, steps, driver=None, size=None):
-    """Particle-steps per second of ase_lsm on a scene (LSMVerlet or ``"ase"``)."""
+class _FixedForces:
+    """A stand-in calculator for ASE's floor: the scene's first forces, handed back
+    with no state check, no copy and no work (not an ASE calculator: it fulfils only
+    what VelocityVerlet calls)."""
+
+    def __init__(self, forces):
+        self.forces = forces
+
+    def get_forces(self, atoms=None):
+        return self.forces
+
+
+def run_ase_lsm(scene, steps, driver=None, size=None, speed=None):
+    """Particle-steps per second of ase_lsm on a scene (LSMVerlet, ``"ase"``, or
+    ``"floor"``: ASE VelocityVerlet's own step with forces that cost nothing, the
+    most any calculator can reach under it)."""
     import ase_lsm as lsm
     from ase.md.verlet import VelocityVerlet
-    atoms, dt, kind = build(scene, size)
+    atoms, dt, kind = build(scene, size, speed)
     atoms.get_forces()
+    if driver == "floor":
+        atoms.calc = _FixedForces(atoms.get_forces())
+        driver = "ase"
     driver = driver or kind
     cls = {"ase": VelocityVerlet, "lsm": lsm.md.LSMVerlet,
            "rot": lsm.md.RotationalVerlet}[driver]
@@ -254,9 +278,10 @@ def lammps_input(scene, data, steps, dt):
     return "\n".join(lines) + "\n"
 
 
-def run_lammps(scene, steps, size=None, workdir=None, ranks=1):
+def run_lammps(scene, steps, size=None, workdir=None, ranks=1, speed=None,
+               timeout=3600):
     """Particle-steps per second of LAMMPS on a scene (on ``ranks`` MPI ranks), or
-    None without LAMMPS."""
+    None without LAMMPS. A job over ``timeout`` seconds is killed (an error)."""
     found = find_lammps()
     if found is None:
         return None
@@ -264,7 +289,7 @@ def run_lammps(scene, steps, size=None, workdir=None, ranks=1):
     if ranks > 1:
         cmd = [_mpiexec(), "-n", str(ranks)] + cmd
         env = mpi_env(env, ranks)
-    atoms, dt, _ = build(scene, size)
+    atoms, dt, _ = build(scene, size, speed)
     atoms.get_forces()           # bonded scenes: the bond table to hand over
     with tempfile.TemporaryDirectory(dir=workdir) as tmp:
         data = os.path.join(tmp, "scene.data")
@@ -274,7 +299,8 @@ def run_lammps(scene, steps, size=None, workdir=None, ranks=1):
             fh.write(lammps_input(scene, data, steps, dt))
         proc = subprocess.run(cmd + ["-in", inp, "-log", os.path.join(tmp, "log"),
                                      "-screen", "none", "-nocite"],
-                              capture_output=True, text=True, env=env, cwd=tmp)
+                              capture_output=True, text=True, env=env, cwd=tmp,
+                              timeout=timeout)
         log = open(os.path.join(tmp, "log")).read() if os.path.exists(
             os.path.join(tmp, "log")) else ""
     if proc.returncode != 0:
@@ -298,15 +324,15 @@ def _mpiexec():
     return exe
 
 
-def run_ase_lsm_mpi(scene, steps, ranks, size=None):
+def run_ase_lsm_mpi(scene, steps, ranks, size=None, speed=None, timeout=3600):
     """Particle-steps per second of ase_lsm on ``ranks`` MPI ranks (spatial
     decomposition, ``ase_lsm.parallel.distribute``), timed like :func:`run_ase_lsm`
     (3 warm-up steps; barriers around the timed steps)."""
     env = mpi_env(os.environ, ranks)
     code = ("from ase_lsm.bench.lammps import _mpi_worker; "
-            f"_mpi_worker({scene!r}, {int(steps)}, {size!r})")
+            f"_mpi_worker({scene!r}, {int(steps)}, {size!r}, {speed!r})")
     proc = subprocess.run([_mpiexec(), "-n", str(ranks), sys.executable, "-c", code],
-                          capture_output=True, text=True, env=env, timeout=3600)
+                          capture_output=True, text=True, env=env, timeout=timeout)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("MPIRESULT ")]
     if proc.returncode != 0 or len(lines) != 1:
         raise RuntimeError(f"ase_lsm on {ranks} ranks failed on {scene}:\n"
@@ -315,14 +341,14 @@ def run_ase_lsm_mpi(scene, steps, ranks, size=None):
     return json.loads(lines[0].split(" ", 1)[1])
 
 
-def _mpi_worker(scene, steps, size=None):
+def _mpi_worker(scene, steps, size=None, speed=None):
     """One rank of :func:`run_ase_lsm_mpi`: every rank builds the scene, keeps its
     part and runs it; rank 0 prints the figures."""
     import json
     import ase_lsm as lsm
     from ase_lsm.parallel import distribute, world
     comm = world()
-    atoms, dt, kind = build(scene, size)
+    atoms, dt, kind = build(scene, size, speed)
     n = len(atoms)
     atoms = distribute(atoms, comm=comm)
     atoms.calc = calculator(scene)
@@ -335,10 +361,12 @@ def _mpi_worker(scene, steps, size=None):
     dyn.run(steps)
     comm.Barrier()
     wall = time.perf_counter() - t0
+    owned = comm.gather(len(atoms), root=0)      # (a rank's atoms: the ones it owns)
     if comm.Get_rank() == 0:
         print("MPIRESULT " + json.dumps({"n": n, "steps": steps, "wall": wall,
                                           "pss": n * steps / wall,
-                                          "procs": comm.Get_size()}), flush=True)
+                                          "procs": comm.Get_size(),
+                                          "per_rank": owned}), flush=True)
 
 
 # --------------------------------------------------------------------- command
@@ -364,18 +392,20 @@ def run(args):
     for scene in args.scenes:
         steps = args.steps or DEFAULT_STEPS[scene]
         lmp = run_lammps(scene, steps, ranks=ranks) if version else None
-        drivers = (["lsm", "ase"] if scene in ("tri2d", "fcc3d") and ranks == 1
-                   else [None])
+        drivers = (["lsm", "ase", "floor"] if scene in ("tri2d", "fcc3d")
+                   and ranks == 1 else [None])
         for drv in drivers:
             r = (run_ase_lsm(scene, steps, drv) if ranks == 1
                  else run_ase_lsm_mpi(scene, steps, ranks))
             name = {"ase": "ASE VelocityVerlet", "lsm": "LSMVerlet",
+                    "floor": "ASE VelocityVerlet, free forces (floor)",
                     None: ("RotationalVerlet" if scene == "rotating"
                            else "LSMVerlet") + on}
             ratio = f"{r['pss'] / lmp['pss']:.2f}" if lmp else "-"
-            rows.append(dict(r, scene=scene, code="ase_lsm", driver=name[drv],
+            code = "ASE alone" if drv == "floor" else "ase_lsm"
+            rows.append(dict(r, scene=scene, code=code, driver=name[drv],
                              ratio=ratio))
-            print(f"{scene:9s} ase_lsm {name[drv]:18s} N={r['n']} "
+            print(f"{scene:9s} {code:7s} {name[drv]:18s} N={r['n']} "
                   f"{r['pss']:.3g} particle-steps/s  ratio {ratio}", flush=True)
         if lmp:
             drv = {"tri2d": "fix nve + enforce2d", "fcc3d": "fix nve",

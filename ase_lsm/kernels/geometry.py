@@ -35,3 +35,17 @@ def displacement2(x, x_ref, a):
     dy = x[a, 1] - x_ref[a, 1]
     dz = x[a, 2] - x_ref[a, 2]
     return dx * dx + dy * dy + dz * dz
+
+
+@njit(cache=True)
+def finite_and_planar(x, planar):
+    """True if every coordinate is finite and, with ``planar``, every z equals the
+    first (one pass, no temporaries: the check of positions set from outside)."""
+    n = x.shape[0]
+    z0 = x[0, 2] if n else 0.0
+    acc = 0.0           # v - v is 0 for a finite v, NaN for NaN and +-inf
+    dz = 0.0
+    for a in range(n):
+        acc += (x[a, 0] - x[a, 0]) + (x[a, 1] - x[a, 1]) + (x[a, 2] - x[a, 2])
+        dz = max(dz, abs(x[a, 2] - z0))
+    return acc == 0.0 and not (planar and dz != 0.0)

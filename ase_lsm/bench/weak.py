@@ -1,0 +1,126 @@
+"""Weak scaling of ase_lsm and LAMMPS on the same machine, in the same minutes.
+
+``python -m ase_lsm.bench weak [--scenes tri2d fcc3d] [--ranks 2] [--speed 0.03]
+[--rounds 2] [--out docs/benchmarks.md]``
+
+Each code runs the bonded scene of ``bench lammps`` serially (one core) on the
+problem of one rank, and on ``--ranks`` MPI ranks on that problem repeated along x
+(2D: 256 x 256 per rank; 3D: 29^3 FCC cells per rank), with thermal speeds
+``--speed`` (0.03 at dt = 0.1, the issue's moving particles: they cross half the
+neighbour skin and rebuild and migrate every ~50 steps). The efficiency is
+
+    E = (particle-steps/s on n ranks) / (n x particle-steps/s serially)
+
+per code and round; a round runs the four jobs back to back (LAMMPS serial and
+parallel, then ase_lsm's), so both codes' E are measured under the same load from the
+machine's other jobs. LAMMPS' E is the reference: what the machine allows a
+distributed code whose ranks share its cores and memory bandwidth.
+"""
+import sys
+
+from .lammps import (SCENES, lammps_version, run_ase_lsm, run_ase_lsm_mpi,
+                     run_lammps)
+
+#: cells of one rank's problem per scene (the serial problem)
+PER_RANK = {"tri2d": (256, 256), "fcc3d": (29, 29, 29)}
+STEPS = {"tri2d": 1000, "fcc3d": 400}
+
+
+def problem(cells, ranks):
+    """Cells of the problem of ``ranks`` ranks: one rank's ``cells`` repeated
+    along x."""
+    return (cells[0] * ranks,) + tuple(cells[1:])
+
+
+def one_round(scene, ranks, steps, speed, with_lammps, cells=None, timeout=3600):
+    """{code: (serial figures, parallel figures)} of one round (``cells``: one
+    rank's problem, default :data:`PER_RANK`; ``timeout``: seconds per MPI job)."""
+    out = {}
+    cells = cells or PER_RANK[scene]
+    small, big = problem(cells, 1), problem(cells, ranks)
+    if with_lammps:
+        out["LAMMPS"] = (run_lammps(scene, steps, size=small, speed=speed),
+                         run_lammps(scene, steps, size=big, ranks=ranks, speed=speed,
+                                    timeout=timeout))
+    out["ase_lsm"] = (run_ase_lsm(scene, steps, size=small, speed=speed),
+                      run_ase_lsm_mpi(scene, steps, ranks, size=big, speed=speed,
+                                      timeout=timeout))
+    return out
+
+
+def efficiency(serial, parallel, ranks):
+    return parallel["pss"] / (ranks * serial["pss"])
+
+
+def table(rows, ranks):
+    out = [f"| scene | round | code | N serial | serial particle-steps/s | N on {ranks} "
+           f"ranks | particle-steps/s on {ranks} ranks | E | E / E(LAMMPS) |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {SCENES[r['scene']]} | {r['round']} | {r['code']} | "
+                   f"{r['serial']['n']} | {r['serial']['pss']:.3g} | "
+                   f"{r['parallel']['n']} | {r['parallel']['pss']:.3g} | "
+                   f"{r['E']:.2f} | {r['rel']} |")
+    return "\n".join(out)
+
+
+def run(args):
+    version = lammps_version()
+    print(f"LAMMPS: {version or 'not found (pip install lammps) - ase_lsm only'}",
+          flush=True)
+    from .throughput import warm
+    warm()
+    rows = []
+    for scene in args.scenes:
+        steps = args.steps or STEPS[scene]
+        for k in range(1, args.rounds + 1):
+            got = one_round(scene, args.ranks, steps, args.speed, bool(version))
+            e = {code: efficiency(s, p, args.ranks) for code, (s, p) in got.items()}
+            for code, (s, p) in got.items():
+                rel = (f"{e[code] / e['LAMMPS']:.2f}" if "LAMMPS" in e else "-")
+                rows.append(dict(scene=scene, round=k, code=code, serial=s,
+                                 parallel=p, E=e[code], rel=rel))
+                per = p.get("per_rank")
+                print(f"{scene:6s} round {k} {code:8s} serial N={s['n']} "
+                      f"{s['pss']:.3g} /s; {args.ranks} ranks N={p['n']}"
+                      + (f" ({'+'.join(map(str, per))})" if per else "")
+                      + f" {p['pss']:.3g} /s; E = {e[code]:.2f}", flush=True)
+    tab = table(rows, args.ranks)
+    print()
+    print(tab)
+    if args.out:
+        from .report import machine_line, write_section
+        cmd = (f"python -m ase_lsm.bench weak --ranks {args.ranks} --speed "
+               f"{args.speed:g} --rounds {args.rounds}"
+               + (f" --steps {args.steps}" if args.steps else ""))
+        text = ("## Weak scaling against LAMMPS\n\n" + machine_line(cmd)
+                + " Each round runs LAMMPS serial, LAMMPS on the ranks, ase_lsm "
+                "serial, ase_lsm on the ranks, back to back; one rank's problem is "
+                "the serial one (`ase_lsm/bench/weak.py`)."
+                + "\n\n" + tab)
+        write_section(args.out, f"weak-{args.ranks}ranks", text)
+        print(f"wrote section 'weak-{args.ranks}ranks' of {args.out}")
+    return 0
+
+
+def add_parser(sub):
+    p = sub.add_parser("weak", help="weak-scaling efficiency of ase_lsm and LAMMPS, "
+                       "the same scenes and minutes")
+    p.add_argument("--scenes", nargs="+", default=list(PER_RANK),
+                   choices=list(PER_RANK))
+    p.add_argument("--ranks", type=int, default=2)
+    p.add_argument("--speed", type=float, default=0.03,
+                   help="thermal speed of the particles (default 0.03: moving)")
+    p.add_argument("--rounds", type=int, default=2)
+    p.add_argument("--steps", type=int, default=None,
+                   help="steps per job (default: " + ", ".join(
+                       f"{k} {v}" for k, v in STEPS.items()) + ")")
+    p.add_argument("--out", default=None,
+                   help="write the table into this markdown file's "
+                   "'weak-<N>ranks' section")
+    p.set_defaults(func=run)
+
+
+if __name__ == "__main__":
+    sys.exit(run(__import__("argparse").Namespace(
+        scenes=list(PER_RANK), ranks=2, speed=0.03, rounds=2, steps=None, out=None)))
