@@ -698,7 +698,7 @@ class LatticeSolid(Calculator):
         if rebuild is None:
             rebuild = self._moved_beyond(nl.x_build, x, 0.5 * nl.skin)
         if rebuild:
-            nl.build(x, ctx.radius, self.box, self.per)
+            nl.build(x, ctx.radius, self.box, self.per, keys=ctx.ids)
             self._pairs_built(ctx.n_local)
             self._relink = True
             for rt in self._pair_rts:

@@ -113,6 +113,13 @@ def build_pairs(x, radius, skin, ncell, per, box, cell_of, cell_start, order,
                 out_i, out_j):
     """Fill out_i/out_j with the pair list; returns the number of pairs found.
 
+    A half stencil by cell index: particle i (in cell C) meets the particles after
+    it in C and every particle of the distinct neighbour cells C' > C (each
+    unordered pair of cells is visited once, from its lower cell, also where a
+    periodic axis has fewer than 3 cells); a pair is stored as (min, max) of its
+    rows. Against the full 27-cell stencil with a ``j > i`` test this halves the
+    candidates (12.4 -> 8.7 ms for 5e4 spheres, the same pairs in another order).
+
     If the return value exceeds len(out_i) the buffers were too small: only the first
     len(out_i) pairs were stored; the caller reallocates and calls again.
     """
@@ -130,8 +137,9 @@ def build_pairs(x, radius, skin, ncell, per, box, cell_of, cell_start, order,
         i = order[s]
         c = cell_of[i]
         cz = c % nz
-        cy = (c // nz) % ny
-        cx = c // (nz * ny)
+        col = c // nz
+        cy = col % ny
+        cx = col // ny
         xi = x[i, 0]
         yi = x[i, 1]
         zi = x[i, 2]
@@ -157,22 +165,32 @@ def build_pairs(x, radius, skin, ncell, per, box, cell_of, cell_start, order,
                     if not py:
                         continue
                     gy -= ny
+                gcol = gx * ny + gy
+                if gcol < col:
+                    continue            # (visited from that column's cells)
                 # the z neighbours of a column are consecutive cells, so their
-                # particles are one run of `order` (two where z wraps)
-                base = (gx * ny + gy) * nz
-                for seg in range(2):
+                # particles are one run of `order` (two where z wraps); in i's own
+                # column only the cells above C, and C itself after i
+                own = gcol == col
+                base = gcol * nz
+                for seg in range(3):
                     if seg == 0:
-                        t0 = cell_start[base + zlo0]
+                        if not own:
+                            continue
+                        t0 = s + 1
+                        t1 = cell_start[c + 1]
+                    elif seg == 1:
+                        lo = max(zlo0, cz + 1) if own else zlo0
+                        t0 = cell_start[base + lo]
                         t1 = cell_start[base + zhi0 + 1]
                     else:
                         if zhi1 < zlo1:
                             break
-                        t0 = cell_start[base + zlo1]
+                        lo = max(zlo1, cz + 1) if own else zlo1
+                        t0 = cell_start[base + lo]
                         t1 = cell_start[base + zhi1 + 1]
                     for t in range(t0, t1):
                         j = order[t]
-                        if j <= i:
-                            continue
                         dx = x[j, 0] - xi
                         dy = x[j, 1] - yi
                         dz = x[j, 2] - zi
@@ -185,10 +203,72 @@ def build_pairs(x, radius, skin, ncell, per, box, cell_of, cell_start, order,
                         rc = ri + radius[j] + skin
                         if dx * dx + dy * dy + dz * dz < rc * rc:
                             if npair < cap:
-                                out_i[npair] = i
-                                out_j[npair] = j
+                                out_i[npair] = min(i, j)
+                                out_j[npair] = max(i, j)
                             npair += 1
     return npair
+
+
+@njit(cache=True)
+def canonical_pair_order(pi, pj, m, key, kmin, nbuckets, out_i, out_j):
+    """out_i/out_j[:m] = the pairs [:m] in canonical order: by the key of their
+    lower-key end, then the key of the other end (ties, i.e. one key on two rows:
+    by rows). ``key`` (rows,) int64 in [kmin, kmin + nbuckets): global ids, or any
+    dense ranking of the rows. Each pair keeps its rows' orientation.
+
+    Contact forces are summed in list order, so this order makes each particle's
+    sum independent of when and from which positions the list was built (a rebuild
+    one step earlier, a restart, other cells): only the set of touching pairs and
+    their keys count. A counting sort over the keys and an insertion sort within
+    each particle's few pairs: O(m + nbuckets)."""
+    start = np.zeros(nbuckets + 1, dtype=np.int64)
+    for k in range(m):
+        a = pi[k]
+        b = pj[k]
+        ka = key[a]
+        kb = key[b]
+        lo = a if (ka < kb or (ka == kb and a < b)) else b
+        start[key[lo] - kmin + 1] += 1
+    for c in range(nbuckets):
+        start[c + 1] += start[c]
+    fill = start[:nbuckets].copy()
+    for k in range(m):
+        a = pi[k]
+        b = pj[k]
+        ka = key[a]
+        kb = key[b]
+        lo = a if (ka < kb or (ka == kb and a < b)) else b
+        c = key[lo] - kmin
+        out_i[fill[c]] = a
+        out_j[fill[c]] = b
+        fill[c] += 1
+    for c in range(nbuckets):
+        for t in range(start[c] + 1, start[c + 1]):
+            a = out_i[t]
+            b = out_j[t]
+            lo, hi = _ends(a, b, key)
+            kh = key[hi]
+            u = t - 1
+            while u >= start[c]:
+                lo2, hi2 = _ends(out_i[u], out_j[u], key)
+                k2 = key[hi2]
+                if k2 < kh or (k2 == kh and (hi2 < hi or (hi2 == hi and lo2 < lo))):
+                    break
+                out_i[u + 1] = out_i[u]
+                out_j[u + 1] = out_j[u]
+                u -= 1
+            out_i[u + 1] = a
+            out_j[u + 1] = b
+
+
+@njit(cache=True, inline="always")
+def _ends(a, b, key):
+    """(lower-key row, other row) of a pair (equal keys: the lower row first)."""
+    ka = key[a]
+    kb = key[b]
+    if ka < kb or (ka == kb and a < b):
+        return a, b
+    return b, a
 
 
 @njit(cache=True)

@@ -9,7 +9,8 @@ import math
 
 import numpy as np
 
-from ..kernels.neighbors import (bin_particles, bounds, build_pairs, max_displacement2,
+from ..kernels.neighbors import (bin_particles, bounds, build_pairs,
+                                 canonical_pair_order, max_displacement2,
                                  touching_pairs_sorted)
 from .memory import refuse_huge
 
@@ -55,12 +56,14 @@ def cell_grid(x, h_min, box, per):
                     ncell[d] = cap
                     h[d] = max(h_min, span / (cap - 1))
         # A sparse open domain must not allocate a huge dense grid: at most ~2N cells.
+        # (an open axis of 2 cells merges into 1: n // 2 + 1 would keep it at 2, and
+        # with the periodic axes holding most of the cells the loop never ended)
         while math.prod(int(c) for c in ncell) > cap:
             grow = ~per & (ncell > 1)
             if not grow.any():
                 break
             h[grow] *= 2.0
-            ncell[grow] = np.maximum(1, ncell[grow] // 2 + 1)
+            ncell[grow] = np.where(ncell[grow] > 2, ncell[grow] // 2 + 1, 1)
     return origin, h, ncell
 
 
@@ -177,7 +180,11 @@ class NeighborList:
             return True
         return max_displacement2(x, self.x_build) > (0.5 * self.skin) ** 2
 
-    def build(self, x, radius, box, per):
+    def build(self, x, radius, box, per, keys=None):
+        """Build the list of the particles at ``x``; ``keys`` (rows,) int: the
+        particles' global ids (default: the rows). The pairs come in the canonical
+        order of :func:`~ase_lsm.kernels.neighbors.canonical_pair_order` by these
+        keys, so that contact sums do not depend on when the list was built."""
         n = len(x)
         rmax = float(radius.max()) if n else 0.0
         h_min = 2.0 * rmax + self.skin
@@ -191,6 +198,7 @@ class NeighborList:
             if m <= len(self.pi):
                 break
             self._grow(int(1.25 * m) + 16)
+        self._canonical(m, n, keys)
         if 2 * m + 1024 < len(self.pi):
             # (the first build's capacity of 8 pairs per particle: 3 are used in a 2D
             # lattice) keep 1.25 x the pairs between builds, not the capacity
@@ -201,6 +209,27 @@ class NeighborList:
         self.x_build = x.copy()
         self.nbuilds += 1
         return m
+
+    def _canonical(self, m, n, keys):
+        """Put the pairs [:m] in canonical order (a temporary of 16 B per pair)."""
+        if m < 2:
+            return
+        if keys is None:
+            key, kmin, nb = np.arange(n, dtype=np.int64), 0, n
+        else:
+            key = np.asarray(keys, dtype=np.int64)
+            kmin = int(key.min())
+            nb = int(key.max()) - kmin + 1
+            if nb > 4 * n + 1024:
+                # sparse ids: their ranks (the same order, dense)
+                rank = np.empty(n, dtype=np.int64)
+                rank[np.argsort(key, kind="stable")] = np.arange(n)
+                key, kmin, nb = rank, 0, n
+        out_i = np.empty(m, dtype=np.int64)
+        out_j = np.empty(m, dtype=np.int64)
+        canonical_pair_order(self.pi, self.pj, m, key, kmin, nb, out_i, out_j)
+        self.pi[:m] = out_i
+        self.pj[:m] = out_j
 
     def install(self, pi, pj, x_build, nbuilds):
         """Put a saved list back (its rows in their order: contact forces are summed

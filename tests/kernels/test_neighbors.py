@@ -129,3 +129,52 @@ def test_bounds_equal_numpy_min_max_with_nans():
         assert np.array_equal(lo, x.min(axis=0), equal_nan=True)
         assert np.array_equal(hi, x.max(axis=0), equal_nan=True)
         assert np.isnan(lo[1]) and np.isnan(hi[1]) and np.isfinite(lo[[0, 2]]).all()
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_half_stencil_matches_brute_force_on_small_and_mixed_boxes(seed):
+    # the half stencil by cell index visits each unordered cell pair once: also with
+    # 2 cells on a periodic axis (the -1 and +1 neighbours are one cell), open axes
+    # of 1-2 cells, planar samples and coincident particles; every pair as i < j
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 120))
+    skin = float(rng.uniform(0.01, 0.3))
+    r = rng.uniform(0.05, 0.5, n)
+    h = 2 * r.max() + skin
+    per = rng.random(3) < 0.6
+    # periodic lengths from 2 h (2 cells) up; open extents from below one cell
+    L = np.where(per, rng.uniform(2.0, 6.0, 3) * h, rng.uniform(0.3, 6.0, 3) * h)
+    x = rng.random((n, 3)) * L
+    if seed % 4 == 0:
+        x[:, 2] = 0.0
+    if seed % 5 == 0:
+        x[1:4] = x[0]
+    box = np.where(per, L, 1.0)
+    nl = NeighborList(skin=skin)
+    nl.build(x, r, box, per)
+    got = listed_pairs(nl)
+    assert all(i < j for i, j in got)
+    assert got == brute_pairs(x, r, skin, box, per)
+
+
+def test_cell_grid_of_few_particles_in_a_wide_periodic_slab_terminates():
+    # regression: 10 particles, periodic x and z of 20 cells each (400 > 2N + 27
+    # cells), an open y of 2 cells. The sparse-domain loop halved the open axis with
+    # n // 2 + 1, which keeps 2 cells at 2: it never ended (found by the random test
+    # above). Now the open axis merges to 1 cell and the periodic cells stay.
+    import signal
+    from ase_lsm.state.neighbors import cell_grid
+
+    def hung(*_):
+        raise TimeoutError("cell_grid did not return within 20 s")
+    old = signal.signal(signal.SIGALRM, hung)
+    signal.alarm(20)
+    try:
+        x = np.random.default_rng(0).random((10, 3)) * [20.0, 1.5, 20.0]
+        origin, h, ncell = cell_grid(x, 1.0, np.array([20.0, 1.0, 20.0]),
+                                     np.array([True, False, True]))
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+    assert list(ncell) == [20, 1, 20]
+    assert h[0] == 1.0 and h[2] == 1.0 and h[1] >= 1.0
