@@ -178,3 +178,63 @@ def test_cell_grid_of_few_particles_in_a_wide_periodic_slab_terminates():
         signal.signal(signal.SIGALRM, old)
     assert list(ncell) == [20, 1, 20]
     assert h[0] == 1.0 and h[2] == 1.0 and h[1] >= 1.0
+
+
+def _keyed(nl, keys):
+    m = nl.npairs
+    a, b = keys[nl.pi[:m]], keys[nl.pj[:m]]
+    return np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1)
+
+
+@pytest.mark.parametrize("kind", ["rows", "permuted", "sparse"])
+def test_pairs_come_in_canonical_order_by_key(kind):
+    # the list is sorted by (lower key, higher key) whatever the cells: contact sums
+    # (in list order) then depend only on the touching set and the ids
+    atoms = random_polydisperse(500, [12.0, 10.0, 9.0], 0.2, 0.8, seed=3, dim=3,
+                                pbc=(True, False, True))
+    b, per = geometry_of(atoms)
+    n = len(atoms)
+    rng = np.random.default_rng(0)
+    keys = {"rows": None, "permuted": rng.permutation(n),
+            "sparse": rng.permutation(n) * 1000003 + 7}[kind]
+    nl = NeighborList(skin=0.3)
+    nl.build(atoms.positions, atoms.arrays["radius"], b, per, keys=keys)
+    k = _keyed(nl, np.arange(n) if keys is None else keys)
+    assert len(k) > 1000
+    order = np.lexsort((k[:, 1], k[:, 0]))
+    assert np.array_equal(order, np.arange(len(k))), "not in (lower, higher) key order"
+    # still every pair once, as (min, max) rows
+    assert listed_pairs(nl) == brute_pairs(atoms.positions, atoms.arrays["radius"],
+                                           0.3, b, per)
+    assert np.all(nl.pi[:nl.npairs] < nl.pj[:nl.npairs])
+
+
+def test_order_does_not_depend_on_positions_cells_or_rows():
+    # the same pairs from a translated sample (other cells, other traversal) and from
+    # permuted rows: the same list, pair by pair, in ids
+    atoms = random_polydisperse(400, [20.0, 16.0, 1.0], 0.2, 0.8, seed=4, dim=2)
+    x, r = atoms.positions, atoms.arrays["radius"]
+    b, per = geometry_of(atoms)
+    ids = np.arange(len(x))
+    ref = NeighborList(skin=0.3)
+    ref.build(x, r, b, per, keys=ids)
+    moved = NeighborList(skin=0.3)
+    moved.build(x + [0.37, -0.61, 0.0], r, b, per, keys=ids)   # open box: same pairs
+    assert np.array_equal(_keyed(ref, ids), _keyed(moved, ids))
+    perm = np.random.default_rng(5).permutation(len(x))
+    shuffled = NeighborList(skin=0.3)
+    shuffled.build(x[perm], r[perm], b, per, keys=ids[perm])
+    assert np.array_equal(_keyed(ref, ids), _keyed(shuffled, ids[perm]))
+
+
+def test_duplicate_keys_order_by_rows():
+    # a rank may hold one id twice (a periodic image): equal keys tie-break by row
+    from ase_lsm.kernels.neighbors import canonical_pair_order
+    key = np.array([5, 3, 5, 3, 9], dtype=np.int64)
+    pi = np.array([0, 2, 1, 0, 3, 1], dtype=np.int64)
+    pj = np.array([4, 4, 2, 1, 4, 4], dtype=np.int64)
+    oi, oj = np.empty(6, np.int64), np.empty(6, np.int64)
+    canonical_pair_order(pi, pj, 6, key, 3, 7, oi, oj)
+    # lower-key end, then the other's key, then rows
+    got = [(int(a), int(b)) for a, b in zip(oi, oj)]
+    assert got == [(0, 1), (1, 2), (1, 4), (3, 4), (0, 4), (2, 4)]

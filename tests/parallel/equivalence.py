@@ -20,7 +20,10 @@ from ase_lsm.parallel import (distribute, gather_atoms, gather_bonds, gather_for
                               world)
 from ase_lsm.parallel.gather import _gather_rows
 
-FORCE_TOL = 1e-12
+#: serial and parallel sum every particle's forces in the same order (bonds by id,
+#: contacts in the pair list's canonical order by id): equal bit for bit. Only sums
+#: over ranks (energies, stress, wall forces: Allreduce) keep a rounding tolerance.
+FORCE_TOL = 0.0
 
 
 def thermal(atoms, sigma, seed, dim=2):
@@ -43,7 +46,7 @@ def perturb(atoms, amp, seed, dim=2):
 
 def compare(name, make_atoms, make_effects, steps=100, dt=0.05, amp=0.02, sigma=0.0,
             dyn="lsm", grid=None, setup=None, calc_kw=None, expect_broken=None,
-            expect_migration=False, pos_tol=1e-9, expect_cross=False, dim=None,
+            expect_migration=False, pos_tol=0.0, expect_cross=False, dim=None,
             expect_dissipation=False, perturb_fn=None, loaders=None,
             expect_held_migration=False):
     """...; ``loaders(dyn)`` attaches wall loaders (WallMover, WallServo): then the
@@ -214,7 +217,8 @@ def compare(name, make_atoms, make_effects, steps=100, dt=0.05, amp=0.02, sigma=
         ow_err = np.abs(hp[..., 5:] - hs[..., 5:]).max()
         assert np.abs(fs_w).max() > 0 and np.abs(ws).max() > 0, \
             f"{name}: the walls did no work"
-        assert fw_err <= 1e-9 and ww_err <= 1e-9 and ow_err <= pos_tol, \
+        # (a servo moves its wall by the force summed over ranks: rounding)
+        assert fw_err <= 1e-9 and ww_err <= 1e-9 and ow_err <= 1e-9, \
             f"{name}: wall force history differs by {fw_err:.3g}, work {ww_err:.3g}, " \
             f"origin {ow_err:.3g}"
         walls = (f" wall_force_err={fw_err:.3g} wall_work_err={ww_err:.3g} "
@@ -290,8 +294,7 @@ CASES = {
                                   sigma=0.03, dim=3, expect_broken=(5, 3000)),
     "repulsion": lambda: compare("repulsion", random_gas,
                                  lambda: [lsm.effects.Repulsion(k=1.0)], steps=150,
-                                 amp=0.0, sigma=0.1, expect_migration=True,
-                                 pos_tol=1e-8),
+                                 amp=0.0, sigma=0.1, expect_migration=True),
     "periodic": lambda: compare("periodic",
                                 lambda: lsm.lattice.triangular(32, 24, pbc=True),
                                 bonds_rep(1.02), steps=150, sigma=0.02, dyn="ase",
@@ -299,7 +302,7 @@ CASES = {
     "migration": lambda: compare("migration",
                                  lambda: lsm.lattice.triangular(32, 16, pbc=True),
                                  bonds_rep(None), steps=120, amp=0.005, setup=block,
-                                 expect_migration=True, pos_tol=1e-8),
+                                 expect_migration=True),
     "boundary_break": lambda: compare("boundary_break",
                                       lambda: lsm.lattice.triangular(32, 8),
                                       bonds_rep(1.05), steps=150, amp=0.005,
@@ -314,7 +317,7 @@ CASES = {
         "friction", random_gas,
         lambda: [lsm.effects.Friction(k_n=1.0, k_s=0.8, mu_s=0.6, mu_d=0.5),
                  lsm.effects.Gravity(g=(0.0, -0.02, 0.0))],
-        steps=150, amp=0.0, sigma=0.1, expect_migration=True, pos_tol=1e-8,
+        steps=150, amp=0.0, sigma=0.1, expect_migration=True,
         expect_dissipation=True),
     "damping": lambda: compare(
         "damping", lambda: lsm.lattice.triangular(32, 16, pbc=True),
@@ -322,7 +325,7 @@ CASES = {
                  lsm.effects.Repulsion(k=1.0),
                  lsm.effects.LocalDamping(alpha=0.05),
                  lsm.effects.ViscousDamping(nu=0.02)],
-        steps=120, amp=0.005, setup=block, expect_migration=True, pos_tol=1e-8,
+        steps=120, amp=0.005, setup=block, expect_migration=True,
         expect_dissipation=True),
     # particles exactly on the periodic cell face (x = 0) and on the subdomain
     # boundary (x = L/2 = 16) at the first evaluation (hard case: cell and subdomain
@@ -377,7 +380,7 @@ CASES.update({
                                             fn_max=0.03, fs_max=0.1),
                  lsm.effects.Repulsion(k=1.0)],
         steps=120, amp=0.005, setup=block_spin, dyn="rot", expect_migration=True,
-        expect_broken=(5, 2000), pos_tol=1e-8),
+        expect_broken=(5, 2000)),
     # RotationalFriction in a migrating gas: ghosts carry orientations and the
     # committed reference orientations; contact history migrates
     "rot_friction": lambda: compare(
@@ -385,7 +388,7 @@ CASES.update({
         lambda: [lsm.effects.RotationalFriction(k_n=1.0, k_s=0.8, mu_s=0.6, mu_d=0.5),
                  lsm.effects.Gravity(g=(0.0, -0.02, 0.0))],
         steps=100, amp=0.0, sigma=0.1, setup=spin, dyn="rot", expect_migration=True,
-        pos_tol=1e-8, expect_dissipation=True),
+        expect_dissipation=True),
 })
 
 
@@ -452,8 +455,10 @@ CASES.update({
     "wall_pull_ase": lambda: compare("wall_pull_ase", wall_block, pull_effects,
                                      steps=100, grid=(2, 1, 1), loaders=pull_loaders,
                                      dyn="ase", expect_held_migration=True),
+    # (the servo moves its wall by the force summed over ranks, Allreduce: the
+    # positions may follow it to rounding)
     "wall_servo": lambda: compare("wall_servo", wall_block, servo_effects, steps=400,
-                                  grid=(2, 1, 1), loaders=servo_loaders),
+                                  grid=(2, 1, 1), loaders=servo_loaders, pos_tol=1e-9),
 })
 
 

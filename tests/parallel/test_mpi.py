@@ -3,7 +3,7 @@
 Each test starts ``timeout 120 mpiexec -n 2 python tests/parallel/equivalence.py CASE``
 (the venv's MPICH, through ``mpi_helpers.run_mpi``: its own process group, ended on
 timeout) and asserts on its return code and its ``RESULT`` line; the script
-itself compares forces (<= 1e-12 relative; in practice bit-identical), energy, stress,
+itself compares forces (bit-identical), energy, stress (sums over ranks: 1e-12),
 positions and momenta after a run, and the bond table (same broken bonds, same break
 steps) with a serial run of the same system. The numba kernels are compiled serially
 first, so that ranks never cold-compile concurrently.
@@ -49,7 +49,7 @@ def test_two_ranks_match_serial_by_global_id(case):
     p, _ = run([case])
     line = result_line(p, case)
     fields = dict(kv.split("=", 1) for kv in line.split()[2:] if "=" in kv)
-    assert float(fields["force_err"]) <= 1e-12
+    assert float(fields["force_err"]) == 0.0
     if case in ("repulsion", "migration", "friction", "damping"):
         assert int(fields["migrated"]) > 0
     if case in ("periodic", "periodic3d", "boundary_break", "on_boundary"):
@@ -62,15 +62,15 @@ def test_rotational_scenes_on_two_ranks_match_serial(case):
     # RotationalVerlet under MPI: ghosts carry orientations (refreshed with the
     # positions) and committed reference orientations; RotationalBond frames, loads
     # and energies travel with the bond rows. The script asserts first-evaluation and
-    # last-step torques <= 1e-12 (rel), quaternions and omega after the run, the
+    # last-step torques bit-identical, quaternions and omega after the run, the
     # broken-bond set and break steps, the global rotational kinetic energy
     p, _ = run([case], timeout=200)
     line = result_line(p, case)
     fields = dict(kv.split("=", 1) for kv in line.split()[2:] if "=" in kv)
-    assert float(fields["force_err"]) <= 1e-12
-    assert float(fields["torque_err"]) <= 1e-12
-    assert float(fields["torque_err_last"]) <= 1e-12
-    assert float(fields["quat_err"]) <= 1e-9 and float(fields["omega_err"]) <= 1e-9
+    assert float(fields["force_err"]) == 0.0
+    assert float(fields["torque_err"]) == 0.0
+    assert float(fields["torque_err_last"]) == 0.0
+    assert float(fields["quat_err"]) == 0.0 and float(fields["omega_err"]) == 0.0
     if case != "rot_friction":
         assert int(fields["broken"]) > 0
     if case != "rot_boundary_break":
@@ -118,7 +118,8 @@ def test_walls_and_loaders_on_two_ranks_match_serial(case):
     p, _ = run([case], timeout=200)
     line = result_line(p, case)
     fields = dict(kv.split("=", 1) for kv in line.split()[2:] if "=" in kv)
-    assert float(fields["force_err"]) <= 1e-12
+    assert float(fields["force_err"]) == 0.0
+    # (a servo moves its wall by the force summed over ranks: positions to rounding)
     assert float(fields["pos_err"]) <= 1e-9
     assert float(fields["wall_force_err"]) <= 1e-12
     assert float(fields["wall_work_err"]) <= 1e-12
