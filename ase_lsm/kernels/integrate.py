@@ -196,8 +196,7 @@ def rot_kick_drift(w, tq, m, radius, c_inertia, h, q, dt, dim, q_ref, dq):
     d0 = 2 if dim == 2 else 0
     for a in range(w.shape[0]):
         ok &= _rot_kick_one(w, tq, m, radius, c_inertia, h, d0, a)
-    for a in range(w.shape[0]):
-        _turn(q, a, w[a, 0], w[a, 1], w[a, 2], dt)
+    turn_all(q, w, dt)
     if q_ref.shape[0] == q.shape[0]:
         for a in range(w.shape[0]):
             store_relative_rotation(q, q_ref, a, dq)
@@ -280,6 +279,87 @@ def _turn(q, a, wx, wy, wz, dt):
     q[a, 1] = nx * inv
     q[a, 2] = ny * inv
     q[a, 3] = nz * inv
+
+
+#: particles per block of :func:`turn_all`
+TURN_BLOCK = 64
+
+
+@njit(cache=True)
+def turn_all(q, w, dt):
+    """q[a] <- exp(omega[a] dt) q[a] for every row, bit for bit :func:`_turn`.
+
+    By blocks of :data:`TURN_BLOCK` particles: a block whose turns are all small
+    (the Taylor branch of :func:`half_turn`, the usual case) is copied into columns
+    and turned by :func:`_turn_small`, whose loop the compiler vectorizes (the
+    (N, 4) and (N, 3) rows do not; 0.68 -> 0.43 ms for 5e4 particles measured);
+    a block with a larger turn, or a NaN, takes :func:`_turn` row by row."""
+    h = 0.5 * dt
+    n = w.shape[0]
+    buf = np.empty((7, TURN_BLOCK))
+    for a0 in range(0, n, TURN_BLOCK):
+        m = min(TURN_BLOCK, n - a0)
+        small = True
+        for k in range(m):
+            a = a0 + k
+            wx = w[a, 0]
+            wy = w[a, 1]
+            wz = w[a, 2]
+            buf[0, k] = wx
+            buf[1, k] = wy
+            buf[2, k] = wz
+            buf[3, k] = q[a, 0]
+            buf[4, k] = q[a, 1]
+            buf[5, k] = q[a, 2]
+            buf[6, k] = q[a, 3]
+            small &= (wx * wx + wy * wy + wz * wz) * (h * h) < 2.5e-3
+        if not small:
+            for k in range(m):
+                a = a0 + k
+                _turn(q, a, w[a, 0], w[a, 1], w[a, 2], dt)
+            continue
+        _turn_small(buf, m, dt)
+        for k in range(m):
+            a = a0 + k
+            q[a, 0] = buf[3, k]
+            q[a, 1] = buf[4, k]
+            q[a, 2] = buf[5, k]
+            q[a, 3] = buf[6, k]
+
+
+@njit(cache=True, error_model="numpy")
+def _turn_small(buf, m, dt):
+    """:func:`_turn` on the columns of a block whose turns all take the Taylor branch
+    of :func:`half_turn` (the same operations; omega = 0 leaves q as it is, by a
+    select). No branch and, with numba's numpy error model, no division check: the
+    loop vectorizes. Rows of ``buf``: omega x, y, z; q w, x, y, z (overwritten)."""
+    h = 0.5 * dt
+    for k in range(m):
+        wx = buf[0, k]
+        wy = buf[1, k]
+        wz = buf[2, k]
+        w2 = wx * wx + wy * wy + wz * wz
+        x2 = w2 * (h * h)
+        c = 1.0 - x2 * (0.5 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0 - x2 / 40320.0)))
+        s = h * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5040.0
+                                                                - x2 / 362880.0))))
+        ux = s * wx
+        uy = s * wy
+        uz = s * wz
+        qw = buf[3, k]
+        qx = buf[4, k]
+        qy = buf[5, k]
+        qz = buf[6, k]
+        nw = c * qw - ux * qx - uy * qy - uz * qz
+        nx = c * qx + ux * qw + uy * qz - uz * qy
+        ny = c * qy - ux * qz + uy * qw + uz * qx
+        nz = c * qz + ux * qy - uy * qx + uz * qw
+        inv = 1.0 / np.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+        still = w2 == 0.0
+        buf[3, k] = qw if still else nw * inv
+        buf[4, k] = qx if still else nx * inv
+        buf[5, k] = qy if still else ny * inv
+        buf[6, k] = qz if still else nz * inv
 
 
 @njit(cache=True)

@@ -1,6 +1,7 @@
 """The drift kernels measure the half-skin displacement exactly as the calculator's
 own test does (``max_displacement2``): same figure, bit for bit, and the step they
 take is the one they take without measuring."""
+import pytest
 import numpy as np
 
 from ase_lsm.kernels.integrate import NO_REFERENCE, drift, kick_drift
@@ -56,3 +57,30 @@ def test_half_turn_series_agrees_with_libm_on_both_sides_of_its_switch():
         wn = np.sqrt(w2)
         assert abs(c - np.cos(x)) <= 4.5e-16
         assert abs(s - np.sin(x) / wn) <= 4.5e-16 * abs(np.sin(x) / wn)
+
+
+@pytest.mark.parametrize("n", [0, 1, 63, 64, 65, 1000])
+@pytest.mark.parametrize("scale", [0.0, 0.5, 5.0, 60.0])
+def test_blocked_turn_is_the_row_turn_bit_for_bit(n, scale):
+    # turn_all (blocks of small turns through the vectorized Taylor branch, other
+    # blocks row by row) against rotate_drift (row by row, no clamp): equal bits,
+    # with particles at rest (q untouched), a NaN spin and a large turn in the mix
+    from ase_lsm.kernels.integrate import TURN_BLOCK, rotate_drift, turn_all
+    rng = np.random.default_rng(n + int(10 * scale))
+    q = rng.normal(size=(n, 4))
+    if n:
+        q /= np.linalg.norm(q, axis=1)[:, None]
+    w = rng.normal(0.0, scale, (n, 3))
+    w[::7] = 0.0
+    if n > 70:
+        w[3] = [np.nan, 0.0, 0.0]
+        w[TURN_BLOCK + 5] = [40.0, 0.0, 0.0]      # one large turn: its block by rows
+    a, b = q.copy(), q.copy()
+    for _ in range(3):
+        rotate_drift(a, w, 0.002, np.zeros(0, dtype=np.bool_))
+        turn_all(b, w, 0.002)
+    assert np.array_equal(a, b, equal_nan=True)
+    rest = np.all(w == 0.0, axis=1)
+    assert np.array_equal(b[rest], q[rest])        # at rest: q exactly as it was
+    if scale > 0 and n > 1:
+        assert not np.array_equal(b[~rest], q[~rest])     # the others turned
