@@ -1,5 +1,6 @@
 """Domain decomposition kernels: the owner rank of each position on a regular grid,
-and bond ends mapped from global ids to rows (one pass each)."""
+bond ends mapped from global ids to rows (one pass each), and the rows a rank keeps
+at a migration (:func:`take_rows`)."""
 import numpy as np
 from numba import njit
 
@@ -65,3 +66,34 @@ def localize_dense(ids, lo, id_i, id_j, allow_missing, where, out_i, out_j):
         out_i[b] = pi
         out_j[b] = pj
     return first_bad
+
+
+def take_rows(src, rows, out):
+    """out = src[rows] along the first axis (``np.take(src, rows, axis=0, out=out)``),
+    by a numba loop for 1D and 2D arrays of bools, ints and floats, which numpy's
+    take on narrow 2D rows is 4x slower than (2.3 against 0.6 ms for the ten arrays
+    of 2.6e4 rotating particles); other arrays (a user's strings, 3D) by numpy."""
+    if (src.dtype.kind in "biuf" and src.dtype == out.dtype and src.ndim in (1, 2)
+            and src.flags.c_contiguous and out.flags.c_contiguous
+            and out.shape == (len(rows),) + src.shape[1:]):
+        if src.ndim == 1:
+            _take_rows_1d(src, rows, out)
+        else:
+            _take_rows_2d(src, rows, out)
+    else:
+        np.take(src, rows, axis=0, out=out)
+    return out
+
+
+@njit(cache=True)
+def _take_rows_1d(src, rows, out):
+    for r in range(rows.shape[0]):
+        out[r] = src[rows[r]]
+
+
+@njit(cache=True)
+def _take_rows_2d(src, rows, out):
+    for r in range(rows.shape[0]):
+        a = rows[r]
+        for c in range(src.shape[1]):
+            out[r, c] = src[a, c]

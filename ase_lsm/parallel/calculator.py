@@ -69,6 +69,7 @@ import numpy as np
 
 from ..calculator import LatticeSolid, LSMError, _STEP_CHANGES
 from ..errors import HaltRequested
+from ..kernels.domain import take_rows
 from ..kernels.integrate import NO_REFERENCE
 from ..lattice.particles import ID, RADIUS, QUAT, INERTIA_FACTOR
 from ..state import NeighborList
@@ -559,7 +560,7 @@ class ParallelLatticeSolid(LatticeSolid):
                 old = pa[name]
                 merged_p = np.empty((n_keep + sum(len(g) for g in incoming),)
                                     + old.shape[1:], dtype=old.dtype)
-                np.take(old, keep, axis=0, out=merged_p[:n_keep])
+                take_rows(old, keep, merged_p[:n_keep])
                 at = n_keep
                 for g in incoming:
                     merged_p[at:at + len(g)] = g

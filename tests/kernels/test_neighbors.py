@@ -238,3 +238,4 @@ def test_duplicate_keys_order_by_rows():
     # lower-key end, then the other's key, then rows
     got = [(int(a), int(b)) for a, b in zip(oi, oj)]
     assert got == [(0, 1), (1, 2), (1, 4), (3, 4), (0, 4), (2, 4)]
+
