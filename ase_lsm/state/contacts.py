@@ -14,7 +14,8 @@ touching pairs are carried to the new rows by global id pair (never by local ind
 import numpy as np
 
 from ..kernels.domain import localize_dense
-from ..kernels.history import canonical_history, remap_history, remap_history_rows
+from ..kernels.history import (canonical_history, remap_history,
+                               remap_history_merged, remap_history_rows)
 from ..kernels.integrate import same_values
 
 _NO_MISSING = np.zeros(0, dtype=np.bool_)     # (localize_dense: no end may be absent)
@@ -122,8 +123,10 @@ class ContactTable:
         History is matched by global id pair; vectors are carried in the canonical
         orientation (lower id -> higher id) and turned to each new row's own
         orientation i -> j. When the particle rows are those of the last remap
-        (same ids in the same rows: serial runs between rebuilds), the old rows are
-        bucketed by local row (``remap_history_rows``); when they changed (an MPI
+        (same ids in the same rows: serial runs between rebuilds), the old and new
+        rows, both in the pair lists' canonical order by id, are merged
+        (``remap_history_merged``), or, if either is not in that order, the old rows
+        are bucketed by local row (``remap_history_rows``); when they changed (an MPI
         migration, a loaded state) the old rows are first translated to the new rows
         through a dense id -> row table (``kernels.domain.localize_dense``, as a bond
         table is localized); with sparse ids or an id
@@ -143,7 +146,10 @@ class ContactTable:
         # proposal first)
         t = 1 if self._holds_committed(0) else 0
         target = self._bank(t, len(pi))
-        if old_rows is not None:
+        if same_rows and remap_history_merged(old_rows[0], old_rows[1], ft, d0, slip,
+                                              active, ids, pi, pj, *target) >= 0:
+            pass        # both lists in the canonical order by id: one merge
+        elif old_rows is not None:
             remap_history_rows(old_rows[0], old_rows[1], ft, d0, slip, active,
                                len(ids), pi, pj, *target)
         else:

@@ -238,3 +238,58 @@ def test_consecutive_remaps_reuse_buffers_without_aliasing():
                 np.testing.assert_array_equal(getattr(c, k), v, err_msg=k)
             c.remap(ids, rows[:, 0], rows[:, 1])
     assert all(views)
+
+
+def _canonical(pairs, key):
+    from ase_lsm.kernels.neighbors import canonical_pair_order
+    m = len(pairs)
+    oi, oj = np.empty(m, np.int64), np.empty(m, np.int64)
+    canonical_pair_order(pairs[:, 0].copy(), pairs[:, 1].copy(), m, key,
+                         int(key.min()), int(key.max() - key.min() + 1), oi, oj)
+    return oi, oj
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_merged_remap_equals_the_bucketed_one_on_canonical_lists(seed):
+    # two pair lists over the same rows, both in the canonical order by key (as
+    # NeighborList builds them), rows in either orientation: the merge carries the
+    # same history as the row buckets, and refuses lists out of that order
+    from ase_lsm.kernels.history import remap_history_merged, remap_history_rows
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3, 60))
+    key = rng.permutation(n).astype(np.int64) * int(rng.integers(1, 4)) + 5
+    every = np.array([(i, j) for i in range(n) for j in range(i + 1, n)], np.int64)
+    old = every[rng.random(len(every)) < 0.3]
+    new = every[rng.random(len(every)) < 0.3]
+    if len(old) < 3 or len(new) < 3:
+        old, new = every[:3], every[1:4]
+    for p in (old, new):
+        flip = rng.random(len(p)) < 0.5
+        p[flip] = p[flip][:, ::-1]
+    oi, oj = _canonical(old, key)
+    ni, nj = _canonical(new, key)
+    m = len(oi)
+    ft, d0 = rng.normal(size=(m, 3)), rng.normal(size=(m, 3))
+    slip, act = rng.random(m) < 0.5, rng.random(m) < 0.7
+
+    def out():
+        k = len(ni)
+        return (np.full((k, 3), 7.0), np.full((k, 3), 7.0), np.ones(k, bool),
+                np.ones(k, bool))
+    a, b = out(), out()
+    found = remap_history_merged(oi, oj, ft, d0, slip, act, key, ni, nj, *a)
+    assert found == remap_history_rows(oi, oj, ft, d0, slip, act, n, ni, nj, *b)
+    assert found >= 0
+    for x, y in zip(a, b):
+        assert np.array_equal(x, y)
+    # out of order (old or new list), or an old row naming no particle: refused
+    perm = np.roll(np.arange(m), 1)
+    assert remap_history_merged(oi[perm], oj[perm], ft, d0, slip, act, key, ni, nj,
+                                *out()) == -1
+    perm = np.roll(np.arange(len(ni)), 1)
+    assert remap_history_merged(oi, oj, ft, d0, slip, act, key, ni[perm], nj[perm],
+                                *out()) == -1
+    gone = oi.copy()
+    gone[m // 2] = -1
+    assert remap_history_merged(gone, oj, ft, d0, slip, act, key, ni, nj,
+                                *out()) == -1
