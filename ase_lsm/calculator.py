@@ -301,6 +301,11 @@ class LatticeSolid(Calculator):
                 # its pending proposals: there are none)
                 self._p_eval = None
 
+    def changed_beyond_momenta(self, changes):
+        """Did the change ``check_state`` returned touch more than the momenta (an
+        energy source the budget cannot see: the stability guard re-bases)?"""
+        return bool(set(changes) - {"momenta"})
+
     def check_state(self, atoms, tol=1e-15):
         self.sync(atoms)
         s = self._snap

@@ -112,7 +112,10 @@ class StabilityGuard:
         stop at the same point and the rescue is collective."""
         bad = self._speed_problem(vmax)
         if self.parallel:
-            self.dyn.atoms.calc.halt_reason = bad
+            # (with a non-finite force of the last step, kept by after_step: both ride
+            # in the same reduction)
+            self.dyn.atoms.calc.halt_reason = self._bad or bad
+            self._bad = None
         elif bad:
             raise HaltRequested(bad)
 
@@ -140,17 +143,15 @@ class StabilityGuard:
         calc = dyn.atoms.calc
         bad = None if forces_ok else "non-finite forces (NaN or inf)"
         if self.parallel:
-            # one reduction every second step for both flags (a non-finite energy is
-            # already seen by every rank through the calculator's own reduction)
+            # no reduction of its own: a non-finite force stops every rank at the next
+            # force call, through the calculator's flags reduction (as the speed check
+            # does; the rescue restores the last good state either way), and an
+            # observer's change is already global (note_change); a non-finite energy
+            # is seen by every rank through the calculator's own sum
             self._bad = self._bad or bad
-            if calc.nsteps % 2 == 0 or calc.nsteps % self.every == 0:
-                flags = calc.global_sums([1.0 if self._bad else 0.0,
-                                          float(self._moved)])
-                bad_local, self._bad, self._moved = self._bad, None, False
-                if flags[0] > 0:
-                    self.fail(bad_local or "another rank detected a blow-up")
-                if flags[1] > 0:
-                    self.driven = True
+            if self._moved:
+                self.driven = True
+                self._moved = False
         else:
             if bad:
                 self.fail(bad)
@@ -190,9 +191,10 @@ class StabilityGuard:
         """Before a step: an observer (or the user between runs) changed the state
         (``calc.check_state`` names what). Anything but momenta is an energy source
         the budget cannot see (a prescribed source, grown radii): the next energy
-        check then re-bases instead of testing. (Local; reduced with the step's
-        other flags in :meth:`after_step`.)"""
-        if set(changes) - {"momenta"}:
+        check then re-bases instead of testing. (Under MPI the calculator's
+        collective check tells whether that happened on any rank, so every rank
+        decides alike.)"""
+        if self.dyn.atoms.calc.changed_beyond_momenta(changes):
             self._moved = True
 
     def _check_energy(self, evaluated=False):

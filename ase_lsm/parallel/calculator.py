@@ -141,13 +141,17 @@ class ParallelLatticeSolid(LatticeSolid):
         self.t_decorate = 0.0
         self.nmigrations = 0
         self.t_rebuild_wait = 0.0
+        self._beyond_momenta = False
 
     # ------------------------------------------------------------- collective ASE glue
     def check_state(self, atoms, tol=1e-15):
         changes = super().check_state(atoms, tol)
         flags = allreduce(self.comm, [1.0 if changes else 0.0,
                                       1.0 if "positions" in changes else 0.0,
-                                      1.0 if "inputs" in changes else 0.0], "max")
+                                      1.0 if "inputs" in changes else 0.0,
+                                      float(super().changed_beyond_momenta(changes))],
+                          "max")
+        self._beyond_momenta = bool(flags[3])
         # "positions" and "inputs" are global: the wall work booking (exact when no
         # particle moved anywhere) and the committed-positions flag agree on all ranks
         for name, flag in (("positions", flags[1]), ("inputs", flags[2])):
@@ -157,6 +161,11 @@ class ParallelLatticeSolid(LatticeSolid):
             changes = ["positions"]   # another rank changed: evaluate together
         return changes
 
+
+    def changed_beyond_momenta(self, changes):
+        """On any rank, at the last (collective) :meth:`check_state`: the same
+        answer on every rank."""
+        return self._beyond_momenta
 
     def _reduce(self, values, op="sum"):
         return np.asarray(allreduce(self.comm, list(values), op), dtype=float)
@@ -205,7 +214,7 @@ class ParallelLatticeSolid(LatticeSolid):
         if flags[3]:
             # the stability guard stops the run here, on every rank at once
             raise HaltRequested(halt or "another rank found a particle moving too "
-                                "fast (see its message)")
+                                "fast or non-finite forces (see its message)")
         flags = np.concatenate([flags[:3], flags[4:]])
         k = len(agree)
         if k and np.any(flags[3:3 + k] != -flags[3 + k:3 + 2 * k]):

@@ -65,3 +65,78 @@ def test_a_particle_launched_across_the_cut_is_rescued_on_every_rank(tmp_path):
     from ase_lsm.io import read_checkpoint
     r = read_checkpoint(tmp_path / "rescue.h5")
     assert r.atoms.calc.nsteps == 50 and len(r.atoms) == 24 * 12
+
+
+NAN_SCRIPT = r"""
+import sys
+from dataclasses import dataclass
+from typing import ClassVar, Optional
+import numpy as np
+from numba import njit
+import ase_lsm as lsm
+import ase_lsm.parallel
+from ase_lsm.effects import Effect
+from ase_lsm.effects.pair import ContactLawRuntime
+from ase_lsm.errors import LSMError
+
+
+@njit(cache=True)
+def breaks_down(r, ri, rj, p):
+    # a user law with a bug: NaN force (finite energy) beyond an overlap of 0.1
+    d = ri + rj - r
+    f = p[0] * d if d < 0.1 else np.nan
+    return f, 0.5 * p[0] * d * d, 0.0
+
+
+@dataclass(frozen=True)
+class Faulty(Effect):
+    k: float
+    tags: Optional[tuple] = None
+    kind: ClassVar[str] = "pair"
+    Runtime: ClassVar[type] = ContactLawRuntime
+    law = staticmethod(breaks_down)
+
+    def law_params(self):
+        return np.array([self.k])
+
+
+comm = lsm.parallel.world()
+out = sys.argv[1]
+# two pairs far apart, one on each rank; only the left pair closes in (0.5 each way)
+x = np.array([[1.0, 1.0, 0.0], [2.5, 1.0, 0.0], [10.0, 1.0, 0.0], [11.5, 1.0, 0.0]])
+atoms = lsm.lattice.make_particles(x, 0.5, 1.0, cell=[13.0, 2.0, 1.0])
+atoms.info["lsm_dim"] = 2
+atoms.set_momenta([[0.5, 0, 0], [-0.5, 0, 0], [0, 0, 0], [0, 0, 0]])
+atoms = lsm.parallel.distribute(atoms, grid=(2, 1, 1))
+atoms.calc = lsm.LatticeSolid([Faulty(k=1.0)])
+dyn = lsm.md.LSMVerlet(atoms, timestep=0.01, rescue=out + "/rescue.h5")
+try:
+    dyn.run(200)
+    print("NOFAIL", comm.rank, flush=True)
+except LSMError as err:
+    with open(out + f"/err{comm.rank}.txt", "w") as f:
+        f.write(str(err))
+"""
+
+
+@pytest.mark.mpi
+def test_non_finite_forces_on_one_rank_stop_every_rank(tmp_path):
+    # the NaN force appears on rank 0 only (its pair closes in); the guard keeps no
+    # reduction of its own under MPI: the verdict rides in the next force call's
+    # flags reduction, so both ranks stop there, restore the same good state and
+    # raise, with the diagnosis on the rank that saw it
+    script = tmp_path / "nan.py"
+    script.write_text(NAN_SCRIPT)
+    p = run_mpi([sys.executable, script, tmp_path], n=2, timeout=120)
+    assert p.returncode == 0, p.stdout + p.stderr[-3000:]
+    assert "NOFAIL" not in p.stdout
+    msgs = [(tmp_path / f"err{r}.txt").read_text() for r in (0, 1)]
+    assert "non-finite forces (NaN or inf)" in msgs[0], msgs[0]
+    assert "another rank found a particle moving too fast or non-finite forces" \
+        in msgs[1], msgs[1]
+    steps = {m.split("unstable at step ")[1].split(":")[0] for m in msgs}
+    assert len(steps) == 1, msgs          # the same step on both ranks
+    # contact at t = 0.5 (step 50), overlap 0.1 after 0.1 more: the good state
+    # restored is the snapshot of step 50 (every 50 steps after a passed check)
+    for m in msgs:
+        assert "(step 50)" in m and "rescue.h5" in m, m
