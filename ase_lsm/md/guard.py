@@ -7,8 +7,9 @@
   particles tunnel through each other, lsm-physics.md 5.9; moving more than the skin
   is fine, the neighbour list is checked before every evaluation) and no NaN
   velocity (under MPI the verdict rides in the calculator's first reduction);
-* every step, after it: all forces finite (NaN/inf; under MPI the flag is reduced
-  every second step);
+* every step, after it: all forces finite (NaN/inf; under MPI the verdict rides in
+  the next force call's flags reduction, like the speed check's: no reduction of
+  the guard's own);
 * every ``every`` steps: the energy budget total (kinetic + potential + released +
   dissipated - wall work, a constant of the dynamics) has not grown by more than
   ``energy_growth`` x the largest energy scale seen so far (an unstable mode grows
