@@ -380,12 +380,19 @@ def table(rows, version):
     return "\n".join(out)
 
 
-def run(args):
+def announce():
+    """Print which LAMMPS is compared (or that none is), compile ase_lsm's kernels;
+    returns the LAMMPS version or None."""
     version = lammps_version()
     print(f"LAMMPS: {version or 'not found (pip install lammps) - ase_lsm only'}",
           flush=True)
     from .throughput import warm
     warm()
+    return version
+
+
+def run(args):
+    version = announce()
     rows = []
     ranks = getattr(args, "ranks", 1)
     on = f", {ranks} ranks" if ranks > 1 else ""

@@ -18,8 +18,7 @@ distributed code whose ranks share its cores and memory bandwidth.
 """
 import sys
 
-from .lammps import (SCENES, lammps_version, run_ase_lsm, run_ase_lsm_mpi,
-                     run_lammps)
+from .lammps import SCENES, announce, run_ase_lsm, run_ase_lsm_mpi, run_lammps
 
 #: cells of one rank's problem per scene (the serial problem)
 PER_RANK = {"tri2d": (256, 256), "fcc3d": (29, 29, 29)}
@@ -65,11 +64,7 @@ def table(rows, ranks):
 
 
 def run(args):
-    version = lammps_version()
-    print(f"LAMMPS: {version or 'not found (pip install lammps) - ase_lsm only'}",
-          flush=True)
-    from .throughput import warm
-    warm()
+    version = announce()
     rows = []
     for scene in args.scenes:
         steps = args.steps or STEPS[scene]

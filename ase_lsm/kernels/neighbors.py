@@ -223,24 +223,16 @@ def canonical_pair_order(pi, pj, m, key, kmin, nbuckets, out_i, out_j):
     each particle's few pairs: O(m + nbuckets)."""
     start = np.zeros(nbuckets + 1, dtype=np.int64)
     for k in range(m):
-        a = pi[k]
-        b = pj[k]
-        ka = key[a]
-        kb = key[b]
-        lo = a if (ka < kb or (ka == kb and a < b)) else b
+        lo, _ = _ends(pi[k], pj[k], key)
         start[key[lo] - kmin + 1] += 1
     for c in range(nbuckets):
         start[c + 1] += start[c]
     fill = start[:nbuckets].copy()
     for k in range(m):
-        a = pi[k]
-        b = pj[k]
-        ka = key[a]
-        kb = key[b]
-        lo = a if (ka < kb or (ka == kb and a < b)) else b
+        lo, _ = _ends(pi[k], pj[k], key)
         c = key[lo] - kmin
-        out_i[fill[c]] = a
-        out_j[fill[c]] = b
+        out_i[fill[c]] = pi[k]
+        out_j[fill[c]] = pj[k]
         fill[c] += 1
     for c in range(nbuckets):
         for t in range(start[c] + 1, start[c + 1]):
