@@ -122,7 +122,7 @@ def test_floor_driver_integrates_with_fixed_forces():
     f = atoms.get_forces()
     x0 = atoms.positions.copy()
     p0 = atoms.get_momenta()
-    atoms.calc = bl._FixedForces(f)
+    atoms.calc = bl.FixedForces(f)
     VelocityVerlet(atoms, timestep=dt).run(1)
     np.testing.assert_allclose(atoms.positions,
                                x0 + dt * (p0 + 0.5 * dt * f) / atoms.get_masses()[:, None],

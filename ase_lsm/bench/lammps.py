@@ -112,7 +112,7 @@ def build(scene, size=None, speed=None):
     raise ValueError(f"unknown scene {scene!r}; choose from {list(SCENES)}")
 
 
-class _FixedForces:
+class FixedForces:
     """A stand-in calculator for ASE's floor: the scene's first forces, handed back
     with no state check, no copy and no work (not an ASE calculator: it fulfils only
     what VelocityVerlet calls)."""
@@ -133,7 +133,7 @@ def run_ase_lsm(scene, steps, driver=None, size=None, speed=None):
     atoms, dt, kind = build(scene, size, speed)
     atoms.get_forces()
     if driver == "floor":
-        atoms.calc = _FixedForces(atoms.get_forces())
+        atoms.calc = FixedForces(atoms.get_forces())
         driver = "ase"
     driver = driver or kind
     cls = {"ase": VelocityVerlet, "lsm": lsm.md.LSMVerlet,

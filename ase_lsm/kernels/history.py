@@ -10,6 +10,8 @@ lists' size beyond the table.
 import numpy as np
 from numba import njit
 
+from .neighbors import order_before, pair_order_key
+
 _EMPTY = -1
 
 
@@ -113,34 +115,12 @@ def remap_history(old_keys, old_sign, ft, d0, slip, active, id_i, id_j,
     return found
 
 
-@njit(cache=True, inline="always")
-def _order_key(a, b, key):
-    """(key of the lower-key end, key of the other, its row, the lower end's row):
-    the sort key of ``neighbors.canonical_pair_order``."""
-    ka = key[a]
-    kb = key[b]
-    if ka < kb or (ka == kb and a < b):
-        return ka, kb, b, a
-    return kb, ka, a, b
-
-
-@njit(cache=True, inline="always")
-def _before(a0, a1, a2, a3, b0, b1, b2, b3):
-    """(a0, a1, a2, a3) < (b0, b1, b2, b3), lexicographically."""
-    if a0 != b0:
-        return a0 < b0
-    if a1 != b1:
-        return a1 < b1
-    if a2 != b2:
-        return a2 < b2
-    return a3 < b3
-
-
 @njit(cache=True)
 def remap_history_merged(old_ri, old_rj, ft, d0, slip, active, key, pi, pj,
                          new_ft, new_d0, new_slip, new_active):
     """:func:`remap_history_rows` for two lists in the canonical order of ``key``
-    (``neighbors.canonical_pair_order``; the old rows are those of the last list,
+    (``neighbors.canonical_pair_order``, compared by ``neighbors.pair_order_key``;
+    the old rows are those of the last list,
     the new ones of the rebuilt list, over the same particle rows): one merge of the
     two sequences, no buckets. Returns the number of rows that found their history,
     or -1 if either list turns out not to be in that order, or an old row names no
@@ -153,21 +133,21 @@ def remap_history_merged(old_ri, old_rj, ft, d0, slip, active, key, pi, pj,
     if n_old:
         if old_ri[0] < 0 or old_rj[0] < 0:
             return -1
-        c0, c1, c2, c3 = _order_key(old_ri[0], old_rj[0], key)
+        c0, c1, c2, c3 = pair_order_key(old_ri[0], old_rj[0], key)
     q0 = q1 = q2 = q3 = np.int64(-1)
     for m in range(pi.shape[0]):
-        t0, t1, t2, t3 = _order_key(pi[m], pj[m], key)
-        if m and not _before(q0, q1, q2, q3, t0, t1, t2, t3):
+        t0, t1, t2, t3 = pair_order_key(pi[m], pj[m], key)
+        if m and not order_before(q0, q1, q2, q3, t0, t1, t2, t3):
             return -1                   # the new list is not in canonical order
         q0, q1, q2, q3 = t0, t1, t2, t3
-        while s < n_old and _before(c0, c1, c2, c3, t0, t1, t2, t3):
+        while s < n_old and order_before(c0, c1, c2, c3, t0, t1, t2, t3):
             s += 1
             if s < n_old:
                 if old_ri[s] < 0 or old_rj[s] < 0:
                     return -1
                 p0, p1, p2, p3 = c0, c1, c2, c3
-                c0, c1, c2, c3 = _order_key(old_ri[s], old_rj[s], key)
-                if not _before(p0, p1, p2, p3, c0, c1, c2, c3):
+                c0, c1, c2, c3 = pair_order_key(old_ri[s], old_rj[s], key)
+                if not order_before(p0, p1, p2, p3, c0, c1, c2, c3):
                     return -1           # the old rows are not in canonical order
         if (s < n_old and active[s] and c0 == t0 and c1 == t1 and c2 == t2
                 and c3 == t3):
@@ -183,8 +163,8 @@ def remap_history_merged(old_ri, old_rj, ft, d0, slip, active, key, pi, pj,
         if old_ri[s] < 0 or old_rj[s] < 0:
             return -1
         p0, p1, p2, p3 = c0, c1, c2, c3
-        c0, c1, c2, c3 = _order_key(old_ri[s], old_rj[s], key)
-        if not _before(p0, p1, p2, p3, c0, c1, c2, c3):
+        c0, c1, c2, c3 = pair_order_key(old_ri[s], old_rj[s], key)
+        if not order_before(p0, p1, p2, p3, c0, c1, c2, c3):
             return -1
     return found
 

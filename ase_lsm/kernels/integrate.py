@@ -7,7 +7,7 @@ import numpy as np
 from numba import njit
 
 from .geometry import displacement2
-from .quaternion import store_relative_rotation
+from .quaternion import relative_rotations
 
 #: ``x_ref`` of :func:`kick_drift` / :func:`drift` when there is nothing to compare
 NO_REFERENCE = np.zeros((0, 3))
@@ -198,8 +198,7 @@ def rot_kick_drift(w, tq, m, radius, c_inertia, h, q, dt, dim, q_ref, dq):
         ok &= _rot_kick_one(w, tq, m, radius, c_inertia, h, d0, a)
     turn_all(q, w, dt)
     if q_ref.shape[0] == q.shape[0]:
-        for a in range(w.shape[0]):
-            store_relative_rotation(q, q_ref, a, dq)
+        relative_rotations(q, q_ref, dq)
     return ok
 
 
@@ -237,6 +236,10 @@ def inverse_inertia(m, radius, c, out):
     return out
 
 
+#: the square of the half angle below which :func:`half_turn` takes its series
+SERIES_X2 = 2.5e-3
+
+
 @njit(cache=True, inline="always")
 def half_turn(w2, dt):
     """(cos(x), sin(x) / |omega|) of the half angle x = |omega| dt / 2, |omega|^2 = w2.
@@ -247,13 +250,31 @@ def half_turn(w2, dt):
     of the rotational drift; larger turns call libm."""
     h = 0.5 * dt
     x2 = w2 * (h * h)
-    if x2 < 2.5e-3:
-        c = 1.0 - x2 * (0.5 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0 - x2 / 40320.0)))
-        s = h * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5040.0
-                                                                - x2 / 362880.0))))
-        return c, s
+    if x2 < SERIES_X2:
+        return _half_turn_series(x2, h)
     wn = np.sqrt(w2)
     return np.cos(h * wn), np.sin(h * wn) / wn
+
+
+@njit(cache=True, inline="always")
+def _half_turn_series(x2, h):
+    """(cos(x), sin(x) / |omega|) by their Taylor series to x^8, x^2 = ``x2``,
+    h = dt / 2 (:func:`half_turn` below :data:`SERIES_X2`)."""
+    c = 1.0 - x2 * (0.5 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0 - x2 / 40320.0)))
+    s = h * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5040.0
+                                                            - x2 / 362880.0))))
+    return c, s
+
+
+@njit(cache=True, inline="always")
+def _left_turn(c, ux, uy, uz, qw, qx, qy, qz):
+    """(c, u) q, normalised: the turned unit quaternion (w, x, y, z)."""
+    nw = c * qw - ux * qx - uy * qy - uz * qz
+    nx = c * qx + ux * qw + uy * qz - uz * qy
+    ny = c * qy - ux * qz + uy * qw + uz * qx
+    nz = c * qz + ux * qy - uy * qx + uz * qw
+    inv = 1.0 / np.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    return nw * inv, nx * inv, ny * inv, nz * inv
 
 
 @njit(cache=True, inline="always")
@@ -263,22 +284,8 @@ def _turn(q, a, wx, wy, wz, dt):
     if w2 == 0.0:
         return
     c, s = half_turn(w2, dt)
-    ux = s * wx
-    uy = s * wy
-    uz = s * wz
-    qw = q[a, 0]
-    qx = q[a, 1]
-    qy = q[a, 2]
-    qz = q[a, 3]
-    nw = c * qw - ux * qx - uy * qy - uz * qz
-    nx = c * qx + ux * qw + uy * qz - uz * qy
-    ny = c * qy - ux * qz + uy * qw + uz * qx
-    nz = c * qz + ux * qy - uy * qx + uz * qw
-    inv = 1.0 / np.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-    q[a, 0] = nw * inv
-    q[a, 1] = nx * inv
-    q[a, 2] = ny * inv
-    q[a, 3] = nz * inv
+    q[a, 0], q[a, 1], q[a, 2], q[a, 3] = _left_turn(
+        c, s * wx, s * wy, s * wz, q[a, 0], q[a, 1], q[a, 2], q[a, 3])
 
 
 #: particles per block of :func:`turn_all`
@@ -292,7 +299,7 @@ def turn_all(q, w, dt):
     By blocks of :data:`TURN_BLOCK` particles: a block whose turns are all small
     (the Taylor branch of :func:`half_turn`, the usual case) is copied into columns
     and turned by :func:`_turn_small`, whose loop the compiler vectorizes (the
-    (N, 4) and (N, 3) rows do not; 0.68 -> 0.43 ms for 5e4 particles measured);
+    (N, 4) and (N, 3) rows do not; 0.64 -> 0.39 ms for 5e4 particles measured);
     a block with a larger turn, or a NaN, takes :func:`_turn` row by row."""
     h = 0.5 * dt
     n = w.shape[0]
@@ -312,7 +319,7 @@ def turn_all(q, w, dt):
             buf[4, k] = q[a, 1]
             buf[5, k] = q[a, 2]
             buf[6, k] = q[a, 3]
-            small &= (wx * wx + wy * wy + wz * wz) * (h * h) < 2.5e-3
+            small &= (wx * wx + wy * wy + wz * wz) * (h * h) < SERIES_X2
         if not small:
             for k in range(m):
                 a = a0 + k
@@ -339,27 +346,17 @@ def _turn_small(buf, m, dt):
         wy = buf[1, k]
         wz = buf[2, k]
         w2 = wx * wx + wy * wy + wz * wz
-        x2 = w2 * (h * h)
-        c = 1.0 - x2 * (0.5 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0 - x2 / 40320.0)))
-        s = h * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5040.0
-                                                                - x2 / 362880.0))))
-        ux = s * wx
-        uy = s * wy
-        uz = s * wz
+        c, s = _half_turn_series(w2 * (h * h), h)
         qw = buf[3, k]
         qx = buf[4, k]
         qy = buf[5, k]
         qz = buf[6, k]
-        nw = c * qw - ux * qx - uy * qy - uz * qz
-        nx = c * qx + ux * qw + uy * qz - uz * qy
-        ny = c * qy - ux * qz + uy * qw + uz * qx
-        nz = c * qz + ux * qy - uy * qx + uz * qw
-        inv = 1.0 / np.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+        nw, nx, ny, nz = _left_turn(c, s * wx, s * wy, s * wz, qw, qx, qy, qz)
         still = w2 == 0.0
-        buf[3, k] = qw if still else nw * inv
-        buf[4, k] = qx if still else nx * inv
-        buf[5, k] = qy if still else ny * inv
-        buf[6, k] = qz if still else nz * inv
+        buf[3, k] = qw if still else nw
+        buf[4, k] = qx if still else nx
+        buf[5, k] = qy if still else ny
+        buf[6, k] = qz if still else nz
 
 
 @njit(cache=True)

@@ -211,10 +211,11 @@ def build_pairs(x, radius, skin, ncell, per, box, cell_of, cell_start, order,
 
 @njit(cache=True)
 def canonical_pair_order(pi, pj, m, key, kmin, nbuckets, out_i, out_j):
-    """out_i/out_j[:m] = the pairs [:m] in canonical order: by the key of their
-    lower-key end, then the key of the other end (ties, i.e. one key on two rows:
-    by rows). ``key`` (rows,) int64 in [kmin, kmin + nbuckets): global ids, or any
-    dense ranking of the rows. Each pair keeps its rows' orientation.
+    """out_i/out_j[:m] = the pairs [:m] in canonical order, :func:`pair_order_key`:
+    by the key of their lower-key end, then the key of the other end (ties, i.e.
+    one key on two rows: by rows). ``key`` (rows,) int64 in [kmin, kmin +
+    nbuckets): global ids, or any dense ranking of the rows. Each pair keeps its
+    rows' orientation.
 
     Contact forces are summed in list order, so this order makes each particle's
     sum independent of when and from which positions the list was built (a rebuild
@@ -223,14 +224,14 @@ def canonical_pair_order(pi, pj, m, key, kmin, nbuckets, out_i, out_j):
     each particle's few pairs: O(m + nbuckets)."""
     start = np.zeros(nbuckets + 1, dtype=np.int64)
     for k in range(m):
-        lo, _ = _ends(pi[k], pj[k], key)
-        start[key[lo] - kmin + 1] += 1
+        k_lo, _, _, _ = pair_order_key(pi[k], pj[k], key)
+        start[k_lo - kmin + 1] += 1
     for c in range(nbuckets):
         start[c + 1] += start[c]
     fill = start[:nbuckets].copy()
     for k in range(m):
-        lo, _ = _ends(pi[k], pj[k], key)
-        c = key[lo] - kmin
+        k_lo, _, _, _ = pair_order_key(pi[k], pj[k], key)
+        c = k_lo - kmin
         out_i[fill[c]] = pi[k]
         out_j[fill[c]] = pj[k]
         fill[c] += 1
@@ -238,13 +239,11 @@ def canonical_pair_order(pi, pj, m, key, kmin, nbuckets, out_i, out_j):
         for t in range(start[c] + 1, start[c + 1]):
             a = out_i[t]
             b = out_j[t]
-            lo, hi = _ends(a, b, key)
-            kh = key[hi]
+            t0, t1, t2, t3 = pair_order_key(a, b, key)
             u = t - 1
             while u >= start[c]:
-                lo2, hi2 = _ends(out_i[u], out_j[u], key)
-                k2 = key[hi2]
-                if k2 < kh or (k2 == kh and (hi2 < hi or (hi2 == hi and lo2 < lo))):
+                u0, u1, u2, u3 = pair_order_key(out_i[u], out_j[u], key)
+                if order_before(u0, u1, u2, u3, t0, t1, t2, t3):
                     break
                 out_i[u + 1] = out_i[u]
                 out_j[u + 1] = out_j[u]
@@ -254,13 +253,28 @@ def canonical_pair_order(pi, pj, m, key, kmin, nbuckets, out_i, out_j):
 
 
 @njit(cache=True, inline="always")
-def _ends(a, b, key):
-    """(lower-key row, other row) of a pair (equal keys: the lower row first)."""
+def pair_order_key(a, b, key):
+    """The canonical sort key of the pair of rows (a, b): (key of the lower-key end,
+    key of the other end, the other end's row, the lower end's row); equal keys:
+    the lower row is the lower end."""
     ka = key[a]
     kb = key[b]
     if ka < kb or (ka == kb and a < b):
-        return a, b
-    return b, a
+        return ka, kb, b, a
+    return kb, ka, a, b
+
+
+@njit(cache=True, inline="always")
+def order_before(a0, a1, a2, a3, b0, b1, b2, b3):
+    """(a0, a1, a2, a3) < (b0, b1, b2, b3), lexicographically (two
+    :func:`pair_order_key`)."""
+    if a0 != b0:
+        return a0 < b0
+    if a1 != b1:
+        return a1 < b1
+    if a2 != b2:
+        return a2 < b2
+    return a3 < b3
 
 
 @njit(cache=True)

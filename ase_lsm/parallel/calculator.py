@@ -161,7 +161,6 @@ class ParallelLatticeSolid(LatticeSolid):
             changes = ["positions"]   # another rank changed: evaluate together
         return changes
 
-
     def changed_beyond_momenta(self, changes):
         """On any rank, at the last (collective) :meth:`check_state`: the same
         answer on every rank."""

@@ -35,8 +35,12 @@ def launch():
                 p[k, 0] = 9.0          # |v| dt = 0.9 > R/2 = 0.25
                 atoms.set_momenta(p)
 dyn.attach(launch, interval=1)
+"""
+
+#: the end of each script: run, and each rank writes the LSMError it raised
+REPORT = r"""
 try:
-    dyn.run(100)
+    dyn.run(STEPS)
     print("NOFAIL", comm.rank, flush=True)
 except LSMError as err:
     with open(out + f"/err{comm.rank}.txt", "w") as f:
@@ -44,14 +48,20 @@ except LSMError as err:
 """
 
 
-@pytest.mark.mpi
-def test_a_particle_launched_across_the_cut_is_rescued_on_every_rank(tmp_path):
-    script = tmp_path / "launch.py"
-    script.write_text(SCRIPT)
-    p = run_mpi([sys.executable, script, tmp_path], n=2, timeout=120)
+def rescue_messages(tmp_path, script, steps):
+    """Run ``script`` + :data:`REPORT` for ``steps`` on 2 ranks (under a timeout);
+    the two ranks' error messages (the run must have stopped on both)."""
+    path = tmp_path / "run.py"
+    path.write_text(script + f"STEPS = {steps}\n" + REPORT)
+    p = run_mpi([sys.executable, path, tmp_path], n=2, timeout=120)
     assert p.returncode == 0, p.stdout + p.stderr[-3000:]
     assert "NOFAIL" not in p.stdout
-    msgs = [(tmp_path / f"err{r}.txt").read_text() for r in (0, 1)]
+    return [(tmp_path / f"err{r}.txt").read_text() for r in (0, 1)]
+
+
+@pytest.mark.mpi
+def test_a_particle_launched_across_the_cut_is_rescued_on_every_rank(tmp_path):
+    msgs = rescue_messages(tmp_path, SCRIPT, 100)
     for m in msgs:
         # the same diagnosis on both ranks, naming the speed, not the halo
         assert "moves" in m and "x its radius in one step" in m or \
@@ -110,12 +120,6 @@ atoms.set_momenta([[0.5, 0, 0], [-0.5, 0, 0], [0, 0, 0], [0, 0, 0]])
 atoms = lsm.parallel.distribute(atoms, grid=(2, 1, 1))
 atoms.calc = lsm.LatticeSolid([Faulty(k=1.0)])
 dyn = lsm.md.LSMVerlet(atoms, timestep=0.01, rescue=out + "/rescue.h5")
-try:
-    dyn.run(200)
-    print("NOFAIL", comm.rank, flush=True)
-except LSMError as err:
-    with open(out + f"/err{comm.rank}.txt", "w") as f:
-        f.write(str(err))
 """
 
 
@@ -125,12 +129,7 @@ def test_non_finite_forces_on_one_rank_stop_every_rank(tmp_path):
     # reduction of its own under MPI: the verdict rides in the next force call's
     # flags reduction, so both ranks stop there, restore the same good state and
     # raise, with the diagnosis on the rank that saw it
-    script = tmp_path / "nan.py"
-    script.write_text(NAN_SCRIPT)
-    p = run_mpi([sys.executable, script, tmp_path], n=2, timeout=120)
-    assert p.returncode == 0, p.stdout + p.stderr[-3000:]
-    assert "NOFAIL" not in p.stdout
-    msgs = [(tmp_path / f"err{r}.txt").read_text() for r in (0, 1)]
+    msgs = rescue_messages(tmp_path, NAN_SCRIPT, 200)
     assert "non-finite forces (NaN or inf)" in msgs[0], msgs[0]
     assert "another rank found a particle moving too fast or non-finite forces" \
         in msgs[1], msgs[1]
