@@ -1,6 +1,7 @@
 """ase_lsm against LAMMPS on the four scenes of issue 12, one core each.
 
-``python -m ase_lsm.bench lammps [--steps N] [--scenes ...] [--out docs/benchmarks.md]``
+``python -m ase_lsm.bench lammps [--steps N] [--scenes ...] [--rounds R] [--ranks N]
+[--out docs/benchmarks.md]``
 
 Scenes (the same particles, bonds, velocities and parameters in both codes; LAMMPS
 reads them from a data file written from the ase_lsm scene):
@@ -26,7 +27,10 @@ is looked for as ``lmp``/``lmp_serial``/``lmp_mpi`` on PATH or as the executable
 the ``lammps`` Python package (whose MPI library comes from the ``mpich`` wheel).
 Without it only the ase_lsm figures are printed. LAMMPS' time is its ``Loop time``
 (setup excluded); ase_lsm's is the wall time of the same number of steps after a
-warm-up of 3 steps (numba compiled, first neighbour list and bonds built).
+warm-up of 3 steps (numba compiled, first neighbour list and bonds built). Each
+scene runs in ``R`` rounds (default 3), both codes back to back in a round, in an
+order that alternates between rounds; the ratio printed is the median of the rounds'
+ratios, with their range: on a shared machine one pair of runs can be off by 1.3x.
 
 On the bonded scenes a third row, "ASE alone", times ASE VelocityVerlet's own step
 with forces that cost nothing (handed back with no state check and no copy): the
@@ -370,6 +374,21 @@ def _mpi_worker(scene, steps, size=None, speed=None):
 
 
 # --------------------------------------------------------------------- command
+def median_run(runs):
+    """The run of median wall time (the lower middle one of an even count)."""
+    return sorted(runs, key=lambda r: r["wall"])[(len(runs) - 1) // 2]
+
+
+def paired_ratios(runs, lmps):
+    """Throughput ratios of the runs against LAMMPS' run of the same round: the
+    median, and the range over rounds when there are several."""
+    ratios = sorted(r["pss"] / l["pss"] for r, l in zip(runs, lmps))
+    med = float(np.median(ratios))
+    if len(ratios) == 1:
+        return f"{med:.2f}"
+    return f"{med:.2f} ({ratios[0]:.2f}-{ratios[-1]:.2f})"
+
+
 def table(rows, version):
     out = ["| scene | N | steps | code | driver | wall [s] | particle-steps/s "
            "| ase_lsm / LAMMPS |", "|---|---|---|---|---|---|---|---|"]
@@ -395,32 +414,46 @@ def run(args):
     version = announce()
     rows = []
     ranks = getattr(args, "ranks", 1)
+    rounds = max(1, getattr(args, "rounds", 1))
     on = f", {ranks} ranks" if ranks > 1 else ""
     for scene in args.scenes:
         steps = args.steps or DEFAULT_STEPS[scene]
-        lmp = run_lammps(scene, steps, ranks=ranks) if version else None
         drivers = (["lsm", "ase", "floor"] if scene in ("tri2d", "fcc3d")
                    and ranks == 1 else [None])
+        name = {"ase": "ASE VelocityVerlet", "lsm": "LSMVerlet",
+                "floor": "ASE VelocityVerlet, free forces (floor)",
+                None: ("RotationalVerlet" if scene == "rotating"
+                       else "LSMVerlet") + on}
+        runs = {drv: [] for drv in drivers}
+        lmps = []
+        for k in range(rounds):
+            # a round runs both codes back to back; the order alternates between
+            # rounds, so that neither always runs first on a shared machine
+            jobs = ["lammps"] * bool(version) + drivers
+            for job in (jobs if k % 2 == 0 else jobs[::-1]):
+                if job == "lammps":
+                    lmps.append(run_lammps(scene, steps, ranks=ranks))
+                else:
+                    runs[job].append(run_ase_lsm(scene, steps, job) if ranks == 1
+                                     else run_ase_lsm_mpi(scene, steps, ranks))
+            for drv in drivers:
+                r = runs[drv][-1]
+                ratio = f"{r['pss'] / lmps[-1]['pss']:.2f}" if lmps else "-"
+                print(f"{scene:9s} round {k + 1}/{rounds} {name[drv]:18s} N={r['n']} "
+                      f"{r['pss']:.3g} particle-steps/s  ratio {ratio}", flush=True)
+            if lmps:
+                print(f"{scene:9s} round {k + 1}/{rounds} LAMMPS N={lmps[-1]['n']} "
+                      f"{lmps[-1]['pss']:.3g} particle-steps/s", flush=True)
         for drv in drivers:
-            r = (run_ase_lsm(scene, steps, drv) if ranks == 1
-                 else run_ase_lsm_mpi(scene, steps, ranks))
-            name = {"ase": "ASE VelocityVerlet", "lsm": "LSMVerlet",
-                    "floor": "ASE VelocityVerlet, free forces (floor)",
-                    None: ("RotationalVerlet" if scene == "rotating"
-                           else "LSMVerlet") + on}
-            ratio = f"{r['pss'] / lmp['pss']:.2f}" if lmp else "-"
+            ratio = paired_ratios(runs[drv], lmps) if lmps else "-"
             code = "ASE alone" if drv == "floor" else "ase_lsm"
-            rows.append(dict(r, scene=scene, code=code, driver=name[drv],
-                             ratio=ratio))
-            print(f"{scene:9s} {code:7s} {name[drv]:18s} N={r['n']} "
-                  f"{r['pss']:.3g} particle-steps/s  ratio {ratio}", flush=True)
-        if lmp:
+            rows.append(dict(median_run(runs[drv]), scene=scene, code=code,
+                             driver=name[drv], ratio=ratio))
+        if lmps:
             drv = {"tri2d": "fix nve + enforce2d", "fcc3d": "fix nve",
                    "granular": "fix nve", "rotating": "fix nve/sphere"}[scene] + on
-            rows.append(dict(lmp, scene=scene, code=f"LAMMPS {version}", driver=drv,
-                             ratio="1"))
-            print(f"{scene:9s} LAMMPS  {drv:18s} N={lmp['n']} "
-                  f"{lmp['pss']:.3g} particle-steps/s", flush=True)
+            rows.append(dict(median_run(lmps), scene=scene,
+                             code=f"LAMMPS {version}", driver=drv, ratio="1"))
     tab = table(rows, version)
     print()
     print(tab)
@@ -428,7 +461,7 @@ def run(args):
         from .report import machine_line, write_section
         cmd = "python -m ase_lsm.bench lammps" + (f" --steps {args.steps}"
                                                   if args.steps else "") + (
-            f" --ranks {ranks}" if ranks > 1 else "")
+            f" --ranks {ranks}" if ranks > 1 else "") + f" --rounds {rounds}"
         title = "## ase_lsm against LAMMPS" + (f" on {ranks} MPI ranks" if ranks > 1
                                                 else "")
         section = "lammps" if ranks == 1 else f"lammps-{ranks}ranks"
@@ -437,6 +470,10 @@ def run(args):
                     " Both codes on the same number of MPI ranks, the same whole "
                     "scene (strong scaling); ase_lsm decomposes space with "
                     "`ase_lsm.parallel.distribute`." if ranks > 1 else "")
+                + (f" {rounds} rounds per scene, both codes back to back in each "
+                   "(the order alternating); wall time and throughput of the median "
+                   "run, ratio: the median of the rounds' ratios (their range in "
+                   "brackets)." if rounds > 1 else "")
                 + "\n\n" + tab)
         write_section(args.out, section, text)
         print(f"wrote section '{section}' of {args.out}")
@@ -449,6 +486,10 @@ def add_parser(sub):
                    help="steps per scene (default: " + ", ".join(
                        f"{k} {v}" for k, v in DEFAULT_STEPS.items()) + ")")
     p.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES))
+    p.add_argument("--rounds", type=int, default=3,
+                   help="rounds per scene (default 3): each runs both codes back to "
+                   "back; the table gives the median run and the median and range "
+                   "of the rounds' ratios (a shared machine varies between runs)")
     p.add_argument("--ranks", type=int, default=1,
                    help="run both codes on this many MPI ranks (mpiexec; ase_lsm "
                    "with LSMVerlet/RotationalVerlet only)")
@@ -460,4 +501,4 @@ def add_parser(sub):
 
 if __name__ == "__main__":
     sys.exit(run(__import__("argparse").Namespace(scenes=list(SCENES), steps=None,
-                                                  out=None, ranks=1)))
+                                                  out=None, ranks=1, rounds=3)))

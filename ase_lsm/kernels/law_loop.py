@@ -113,6 +113,13 @@ def builtin_law(law, r, ri, rj, p):
     return linear_law(r, ri, rj, p)
 
 
+@njit(cache=True, inline="always")
+def _clear_row(a, k):
+    a[k, 0] = 0.0
+    a[k, 1] = 0.0
+    a[k, 2] = 0.0
+
+
 def _make_frictional_loop(tally):
     """:func:`frictional_loop`; ``tally`` False: without the energy and virial
     tallies (a closure constant: compiled away, as ``bond_loop._make_bond_loop``)."""
@@ -156,12 +163,17 @@ def _make_frictional_loop(tally):
         bonded = intact.shape[0] > 0    # no bond table: pb is all -1, not read
         # (written out in each loop: as an inline helper taking the arrays it made
         # the contact loop 2.5-3x slower, measured)
+        # The proposals hold zeros where not touching (``new_ft`` = 0 where
+        # ``new_active`` is False, as the committed columns), without a write per row:
+        # a row whose proposal was touching at an earlier evaluation (``stale``, read
+        # before it is cleared) joins the rows with work and is zeroed in pass 2 if it
+        # does not touch now. Clearing every row's ``new_ft`` instead wrote 24 B per
+        # row, most of them untouched (~6% of the rotating bench scene's step,
+        # measured).
         for k in range(npairs):
+            stale = new_active[k]
             new_active[k] = False
             new_slip[k] = False
-            new_ft[k, 0] = 0.0
-            new_ft[k, 1] = 0.0
-            new_ft[k, 2] = 0.0
             # a row joined by an intact bond, or of another law, has no contact: a
             # branch, but a predictable one (in a bonded sample nearly every row is
             # bonded, in a granular one none), and it spares those rows the
@@ -169,8 +181,12 @@ def _make_frictional_loop(tally):
             if bonded:
                 b = pb[k]
                 if b >= 0 and intact[b]:
+                    if stale:        # (a bond broken only in a discarded evaluation)
+                        _clear_row(new_ft, k)
                     continue
             if not sel[k]:
+                if stale:
+                    _clear_row(new_ft, k)
                 continue
             i = np.uint64(pi[k])
             j = np.uint64(pj[k])
@@ -179,7 +195,7 @@ def _make_frictional_loop(tally):
             # not (r2 >= rs^2), so that a NaN separation reaches pass 2 and its forces
             near = not (dx * dx + dy * dy + dz * dz >= rs * rs)
             todo[nw] = k
-            nw += near | active[k]
+            nw += near | active[k] | stale
         # Pass 2: the contact law on those rows, in row order (the same operations in
         # the same order as one loop over every row)
         for t in range(nw):
@@ -191,6 +207,7 @@ def _make_frictional_loop(tally):
             r2 = dx * dx + dy * dy + dz * dz
             rs = radius[i] + radius[j]
             if r2 >= rs * rs:
+                _clear_row(new_ft, k)
                 if active[k]:
                     # contact lost: the spring's energy at the committed step is lost
                     r_c = np.sqrt(d0[k, 0] ** 2 + d0[k, 1] ** 2 + d0[k, 2] ** 2)
@@ -201,6 +218,7 @@ def _make_frictional_loop(tally):
                                                  + ft[k, 2] ** 2) / kt_c
                 continue
             if r2 == 0.0:
+                _clear_row(new_ft, k)
                 bad = k
                 continue
             r = np.sqrt(r2)

@@ -8,7 +8,10 @@ Columns per pair row (committed state, changed only by :meth:`ContactTable.commi
 ``active``  bool (P,)       the pair was touching at the last committed step
 
 History exists only while a pair touches: a separated pair's row is inactive, so the
-spring starts from zero at the next contact. When the pair list is rebuilt, rows of
+spring starts from zero at the next contact. ``ft`` is zero on inactive rows, in the
+committed columns and in the staged ``new_*`` ones (``new_ft`` is zero where
+``new_active`` is False), which is what lets the contact loop skip the rows that
+neither touch nor touched. When the pair list is rebuilt, rows of
 touching pairs are carried to the new rows by global id pair (never by local index).
 """
 import numpy as np
@@ -141,9 +144,9 @@ class ContactTable:
         old_rows = (self.rows[:, 0], self.rows[:, 1]) if same_rows \
             else self._translated(ids)
         # the kernels write every row (history or zeros) into the buffer set the
-        # committed columns do not use; the staged columns go to the other set and
-        # are written by the next evaluation (the contact loop clears each row's
-        # proposal first)
+        # committed columns do not use; the staged columns go to the other set,
+        # cleared here: the contact loop writes the proposals of the rows that touch
+        # or touched at an earlier evaluation, and leaves the zeros of the others
         t = 1 if self._holds_committed(0) else 0
         target = self._bank(t, len(pi))
         if same_rows and remap_history_merged(old_rows[0], old_rows[1], ft, d0, slip,
@@ -158,6 +161,8 @@ class ContactTable:
         self.ft, self.d0, self.slip, self.active = target
         self.new_ft, self.new_d0, self.new_slip, self.new_active = self._bank(
             1 - t, len(pi))
+        self.new_ft[:] = 0.0
+        self.new_active[:] = False
         self._keys = self._sign = None
         self.row_ids = ids.copy()
         rows = np.empty((len(pi), 2), dtype=np.int64)
