@@ -127,3 +127,16 @@ def test_floor_driver_integrates_with_fixed_forces():
     np.testing.assert_allclose(atoms.positions,
                                x0 + dt * (p0 + 0.5 * dt * f) / atoms.get_masses()[:, None],
                                rtol=0, atol=1e-15)
+
+
+def test_rounds_pair_each_run_with_lammps_of_its_round():
+    # three rounds whose ratios against their own LAMMPS run are 1.2, 0.9 and 1.0:
+    # the median 1.00 with the range 0.90-1.20 (the numbers are made up here)
+    runs = [{"wall": 1.0, "pss": 12.0}, {"wall": 3.0, "pss": 9.0},
+            {"wall": 2.0, "pss": 10.0}]
+    lmps = [{"wall": 1.0, "pss": 10.0}, {"wall": 1.0, "pss": 10.0},
+            {"wall": 1.0, "pss": 10.0}]
+    assert bl.paired_ratios(runs, lmps) == "1.00 (0.90-1.20)"
+    assert bl.paired_ratios(runs[:1], lmps[:1]) == "1.20"
+    assert bl.median_run(runs)["wall"] == 2.0
+    assert bl.median_run(runs[:2])["wall"] == 1.0     # the lower middle of two

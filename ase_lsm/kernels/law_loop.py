@@ -146,8 +146,9 @@ def _make_frictional_loop(tally):
         bad = -1
         px, py, pz = per[0], per[1], per[2]
         lx, ly, lz = box[0], box[1], box[2]
-        # Pass 1, without data-dependent branches: clear the proposals and list the rows
-        # with work (touching, or touching at the committed step). About half the rows
+        # Pass 1, without data-dependent branches: reset the proposals' flags and list
+        # the rows with work (touching, touching at the committed step, or a staged
+        # proposal to zero, below). About half the rows
         # of a skin list do not touch; deciding that with a branch per row costs a
         # misprediction each time (measured: the branch-free test takes half the time).
         nw = 0
@@ -168,8 +169,8 @@ def _make_frictional_loop(tally):
         # a row whose proposal was touching at an earlier evaluation (``stale``, read
         # before it is cleared) joins the rows with work and is zeroed in pass 2 if it
         # does not touch now. Clearing every row's ``new_ft`` instead wrote 24 B per
-        # row, most of them untouched (~6% of the rotating bench scene's step,
-        # measured).
+        # row, most of them not touching (3.80 against 3.62 ms for the rotating bench
+        # scene's loop, 149k rows, measured).
         for k in range(npairs):
             stale = new_active[k]
             new_active[k] = False
