@@ -20,8 +20,7 @@ import numpy as np
 
 from .base import Effect, Runtime, Springs, positive, unrolled
 from .selection import as_tags
-from ..kernels.bond_loop import (bond_forces, bond_forces_2d, bond_loop, bond_loop_2d,
-                                 bond_lengths, intact_reach)
+from ..kernels.bond_loop import bond_kernel, bond_lengths, intact_reach
 from ..state.bonds import BondTable, COLUMNS
 from ..state.neighbors import touching_pairs
 
@@ -47,9 +46,12 @@ class BondRuntime(Runtime):
         self.energy_released = 0.0
         self.n_broken = 0
         self.n_bonds = 0
-        self.inf_len = 0.0
+        self.inf_len = 0.0       # longest intact unbreakable bond at the last rebuild
+        self._can_break_of = None      # (the table table_can_break decided for)
+        self._can_break = True
+        self._positions = None   # (x, box, per) of the last evaluation (unbreakable)
         self._shared = False     # break columns handed out by state() uncopied
-        self._broken = None      # the kernel's output buffer of rows beyond breaking        # longest intact unbreakable bond at the last rebuild
+        self._broken = None      # the kernel's output buffer of rows beyond breaking
         self._clear()
 
     def _clear(self):
@@ -217,15 +219,30 @@ class BondRuntime(Runtime):
 
     def _loop(self, ctx, t, broken):
         # a 2D model keeps every particle at one z (validated, and the integrators
-        # never move z): the planar kernel skips z, bit-identical to the 3D one
+        # never move z): the planar kernel skips z, bit-identical to the 3D one;
+        # without tallies, the loop without any tally code; for a table that cannot
+        # break, the loop that neither tests breaks nor records lengths
         planar = ctx.dim == 2 and not ctx.per[2]
-        if ctx.want_energy or ctx.want_e_atom or ctx.want_vir:
-            loop = bond_loop_2d if planar else bond_loop
-        else:       # nothing to tally: the loop without any tally code
-            loop = bond_forces_2d if planar else bond_forces
+        can_break = self.table_can_break(t)
+        # (a table that cannot break measures its lengths when a state is taken,
+        # from the positions of its last evaluation)
+        self._positions = None if can_break else (ctx.x, ctx.box, ctx.per)
+        loop = bond_kernel(planar, ctx.want_energy or ctx.want_e_atom or ctx.want_vir,
+                           can_break)
         return loop(ctx.x, t.i, t.j, t.r0, t.k, t.r_break, t.intact, ctx.box,
                     ctx.per, ctx.f, ctx.e_atom, ctx.want_e_atom, ctx.vir,
                     ctx.want_vir, broken, ctx.n_local, t.r_now, ctx.want_energy)
+
+    def table_can_break(self, t):
+        """Can a bond of table ``t`` break (a breaking length below inf)? Decided
+        once per table (``r_break`` is not written after the table is made). A table
+        that cannot break does not record its lengths at each evaluation (``r_now``,
+        ``r_prev``: the energy accounting of breaks reads them); its state measures
+        them instead (:meth:`state`)."""
+        if self._can_break_of is not t:
+            self._can_break = bool(np.any(t.r_break < np.inf))
+            self._can_break_of = t
+        return self._can_break
 
     def break_energy(self, ctx, staged):
         """Elastic energy breaking bonds hand over, as velocity Verlet sees it.
@@ -351,9 +368,25 @@ class BondRuntime(Runtime):
         shared = self.static_columns + self.break_columns
         self._shared = True
         # (r_now is an output of the last evaluation, rewritten by the next one)
-        cols = {c: getattr(t, c) if c in shared else getattr(t, c).copy()
+        cols = {c: (getattr(t, c) if c in shared else self._committed_lengths(t)
+                    if c == "r_prev" else getattr(t, c).copy())
                 for c in COLUMNS + self.extra_columns if c != "r_now"}
         return {"global": self._globals(), "bond": cols}
+
+    def _committed_lengths(self, t):
+        """``r_prev``: recorded by the evaluations of a table that can break; for one
+        that cannot, measured at the positions of its last evaluation (between
+        steps: the committed ones), the same numbers the loop would have recorded."""
+        pos = self._positions
+        # (rows the last evaluation's positions do not hold: a table localized
+        # since, to rows not yet evaluated; then the recorded column as it is)
+        if pos is None or self.table_can_break(t) or len(pos[0]) <= max(
+                int(t.i.max(initial=-1)), int(t.j.max(initial=-1))):
+            return t.r_prev.copy()
+        out = np.empty(len(t))
+        bond_lengths(pos[0], t.i, t.j, pos[1], pos[2], out)
+        out[~t.intact] = np.nan         # (the loop measures intact bonds only)
+        return out
 
     def _globals(self):
         return {"energy_released": float(self.energy_released),

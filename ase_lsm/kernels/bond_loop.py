@@ -22,13 +22,17 @@ from .geometry import separation_hoisted
 from .quaternion import rotate, rotate_t
 
 
-def _make_bond_loop(tally):
+def _make_bond_loop(tally, breakable=True):
     """The 3D bond loop. ``tally`` False: forces, lengths and breaks only.
 
     ``tally`` is a closure constant, so numba compiles the tallies away: the
     forces-only loop (LSMVerlet's steps nobody observes) carries no energy or virial
     code, and with fewer live values it runs ~11% faster (5.2 against 5.9 ns per
-    bond, 3D FCC bench scene, the same forces bit for bit)."""
+    bond, 3D FCC bench scene, the same forces bit for bit). ``breakable`` False (a
+    constant too): a table none of whose bonds can break (every ``r_break`` inf or
+    NaN): ``r_break`` is not read, no length is written to ``r_now`` (only breaks
+    use it) and nothing is reported broken; the same forces bit for bit (6% less
+    time for the 3D FCC bench table with cold caches: 8 B written per bond less)."""
     @njit(cache=True)
     def loop(x, bi, bj, r0, k, r_break, intact, box, per,
              f, e_atom, want_e_atom, vir, want_vir, broken, n_local, r_now,
@@ -79,11 +83,12 @@ def _make_bond_loop(tally):
                 fiz = f[i, 2]
             dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
             r = np.sqrt(dx * dx + dy * dy + dz * dz)
-            r_now[b] = r
-            if r > r_break[b]:
-                broken[nb] = b
-                nb += 1
-                continue
+            if breakable:
+                r_now[b] = r
+                if r > r_break[b]:
+                    broken[nb] = b
+                    nb += 1
+                    continue
             if r == 0.0:
                 bad = b
                 continue
@@ -128,8 +133,9 @@ def _make_bond_loop(tally):
     return loop
 
 
-def _make_bond_loop_2d(tally):
-    """The loop of :func:`bond_loop_2d`; ``tally`` as in :func:`_make_bond_loop`."""
+def _make_bond_loop_2d(tally, breakable=True):
+    """The loop of :func:`bond_loop_2d`; ``tally`` and ``breakable`` as in
+    :func:`_make_bond_loop`."""
     @njit(cache=True)
     def loop(x, bi, bj, r0, k, r_break, intact, box, per,
              f, e_atom, want_e_atom, vir, want_vir, broken, n_local, r_now,
@@ -179,11 +185,12 @@ def _make_bond_loop_2d(tally):
             if py:
                 dy -= ly * np.rint(dy * (1.0 / ly))
             r = np.sqrt(dx * dx + dy * dy)
-            r_now[b] = r
-            if r > r_break[b]:
-                broken[nb] = b
-                nb += 1
-                continue
+            if breakable:
+                r_now[b] = r
+                if r > r_break[b]:
+                    broken[nb] = b
+                    nb += 1
+                    continue
             if r == 0.0:
                 bad = b
                 continue
@@ -226,6 +233,19 @@ bond_loop_2d = _make_bond_loop_2d(True)
 #: energy returned is 0) and bit for bit the same forces as :data:`bond_loop`
 bond_forces = _make_bond_loop(False)
 bond_forces_2d = _make_bond_loop_2d(False)
+#: the four loops for a table none of whose bonds can break (the same arguments;
+#: ``r_now`` and ``r_break`` are not accessed, no break is reported)
+_UNBREAKABLE = {(planar, tally): (_make_bond_loop_2d if planar else _make_bond_loop)(
+    tally, False) for planar in (False, True) for tally in (False, True)}
+_BREAKABLE = {(False, False): bond_forces, (False, True): bond_loop,
+              (True, False): bond_forces_2d, (True, True): bond_loop_2d}
+
+
+def bond_kernel(planar, tally, breakable):
+    """The bond loop for a planar model or not, with tallies (energy, per-particle
+    energy, virial) or not, for a table that can break or not (see
+    :func:`_make_bond_loop`)."""
+    return (_BREAKABLE if breakable else _UNBREAKABLE)[(bool(planar), bool(tally))]
 
 
 @njit(cache=True)

@@ -12,7 +12,8 @@ Columns (one row per bond, rows never removed; a broken bond keeps its row):
 ``i, j`` (int64) are the current local indices of the two particles; they are derived
 from the ids by :meth:`BondTable.localize` whenever the particle order changes.
 ``r_now, r_prev`` are the lengths at the last evaluation and at the last committed step
-(for the energy accounting of breaks); ``e_released`` is the elastic energy a bond
+(for the energy accounting of breaks; a table none of whose bonds can break does not
+record them: NaN); ``e_released`` is the elastic energy a bond
 handed over when it broke (0 while intact; their sum is ``calc.energy_released``).
 """
 import numpy as np

@@ -93,3 +93,33 @@ def test_forces_only_loops_are_the_tallying_loops_bit_for_bit(planar, ghosts):
     np.testing.assert_array_equal(ref[6], new[6])
     np.testing.assert_array_equal(ref[7][t.intact], new[7][t.intact])
     assert np.all(new[4] == 0.0) and np.all(new[5] == 0.0)
+
+
+@pytest.mark.parametrize("planar", [False, True])
+@pytest.mark.parametrize("tally", [False, True])
+def test_unbreakable_loops_are_the_breakable_ones_on_a_table_that_cannot_break(
+        planar, tally):
+    # the same table with every r_break = inf: the loops for tables that cannot
+    # break give the same forces, energy, per-particle energies and virial bit for
+    # bit, report no break and leave r_now alone (the breakable loop writes it)
+    from ase_lsm.kernels.bond_loop import bond_kernel
+    atoms = (lsm.lattice.triangular(24, 20, pbc=True) if planar
+             else lsm.lattice.fcc(6, 5, 4))
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.3)])
+    atoms.get_forces()
+    t = atoms.calc.bonds
+    assert np.all(np.isinf(t.r_break))
+    t.intact[::13] = False
+    rng = np.random.default_rng(9)
+    x = atoms.positions.copy()
+    x[:, :2 if planar else 3] += rng.normal(0.0, 0.05, (len(x), 2 if planar else 3))
+    box, per = atoms.calc.box, atoms.calc.per
+    ref = run(bond_kernel(planar, tally, True), x, t, box, per, len(x) - 30)
+    new = run(bond_kernel(planar, tally, False), x, t, box, per, len(x) - 30)
+    assert ref[1] == 0 and new[1] == 0 and ref[2] == new[2] == -1
+    assert ref[0] == new[0] and (ref[0] > 0.0) == tally
+    for a, b in zip(ref[3:6], new[3:6]):
+        np.testing.assert_array_equal(a, b)
+    assert np.all(ref[7][t.intact] > 0.0)          # the breakable loop wrote lengths
+    assert np.all(new[7] == 0.0)                   # (run() hands in zeros)
+    assert np.abs(ref[3]).max() > 0.0
