@@ -686,8 +686,9 @@ class LatticeSolid(Calculator):
                 e = rt.evaluate(ctx)
                 parts[rt.effect.name] = parts.get(rt.effect.name, 0.0) + e
                 energy += e
-        if self.dim == 2:
-            f[:, 2] = 0.0
+        if self.dim == 2 and (self.nlist is not None
+                              or any(rt.writes_z for rt in self._bond_rts)):
+            f[:, 2] = 0.0       # (a planar bond loop leaves z at the zeros above)
         if ctx.want_energy and not np.isfinite(energy):
             raise LSMError("the energy is not finite: the run has gone unstable "
                            "(time step too large for the stiffness?)")

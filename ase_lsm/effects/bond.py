@@ -50,6 +50,9 @@ class BondRuntime(Runtime):
         self._can_break_of = None      # (the table table_can_break decided for)
         self._can_break = True
         self._positions = None   # (x, box, per) of the last evaluation (unbreakable)
+        #: did the last evaluation write the z column of the forces? (the planar
+        #: loop of a 2D model does not: the calculator then skips zeroing it)
+        self.writes_z = True
         self._shared = False     # break columns handed out by state() uncopied
         self._broken = None      # the kernel's output buffer of rows beyond breaking
         self._clear()
@@ -223,6 +226,7 @@ class BondRuntime(Runtime):
         # without tallies, the loop without any tally code; for a table that cannot
         # break, the loop that neither tests breaks nor records lengths
         planar = ctx.dim == 2 and not ctx.per[2]
+        self.writes_z = not planar
         can_break = self.table_can_break(t)
         # (a table that cannot break measures its lengths when a state is taken,
         # from the positions of its last evaluation)
