@@ -1052,13 +1052,22 @@ class LatticeSolid(Calculator):
             raise LSMError("the calculator has not evaluated yet: call "
                            "atoms.get_forces() first (there is no state to save)")
         ids = self._own_ids()
-        order = np.argsort(ids, kind="stable")
-        part = {"id": ids[order].copy(), "forces": self._f[order].copy()}
         n = len(ids)
+        # rows in global-id order (a gather makes the copy; rows already in that
+        # order, as serially, are copied as they are)
+        if n < 2 or np.all(ids[1:] > ids[:-1]):
+            def rows(a):
+                return a[:n].copy()
+        else:
+            order = np.argsort(ids, kind="stable")
+
+            def rows(a):
+                return a[:n][order]
+        part = {"id": rows(ids), "forces": rows(self._f)}
         if self._q_ref is not None and len(self._q_ref) >= n:
-            part["q_ref"] = self._q_ref[:n][order].copy()
+            part["q_ref"] = rows(self._q_ref)
         if self._tq is not None:
-            part["torques"] = self._tq[order].copy()
+            part["torques"] = rows(self._tq)
         return {"format": STATE_FORMAT, "nsteps": int(self.nsteps),
                 "nevaluations": int(self.nevaluations), "pending": bool(self._pending),
                 "energy_damped": float(self.energy_damped), "particle": part,
