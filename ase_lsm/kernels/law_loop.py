@@ -138,7 +138,8 @@ def _make_frictional_loop(tally):
         tangential displacement, and the torques ``l x Ft``; ``dq`` (rows, 4): each
         particle's rotation since the committed step
         (``quaternion.relative_rotations``; unused if not ``rotational``). ``todo``:
-        int64 scratch of at least ``npairs`` rows (the caller keeps it between steps).
+        integer scratch of at least ``npairs`` rows (the caller keeps it between
+        steps; int32 suffices below 2^31 rows).
         Returns (elastic energy, energy dissipated, bad_pair).
         """
         e_tot = 0.0

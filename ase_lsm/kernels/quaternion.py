@@ -9,10 +9,12 @@ from numba import njit
 @njit(cache=True, inline="always")
 def rotate(q, a, vx, vy, vz):
     """R(q[a]) (vx, vy, vz): a body-frame vector of particle a in the world frame."""
-    w = q[a, 0]
-    x = q[a, 1]
-    y = q[a, 2]
-    z = q[a, 3]
+    return rotate_by(q[a, 0], q[a, 1], q[a, 2], q[a, 3], vx, vy, vz)
+
+
+@njit(cache=True, inline="always")
+def rotate_by(w, x, y, z, vx, vy, vz):
+    """R(q) (vx, vy, vz) for the unit quaternion q = (w, x, y, z)."""
     # v + 2 w (u x v) + 2 u x (u x v), u = (x, y, z)
     tx = 2.0 * (y * vz - z * vy)
     ty = 2.0 * (z * vx - x * vz)
@@ -25,16 +27,7 @@ def rotate(q, a, vx, vy, vz):
 @njit(cache=True, inline="always")
 def rotate_t(q, a, vx, vy, vz):
     """R(q[a])^T (vx, vy, vz): a world vector in the body frame of particle a."""
-    w = q[a, 0]
-    x = -q[a, 1]
-    y = -q[a, 2]
-    z = -q[a, 3]
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    return (vx + w * tx + (y * tz - z * ty),
-            vy + w * ty + (z * tx - x * tz),
-            vz + w * tz + (x * ty - y * tx))
+    return rotate_by(q[a, 0], -q[a, 1], -q[a, 2], -q[a, 3], vx, vy, vz)
 
 
 @njit(cache=True, inline="always")

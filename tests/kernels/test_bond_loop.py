@@ -123,3 +123,75 @@ def test_unbreakable_loops_are_the_breakable_ones_on_a_table_that_cannot_break(
     assert np.all(ref[7][t.intact] > 0.0)          # the breakable loop wrote lengths
     assert np.all(new[7] == 0.0)                   # (run() hands in zeros)
     assert np.abs(ref[3]).max() > 0.0
+
+
+@pytest.mark.parametrize("ghosts", [False, True])
+def test_rot_bond_loop_blocks_are_the_bonds_one_by_one(ghosts):
+    # rot_bond_loop computes blocks of ROT_BOND_BLOCK bonds in columns. Each bond
+    # evaluated alone (a block of one) gives its loads, energy, length and force and
+    # torque terms; the whole table (several blocks, some bonds not intact, some
+    # breaking, a zero-length one) must give exactly those, and the forces, torques,
+    # energies and virial summed in bond order (the order of the additions is the
+    # same, so the sums are equal bit for bit)
+    from ase_lsm.kernels.bond_loop import ROT_BOND_BLOCK, rot_bond_loop
+    atoms = lsm.lattice.fcc(4, 4, 3, pbc=True)
+    lsm.lattice.add_rotation(atoms)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.RotationalBond(
+        kn=1.0, ks=0.5, kb=0.1, kt=0.1, fn_max=0.05, fs_max=0.05, mt_max=0.05,
+        mb_max=0.05)])
+    atoms.get_forces()
+    calc, t = atoms.calc, atoms.calc.bonds
+    eff = calc.scene.effects[0]
+    assert len(t) > 3 * ROT_BOND_BLOCK
+    rng = np.random.default_rng(3)
+    x = atoms.positions + rng.normal(0.0, 0.012, atoms.positions.shape)
+    q = atoms.arrays["lsm_quat"] + rng.normal(0.0, 0.012, (len(atoms), 4))
+    q /= np.linalg.norm(q, axis=1)[:, None]
+    x[t.j[5]] = x[t.i[5]]                      # a bond of length zero
+    intact = t.intact.copy()
+    intact[::11] = False
+    n = len(x)
+    n_local = n - 20 if ghosts else n
+
+    def run(mask):
+        out = {"f": np.zeros((n, 3)), "tq": np.zeros((n, 3)), "vir": np.zeros(6),
+               "e_atom": np.zeros(n), "broken": np.zeros(len(t), np.int64),
+               "e_now": np.zeros(len(t)), "load": np.zeros((len(t), 4)),
+               "r_now": np.zeros(len(t))}
+        e, nb, bad = rot_bond_loop(
+            x, q, t.i, t.j, t.r0, t.k, eff.ks, eff.kb, eff.kt,
+            np.asarray(eff.inv_strengths), t.frame, mask, calc.box, calc.per,
+            out["f"], out["tq"], out["e_atom"], True, out["vir"], True,
+            out["broken"], n_local, out["e_now"], out["load"], out["r_now"])
+        out["broken"] = out["broken"][:nb]
+        return e, bad, out
+
+    e, bad, whole = run(intact)
+    assert bad == 5 and 0 < len(whole["broken"]) < intact.sum() // 2
+    f = np.zeros((n, 3))
+    tq = np.zeros((n, 3))
+    e_atom = np.zeros(n)
+    vir = np.zeros(6)
+    e_sum = 0.0
+    broken = []
+    for b in np.flatnonzero(intact):
+        one = np.zeros(len(t), dtype=bool)
+        one[b] = True
+        e_b, bad_b, alone = run(one)
+        for col in ("e_now", "r_now"):
+            assert alone[col][b].tobytes() == whole[col][b].tobytes()
+        if bad_b == b:
+            continue
+        assert alone["load"][b].tobytes() == whole["load"][b].tobytes()
+        if len(alone["broken"]):
+            broken.append(b)
+            continue
+        f += alone["f"]                  # (other rows add exact zeros)
+        tq += alone["tq"]
+        e_atom += alone["e_atom"]
+        vir += alone["vir"]
+        e_sum += e_b
+    np.testing.assert_array_equal(whole["broken"], broken)
+    for name, got in (("f", f), ("tq", tq), ("e_atom", e_atom), ("vir", vir)):
+        np.testing.assert_array_equal(whole[name], got, err_msg=name)
+    assert e == e_sum
