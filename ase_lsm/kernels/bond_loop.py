@@ -123,14 +123,20 @@ def _make_bond_loop(tally, breakable=True):
             f[cur, 1] = fiy
             f[cur, 2] = fiz
         if want_vir:
-            vir[0] += v0
-            vir[1] += v1
-            vir[2] += v2
-            vir[3] += v3
-            vir[4] += v4
-            vir[5] += v5
+            add_virial(vir, v0, v1, v2, v3, v4, v5)
         return e_tot, nb, bad
     return loop
+
+
+@njit(cache=True, inline="always")
+def add_virial(vir, v0, v1, v2, v3, v4, v5):
+    """vir += (v0, ..., v5): a loop's virial sums, kept in scalars, added once."""
+    vir[0] += v0
+    vir[1] += v1
+    vir[2] += v2
+    vir[3] += v3
+    vir[4] += v4
+    vir[5] += v5
 
 
 def _make_bond_loop_2d(tally, breakable=True):
@@ -356,18 +362,11 @@ def rot_bond_loop(x, q, bi, bj, r0, kn, ks, kb, kt, inv_strength, frame, intact,
                 continue
             i = np.uint64(bi[c])
             j = np.uint64(bj[c])
-            fx = buf[_F * B + t]
-            fy = buf[(_F + 1) * B + t]
-            fz = buf[(_F + 2) * B + t]
-            f[i, 0] += fx
-            f[i, 1] += fy
-            f[i, 2] += fz
-            f[j, 0] -= fx
-            f[j, 1] -= fy
-            f[j, 2] -= fz
-            for d in range(3):
+            for d in range(3):      # (each element once: the order is immaterial)
+                fd = buf[(_F + d) * B + t]
+                f[i, d] += fd
+                f[j, d] -= fd
                 tq[i, d] -= buf[(_TI + d) * B + t]
-            for d in range(3):
                 tq[j, d] -= buf[(_TJ + d) * B + t]
             w = 1.0 if (serial or (i < nloc and j < nloc)) else 0.5
             e_tot += w * e
@@ -378,6 +377,9 @@ def rot_bond_loop(x, q, bi, bj, r0, kn, ks, kb, kt, inv_strength, frame, intact,
                 dx = buf[_D * B + t]
                 dy = buf[(_D + 1) * B + t]
                 dz = buf[(_D + 2) * B + t]
+                fx = buf[_F * B + t]
+                fy = buf[(_F + 1) * B + t]
+                fz = buf[(_F + 2) * B + t]
                 v0 += w * dx * fx
                 v1 += w * dy * fy
                 v2 += w * dz * fz
@@ -385,12 +387,7 @@ def rot_bond_loop(x, q, bi, bj, r0, kn, ks, kb, kt, inv_strength, frame, intact,
                 v4 += w * dx * fz
                 v5 += w * dx * fy
     if want_vir:
-        vir[0] += v0
-        vir[1] += v1
-        vir[2] += v2
-        vir[3] += v3
-        vir[4] += v4
-        vir[5] += v5
+        add_virial(vir, v0, v1, v2, v3, v4, v5)
     return e_tot, nb, bad
 
 
