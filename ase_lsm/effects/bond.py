@@ -20,7 +20,8 @@ import numpy as np
 
 from .base import Effect, Runtime, Springs, positive, unrolled
 from .selection import as_tags
-from ..kernels.bond_loop import bond_kernel, bond_lengths, intact_reach
+from ..kernels.bond_loop import (bond_kernel, bond_lengths, intact_reach,
+                                 longest_unbreakable)
 from ..state.bonds import BondTable, COLUMNS
 from ..state.neighbors import touching_pairs
 
@@ -105,11 +106,9 @@ class BondRuntime(Runtime):
         """Longest intact unbreakable bond now (global): the next halo's bond reach."""
         t = self.table
         if self.effect.r_cut is None:
-            inf = t.intact & ~np.isfinite(t.r_break)
-            ln = np.empty(int(inf.sum()))
-            bond_lengths(ctx.x, t.i[inf], t.j[inf], ctx.box, ctx.per, ln)
-            self.inf_len = float(ctx.reduce([ln.max() if len(ln) else 0.0],
-                                            "max")[0])
+            longest = longest_unbreakable(ctx.x, t.i, t.j, t.intact, t.r_break,
+                                          ctx.box, ctx.per)
+            self.inf_len = float(ctx.reduce([longest], "max")[0])
 
     def _build(self, ctx):
         """The bond table of the rows of ctx.x; with ghost rows (n_local < rows) only

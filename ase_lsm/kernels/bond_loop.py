@@ -255,6 +255,24 @@ def bond_kernel(planar, tally, breakable):
 
 
 @njit(cache=True)
+def longest_unbreakable(x, bi, bj, intact, r_break, box, per):
+    """Length of the longest intact bond whose breaking length is not finite (0 if
+    there is none; NaN if such a length is NaN), in one pass without temporaries."""
+    px, py, pz = per[0], per[1], per[2]
+    lx, ly, lz = box[0], box[1], box[2]
+    longest = 0.0
+    for b in range(bi.shape[0]):
+        if intact[b] and not np.isfinite(r_break[b]):
+            dx, dy, dz = separation_hoisted(x, bi[b], bj[b], px, py, pz, lx, ly, lz)
+            r = np.sqrt(dx * dx + dy * dy + dz * dz)
+            if r != r:
+                return np.nan
+            if r > longest:
+                longest = r
+    return longest
+
+
+@njit(cache=True)
 def bond_lengths(x, bi, bj, box, per, out):
     """Current length of every bond (intact or not) into ``out``."""
     px, py, pz = per[0], per[1], per[2]

@@ -195,3 +195,28 @@ def test_rot_bond_loop_blocks_are_the_bonds_one_by_one(ghosts):
     for name, got in (("f", f), ("tq", tq), ("e_atom", e_atom), ("vir", vir)):
         np.testing.assert_array_equal(whole[name], got, err_msg=name)
     assert e == e_sum
+
+
+def test_longest_unbreakable_is_the_longest_intact_bond_without_a_break_length():
+    from ase_lsm.kernels.bond_loop import bond_lengths, longest_unbreakable
+    atoms = lsm.lattice.fcc(4, 4, 3, pbc=True)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
+    atoms.get_forces()
+    t, calc = atoms.calc.bonds, atoms.calc
+    rng = np.random.default_rng(6)
+    x = atoms.positions + rng.normal(0.0, 0.05, atoms.positions.shape)
+    r = np.empty(len(t))
+    bond_lengths(x, t.i, t.j, calc.box, calc.per, r)
+    intact = rng.random(len(t)) < 0.8
+    r_break = np.where(rng.random(len(t)) < 0.5, np.inf, 2.0)
+    k = int(np.argmax(r))
+    intact[k] = False                          # the longest bond, broken: not counted
+    r_break[k] = np.inf
+    unb = intact & ~np.isfinite(r_break)
+    got = longest_unbreakable(x, t.i, t.j, intact, r_break, calc.box, calc.per)
+    assert got == r[unb].max() and got < r.max()
+    assert longest_unbreakable(x, t.i, t.j, np.zeros(len(t), bool), r_break,
+                               calc.box, calc.per) == 0.0
+    x[t.i[np.flatnonzero(unb)[0]]] = np.nan
+    assert np.isnan(longest_unbreakable(x, t.i, t.j, intact, r_break, calc.box,
+                                        calc.per))
