@@ -103,12 +103,15 @@ class BondRuntime(Runtime):
         self._measure(ctx)
 
     def _measure(self, ctx):
-        """Longest intact unbreakable bond now (global): the next halo's bond reach."""
+        """Longest intact unbreakable bond of this process now: the next halo's bond
+        reach."""
         t = self.table
         if self.effect.r_cut is None:
-            longest = longest_unbreakable(ctx.x, t.i, t.j, t.intact, t.r_break,
-                                          ctx.box, ctx.per)
-            self.inf_len = float(ctx.reduce([longest], "max")[0])
+            # (this process's rows only: every use of the reach is the maximum
+            # over all processes, reduced where the halo is decided, so no
+            # collective is needed here)
+            self.inf_len = float(longest_unbreakable(ctx.x, t.i, t.j, t.intact,
+                                                     t.r_break, ctx.box, ctx.per))
 
     def _build(self, ctx):
         """The bond table of the rows of ctx.x; with ghost rows (n_local < rows) only
