@@ -25,12 +25,17 @@ reads them from a data file written from the ase_lsm scene):
 LAMMPS is optional (``pip install ase_lsm[bench]`` brings the ``lammps`` wheel): it
 is looked for as ``lmp``/``lmp_serial``/``lmp_mpi`` on PATH or as the executable of
 the ``lammps`` Python package (whose MPI library comes from the ``mpich`` wheel).
-Without it only the ase_lsm figures are printed. LAMMPS' time is its ``Loop time``
-(setup excluded); ase_lsm's is the wall time of the same number of steps after a
-warm-up of 3 steps (numba compiled, first neighbour list and bonds built). Each
-scene runs in ``R`` rounds (default 3), both codes back to back in a round, in an
-order that alternates between rounds; the ratio printed is the median of the rounds'
-ratios, with their range: on a shared machine one pair of runs can be off by 1.3x.
+Without it only the ase_lsm figures are printed. Both codes first run
+:data:`WARMUP` untimed steps. LAMMPS' time is then its ``Loop time`` (setup
+excluded), and ase_lsm's the wall time of the same number of steps. The warm-up
+compiles numba, builds the first neighbour list and bonds, and covers the first
+rebuild of the contact scenes: a kernel first used there is loaded from numba's
+cache then, ~30 ms once per process, which is not a cost per step.
+
+Each scene runs in ``R`` rounds (default 3), both codes back to back in a round, in
+an order that alternates between rounds. The ratio printed is the median of the
+rounds' ratios, with their range: on a shared machine one pair of runs can be off
+by 1.3x.
 
 On the bonded scenes a third row, "ASE alone", times ASE VelocityVerlet's own step
 with forces that cost nothing (handed back with no state check and no copy): the
@@ -55,6 +60,9 @@ SCENES = {
     "rotating": "granular, rotating (RotationalFriction)",
 }
 DEFAULT_STEPS = {"tri2d": 1000, "fcc3d": 500, "granular": 200, "rotating": 200}
+#: untimed steps before the timed ones (the contact scenes rebuild their lists every
+#: ~10 steps: the warm-up covers the first rebuild, and migration under MPI)
+WARMUP = 20
 KN = 2000.0
 KS = 2.0 / 7.0 * KN
 MU = 0.5
@@ -143,7 +151,7 @@ def run_ase_lsm(scene, steps, driver=None, size=None, speed=None):
     cls = {"ase": VelocityVerlet, "lsm": lsm.md.LSMVerlet,
            "rot": lsm.md.RotationalVerlet}[driver]
     dyn = cls(atoms, timestep=dt)
-    dyn.run(3)
+    dyn.run(WARMUP)
     t0 = time.perf_counter()
     dyn.run(steps)
     wall = time.perf_counter() - t0
@@ -278,7 +286,7 @@ def lammps_input(scene, data, steps, dt):
                  "linear_nohistory 0 0 zplane 0 NULL",
                  "fix grav all gravity 1.0 vector 0 0 -1",
                  "fix 1 all nve/sphere" if scene == "rotating" else "fix 1 all nve"]
-    lines += [common[2], common[3], "thermo 0", "run 3", f"run {steps}"]
+    lines += [common[2], common[3], "thermo 0", f"run {WARMUP}", f"run {steps}"]
     return "\n".join(lines) + "\n"
 
 
@@ -331,7 +339,7 @@ def _mpiexec():
 def run_ase_lsm_mpi(scene, steps, ranks, size=None, speed=None, timeout=3600):
     """Particle-steps per second of ase_lsm on ``ranks`` MPI ranks (spatial
     decomposition, ``ase_lsm.parallel.distribute``), timed like :func:`run_ase_lsm`
-    (3 warm-up steps; barriers around the timed steps)."""
+    (:data:`WARMUP` warm-up steps; barriers around the timed steps)."""
     env = mpi_env(os.environ, ranks)
     code = ("from ase_lsm.bench.lammps import _mpi_worker; "
             f"_mpi_worker({scene!r}, {int(steps)}, {size!r}, {speed!r})")
@@ -359,7 +367,7 @@ def _mpi_worker(scene, steps, size=None, speed=None):
     atoms.get_forces()
     cls = {"lsm": lsm.md.LSMVerlet, "rot": lsm.md.RotationalVerlet}[kind]
     dyn = cls(atoms, timestep=dt)
-    dyn.run(3)
+    dyn.run(WARMUP)
     comm.Barrier()
     t0 = time.perf_counter()
     dyn.run(steps)
