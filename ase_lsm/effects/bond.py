@@ -50,7 +50,9 @@ class BondRuntime(Runtime):
         self.inf_len = 0.0       # longest intact unbreakable bond at the last rebuild
         self._can_break_of = None      # (the table table_can_break decided for)
         self._can_break = True
-        self._positions = None   # (x, box, per) of the last evaluation (unbreakable)
+        # (x, box, per) of the last evaluation of an unbreakable table, while its
+        # rows are those it was evaluated on (else None)
+        self._positions = None
         #: did the last evaluation write the z column of the forces? (the planar
         #: loop of a 2D model does not: the calculator then skips zeroing it)
         self.writes_z = True
@@ -87,6 +89,7 @@ class BondRuntime(Runtime):
         """Hook: an existing (restored) table is usable."""
 
     def rows_changed(self, ctx):
+        self._positions = None      # (the table's rows are about to change)
         t = self.table
         if t is None:
             return
@@ -384,10 +387,9 @@ class BondRuntime(Runtime):
         that cannot, measured at the positions of its last evaluation (between
         steps: the committed ones), the same numbers the loop would have recorded."""
         pos = self._positions
-        # (rows the last evaluation's positions do not hold: a table localized
-        # since, to rows not yet evaluated; then the recorded column as it is)
-        if pos is None or self.table_can_break(t) or len(pos[0]) <= max(
-                int(t.i.max(initial=-1)), int(t.j.max(initial=-1))):
+        # (None after the table's rows changed or a state was loaded, until the
+        # next evaluation: then the column as it is, recorded or loaded)
+        if pos is None or self.table_can_break(t):
             return t.r_prev.copy()
         out = np.empty(len(t))
         bond_lengths(pos[0], t.i, t.j, pos[1], pos[2], out)
@@ -400,6 +402,7 @@ class BondRuntime(Runtime):
                 "has_table": self.table is not None}
 
     def load_state(self, d):
+        self._positions = None
         g = d.get("global", {})
         self.energy_released = float(g.get("energy_released", 0.0))
         self.n_broken = int(g.get("n_broken", 0))

@@ -321,8 +321,9 @@ def rot_bond_loop(x, q, bi, bj, r0, kn, ks, kb, kt, inv_strength, frame, intact,
     columns, the arithmetic runs on the columns (:func:`_rot_bond_block`, a loop the
     compiler vectorizes), and the results are written and the forces and torques
     summed in bond order: the same operations in the same order as one pass over
-    the bonds, bit for bit (a test against a numpy transcription; 0.81x the time of
-    the row-by-row loop per RotationalVerlet step of a 32,000-particle FCC block).
+    the bonds, bit for bit (checked against the row-by-row loop it replaced; a test
+    compares the whole table with each bond evaluated alone). A RotationalVerlet
+    step of a 32,000-particle FCC block takes 0.81x the time of the row-by-row loop.
     """
     px, py, pz = per[0], per[1], per[2]
     lx, ly, lz = box[0], box[1], box[2]

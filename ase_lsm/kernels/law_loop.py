@@ -163,8 +163,6 @@ def _make_frictional_loop(tally):
         want_e_atom = tally and want_e_atom
         want_vir = tally and want_vir
         bonded = intact.shape[0] > 0    # no bond table: pb is all -1, not read
-        # (written out in each loop: as an inline helper taking the arrays it made
-        # the contact loop 2.5-3x slower, measured)
         # The proposals hold zeros where not touching (``new_ft`` = 0 where
         # ``new_active`` is False, as the committed columns), without a write per row:
         # a row whose proposal was touching at an earlier evaluation (``stale``, read
@@ -179,7 +177,8 @@ def _make_frictional_loop(tally):
             # a row joined by an intact bond, or of another law, has no contact: a
             # branch, but a predictable one (in a bonded sample nearly every row is
             # bonded, in a granular one none), and it spares those rows the
-            # positions' gathers
+            # positions' gathers (written out in each loop: as an inline helper
+            # taking the arrays it made the contact loop 2.5-3x slower, measured)
             if bonded:
                 b = pb[k]
                 if b >= 0 and intact[b]:

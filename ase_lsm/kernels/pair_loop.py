@@ -34,8 +34,8 @@ def repulsion_loop(x, radius, pi, pj, pb, law, npairs, intact, k, box, per,
     serial = n_local >= x.shape[0]     # no ghost rows: every weight is 1
     want_e = want_e or want_e_atom
     bonded = intact.shape[0] > 0       # no bond table: pb is all -1, not read
-    # (written out in each loop: as an inline helper taking the arrays it made
-    # the contact loop 2.5-3x slower, measured)
+    # (the bonded-row test is written out in each loop: as an inline helper taking
+    # the arrays it made the contact loop 2.5-3x slower, measured)
     for p in range(npairs):
         if bonded:
             b = pb[p]

@@ -220,3 +220,28 @@ def test_longest_unbreakable_is_the_longest_intact_bond_without_a_break_length()
     x[t.i[np.flatnonzero(unb)[0]]] = np.nan
     assert np.isnan(longest_unbreakable(x, t.i, t.j, intact, r_break, calc.box,
                                         calc.per))
+
+
+def test_unbreakable_table_state_measures_its_committed_lengths():
+    # a table that cannot break records no lengths while stepping; its state
+    # measures them at the positions of its last evaluation (the numbers the loop
+    # would have recorded: bond_lengths there). A state loaded into the runtime is
+    # handed back as loaded until the next evaluation, whose rows the table then has
+    from ase_lsm.kernels.bond_loop import bond_lengths
+    from ase_lsm.effects.bond import BondRuntime
+    atoms = lsm.lattice.fcc(3, 3, 3)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
+    atoms.set_momenta(np.random.default_rng(2).normal(0.0, 0.01, (len(atoms), 3)))
+    lsm.md.LSMVerlet(atoms, timestep=0.05).run(5)
+    calc = atoms.calc
+    rt = next(r for r in calc.runtimes if isinstance(r, BondRuntime))
+    t = calc.bonds
+    assert np.all(np.isnan(t.r_prev))               # nothing recorded while stepping
+    want = np.empty(len(t))
+    bond_lengths(atoms.positions, t.i, t.j, calc.box, calc.per, want)
+    st = rt.state()
+    np.testing.assert_array_equal(st["bond"]["r_prev"], want)
+    loaded = {k: (dict(v) if isinstance(v, dict) else v) for k, v in st.items()}
+    loaded["bond"]["r_prev"] = 2.0 * want
+    rt.load_state(loaded)
+    np.testing.assert_array_equal(rt.state()["bond"]["r_prev"], 2.0 * want)
