@@ -35,6 +35,7 @@ from ase.calculators.calculator import (Calculator, all_changes,
 
 from .effects.base import Context, _copy
 from .errors import LSMError
+from .heap import keep_step_temporaries
 from .kernels.geometry import finite_and_planar
 from .kernels.neighbors import bond_csr, mark_bonded_pairs, max_displacement2
 from .kernels.integrate import (NO_REFERENCE, same_positions, same_values,
@@ -80,6 +81,7 @@ class LatticeSolid(Calculator):
                  overlap_warning=0.5, **kwargs):
         super().__init__(**kwargs)
         self.scene = Scene(effects)
+        keep_step_temporaries()     # ASE's per-step arrays: no page faults (heap.py)
         if bonds is not None and self.scene.bond is None:
             raise ValueError("bonds were given but no bond effect is listed; add "
                              "ase_lsm.effects.ElasticBond(k=...) to effects")
@@ -313,12 +315,19 @@ class LatticeSolid(Calculator):
             return list(all_changes)
         changes = []
         a = atoms.arrays
-        # (numba comparisons: no temporaries, early exit; ASE's dynamics call this
-        # twice per step)
+        # (numba comparisons: no temporaries, early exit; ASE's VelocityVerlet calls
+        # this three times per step, twice with nothing changed: only what the
+        # evaluation reads is compared)
         if not _same(s["positions"], a["positions"]):
             changes.append("positions")
-        if not _same(s["numbers"], a["numbers"]):
-            changes.append("numbers")
+        m = a.get("masses")
+        if s["masses"] is None and m is None:
+            # no effect reads the numbers: they matter only as the masses ASE
+            # derives from them when the Atoms have no masses array
+            if not _same(s["numbers"], a["numbers"]):
+                changes.append("numbers")
+        elif s["masses"] is None or m is None or not _same(s["masses"], m):
+            changes.append("masses")
         if not np.array_equal(s["cell"], atoms.cell.array):
             changes.append("cell")
         if not np.array_equal(s["pbc"], atoms.pbc):
@@ -329,8 +338,6 @@ class LatticeSolid(Calculator):
         ids = a.get(ID)
         if ids is None or not _same(s["ids"], ids):
             changes.append("ids")
-        if s["masses"] is not None and not _same(s["masses"], a.get("masses")):
-            changes.append("masses")
         if self.scene.needs_velocities and not np.array_equal(
                 s["momenta"], atoms.arrays.get("momenta")):
             changes.append("momenta")

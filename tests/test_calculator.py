@@ -166,6 +166,25 @@ def test_coincident_particles_raise_instead_of_nan():
         atoms.get_forces()
 
 
+def test_numbers_count_only_as_the_masses_ase_derives_from_them():
+    # Given a lattice with a masses array (as every ase_lsm builder makes)
+    atoms = lsm.lattice.triangular(4, 4)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
+    atoms.get_forces()
+    # Then relabelling the species (e.g. to colour a region in a viewer) changes
+    # nothing the evaluation reads: the cached results stand
+    atoms.numbers[:3] = 8
+    assert atoms.calc.check_state(atoms) == []
+    # and without a masses array the numbers are the masses: a change is seen
+    del atoms.arrays["masses"]
+    assert atoms.calc.check_state(atoms) == ["masses"]
+    atoms.get_forces()
+    atoms.numbers[5] = 26
+    assert atoms.calc.check_state(atoms) == ["numbers"]
+    atoms.set_masses(atoms.get_masses())   # the array appears: a change too
+    assert atoms.calc.check_state(atoms) == ["masses"]
+
+
 def test_radius_change_invalidates_cache():
     atoms = two_particles(1.0)
     atoms.calc = lsm.LatticeSolid([lsm.effects.Repulsion(k=1.0)])
