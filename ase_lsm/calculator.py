@@ -338,10 +338,9 @@ class LatticeSolid(Calculator):
         ids = a.get(ID)
         if ids is None or not _same(s["ids"], ids):
             changes.append("ids")
-        if self.scene.needs_velocities and not np.array_equal(
-                s["momenta"], atoms.arrays.get("momenta")):
+        if self.scene.needs_velocities and not _same(s["momenta"], a.get("momenta")):
             changes.append("momenta")
-        if self.scene.uses_tags and not np.array_equal(s["tags"], atoms.get_tags()):
+        if self.scene.uses_tags and not _same_tags(s["tags"], a.get("tags")):
             changes.append("tags")
         if any(rt.inputs_changed() for rt in self.runtimes):
             changes.append("inputs")
@@ -349,7 +348,7 @@ class LatticeSolid(Calculator):
             q = atoms.arrays.get(QUAT)
             if q is None or q.shape != s["quat"].shape:
                 changes.append("rotation_arrays")     # re-validate (clear error)
-            elif not np.array_equal(s["quat"], q):
+            elif not _same(s["quat"], q):
                 changes.append("orientations")
         return changes
 
@@ -660,7 +659,7 @@ class LatticeSolid(Calculator):
         if p is None:
             return False
         return bool(self._p_eval is None or p.shape != self._p_eval.shape
-                    or not np.array_equal(p, self._p_eval) or p.any())
+                    or not _same(self._p_eval, p) or p.any())
 
     def _interactions(self, ctx, rebuild=None):
         """Bond and pair effects over every row of ``ctx`` (forces into ``ctx.f``).
@@ -1244,15 +1243,26 @@ _EMPTY_BONDS = BondTable(np.zeros(0, np.int64), np.zeros(0, np.int64), 0.0, 0.0,
 _EMPTY_BONDS.totals = (0, 0)
 
 def _same(snap, cur):
-    """snap == cur elementwise, same shape and dtype kind (numba for large arrays)."""
-    if cur is None or snap.shape != cur.shape or snap.dtype != cur.dtype:
-        return cur is not None and np.array_equal(snap, cur)
+    """snap == cur elementwise, same shape and dtype kind (numba for large arrays,
+    no temporaries, early exit); a snapshot of None is the same as None only."""
+    if snap is None or cur is None:
+        return snap is None and cur is None
+    if snap.shape != cur.shape or snap.dtype != cur.dtype:
+        return np.array_equal(snap, cur)
     if snap.ndim == 2 and snap.shape[1] == 3 and snap.dtype == np.float64 \
             and cur.flags.c_contiguous:
         return same_positions(cur, snap)
-    if snap.ndim == 1 and snap.size > 64 and cur.flags.c_contiguous:
-        return same_values(cur, snap)
+    if snap.size > 64 and cur.flags.c_contiguous and snap.flags.c_contiguous:
+        return same_values(cur.reshape(-1), snap.reshape(-1))
     return np.array_equal(snap, cur)
+
+
+def _same_tags(snap, cur):
+    """The tags ``atoms.get_tags()`` would give (zeros without a tags array) equal
+    the snapshot's, without the copy ``get_tags`` makes."""
+    if cur is None:
+        return not snap.any()
+    return _same(snap, cur)
 
 
 # ``ctx.intact`` of a scene without bonds (pair laws index it only through pb,

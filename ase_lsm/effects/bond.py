@@ -237,7 +237,7 @@ class BondRuntime(Runtime):
         # from the positions of its last evaluation)
         self._positions = None if can_break else (ctx.x, ctx.box, ctx.per)
         loop = bond_kernel(planar, ctx.want_energy or ctx.want_e_atom or ctx.want_vir,
-                           can_break)
+                           can_break, ctx.want_e_atom or ctx.want_vir)
         return loop(ctx.x, t.i, t.j, t.r0, t.k, t.r_break, t.intact, ctx.box,
                     ctx.per, ctx.f, ctx.e_atom, ctx.want_e_atom, ctx.vir,
                     ctx.want_vir, broken, ctx.n_local, t.r_now, ctx.want_energy)

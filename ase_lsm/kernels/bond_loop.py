@@ -22,8 +22,12 @@ from .geometry import separation_hoisted
 from .quaternion import rotate_by, rotate_t
 
 
-def _make_bond_loop(tally, breakable=True):
+def _make_bond_loop(tally, breakable=True, extra=True):
     """The 3D bond loop. ``tally`` False: forces, lengths and breaks only.
+    ``extra`` False (with ``tally``): the energy only, no per-particle energy or
+    virial code (a plain force-and-energy evaluation, as every step of ASE's own
+    dynamics: 2D bench lattice 0.88 against 1.08 ms, the loop alone; the energy
+    summed in the same order, bit for bit).
 
     ``tally`` is a closure constant, so numba compiles the tallies away: the
     forces-only loop (LSMVerlet's steps nobody observes) carries no energy or virial
@@ -58,8 +62,8 @@ def _make_bond_loop(tally, breakable=True):
         serial = n_local >= x.shape[0]     # no ghost rows: every weight is 1
         # (tally False: constants, so every tally below is compiled away)
         want_e = tally and (want_e or want_e_atom)
-        want_e_atom = tally and want_e_atom
-        want_vir = tally and want_vir
+        want_e_atom = tally and extra and want_e_atom
+        want_vir = tally and extra and want_vir
         # the force on i is carried in registers while consecutive bonds share their
         # first particle (the table is sorted by it): the same additions in the same
         # order as through memory, without a store-to-load dependency per bond
@@ -139,9 +143,9 @@ def add_virial(vir, v0, v1, v2, v3, v4, v5):
     vir[5] += v5
 
 
-def _make_bond_loop_2d(tally, breakable=True):
-    """The loop of :func:`bond_loop_2d`; ``tally`` and ``breakable`` as in
-    :func:`_make_bond_loop`."""
+def _make_bond_loop_2d(tally, breakable=True, extra=True):
+    """The loop of :func:`bond_loop_2d`; ``tally``, ``breakable`` and ``extra`` as
+    in :func:`_make_bond_loop`."""
     @njit(cache=True)
     def loop(x, bi, bj, r0, k, r_break, intact, box, per,
              f, e_atom, want_e_atom, vir, want_vir, broken, n_local, r_now,
@@ -163,8 +167,8 @@ def _make_bond_loop_2d(tally, breakable=True):
         serial = n_local >= x.shape[0]     # no ghost rows: every weight is 1
         # (tally False: constants, so every tally below is compiled away)
         want_e = tally and (want_e or want_e_atom)
-        want_e_atom = tally and want_e_atom
-        want_vir = tally and want_vir
+        want_e_atom = tally and extra and want_e_atom
+        want_vir = tally and extra and want_vir
         # the force on i is carried in registers while consecutive bonds share their
         # first particle (the table is sorted by it): the same additions in the same
         # order as through memory, without a store-to-load dependency per bond
@@ -239,18 +243,25 @@ bond_loop_2d = _make_bond_loop_2d(True)
 #: energy returned is 0) and bit for bit the same forces as :data:`bond_loop`
 bond_forces = _make_bond_loop(False)
 bond_forces_2d = _make_bond_loop_2d(False)
-#: the four loops for a table none of whose bonds can break (the same arguments;
+#: the loops for a table none of whose bonds can break (the same arguments;
 #: ``r_now`` and ``r_break`` are not accessed, no break is reported)
 _UNBREAKABLE = {(planar, tally): (_make_bond_loop_2d if planar else _make_bond_loop)(
     tally, False) for planar in (False, True) for tally in (False, True)}
 _BREAKABLE = {(False, False): bond_forces, (False, True): bond_loop,
               (True, False): bond_forces_2d, (True, True): bond_loop_2d}
+#: the energy-only loops (no per-particle energy or virial code), by (planar,
+#: breakable)
+_ENERGY_ONLY = {(planar, breakable): (_make_bond_loop_2d if planar else
+                                      _make_bond_loop)(True, breakable, False)
+                for planar in (False, True) for breakable in (False, True)}
 
 
-def bond_kernel(planar, tally, breakable):
+def bond_kernel(planar, tally, breakable, extra=True):
     """The bond loop for a planar model or not, with tallies (energy, per-particle
-    energy, virial) or not, for a table that can break or not (see
-    :func:`_make_bond_loop`)."""
+    energy, virial) or not, for a table that can break or not; ``extra`` False
+    with ``tally``: the energy only (see :func:`_make_bond_loop`)."""
+    if tally and not extra:
+        return _ENERGY_ONLY[(bool(planar), bool(breakable))]
     return (_BREAKABLE if breakable else _UNBREAKABLE)[(bool(planar), bool(tally))]
 
 

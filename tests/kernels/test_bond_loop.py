@@ -96,6 +96,38 @@ def test_forces_only_loops_are_the_tallying_loops_bit_for_bit(planar, ghosts):
 
 
 @pytest.mark.parametrize("planar", [False, True])
+@pytest.mark.parametrize("breakable", [False, True])
+@pytest.mark.parametrize("ghosts", [False, True])
+def test_energy_only_loops_are_the_tallying_loops_bit_for_bit(planar, breakable,
+                                                              ghosts):
+    # the loops without per-particle energy and virial code give the same forces,
+    # energy (summed in the same order), lengths and breaks as the full ones, and
+    # leave the per-particle energies and virial they are handed alone
+    from ase_lsm.kernels.bond_loop import bond_kernel
+    atoms = (lsm.lattice.triangular(24, 20, pbc=True) if planar
+             else lsm.lattice.fcc(6, 5, 4))
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.3, r_cut=1.01)])
+    atoms.get_forces()
+    t = atoms.calc.bonds
+    t.intact[::11] = False
+    rng = np.random.default_rng(12)
+    x = atoms.positions.copy()
+    x[:, :2 if planar else 3] += rng.normal(0.0, 0.01, (len(x), 2 if planar else 3))
+    box, per = atoms.calc.box, atoms.calc.per
+    n_local = len(x) - 30 if ghosts else len(x)
+    ref = run(bond_kernel(planar, True, breakable), x, t, box, per, n_local)
+    new = run(bond_kernel(planar, True, breakable, extra=False), x, t, box, per,
+              n_local)
+    assert ref[0] > 0.0 and ref[0] == new[0]
+    assert ref[1:3] == new[1:3] and (ref[1] > 0) == breakable
+    np.testing.assert_array_equal(ref[3], new[3])
+    np.testing.assert_array_equal(ref[6], new[6])
+    np.testing.assert_array_equal(ref[7], new[7])
+    assert np.abs(ref[4]).max() > 0.0 and np.all(new[4] == 0.0)
+    assert np.abs(ref[5]).max() > 0.0 and np.all(new[5] == 0.0)
+
+
+@pytest.mark.parametrize("planar", [False, True])
 @pytest.mark.parametrize("tally", [False, True])
 def test_unbreakable_loops_are_the_breakable_ones_on_a_table_that_cannot_break(
         planar, tally):
