@@ -7,8 +7,8 @@ them in a fixed order (bond, pair, particle, wall) and keeps only what they shar
 
 * the Verlet pair list ``nlist`` (only if a pair effect is listed) and the map from
   pair rows to bond rows;
-* the force (and torque) buffers, the snapshot ASE's cache compares, the momenta of
-  the last evaluation (auto-commit), the orientations at the last committed step
+* the force (and torque) buffers, the snapshot ASE's cache compares, whether the
+  momenta of the last evaluation were non-zero (auto-commit), the orientations at the last committed step
   (rotational scenes) and the counters ``nsteps``, ``nevaluations``,
   ``energy_damped``.
 
@@ -38,7 +38,7 @@ from .errors import LSMError
 from .heap import keep_step_temporaries
 from .kernels.geometry import finite_and_planar
 from .kernels.neighbors import bond_csr, mark_bonded_pairs, max_displacement2
-from .kernels.integrate import (NO_REFERENCE, same_positions, same_values,
+from .kernels.integrate import (NO_REFERENCE, any_nonzero, same_positions, same_values,
                                 rotational_kinetic, translational_kinetic)
 from .lattice.particles import ID, RADIUS, DIM, QUAT, OMEGA, moment_of_inertia
 from .scene import Scene
@@ -658,8 +658,10 @@ class LatticeSolid(Calculator):
         p = atoms.arrays.get("momenta")
         if p is None:
             return False
-        return bool(self._p_eval is None or p.shape != self._p_eval.shape
-                    or not _same(self._p_eval, p) or p.any())
+        # (the momenta changed since the evaluation, or are not zero: with zero
+        # momenta now, "changed" is "were not zero then")
+        rec = self._p_eval
+        return bool(rec is None or p.shape != rec[0] or any_nonzero(p) or rec[1])
 
     def _interactions(self, ctx, rebuild=None):
         """Bond and pair effects over every row of ``ctx`` (forces into ``ctx.f``).
@@ -740,10 +742,8 @@ class LatticeSolid(Calculator):
     def _record_momenta(self, atoms):
         p = atoms.arrays.get("momenta")
         if p is not None:
-            if self._p_eval is None or self._p_eval.shape != p.shape:
-                self._p_eval = p.copy()
-            else:
-                self._p_eval[:] = p
+            # all the auto-commit needs of them: their shape, and were any not zero
+            self._p_eval = (p.shape, bool(any_nonzero(p)))
 
     def _record_evaluation(self, atoms, momenta=True):
         """Momenta (auto-commit) and orientations (commit) of this evaluation."""
@@ -874,7 +874,7 @@ class LatticeSolid(Calculator):
         if self._snap is not None:
             total += sum(v.nbytes for v in self._snap.values()
                          if isinstance(v, np.ndarray))
-        for a in (self._pb, self._p_eval, self._tq, self._q_ref, self._q_eval):
+        for a in (self._pb, self._tq, self._q_ref, self._q_eval):
             total += 0 if a is None else a.nbytes
         # every runtime's tables (a bond table, contact history), each counted once
         tables = {id(t): t for t in [self.nlist] + [getattr(rt, "table", None)
@@ -1214,7 +1214,7 @@ class LatticeSolid(Calculator):
                 "f": None if self._f is None else self._f.copy(),
                 "tq": None if self._tq is None else self._tq.copy(),
                 "q_eval": None if self._q_eval is None else self._q_eval.copy(),
-                "p_eval": None if self._p_eval is None else self._p_eval.copy(),
+                "p_eval": self._p_eval,
                 "snap": _copy(self._snap), "pending": self._pending,
                 "committed": self._positions_committed,
                 "nevaluations": self.nevaluations}

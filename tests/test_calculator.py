@@ -166,6 +166,37 @@ def test_coincident_particles_raise_instead_of_nan():
         atoms.get_forces()
 
 
+def test_a_force_request_at_new_positions_commits_only_a_moving_system():
+    # Given a stretched pair whose bond is staged as broken at each evaluation
+    def staged():
+        atoms = pulled_pair(v=0.0, r_cut=1.05)
+        atoms.positions[1, 0] = 1.2
+        atoms.get_forces()
+        return atoms
+
+    def request_at_new_positions(atoms):
+        atoms.positions[1, 0] += 1e-3
+        atoms.get_forces()
+        return atoms.calc.nsteps
+
+    # Then with zero momenta, as an optimiser's, nothing is committed
+    atoms = staged()
+    assert request_at_new_positions(atoms) == 0
+    assert atoms.calc.bonds.intact.all()
+    # with non-zero momenta (ASE's VelocityVerlet) the proposal is committed
+    atoms = staged()
+    atoms.set_momenta([[0.0, 0, 0], [1e-3, 0, 0]])
+    assert request_at_new_positions(atoms) == 1
+    assert not atoms.calc.bonds.intact.any()
+    # and momenta set to zero after an evaluation with motion count as a change
+    atoms = staged()
+    atoms.set_momenta([[0.0, 0, 0], [1e-3, 0, 0]])
+    atoms.positions[1, 0] += 1e-3
+    atoms.get_forces()                       # (commits the first evaluation)
+    atoms.set_momenta(np.zeros((2, 3)))
+    assert request_at_new_positions(atoms) == 2
+
+
 def test_numbers_count_only_as_the_masses_ase_derives_from_them():
     # Given a lattice with a masses array (as every ase_lsm builder makes)
     atoms = lsm.lattice.triangular(4, 4)

@@ -39,6 +39,16 @@ def same_values(a, b):
 
 
 @njit(cache=True)
+def any_nonzero(a):
+    """True if an element of ``a`` is not 0 (NaN counts, as numpy's ``any``): early
+    exit, no temporaries."""
+    for v in a.reshape(-1):
+        if v != 0.0:
+            return True
+    return False
+
+
+@njit(cache=True)
 def kick_drift(x, p, f, m, dt, dim, x_ref):
     """p += dt/2 f; x += dt p / m. Returns (max |p|/m, for the fast-particle guard;
     NaN if a velocity is NaN) and max |x - x_ref|^2 after the drift (the half-skin
