@@ -125,6 +125,13 @@ class LatticeSolid(Calculator):
         #: set by the stability guard to stop before an evaluation (parallel: reduced)
         self.halt_reason = None
         self._p_eval = None
+        # the last evaluation's bond and pair forces, kept once a loader moves walls
+        # between steps (see _reuse_interactions)
+        self._keep_interactions = False
+        self._kept = None
+        # nevaluations of the evaluation whose proposals were committed last, while
+        # the positions are still its own (see _at_committed)
+        self._committed_at = -1
         self._snap = None
         self._f = None
         self._pb = None
@@ -192,6 +199,7 @@ class LatticeSolid(Calculator):
     def reset(self):
         super().reset()
         self._snap = None
+        self._kept = None
 
     def set(self, **kwargs):
         changed = super().set(**kwargs)
@@ -403,7 +411,11 @@ class LatticeSolid(Calculator):
                             want_e_atom, want_vir, "positions" not in system_changes,
                             masses=self._masses(atoms), want_energy=self._wants_energy())
         ctx.want_stresses = "stresses" in properties
-        energy, parts = self._interactions(ctx)
+        ctx.at_committed = self._at_committed(system_changes)
+        energy, parts = self._interactions_or_kept(
+            ctx, self._reuse_interactions(properties, system_changes))
+        if ctx.at_committed:
+            self._committed_at = self.nevaluations   # (still the committed state)
         energy += self._site_effects(ctx, parts)
         if ctx.want_energy and not np.isfinite(energy):
             raise LSMError("the energy is not finite: the run has gone unstable "
@@ -474,6 +486,7 @@ class LatticeSolid(Calculator):
     def _prepare(self, atoms, system_changes):
         """Validate the Atoms and (re)build what the scene needs. Raises before work."""
         self._validate(atoms)
+        self._kept = None
         a = atoms.arrays
         n = len(atoms)
         r = a[RADIUS]
@@ -663,6 +676,73 @@ class LatticeSolid(Calculator):
         rec = self._p_eval
         return bool(rec is None or p.shape != rec[0] or any_nonzero(p) or rec[1])
 
+    def _at_committed(self, system_changes):
+        """Are the positions and orientations those of the evaluation whose proposals
+        were committed last? True when nothing but inputs outside the Atoms (a moved
+        wall) or the momenta changed since it, and it is the latest evaluation (or
+        one at its state). Not on the integrators' in-place steps, which move the
+        particles (``evaluate_step``). Laws with history then hand back the committed
+        state's forces exactly (``Context.at_committed``)."""
+        return (not self._deferring and self._committed_at == self.nevaluations
+                and set(system_changes) <= {"inputs", "momenta"})
+
+    def _reuse_interactions(self, properties, system_changes):
+        """May this evaluation take the bond and pair forces of the last one?
+
+        Only when an input outside the Atoms changed, nothing else (a loader moved a
+        wall between steps, as ``WallMover`` does after every step), at the positions
+        of the last evaluation, whose proposals are committed: bond and pair forces
+        depend on the positions, orientations and committed state alone, so only the
+        body forces and walls are evaluated again. Without this, every step of a
+        wall-driven run evaluates everything twice. Per-particle energies, stresses
+        and the virial are always evaluated. From the first such change on, every
+        evaluation keeps its bond and pair forces (one copy of the force buffer)."""
+        if list(system_changes) != ["inputs"] or not self._at_committed(system_changes):
+            return False
+        self._keep_interactions = True
+        k = self._kept
+        return bool(
+            k is not None and k["at"] == self.nevaluations
+            and k["f"].shape == self._f_rows().shape
+            and (k["tq"] is None) == (self._tq_all is None)
+            and (k["tq"] is None or k["tq"].shape == self._tq_all.shape)
+            and (k["energy_ok"] or not self._wants_energy())
+            and not {"energies", "stress", "stresses"} & set(properties))
+
+    def _interactions_or_kept(self, ctx, reuse, rebuild=None):
+        """:meth:`_interactions`, or with ``reuse`` (see :meth:`_reuse_interactions`;
+        under MPI decided by every rank together) the kept bond and pair forces,
+        torques and energies of the last evaluation. The bond and pair effects then
+        drop their proposals: at committed positions a new evaluation would propose
+        nothing new, and nothing is pending."""
+        k = self._kept
+        if reuse:
+            np.copyto(ctx.f, k["f"])
+            if k["tq"] is not None:
+                np.copyto(self._tq_all, k["tq"])
+            for rt in self._bond_rts + self._pair_rts:
+                rt.discard()
+            self._pending = False
+            self.nevaluations += 1
+            k["at"] = self.nevaluations
+            return k["energy"], dict(k["parts"])
+        energy, parts = self._interactions(ctx, rebuild)
+        if self._keep_interactions:
+            f, tq = ctx.f, self._tq_all
+            if k is None or k["f"].shape != f.shape or (tq is not None and (
+                    k["tq"] is None or k["tq"].shape != tq.shape)):
+                k = self._kept = {"f": f.copy(),
+                                  "tq": None if tq is None else tq.copy()}
+            else:
+                np.copyto(k["f"], f)
+                if tq is not None:
+                    np.copyto(k["tq"], tq)
+                else:
+                    k["tq"] = None
+            k.update(energy=energy, parts=dict(parts), energy_ok=ctx.want_energy,
+                     at=self.nevaluations)
+        return energy, parts
+
     def _interactions(self, ctx, rebuild=None):
         """Bond and pair effects over every row of ``ctx`` (forces into ``ctx.f``).
 
@@ -837,6 +917,7 @@ class LatticeSolid(Calculator):
             count = False
         for rt in self._force_rts:
             rt.commit(self.nsteps)
+        self._committed_at = self.nevaluations
         if self._q_eval is not None:
             # rotational friction measures rotations from the committed orientations
             self._q_ref, self._q_eval = self._q_eval, self._q_ref
@@ -1125,6 +1206,7 @@ class LatticeSolid(Calculator):
     def _invalidate(self):
         """The next evaluation re-prepares everything (rows, lists, masks)."""
         self._snap = None
+        self._kept = None
         self._f = None
         self.results = {}
         self._q_ref = self._q_eval = None
@@ -1185,6 +1267,7 @@ class LatticeSolid(Calculator):
         self.nevaluations = int(d["nevaluations"])
         self._pending = bool(d["pending"])
         self._positions_committed = not self._pending
+        self._committed_at = self.nevaluations if not self._pending else -1
 
     def peek(self, atoms, properties=("energy",)):
         """Properties at the atoms' current state from an evaluation that leaves no
@@ -1217,9 +1300,11 @@ class LatticeSolid(Calculator):
                 "p_eval": self._p_eval,
                 "snap": _copy(self._snap), "pending": self._pending,
                 "committed": self._positions_committed,
+                "committed_at": self._committed_at,
                 "nevaluations": self.nevaluations}
 
     def _unstash(self, s):
+        self._kept = None           # (may hold the peek's evaluation)
         for rt, v in zip(self.runtimes, s["effects"]):
             rt.unstash(v)
         if s["nlist"] is not None:
@@ -1236,6 +1321,7 @@ class LatticeSolid(Calculator):
         self._snap = s["snap"]
         self._pending = s["pending"]
         self._positions_committed = s["committed"]
+        self._committed_at = s["committed_at"]
         self.nevaluations = s["nevaluations"]
 
 

@@ -139,7 +139,10 @@ class Context:
     virial (if ``want_vir``), ``box``, ``per``, ``dim``, ``nlist`` and ``pb`` (pair
     list, pair row -> bond row or -1), ``intact`` (bond rows intact after this
     evaluation's staging), ``still`` (particles have not moved since the last
-    evaluation), ``calc`` (the calculator: its public parameters),
+    evaluation), ``at_committed`` (positions and orientations are those of the
+    evaluation whose proposals were committed last: a law with history hands back
+    the committed state's forces as they are), ``calc`` (the calculator: its
+    public parameters),
     ``reduce(values, op)`` (a collective sum/max over ranks; serial: identity),
     ``error(message)`` (the LSMError to raise, naming the rank under MPI), ``r_max``
     and ``skin`` (global largest radius, Verlet skin), ``halo`` (MPI ghost halo or
@@ -152,6 +155,7 @@ class Context:
     def __init__(self, **kw):
         self.want_energy = True
         self.dq = None
+        self.at_committed = False
         self.__dict__.update(kw)
 
 

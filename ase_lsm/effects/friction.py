@@ -71,14 +71,15 @@ class FrictionRuntime(PairRuntime):
                 ctx.per, c.ft, c.d0, c.slip, c.active, c.new_ft, c.new_d0,
                 c.new_slip, c.new_active, ctx.f, ctx.tq, ctx.e_atom,
                 ctx.want_e_atom, ctx.vir, ctx.want_vir, ctx.n_local,
-                self.scratch(nl.npairs), ctx.want_energy)
+                self.scratch(nl.npairs), ctx.want_energy, ctx.at_committed)
         else:
             e, e_diss, bad = friction_loop(
                 ctx.x, ctx.radius, nl.pi, nl.pj, ctx.pb, self.mask, nl.npairs,
                 ctx.intact, law.k_n, law.k_s, law.mu_s, law.mu_d, ctx.box, ctx.per,
                 c.ft, c.d0, c.slip, c.active, c.new_ft, c.new_d0, c.new_slip,
                 c.new_active, ctx.f, ctx.e_atom, ctx.want_e_atom, ctx.vir,
-                ctx.want_vir, ctx.n_local, self.scratch(nl.npairs), ctx.want_energy)
+                ctx.want_vir, ctx.n_local, self.scratch(nl.npairs), ctx.want_energy,
+                ctx.at_committed)
         c.stage(e_diss)
         self.check_bad(ctx, bad)
         return e

@@ -64,7 +64,7 @@ class HertzMindlinRuntime(FrictionRuntime):
             nl.pi, nl.pj, ctx.pb, self.mask, nl.npairs, ctx.intact, ctx.box, ctx.per,
             c.ft, c.d0, c.slip, c.active, c.new_ft, c.new_d0, c.new_slip, c.new_active,
             ctx.f, tq, ctx.e_atom, ctx.want_e_atom, ctx.vir, ctx.want_vir, ctx.n_local,
-            e.rotational, self.scratch(nl.npairs), ctx.want_energy)
+            e.rotational, self.scratch(nl.npairs), ctx.want_energy, ctx.at_committed)
         c.stage(e_diss)
         self.check_bad(ctx, bad)
         return en

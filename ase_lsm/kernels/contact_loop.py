@@ -38,7 +38,7 @@ NO_ROTATION = np.zeros((0, 4))
 def friction_loop(x, radius, pi, pj, pb, law, npairs, intact, kn, ks, mu_s, mu_d,
                   box, per, ft, d0, slip, active, new_ft, new_d0, new_slip,
                   new_active, f, e_atom, want_e_atom, vir, want_vir, n_local, todo,
-                  want_e=True):
+                  want_e=True, committed=False):
     """Returns (elastic energy, energy dissipated by slip, bad_pair).
 
     ``law[p]`` selects the pairs this law governs (tag selections of the scene).
@@ -49,13 +49,13 @@ def friction_loop(x, radius, pi, pj, pb, law, npairs, intact, kn, ks, mu_s, mu_d
     return loop(LINEAR, np.array([kn, ks]), mu_s, mu_d, x, NO_ROTATION, radius, pi, pj,
                 pb, law, npairs, intact, box, per, ft, d0, slip, active, new_ft,
                 new_d0, new_slip, new_active, f, f, e_atom, want_e_atom, vir,
-                want_vir, n_local, False, todo, want_e)
+                want_vir, n_local, False, todo, want_e, committed)
 
 
 def rot_friction_loop(x, dq, radius, pi, pj, pb, law, npairs, intact, kn, ks,
                       mu_s, mu_d, box, per, ft, d0, slip, active, new_ft, new_d0,
                       new_slip, new_active, f, tq, e_atom, want_e_atom, vir,
-                      want_vir, n_local, todo, want_e=True):
+                      want_vir, n_local, todo, want_e=True, committed=False):
     """:func:`friction_loop` with particle rotation (ESyS RotFriction).
 
     The tangential relative displacement is that of the two material points at the
@@ -74,4 +74,4 @@ def rot_friction_loop(x, dq, radius, pi, pj, pb, law, npairs, intact, kn, ks,
     return loop(LINEAR, np.array([kn, ks]), mu_s, mu_d, x, dq, radius, pi, pj,
                 pb, law, npairs, intact, box, per, ft, d0, slip, active, new_ft,
                 new_d0, new_slip, new_active, f, tq, e_atom, want_e_atom, vir,
-                want_vir, n_local, True, todo, want_e)
+                want_vir, n_local, True, todo, want_e, committed)

@@ -127,7 +127,7 @@ def _make_frictional_loop(tally):
     def loop(law, p, mu_s, mu_d, x, dq, radius, pi, pj, pb, sel,
              npairs, intact, box, per, ft, d0, slip, active, new_ft,
              new_d0, new_slip, new_active, f, tq, e_atom, want_e_atom, vir,
-             want_vir, n_local, rotational, todo, want_e=True):
+             want_vir, n_local, rotational, todo, want_e=True, committed=False):
         """A contact law with a Coulomb-capped incremental shear spring.
 
         The history algorithm, the objectivity of the turned spring and the slip work
@@ -139,7 +139,13 @@ def _make_frictional_loop(tally):
         particle's rotation since the committed step
         (``quaternion.relative_rotations``; unused if not ``rotational``). ``todo``:
         integer scratch of at least ``npairs`` rows (the caller keeps it between
-        steps; int32 suffices below 2^31 rows).
+        steps; int32 suffices below 2^31 rows). ``committed``: the positions and
+        orientations are those of the evaluation whose proposals were committed last
+        (a moved wall or a restart evaluates them again): a contact touching then
+        has its committed shear force and slip state as they are, untouched by the
+        turning of the spring into the tangent plane and by the Coulomb cap (which,
+        applied again, move it at round-off), and dissipates nothing. Such an
+        evaluation gives the forces of the committed one bit for bit.
         Returns (elastic energy, energy dissipated, bad_pair).
         """
         e_tot = 0.0
@@ -240,7 +246,12 @@ def _make_frictional_loop(tally):
             uyt = 0.0
             uzt = 0.0
             mag0_sq = 0.0
-            if active[k]:
+            kept = committed and active[k]
+            if kept:
+                tx = ft[k, 0]
+                ty = ft[k, 1]
+                tz = ft[k, 2]
+            elif active[k]:
                 ox = ft[k, 0]
                 oy = ft[k, 1]
                 oz = ft[k, 2]
@@ -297,8 +308,8 @@ def _make_frictional_loop(tally):
             # square root only for a slipping contact
             mag_sq = tx * tx + ty * ty + tz * tz
             limit = (mu_d if slip[k] else mu_s) * fn
-            slipping = False
-            if mag_sq > limit * limit and mag_sq > 0.0:
+            slipping = kept and slip[k]
+            if not kept and mag_sq > limit * limit and mag_sq > 0.0:
                 slipping = True
                 scale = mu_d * fn / np.sqrt(mag_sq)
                 # the slip dissipates the trapezoidal work of the contact force over u_t

@@ -194,8 +194,13 @@ class ParallelLatticeSolid(LatticeSolid):
         agree = [v for rt in self.runtimes for v in rt.agree()]
         halt = self.halt_reason
         self.halt_reason = None
+        # (bond and pair forces of the last evaluation taken again only if every
+        # rank may: see LatticeSolid._reuse_interactions)
+        at_committed = not full and self._at_committed(system_changes)
+        reuse = at_committed and self._reuse_interactions(properties, system_changes)
         vec = [float(full), float(moved), float(commit), float(halt is not None)] \
-            + agree + [-v for v in agree] + [float(self._wants_energy())]
+            + agree + [-v for v in agree] + [float(not at_committed), float(not reuse),
+                                             float(self._wants_energy())]
         t0 = time.perf_counter()
         # the ghost refresh travels during the flags reduction (every rank posts it
         # once decorated, whatever the flags decide: on a rebuild the rows received
@@ -205,7 +210,9 @@ class ParallelLatticeSolid(LatticeSolid):
         # the energy is summed over ranks: computed on every rank if any wants it
         # (an observer attached on one rank only must not get a partial sum)
         want_energy = bool(flags[-1] > 0)
-        flags = flags[:-1]
+        reuse = not flags[-2]
+        at_committed = not flags[-3]     # (an orientation changed on one rank only)
+        flags = flags[:-3]
         if refresh is not None:
             refresh_ok = not (flags[0] or flags[1])
             self.exchanger.finish_ghost_refresh(refresh, install=refresh_ok)
@@ -251,8 +258,12 @@ class ParallelLatticeSolid(LatticeSolid):
                             want_e_atom, want_vir, "positions" not in system_changes,
                             masses=self._masses(atoms), want_energy=want_energy)
         ctx.want_stresses = "stresses" in properties
-        _, parts = self._interactions(ctx, rebuild=None if solo and not rebuilt
-                                      else rebuilt)
+        ctx.at_committed = at_committed and not rebuilt
+        _, parts = self._interactions_or_kept(
+            ctx, reuse and not rebuilt,
+            rebuild=None if solo and not rebuilt else rebuilt)
+        if ctx.at_committed:
+            self._committed_at = self.nevaluations   # (still the committed state)
         self._site_effects(ctx, parts)          # body forces, walls: local rows
         # the integrators' step: the snapshot and momenta records wait for sync(),
         # as serially (no per-step copies), unless the local rows changed

@@ -1,0 +1,120 @@
+"""A wall moved between steps (WallMover, WallServo) re-evaluates the walls only.
+
+At the positions of the evaluation whose proposals were committed, the bond and pair
+forces are those of that evaluation: the calculator keeps them and evaluates only the
+body forces and walls again. This must be exactly what a full evaluation gives, which
+holds because laws with history hand back the committed shear forces untouched there
+(``Context.at_committed``)."""
+import hashlib
+
+import numpy as np
+import pytest
+from ase.md.verlet import VelocityVerlet
+
+import ase_lsm as lsm
+from ase_lsm.calculator import LatticeSolid
+from ase_lsm.loading import WallMover, WallServo
+
+
+def compressed_sample(rotating=False, damping=True, regular=False):
+    """A bonded random packing between two bonded walls, with friction (its
+    contacts slip while the sample fails), viscous damping (not under plain ASE
+    dynamics, which cannot apply it)."""
+    atoms = (lsm.lattice.triangular(20, 40) if regular else
+             lsm.lattice.random_packing((12.0, 24.0), 0.4, 0.6, dim=2, seed=1,
+                                        mass=1.0))
+    if rotating:
+        lsm.lattice.add_rotation(atoms)
+    h = atoms.positions[:, 1]
+    lo, hi = h.min(), h.max()
+    tags = np.zeros(len(atoms), dtype=int)
+    tags[h < lo + 0.6] = 1
+    tags[h > hi - 0.6] = 2
+    atoms.set_tags(tags)
+    e = lsm.effects
+    fric = e.RotationalFriction if rotating else e.Friction
+    eff = [e.ElasticBond(k=1.0, r_cut=1.01),
+           fric(k_n=1.0, k_s=0.5, mu_s=0.6, mu_d=0.5),
+           e.BondedWall("bottom", origin=(0, lo, 0), normal=(0, 1, 0), k=10.0,
+                        tags=(1,), k_shear=0.0),
+           e.BondedWall("top", origin=(0, hi, 0), normal=(0, -1, 0), k=10.0,
+                        tags=(2,), k_shear=0.0)]
+    if damping and not rotating:
+        eff.append(e.ViscousDamping(nu=0.02))
+    atoms.calc = lsm.LatticeSolid(eff, bond_tol=0.01 if regular else 0.3)
+    atoms.set_momenta(np.zeros((len(atoms), 3)))
+    return atoms, hi - lo
+
+
+def run(reuse, cls=lsm.md.LSMVerlet, rotating=False, steps=600, servo=False):
+    atoms, height = compressed_sample(rotating, damping=cls is not VelocityVerlet)
+    calc = atoms.calc
+    full = []
+    if not reuse:
+        calc._reuse_interactions = lambda p, c: False     # always evaluate fully
+    orig = calc._interactions
+    calc._interactions = lambda *a, **k: (full.append(1), orig(*a, **k))[1]
+    dyn = cls(atoms, timestep=0.1)
+    dyn.attach(WallMover(dyn, "top", velocity=(0, -2e-3 * height, 0), ramp=50),
+               interval=1)
+    if servo:
+        dyn.attach(WallServo(dyn, "bottom", target=-0.05, gain=0.05, max_speed=0.01),
+                   interval=1)
+    dyn.run(steps)
+    h = hashlib.sha256(atoms.positions.tobytes() + atoms.get_momenta().tobytes()
+                       + calc.get_forces(atoms).tobytes()).hexdigest()
+    top = calc.walls["top"]
+    return dict(hash=h, full=len(full), broken=calc.bonds.n_broken,
+                force=top.force.copy(), work=top.work,
+                diss=calc.energy_budget(atoms)["dissipated"], steps=steps)
+
+
+@pytest.mark.parametrize("cls,rotating,servo", [
+    (lsm.md.LSMVerlet, False, False), (lsm.md.LSMVerlet, False, True),
+    (VelocityVerlet, False, False), (lsm.md.RotationalVerlet, True, False)])
+def test_a_moved_wall_reevaluates_the_walls_only_bit_for_bit(cls, rotating, servo):
+    # Given a sample compressed to failure by a moving wall (bonds break, contacts
+    # slip), under LSMVerlet, plain ASE VelocityVerlet and RotationalVerlet
+    kept = run(True, cls, rotating, servo=servo)
+    full = run(False, cls, rotating, servo=servo)
+    assert kept["broken"] > 50                      # it does fail
+    # Then keeping the bond and pair forces gives exactly the full re-evaluation's
+    # run: positions, momenta, forces, wall force and work, dissipation
+    assert kept["hash"] == full["hash"]
+    assert np.array_equal(kept["force"], full["force"])
+    assert kept["work"] == full["work"] and kept["diss"] == full["diss"]
+    # and bonds and contacts are evaluated once per step, not twice (plus the first
+    # evaluation and the one the final force query may make)
+    assert full["full"] >= 2 * full["steps"]
+    assert kept["full"] <= kept["steps"] + 3
+
+
+@pytest.mark.parametrize("rotating,regular", [(False, True), (True, False)])
+def test_the_committed_state_is_evaluated_again_exactly(rotating, regular):
+    # Given a sample failing under a moving wall: many contacts slip
+    atoms, height = compressed_sample(rotating, regular=regular)
+    cls = lsm.md.RotationalVerlet if rotating else lsm.md.LSMVerlet
+    dyn = cls(atoms, timestep=0.1)
+    dyn.attach(WallMover(dyn, "top", velocity=(0, -2e-3 * height, 0), ramp=50),
+               interval=1)
+    calc = atoms.calc
+    dyn.run(300)
+    dyn.observers.clear()          # (the wall stops: the last forces stay valid)
+    differ = slipping = 0
+    for _ in range(60):
+        dyn.run(5)
+        slipping += calc.contacts.slip.sum()
+        f_step = calc.get_forces(atoms).copy()
+        # When the state is evaluated again from scratch (as after a restart, or for
+        # a moved wall without the kept forces)
+        calc._kept = None
+        calc.results = {}
+        f_again = calc.get_forces(atoms)
+        differ += not np.array_equal(f_step, f_again)
+        assert calc.contacts.staged_diss == 0.0     # nothing more dissipated
+    # Then the forces are those of the committed evaluation bit for bit: turning the
+    # committed shear forces into the tangent plane and capping them again moved
+    # them at round-off (before: forces differing in 60 and 59 of the 60 checks,
+    # and a dissipation of ~1e-20 at each)
+    assert slipping > 100
+    assert differ == 0
