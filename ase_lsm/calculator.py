@@ -110,6 +110,8 @@ class LatticeSolid(Calculator):
         self.energy_damped = 0.0      # kinetic energy removed by damping (integrator)
         self.nsteps = 0
         self.nevaluations = 0
+        #: evaluations that kept the last one's bond and pair forces (a moved wall)
+        self.nreused = 0
         self._pending = False
         # the current positions' proposals were committed: re-evaluating them (an
         # observer asking for energies, a moved wall) proposes nothing new
@@ -724,6 +726,7 @@ class LatticeSolid(Calculator):
                 rt.discard()
             self._pending = False
             self.nevaluations += 1
+            self.nreused += 1
             k["at"] = self.nevaluations
             return k["energy"], dict(k["parts"])
         energy, parts = self._interactions(ctx, rebuild)
