@@ -118,6 +118,7 @@ class LatticeSolid(Calculator):
         self._positions_committed = False
         self._peeking = False
         self._deferring = False
+        self._refreshing = False        # evaluate_changes: an integrator's re-evaluation
         self._dirty = False
         self._step_energy = True        # evaluate_step: compute the energy too?
         self._moved = None              # evaluate_step: the drift's displacement
@@ -237,6 +238,20 @@ class LatticeSolid(Calculator):
             self._moved = None
             self._turned = None
 
+    def evaluate_changes(self, atoms, changes, energy=True):
+        """An integrator's evaluation before its step, after an outside change that
+        :meth:`check_state` named (``changes``, non-empty): what ``get_forces`` would
+        evaluate, without a second state check. ``energy=False``: the forces only
+        (nobody reads this state's energy, e.g. when only a loader moved a wall; an
+        energy asked for later is evaluated then, :meth:`get_property`)."""
+        self._refreshing = True
+        self._step_energy = bool(energy)
+        try:
+            self.calculate(atoms, ["forces"], list(changes))
+        finally:
+            self._refreshing = False
+            self._step_energy = True
+
     def rotation_reference(self, q):
         """``(q_ref, dq)``: the committed orientations a rotational contact law
         measures each particle's rotation from, and a buffer for those rotations,
@@ -287,7 +302,7 @@ class LatticeSolid(Calculator):
     def _wants_energy(self):
         """Does this evaluation compute energies? Always, except an integrator's
         ``evaluate_step(energy=False)``."""
-        return not (self._deferring and not self._step_energy)
+        return not ((self._deferring or self._refreshing) and not self._step_energy)
 
     def get_property(self, name, atoms=None, allow_calculation=True):
         # an energy after a forces-only step, at the same state: evaluated without a

@@ -61,6 +61,10 @@ class WallMover:
     along : None or "normal"
     """
 
+    #: it reads no energy: a step after which only loaders run computes forces only
+    #: (``ase_lsm.md.verlet.reads_energy``)
+    reads_energy = False
+
     def __init__(self, dyn, label, velocity, ramp=0, along=None):
         who = "WallMover"
         self.dyn = dyn
@@ -119,6 +123,8 @@ class WallServo:
     gain : positive finite number [length / (time force)]
     max_speed : positive number [length / time], inf for no limit
     """
+
+    reads_energy = False        # (the wall force only, as WallMover)
 
     def __init__(self, dyn, label, target, gain, max_speed=np.inf):
         who = "WallServo"

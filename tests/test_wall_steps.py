@@ -118,3 +118,32 @@ def test_the_committed_state_is_evaluated_again_exactly(rotating, regular):
     # and a dissipation of ~1e-20 at each)
     assert slipping > 100
     assert differ == 0
+
+
+def test_a_step_after_which_only_loaders_run_computes_forces_only():
+    # Given a compression driven by a WallMover and a WallServo (loaders read the wall
+    # force, never an energy), and then the same with an energy logger as well
+    for logger in (False, True):
+        atoms, height = compressed_sample()
+        calc = atoms.calc
+        with_energy = []
+        orig = calc._interactions
+        calc._interactions = lambda ctx, *a, **k: (with_energy.append(ctx.want_energy),
+                                                   orig(ctx, *a, **k))[1]
+        dyn = lsm.md.LSMVerlet(atoms, timestep=0.1, guard=False)
+        dyn.attach(WallMover(dyn, "top", velocity=(0, -2e-3 * height, 0)), interval=1)
+        dyn.attach(WallServo(dyn, "bottom", target=-0.05, gain=0.05, max_speed=0.01),
+                   interval=1)
+        energies = []
+        if logger:
+            dyn.attach(lambda: energies.append(atoms.get_potential_energy()),
+                       interval=5)
+        dyn.run(40)
+        # Then without the logger only the run's last step sums energies (besides
+        # the first evaluation); with it, the logged steps too, and the logged
+        # energies are those of full evaluations
+        if not logger:
+            assert sum(with_energy) <= 2
+        else:
+            assert len(energies) == 9 and np.all(np.isfinite(energies))   # (step 0 too)
+            assert 9 <= sum(with_energy) <= 11

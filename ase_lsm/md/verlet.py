@@ -35,6 +35,13 @@ from ..lattice.particles import DIM, INERTIA_FACTOR, QUAT, OMEGA, RADIUS
 from ..kernels.particle_loop import viscous_damping
 
 
+def reads_energy(observer):
+    """Does an observer read energies? Unless it says otherwise with a
+    ``reads_energy = False`` attribute (the loaders of ``ase_lsm.loading``): then a
+    step after which only such observers are due computes forces only."""
+    return getattr(observer, "reads_energy", True) is not False
+
+
 class LSMVerlet(VelocityVerlet):
     """Velocity Verlet for LatticeSolid scenes.
 
@@ -133,9 +140,9 @@ class LSMVerlet(VelocityVerlet):
         nxt = self.nsteps + 1
         if nxt >= getattr(self, "max_steps", nxt):   # (set by ASE's irun)
             return True
-        for _, interval, _, _ in self.observers:
-            if (interval > 0 and nxt % interval == 0) or (
-                    interval <= 0 and nxt == abs(interval)):
+        for fn, interval, _, _ in self.observers:
+            if ((interval > 0 and nxt % interval == 0) or (
+                    interval <= 0 and nxt == abs(interval))) and reads_energy(fn):
                 return True
         guard = self.guard
         return guard is not None and nxt % guard.every == 0
@@ -181,7 +188,9 @@ class LSMVerlet(VelocityVerlet):
         if changes:
             if self.guard is not None:
                 self.guard.note_change(changes)
-            atoms.get_forces(md=True)
+            # (forces only: the step starts from them at once, and nobody reads this
+            # state's energy in between; one asked for later is evaluated then)
+            calc.evaluate_changes(atoms, changes, energy=False)
             if calc.pending:
                 # proposals at the state an observer set: part of this step
                 calc.commit(count=False)
