@@ -119,12 +119,28 @@ def build_pairs(x, radius, skin, ncell, per, box, cell_of, cell_start, order,
     periodic axis has fewer than 3 cells); a pair is stored as (min, max) of its
     rows. Against the full 27-cell stencil with a ``j > i`` test this halves the
     candidates (12.4 -> 8.7 ms for 5e4 spheres, the same pairs in another order).
+    The candidates are read from copies of the positions and radii in cell order,
+    and stored without a branch on the distance test: 9.2 -> 5.9 ms (the granular
+    bench scene, 50,653 spheres) and 3.1 -> 1.9 ms (the 2D compression sample of
+    ``bench walls``, 28,502 discs), the same pairs in the same order.
 
     If the return value exceeds len(out_i) the buffers were too small: only the first
     len(out_i) pairs were stored; the caller reallocates and calls again.
     """
     cap = out_i.shape[0]
     npair = 0
+    # the positions and radii in cell order: a neighbour cell's particles are then
+    # consecutive in memory (with the rows' order they are scattered over the
+    # arrays: a cache miss per candidate at tens of thousands of particles)
+    n = order.shape[0]
+    xs = np.empty((n, 3))
+    rs = np.empty(n)
+    for s in range(n):
+        a = order[s]
+        xs[s, 0] = x[a, 0]
+        xs[s, 1] = x[a, 1]
+        xs[s, 2] = x[a, 2]
+        rs[s] = radius[a]
     ox = _axis_offsets(ncell[0], per[0])
     oy = _axis_offsets(ncell[1], per[1])
     # scalars, not array reads: numba cannot prove that the stores into out_i/out_j
@@ -140,10 +156,10 @@ def build_pairs(x, radius, skin, ncell, per, box, cell_of, cell_start, order,
         col = c // nz
         cy = col % ny
         cx = col // ny
-        xi = x[i, 0]
-        yi = x[i, 1]
-        zi = x[i, 2]
-        ri = radius[i]
+        xi = xs[s, 0]
+        yi = xs[s, 1]
+        zi = xs[s, 2]
+        ri = rs[s]
         zlo0, zhi0, zlo1, zhi1 = _z_runs(cz, nz, pz)
         for a in range(ox.shape[0]):
             gx = cx + ox[a]
@@ -190,22 +206,25 @@ def build_pairs(x, radius, skin, ncell, per, box, cell_of, cell_start, order,
                         t0 = cell_start[base + lo]
                         t1 = cell_start[base + zhi1 + 1]
                     for t in range(t0, t1):
-                        j = order[t]
-                        dx = x[j, 0] - xi
-                        dy = x[j, 1] - yi
-                        dz = x[j, 2] - zi
+                        dx = xs[t, 0] - xi
+                        dy = xs[t, 1] - yi
+                        dz = xs[t, 2] - zi
                         if px:
                             dx -= lx * np.rint(dx * (1.0 / lx))
                         if py:
                             dy -= ly * np.rint(dy * (1.0 / ly))
                         if pz:
                             dz -= lz * np.rint(dz * (1.0 / lz))
-                        rc = ri + radius[j] + skin
-                        if dx * dx + dy * dy + dz * dz < rc * rc:
-                            if npair < cap:
-                                out_i[npair] = min(i, j)
-                                out_j[npair] = max(i, j)
-                            npair += 1
+                        rc = ri + rs[t] + skin
+                        # without a branch on the distance test (a quarter to a
+                        # half of the candidates pass: mispredicted often), the
+                        # candidate is written where the next pair goes and
+                        # counted if it is one
+                        j = order[t]
+                        if npair < cap:
+                            out_i[npair] = min(i, j)
+                            out_j[npair] = max(i, j)
+                        npair += dx * dx + dy * dy + dz * dz < rc * rc
     return npair
 
 

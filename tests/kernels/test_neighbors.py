@@ -239,3 +239,25 @@ def test_duplicate_keys_order_by_rows():
     got = [(int(a), int(b)) for a, b in zip(oi, oj)]
     assert got == [(0, 1), (1, 2), (1, 4), (3, 4), (0, 4), (2, 4)]
 
+
+
+def test_too_small_buffers_keep_the_first_pairs_and_report_the_count():
+    # build_pairs writes every candidate where the next pair goes and counts only
+    # the pairs: with buffers too small it must still hold exactly the first pairs
+    # (the caller grows the buffers and calls again) and return the full count
+    from ase_lsm.kernels.neighbors import build_pairs
+    from ase_lsm.state.neighbors import _binned, cell_grid
+    atoms = random_polydisperse(400, [8.0, 8.0, 8.0], 0.3, 0.6, seed=3, pbc=True)
+    x, r = atoms.positions, atoms.arrays["radius"]
+    box, per = geometry_of(atoms)
+    skin = 0.2
+    origin, h, ncell = cell_grid(x, 2 * r.max() + skin, box, per)
+    binned = _binned(x, origin, h, ncell, box, per)
+    big_i, big_j = np.zeros(20 * len(x), np.int64), np.zeros(20 * len(x), np.int64)
+    m = build_pairs(x, r, skin, ncell, per, box, *binned, big_i, big_j)
+    assert set(zip(big_i[:m].tolist(), big_j[:m].tolist())) == brute_pairs(
+        x, r, skin, box, per)
+    cap = m // 3
+    small_i, small_j = np.full(cap, -1, np.int64), np.full(cap, -1, np.int64)
+    assert build_pairs(x, r, skin, ncell, per, box, *binned, small_i, small_j) == m
+    assert np.array_equal(small_i, big_i[:cap]) and np.array_equal(small_j, big_j[:cap])
