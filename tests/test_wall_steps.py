@@ -12,38 +12,15 @@ import pytest
 from ase.md.verlet import VelocityVerlet
 
 import ase_lsm as lsm
-from ase_lsm.calculator import LatticeSolid
+from ase_lsm.bench import walls
 from ase_lsm.loading import WallMover, WallServo
 
 
 def compressed_sample(rotating=False, damping=True, regular=False):
-    """A bonded random packing between two bonded walls, with friction (its
-    contacts slip while the sample fails), viscous damping (not under plain ASE
-    dynamics, which cannot apply it)."""
-    atoms = (lsm.lattice.triangular(20, 40) if regular else
-             lsm.lattice.random_packing((12.0, 24.0), 0.4, 0.6, dim=2, seed=1,
-                                        mass=1.0))
-    if rotating:
-        lsm.lattice.add_rotation(atoms)
-    h = atoms.positions[:, 1]
-    lo, hi = h.min(), h.max()
-    tags = np.zeros(len(atoms), dtype=int)
-    tags[h < lo + 0.6] = 1
-    tags[h > hi - 0.6] = 2
-    atoms.set_tags(tags)
-    e = lsm.effects
-    fric = e.RotationalFriction if rotating else e.Friction
-    eff = [e.ElasticBond(k=1.0, r_cut=1.01),
-           fric(k_n=1.0, k_s=0.5, mu_s=0.6, mu_d=0.5),
-           e.BondedWall("bottom", origin=(0, lo, 0), normal=(0, 1, 0), k=10.0,
-                        tags=(1,), k_shear=0.0),
-           e.BondedWall("top", origin=(0, hi, 0), normal=(0, -1, 0), k=10.0,
-                        tags=(2,), k_shear=0.0)]
-    if damping and not rotating:
-        eff.append(e.ViscousDamping(nu=0.02))
-    atoms.calc = lsm.LatticeSolid(eff, bond_tol=0.01 if regular else 0.3)
-    atoms.set_momenta(np.zeros((len(atoms), 3)))
-    return atoms, hi - lo
+    """The ``bench walls`` sample, small: a bonded random packing (or a regular
+    lattice) between two bonded walls, with friction (its contacts slip while the
+    sample fails) and viscous damping."""
+    return walls.scene(20 if regular else 12, rotating, damping, regular)
 
 
 def run(reuse, cls=lsm.md.LSMVerlet, rotating=False, steps=600, servo=False):

@@ -22,11 +22,17 @@ import time
 import numpy as np
 
 
-def scene(size):
-    """(atoms, height) of the compression sample, ``size`` x 2 ``size`` box."""
+def scene(size, rotating=False, damping=True, regular=False):
+    """(atoms, height) of the compression sample in a ``size`` x 2 ``size`` box
+    (``regular``: the triangular lattice of ``size`` x 2 ``size`` particles instead
+    of a random packing; ``rotating``: RotationalFriction and rotating grains, no
+    damping; ``damping`` False: none, e.g. for plain ASE dynamics)."""
     import ase_lsm as lsm
-    atoms = lsm.lattice.random_packing((float(size), 2.0 * size), 0.4, 0.6, dim=2,
-                                       seed=1, mass=1.0)
+    atoms = (lsm.lattice.triangular(size, 2 * size) if regular else
+             lsm.lattice.random_packing((float(size), 2.0 * size), 0.4, 0.6, dim=2,
+                                        seed=1, mass=1.0))
+    if rotating:
+        lsm.lattice.add_rotation(atoms)
     h = atoms.positions[:, 1]
     lo, hi = h.min(), h.max()
     tags = np.zeros(len(atoms), dtype=int)
@@ -34,14 +40,17 @@ def scene(size):
     tags[h > hi - 0.6] = 2
     atoms.set_tags(tags)
     e = lsm.effects
-    atoms.calc = lsm.LatticeSolid([
-        e.ElasticBond(k=1.0, r_cut=1.01),
-        e.Friction(k_n=1.0, k_s=0.5, mu_s=0.6, mu_d=0.5),
-        e.BondedWall("bottom", origin=(0, lo, 0), normal=(0, 1, 0), k=10.0, tags=(1,),
-                     k_shear=0.0),
-        e.BondedWall("top", origin=(0, hi, 0), normal=(0, -1, 0), k=10.0, tags=(2,),
-                     k_shear=0.0),
-        e.ViscousDamping(nu=0.02)], bond_tol=0.3)
+    fric = e.RotationalFriction if rotating else e.Friction
+    eff = [e.ElasticBond(k=1.0, r_cut=1.01),
+           fric(k_n=1.0, k_s=0.5, mu_s=0.6, mu_d=0.5),
+           e.BondedWall("bottom", origin=(0, lo, 0), normal=(0, 1, 0), k=10.0,
+                        tags=(1,), k_shear=0.0),
+           e.BondedWall("top", origin=(0, hi, 0), normal=(0, -1, 0), k=10.0,
+                        tags=(2,), k_shear=0.0)]
+    if damping and not rotating:
+        eff.append(e.ViscousDamping(nu=0.02))
+    # (a random packing's bonds reach neighbours within a 30% gap: a rigid network)
+    atoms.calc = lsm.LatticeSolid(eff, bond_tol=0.01 if regular else 0.3)
     atoms.set_momenta(np.zeros((len(atoms), 3)))
     return atoms, hi - lo
 

@@ -25,6 +25,22 @@ def run(kernel, x, t, box, per, n_local):
     return e, nb, bad, f, e_atom, vir, broken[:nb], r_now
 
 
+def stretched_table(planar, every, seed):
+    """(bond table, positions, box, per): a 2D lattice (planar kernels) or an FCC
+    block (3D) with every ``every``-th bond already broken, shaken so that some
+    bonds are stretched beyond breaking."""
+    atoms = (lsm.lattice.triangular(24, 20, pbc=True) if planar
+             else lsm.lattice.fcc(6, 5, 4))
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.3, r_cut=1.01)])
+    atoms.get_forces()
+    t = atoms.calc.bonds
+    t.intact[::every] = False
+    rng = np.random.default_rng(seed)
+    x = atoms.positions.copy()
+    x[:, :2 if planar else 3] += rng.normal(0.0, 0.01, (len(x), 2 if planar else 3))
+    return t, x, atoms.calc.box, atoms.calc.per
+
+
 @pytest.mark.parametrize("pbc", [False, True])
 @pytest.mark.parametrize("ghosts", [False, True])
 def test_bond_loop_2d_is_bond_loop_bit_for_bit(pbc, ghosts):
@@ -70,18 +86,7 @@ def test_intact_reach_is_the_largest_finite_break_length_of_intact_bonds():
 def test_forces_only_loops_are_the_tallying_loops_bit_for_bit(planar, ghosts):
     # a 2D lattice (planar kernels) or an FCC block (3D), stretched so that some
     # bonds break, some already broken, and with the last rows as if ghosts
-    if planar:
-        atoms = lsm.lattice.triangular(24, 20, pbc=True)
-    else:
-        atoms = lsm.lattice.fcc(6, 5, 4)
-    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.3, r_cut=1.01)])
-    atoms.get_forces()
-    t = atoms.calc.bonds
-    t.intact[::13] = False
-    rng = np.random.default_rng(8)
-    x = atoms.positions.copy()
-    x[:, :2 if planar else 3] += rng.normal(0.0, 0.01, (len(x), 2 if planar else 3))
-    box, per = atoms.calc.box, atoms.calc.per
+    t, x, box, per = stretched_table(planar, 13, 8)
     n_local = len(x) - 30 if ghosts else len(x)
     tally, plain = (bond_loop_2d, bond_forces_2d) if planar else (bond_loop, bond_forces)
     ref = run(tally, x, t, box, per, n_local)
@@ -104,16 +109,7 @@ def test_energy_only_loops_are_the_tallying_loops_bit_for_bit(planar, breakable,
     # energy (summed in the same order), lengths and breaks as the full ones, and
     # leave the per-particle energies and virial they are handed alone
     from ase_lsm.kernels.bond_loop import bond_kernel
-    atoms = (lsm.lattice.triangular(24, 20, pbc=True) if planar
-             else lsm.lattice.fcc(6, 5, 4))
-    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.3, r_cut=1.01)])
-    atoms.get_forces()
-    t = atoms.calc.bonds
-    t.intact[::11] = False
-    rng = np.random.default_rng(12)
-    x = atoms.positions.copy()
-    x[:, :2 if planar else 3] += rng.normal(0.0, 0.01, (len(x), 2 if planar else 3))
-    box, per = atoms.calc.box, atoms.calc.per
+    t, x, box, per = stretched_table(planar, 11, 12)
     n_local = len(x) - 30 if ghosts else len(x)
     ref = run(bond_kernel(planar, True, breakable), x, t, box, per, n_local)
     new = run(bond_kernel(planar, True, breakable, extra=False), x, t, box, per,
