@@ -428,9 +428,9 @@ class LatticeSolid(Calculator):
                             want_e_atom, want_vir, "positions" not in system_changes,
                             masses=self._masses(atoms), want_energy=self._wants_energy())
         ctx.want_stresses = "stresses" in properties
-        ctx.at_committed = self._at_committed(system_changes)
+        ctx.at_committed = self._at_committed(atoms, system_changes)
         energy, parts = self._interactions_or_kept(
-            ctx, self._reuse_interactions(properties, system_changes))
+            ctx, self._reuse_interactions(atoms, properties, system_changes))
         if ctx.at_committed:
             self._committed_at = self.nevaluations   # (still the committed state)
         energy += self._site_effects(ctx, parts)
@@ -693,17 +693,24 @@ class LatticeSolid(Calculator):
         rec = self._p_eval
         return bool(rec is None or p.shape != rec[0] or any_nonzero(p) or rec[1])
 
-    def _at_committed(self, system_changes):
+    def _at_committed(self, atoms, system_changes):
         """Are the positions and orientations those of the evaluation whose proposals
         were committed last? True when nothing but inputs outside the Atoms (a moved
         wall) or the momenta changed since it, and it is the latest evaluation (or
         one at its state). Not on the integrators' in-place steps, which move the
         particles (``evaluate_step``). Laws with history then hand back the committed
-        state's forces exactly (``Context.at_committed``)."""
-        return (not self._deferring and self._committed_at == self.nevaluations
-                and set(system_changes) <= {"inputs", "momenta"})
+        state's forces exactly (``Context.at_committed``). The positions (and
+        orientations) are compared with the snapshot as well: a caller handing
+        ``calculate`` no changes for moved particles gets a full evaluation."""
+        if (self._deferring or self._committed_at != self.nevaluations
+                or not set(system_changes) <= {"inputs", "momenta"}):
+            return False
+        s, a = self._snap, atoms.arrays
+        return (s is not None and not self._dirty
+                and _same(s["positions"], a["positions"])
+                and (s["quat"] is None or _same(s["quat"], a.get(QUAT))))
 
-    def _reuse_interactions(self, properties, system_changes):
+    def _reuse_interactions(self, atoms, properties, system_changes):
         """May this evaluation take the bond and pair forces of the last one?
 
         Only when an input outside the Atoms changed, nothing else (a loader moved a
@@ -714,7 +721,8 @@ class LatticeSolid(Calculator):
         wall-driven run evaluates everything twice. Per-particle energies, stresses
         and the virial are always evaluated. From the first such change on, every
         evaluation keeps its bond and pair forces (one copy of the force buffer)."""
-        if list(system_changes) != ["inputs"] or not self._at_committed(system_changes):
+        if list(system_changes) != ["inputs"] or not self._at_committed(
+                atoms, system_changes):
             return False
         self._keep_interactions = True
         k = self._kept

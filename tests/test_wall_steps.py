@@ -28,7 +28,7 @@ def run(reuse, cls=lsm.md.LSMVerlet, rotating=False, steps=600, servo=False):
     calc = atoms.calc
     full = []
     if not reuse:
-        calc._reuse_interactions = lambda p, c: False     # always evaluate fully
+        calc._reuse_interactions = lambda a, p, c: False   # always evaluate fully
     orig = calc._interactions
     calc._interactions = lambda *a, **k: (full.append(1), orig(*a, **k))[1]
     dyn = cls(atoms, timestep=0.1)
@@ -124,3 +124,21 @@ def test_a_step_after_which_only_loaders_run_computes_forces_only():
         else:
             assert len(energies) == 9 and np.all(np.isfinite(energies))   # (step 0 too)
             assert 9 <= sum(with_energy) <= 11
+
+
+def test_moved_particles_handed_over_without_changes_are_evaluated_in_full():
+    # calculate(atoms, props, []) after moving particles misstates the changes (ASE's
+    # own calls never do): the committed shear forces must not be handed back
+    forces = []
+    for said in ([], ["positions"]):
+        atoms, height = compressed_sample(regular=True)
+        dyn = lsm.md.LSMVerlet(atoms, timestep=0.1)
+        dyn.attach(WallMover(dyn, "top", velocity=(0, -2e-3 * height, 0)), interval=1)
+        dyn.run(300)
+        calc = atoms.calc
+        calc.get_forces(atoms)
+        assert calc.contacts.slip.any()
+        atoms.positions[:, 0] += 1e-4 * np.sin(atoms.positions[:, 1])
+        calc.calculate(atoms, ["forces"], said)
+        forces.append(calc.results["forces"].copy())
+    assert np.array_equal(forces[0], forces[1])
