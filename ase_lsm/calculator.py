@@ -377,6 +377,16 @@ class LatticeSolid(Calculator):
                 changes.append("orientations")
         return changes
 
+    def input_changes(self, atoms):
+        """:meth:`check_state` when nothing but inputs outside the Atoms can have
+        changed (only loaders ran between steps: ``LSMVerlet``): ``["inputs"]`` if a
+        runtime's input changed, else ``[]``, without comparing arrays. (Under MPI the
+        collective check: the observers may differ between ranks.)"""
+        self.sync(atoms)
+        if self._snap is None:
+            return self.check_state(atoms)
+        return ["inputs"] if any(rt.inputs_changed() for rt in self.runtimes) else []
+
     def _snapshot(self, atoms):
         a = atoms.arrays
         m = a.get("masses")

@@ -64,6 +64,9 @@ class WallMover:
     #: it reads no energy: a step after which only loaders run computes forces only
     #: (``ase_lsm.md.verlet.reads_energy``)
     reads_energy = False
+    #: it changes only a wall (an input outside the Atoms): after loaders alone the
+    #: next step compares no arrays (``ase_lsm.md.verlet.changes_only_inputs``)
+    changes = ("inputs",)
 
     def __init__(self, dyn, label, velocity, ramp=0, along=None):
         who = "WallMover"
@@ -125,6 +128,7 @@ class WallServo:
     """
 
     reads_energy = False        # (the wall force only, as WallMover)
+    changes = ("inputs",)       # (a wall only, as WallMover)
 
     def __init__(self, dyn, label, target, gain, max_speed=np.inf):
         who = "WallServo"

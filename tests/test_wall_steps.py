@@ -142,3 +142,27 @@ def test_moved_particles_handed_over_without_changes_are_evaluated_in_full():
         calc.calculate(atoms, ["forces"], said)
         forces.append(calc.results["forces"].copy())
     assert np.array_equal(forces[0], forces[1])
+
+
+def test_after_loaders_alone_no_arrays_are_compared():
+    # Given a driven run whose only observers are loaders (they change a wall, an
+    # input outside the Atoms, and say so: changes = ("inputs",))
+    def counted(logger):
+        atoms, height = compressed_sample()
+        calc = atoms.calc
+        calls = []
+        orig = calc.check_state
+        calc.check_state = lambda a, *x, **k: (calls.append(1), orig(a, *x, **k))[1]
+        dyn = lsm.md.LSMVerlet(atoms, timestep=0.1, guard=False)
+        dyn.attach(WallMover(dyn, "top", velocity=(0, -2e-3 * height, 0)), interval=1)
+        if logger:
+            dyn.attach(lambda: None, interval=10)      # may change anything
+        dyn.run(40)
+        return len(calls), calc.nreused
+    # Then the steps compare no arrays (the run's start does: the user may have
+    # changed the state), and each still re-evaluates the moved wall
+    calls, reused = counted(False)
+    assert calls <= 2 and reused >= 39
+    # an observer that may change anything makes the next step compare everything
+    calls, _ = counted(True)
+    assert 5 <= calls <= 7

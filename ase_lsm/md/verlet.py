@@ -35,6 +35,14 @@ from ..lattice.particles import DIM, INERTIA_FACTOR, QUAT, OMEGA, RADIUS
 from ..kernels.particle_loop import viscous_damping
 
 
+def changes_only_inputs(observer):
+    """Does an observer change nothing but inputs outside the Atoms (a wall's
+    position)? Only if it says so with ``changes = ("inputs",)`` (the loaders of
+    ``ase_lsm.loading``): after such observers alone the next step compares no
+    arrays (``LatticeSolid.input_changes``)."""
+    return tuple(getattr(observer, "changes", ())) == ("inputs",)
+
+
 def reads_energy(observer):
     """Does an observer read energies? Unless it says otherwise with a
     ``reads_energy = False`` attribute (the loaders of ``ase_lsm.loading``): then a
@@ -156,19 +164,23 @@ class LSMVerlet(VelocityVerlet):
 
     def call_observers(self):
         # an observer about to run may change anything (positions, radii, masses,
-        # ids, cell, tags, orientations, walls): the next step checks the whole state
-        for _, interval, _, _ in self.observers:
-            if ((interval > 0 and self.nsteps % interval == 0)
-                    or (interval <= 0 and self.nsteps == abs(interval))):
-                self._outside_change = True
-                self.atoms.calc.sync(self.atoms)
-                break
+        # ids, cell, tags, orientations, walls): the next step checks the whole state,
+        # unless every one that runs changes only inputs outside the Atoms (loaders)
+        due = [fn for fn, interval, _, _ in self.observers
+               if (interval > 0 and self.nsteps % interval == 0)
+               or (interval <= 0 and self.nsteps == abs(interval))]
+        if due:
+            inputs_only = all(changes_only_inputs(fn) for fn in due)
+            if self._outside_change is not True:
+                self._outside_change = "inputs" if inputs_only else True
+            self.atoms.calc.sync(self.atoms)
         super().call_observers()
 
     def _may_have_moved(self):
         """Could anything have changed since our last evaluation? Only an observer
         that ran (between steps) or the user between two run() calls; otherwise the
-        (collective under MPI) state check is skipped."""
+        (collective under MPI) state check is skipped. Returns False, ``"inputs"``
+        (only observers that change inputs outside the Atoms ran) or True."""
         changed = self._outside_change
         self._outside_change = False
         return changed
@@ -182,9 +194,11 @@ class LSMVerlet(VelocityVerlet):
         calculator validates what changed and rebuilds what depends on it."""
         if calc.pending:
             calc.commit(count=False)
-        if not self._may_have_moved():
+        moved = self._may_have_moved()
+        if not moved:
             return
-        changes = calc.check_state(atoms)
+        changes = (calc.input_changes(atoms) if moved == "inputs"
+                   else calc.check_state(atoms))
         if changes:
             if self.guard is not None:
                 self.guard.note_change(changes)

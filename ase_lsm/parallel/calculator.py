@@ -161,6 +161,11 @@ class ParallelLatticeSolid(LatticeSolid):
             changes = ["positions"]   # another rank changed: evaluate together
         return changes
 
+    def input_changes(self, atoms):
+        # (collective: an observer attached on one rank only would make a local
+        # shortcut disagree between ranks)
+        return self.check_state(atoms)
+
     def changed_beyond_momenta(self, changes):
         """On any rank, at the last (collective) :meth:`check_state`: the same
         answer on every rank."""
