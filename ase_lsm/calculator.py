@@ -8,8 +8,9 @@ them in a fixed order (bond, pair, particle, wall) and keeps only what they shar
 * the Verlet pair list ``nlist`` (only if a pair effect is listed) and the map from
   pair rows to bond rows;
 * the force (and torque) buffers, the snapshot ASE's cache compares, whether the
-  momenta of the last evaluation were non-zero (auto-commit), the orientations at the last committed step
-  (rotational scenes) and the counters ``nsteps``, ``nevaluations``,
+  momenta of the last evaluation were non-zero (auto-commit), the orientations at
+  the last committed step (rotational scenes), the last evaluation's bond and pair
+  forces once loaders move walls, and the counters ``nsteps``, ``nevaluations``,
   ``energy_damped``.
 
 Evaluation and commitment are separate. ``calculate()`` reads the committed state and
@@ -440,7 +441,8 @@ class LatticeSolid(Calculator):
         ctx.want_stresses = "stresses" in properties
         ctx.at_committed = self._at_committed(atoms, system_changes)
         energy, parts = self._interactions_or_kept(
-            ctx, self._reuse_interactions(atoms, properties, system_changes))
+            ctx, self._reuse_interactions(properties, system_changes,
+                                          ctx.at_committed))
         if ctx.at_committed:
             self._committed_at = self.nevaluations   # (still the committed state)
         energy += self._site_effects(ctx, parts)
@@ -720,7 +722,7 @@ class LatticeSolid(Calculator):
                 and _same(s["positions"], a["positions"])
                 and (s["quat"] is None or _same(s["quat"], a.get(QUAT))))
 
-    def _reuse_interactions(self, atoms, properties, system_changes):
+    def _reuse_interactions(self, properties, system_changes, at_committed):
         """May this evaluation take the bond and pair forces of the last one?
 
         Only when an input outside the Atoms changed, nothing else (a loader moved a
@@ -730,9 +732,9 @@ class LatticeSolid(Calculator):
         body forces and walls are evaluated again. Without this, every step of a
         wall-driven run evaluates everything twice. Per-particle energies, stresses
         and the virial are always evaluated. From the first such change on, every
-        evaluation keeps its bond and pair forces (one copy of the force buffer)."""
-        if list(system_changes) != ["inputs"] or not self._at_committed(
-                atoms, system_changes):
+        evaluation keeps its bond and pair forces (one copy of the force buffer).
+        ``at_committed``: :meth:`_at_committed` of this evaluation."""
+        if list(system_changes) != ["inputs"] or not at_committed:
             return False
         self._keep_interactions = True
         k = self._kept
@@ -991,7 +993,9 @@ class LatticeSolid(Calculator):
         if self._snap is not None:
             total += sum(v.nbytes for v in self._snap.values()
                          if isinstance(v, np.ndarray))
-        for a in (self._pb, self._tq, self._q_ref, self._q_eval):
+        kept = self._kept or {}
+        for a in (self._pb, self._tq, self._q_ref, self._q_eval, kept.get("f"),
+                  kept.get("tq")):
             total += 0 if a is None else a.nbytes
         # every runtime's tables (a bond table, contact history), each counted once
         tables = {id(t): t for t in [self.nlist] + [getattr(rt, "table", None)

@@ -28,7 +28,7 @@ def run(reuse, cls=lsm.md.LSMVerlet, rotating=False, steps=600, servo=False):
     calc = atoms.calc
     full = []
     if not reuse:
-        calc._reuse_interactions = lambda a, p, c: False   # always evaluate fully
+        calc._reuse_interactions = lambda p, c, a: False   # always evaluate fully
     orig = calc._interactions
     calc._interactions = lambda *a, **k: (full.append(1), orig(*a, **k))[1]
     dyn = cls(atoms, timestep=0.1)

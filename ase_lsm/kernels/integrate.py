@@ -133,6 +133,44 @@ def damped_kick(p, f, m, h, alpha, damped, fixed, dim):
 
 
 @njit(cache=True)
+def damped_kick_viscous(p, f, m, h, alpha, damped, fixed, dim, viscous, factor):
+    """:func:`damped_kick`, then ``p <- p * factor`` on the ``viscous`` particles
+    (``particle_loop.viscous_damping``), in one pass: the same operations on each
+    particle in the same order, so bit for bit the two loops one after the other.
+    Returns (removed by the kick's damping, every force finite, removed by the
+    viscous factor)."""
+    removed = 0.0
+    visc = 0.0
+    ok = True
+    nd = 3 if dim == 3 else 2
+    for a in range(p.shape[0]):
+        if fixed[a]:
+            for d in range(3):
+                p[a, d] = 0.0
+        else:
+            for d in range(nd):
+                fd = f[a, d]
+                if not np.isfinite(fd):
+                    ok = False
+                if not damped[a]:
+                    p[a, d] += h * fd
+                    continue
+                plain = p[a, d] + h * fd
+                if p[a, d] != 0.0:
+                    fd -= alpha * abs(fd) * np.sign(p[a, d])
+                new = p[a, d] + h * fd
+                removed += 0.5 * (plain * plain - new * new) / m[a]
+                p[a, d] = new
+        if viscous[a]:
+            for d in range(3):
+                before = p[a, d]
+                after = before * factor
+                p[a, d] = after
+                visc += 0.5 * (before * before - after * after) / m[a]
+    return removed, ok, visc
+
+
+@njit(cache=True)
 def drift(x, p, m, dt, fixed, dim, x_ref):
     """x += dt p / m on free particles. Returns (max |p|/m, NaN if one is NaN;
     max |x - x_ref|^2 over every particle, fixed ones included, -1.0 without a

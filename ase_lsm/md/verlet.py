@@ -28,7 +28,8 @@ from ase.md.verlet import VelocityVerlet
 from ..errors import LSMError, HaltRequested
 from .guard import StabilityGuard
 from ..effects.selection import mask_of
-from ..kernels.integrate import (kick_drift, kick, damped_kick, drift, rot_kick,
+from ..kernels.integrate import (kick_drift, kick, damped_kick, damped_kick_viscous,
+                                 drift, rot_kick,
                                  rot_kick_plain, rot_kick_drift, inverse_inertia,
                                  rotate_drift, NO_QUAT)
 from ..lattice.particles import DIM, INERTIA_FACTOR, QUAT, OMEGA, RADIUS
@@ -278,8 +279,16 @@ class LSMVerlet(VelocityVerlet):
             if len(atoms) != n or not np.shares_memory(m, a.get("masses", m)):
                 m = a["masses"] if "masses" in a else atoms.get_masses()
                 fixed, damped, alpha, viscous = self._masks(calc)
-            e2, ok = damped_kick(p, calc.force_buffer, m, h, alpha, damped, fixed, dim)
-            e_v = self._viscous(calc, viscous)
+            if len(viscous) == 1:
+                # (the second kick and the viscous factor in one pass, bit for bit)
+                nu, sel = viscous[0]
+                e2, ok, e_v = damped_kick_viscous(
+                    p, calc.force_buffer, m, h, alpha, damped, fixed, dim, sel,
+                    np.exp(-nu * self.dt))
+            else:
+                e2, ok = damped_kick(p, calc.force_buffer, m, h, alpha, damped, fixed,
+                                     dim)
+                e_v = self._viscous(calc, viscous)
             # (MPI: the removed energy is summed over ranks, one reduction per step)
             calc.energy_damped += calc.global_sum(e1 + e2 + e_v)
         if self.guard is not None:

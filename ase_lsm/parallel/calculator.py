@@ -202,8 +202,7 @@ class ParallelLatticeSolid(LatticeSolid):
         # (bond and pair forces of the last evaluation taken again only if every
         # rank may: see LatticeSolid._reuse_interactions)
         at_committed = not full and self._at_committed(atoms, system_changes)
-        reuse = at_committed and self._reuse_interactions(atoms, properties,
-                                                          system_changes)
+        reuse = self._reuse_interactions(properties, system_changes, at_committed)
         vec = [float(full), float(moved), float(commit), float(halt is not None)] \
             + agree + [-v for v in agree] + [float(not at_committed), float(not reuse),
                                              float(self._wants_energy())]

@@ -84,3 +84,25 @@ def test_blocked_turn_is_the_row_turn_bit_for_bit(n, scale):
     assert np.array_equal(b[rest], q[rest])        # at rest: q exactly as it was
     if scale > 0 and n > 1:
         assert not np.array_equal(b[~rest], q[~rest])     # the others turned
+
+
+def test_damped_kick_with_viscous_factor_is_the_two_loops_bit_for_bit():
+    from ase_lsm.kernels.integrate import damped_kick, damped_kick_viscous
+    from ase_lsm.kernels.particle_loop import viscous_damping
+    rng = np.random.default_rng(21)
+    n = 500
+    f = rng.normal(size=(n, 3))
+    m = rng.uniform(0.5, 2.0, n)
+    damped = rng.random(n) < 0.5
+    fixed = rng.random(n) < 0.1
+    visc = (rng.random(n) < 0.6) & ~fixed
+    for dim in (2, 3):
+        p0 = rng.normal(size=(n, 3))
+        p0[::7] = 0.0
+        a, b = p0.copy(), p0.copy()
+        e_kick, ok = damped_kick(a, f, m, 0.05, 0.3, damped, fixed, dim)
+        e_visc = viscous_damping(a, m, visc, np.exp(-0.02 * 0.1))
+        e_kick2, ok2, e_visc2 = damped_kick_viscous(b, f, m, 0.05, 0.3, damped, fixed,
+                                                    dim, visc, np.exp(-0.02 * 0.1))
+        assert np.array_equal(a, b) and ok == ok2
+        assert e_kick == e_kick2 and e_visc == e_visc2 and e_visc > 0.0
