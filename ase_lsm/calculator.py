@@ -1375,11 +1375,10 @@ def _same(snap, cur):
         return snap is None and cur is None
     if snap.shape != cur.shape or snap.dtype != cur.dtype:
         return np.array_equal(snap, cur)
-    if snap.ndim == 2 and snap.shape[1] == 3 and snap.dtype == np.float64 \
-            and cur.flags.c_contiguous:
-        return same_positions(cur, snap)
     if snap.size > 64 and cur.flags.c_contiguous and snap.flags.c_contiguous:
         return same_values(cur.reshape(-1), snap.reshape(-1))
+    if snap.ndim == 2 and snap.shape[1] == 3 and snap.dtype == np.float64:
+        return same_positions(cur, snap)
     return np.array_equal(snap, cur)
 
 

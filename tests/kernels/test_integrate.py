@@ -106,3 +106,26 @@ def test_damped_kick_with_viscous_factor_is_the_two_loops_bit_for_bit():
                                                     dim, visc, np.exp(-0.02 * 0.1))
         assert np.array_equal(a, b) and ok == ok2
         assert e_kick == e_kick2 and e_visc == e_visc2 and e_visc > 0.0
+
+
+@pytest.mark.parametrize("n", [0, 1, 255, 256, 257, 1000, 4097])
+def test_same_values_finds_any_difference_and_nan(n):
+    # blocks of 256 counted without a branch, then the tail: a difference (or a NaN,
+    # never equal to itself) anywhere, in a full block or the tail, is found
+    from ase_lsm.kernels.integrate import same_values
+    rng = np.random.default_rng(n)
+    a = rng.random(n)
+    assert same_values(a, a.copy())
+    assert not same_values(a, a[:-1].copy()) or n == 0
+    for k in sorted({0, n // 2, max(n - 1, 0), min(255, max(n - 1, 0))}):
+        if n == 0:
+            break
+        for bad in (a[k] + 1.0, np.nan):
+            b = a.copy()
+            b[k] = bad
+            assert not same_values(a, b)
+        c = a.copy()
+        c[k] = np.nan
+        assert not same_values(c, c.copy())
+    ids = np.arange(n)
+    assert same_values(ids, ids.copy())
