@@ -129,8 +129,12 @@ class LatticeSolid(Calculator):
         #: set by the stability guard to stop before an evaluation (parallel: reduced)
         self.halt_reason = None
         self._p_eval = None
+        #: keep the bond and pair forces for an evaluation after a wall moved (see
+        #: _reuse_interactions); False: every evaluation computes them (the
+        #: reference path, bit for bit the same results: tests and bench walls)
+        self.keep_interactions = True
         # the last evaluation's bond and pair forces, kept once a loader moves walls
-        # between steps (see _reuse_interactions)
+        # between steps
         self._keep_interactions = False
         self._kept = None
         # nevaluations of the evaluation whose proposals were committed last, while
@@ -734,7 +738,8 @@ class LatticeSolid(Calculator):
         and the virial are always evaluated. From the first such change on, every
         evaluation keeps its bond and pair forces (one copy of the force buffer).
         ``at_committed``: :meth:`_at_committed` of this evaluation."""
-        if list(system_changes) != ["inputs"] or not at_committed:
+        if (not self.keep_interactions or list(system_changes) != ["inputs"]
+                or not at_committed):
             return False
         self._keep_interactions = True
         k = self._kept

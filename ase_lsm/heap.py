@@ -22,7 +22,8 @@ import ctypes
 import os
 import sys
 
-__all__ = ["keep_step_temporaries", "MMAP_THRESHOLD", "TRIM_THRESHOLD"]
+__all__ = ["keep_step_temporaries", "MMAP_THRESHOLD", "TRIM_THRESHOLD",
+           "USER_SETTINGS"]
 
 #: glibc mallopt parameters (malloc.h)
 _M_TRIM_THRESHOLD = -1
@@ -31,7 +32,8 @@ _M_MMAP_THRESHOLD = -3
 MMAP_THRESHOLD = 32 << 20
 #: free memory at the heap's top beyond this is given back (2 x the above, as glibc)
 TRIM_THRESHOLD = 64 << 20
-_USER_SETTINGS = ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_",
+#: environment variables by which a user tunes glibc's heap (then left alone)
+USER_SETTINGS = ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_",
                   "MALLOC_TOP_PAD_", "MALLOC_MMAP_MAX_", "GLIBC_TUNABLES")
 _state = {"done": False, "set": False}
 
@@ -44,14 +46,14 @@ def keep_step_temporaries():
     _state["done"] = True
     if (not sys.platform.startswith("linux")
             or os.environ.get("ASE_LSM_KEEP_HEAP", "1") == "0"
-            or any(k in os.environ for k in _USER_SETTINGS)):
+            or any(k in os.environ for k in USER_SETTINGS)):
         return False
     try:
-        mallopt = ctypes.CDLL(None).mallopt
-        gnu = ctypes.CDLL(None).gnu_get_libc_version   # glibc only
+        libc = ctypes.CDLL(None)
+        libc.gnu_get_libc_version           # (present in glibc only)
+        mallopt = libc.mallopt
     except (OSError, AttributeError):
         return False
-    del gnu
     mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
     mallopt.restype = ctypes.c_int
     _state["set"] = bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD)

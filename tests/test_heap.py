@@ -4,7 +4,7 @@ import os
 import subprocess
 import sys
 
-from ase_lsm.heap import _USER_SETTINGS
+from ase_lsm.heap import USER_SETTINGS
 
 RUN = r"""
 import resource
@@ -26,7 +26,7 @@ print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0) / 20)
 
 def faults_per_step(**env):
     base = {k: v for k, v in os.environ.items()
-            if k not in _USER_SETTINGS and k != "ASE_LSM_KEEP_HEAP"}
+            if k not in USER_SETTINGS and k != "ASE_LSM_KEEP_HEAP"}
     out = subprocess.run([sys.executable, "-c", RUN], capture_output=True, text=True,
                          timeout=300, env=dict(base, **env), check=True)
     return float(out.stdout.split()[-1])

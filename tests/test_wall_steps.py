@@ -26,11 +26,7 @@ def compressed_sample(rotating=False, damping=True, regular=False):
 def run(reuse, cls=lsm.md.LSMVerlet, rotating=False, steps=600, servo=False):
     atoms, height = compressed_sample(rotating, damping=cls is not VelocityVerlet)
     calc = atoms.calc
-    full = []
-    if not reuse:
-        calc._reuse_interactions = lambda p, c, a: False   # always evaluate fully
-    orig = calc._interactions
-    calc._interactions = lambda *a, **k: (full.append(1), orig(*a, **k))[1]
+    calc.keep_interactions = reuse          # False: always evaluate fully
     dyn = cls(atoms, timestep=0.1)
     dyn.attach(WallMover(dyn, "top", velocity=(0, -2e-3 * height, 0), ramp=50),
                interval=1)
@@ -41,7 +37,8 @@ def run(reuse, cls=lsm.md.LSMVerlet, rotating=False, steps=600, servo=False):
     h = hashlib.sha256(atoms.positions.tobytes() + atoms.get_momenta().tobytes()
                        + calc.get_forces(atoms).tobytes()).hexdigest()
     top = calc.walls["top"]
-    return dict(hash=h, full=len(full), broken=calc.bonds.n_broken,
+    return dict(hash=h, full=calc.nevaluations - calc.nreused,
+                broken=calc.bonds.n_broken,
                 force=top.force.copy(), work=top.work,
                 diss=calc.energy_budget(atoms)["dissipated"], steps=steps)
 
@@ -84,7 +81,6 @@ def test_the_committed_state_is_evaluated_again_exactly(rotating, regular):
         f_step = calc.get_forces(atoms).copy()
         # When the state is evaluated again from scratch (as after a restart, or for
         # a moved wall without the kept forces)
-        calc._kept = None
         calc.results = {}
         f_again = calc.get_forces(atoms)
         differ += not np.array_equal(f_step, f_again)
@@ -103,10 +99,10 @@ def test_a_step_after_which_only_loaders_run_computes_forces_only():
     for logger in (False, True):
         atoms, height = compressed_sample()
         calc = atoms.calc
-        with_energy = []
-        orig = calc._interactions
-        calc._interactions = lambda ctx, *a, **k: (with_energy.append(ctx.want_energy),
-                                                   orig(ctx, *a, **k))[1]
+        with_energy = []        # (the bond runtime evaluates at every full evaluation)
+        bonds = calc.runtimes[0]
+        orig = bonds.evaluate
+        bonds.evaluate = lambda ctx: (with_energy.append(ctx.want_energy), orig(ctx))[1]
         dyn = lsm.md.LSMVerlet(atoms, timestep=0.1, guard=False)
         dyn.attach(WallMover(dyn, "top", velocity=(0, -2e-3 * height, 0)), interval=1)
         dyn.attach(WallServo(dyn, "bottom", target=-0.05, gain=0.05, max_speed=0.01),

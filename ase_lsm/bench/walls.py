@@ -1,20 +1,24 @@
-"""What a loader moving a wall between steps costs: a wall-driven step against a step
-of the same scene with the walls at rest.
+"""What a loader moving a wall between steps costs.
 
 ``python -m ase_lsm.bench walls [--size 120] [--steps 300] [--rounds 3] [--out F]``
 
 The scene is the LSM's standard test: a bonded 2D random packing (radii 0.4-0.6,
 ``ElasticBond`` k = 1 breaking at 1.01 r0, ``Friction`` between the broken
 fragments) between two ``BondedWall`` s, with viscous damping, in uniaxial
-compression under ``LSMVerlet`` at dt = 0.1. In the driven run a ``WallMover``
-moves the top wall after every step (strain rate 1e-4); the other run is the
-same scene, the same steps, the walls at rest. A moved wall changes an input of
-the next evaluation; the calculator then evaluates the walls again and keeps the
-bond and pair forces of the step (``LatticeSolid._reuse_interactions``): one full
-evaluation per step, as with the walls at rest (before, two). The driven sample also
-deforms, so its particles cross half the skin and its pair list is rebuilt (the
-table counts the rebuilds): part of the time ratio is that physics. Rounds alternate the order of the two runs; the table gives the median of each and
-the median (range) of the rounds' ratios.
+compression under ``LSMVerlet`` at dt = 0.1. Three runs of the same steps:
+
+* driven: a ``WallMover`` moves the top wall after every step (strain rate 1e-4).
+  The next evaluation then evaluates the walls again and keeps the bond and pair
+  forces of the step (``LatticeSolid.keep_interactions``): one full evaluation per
+  step;
+* driven, full: the same with ``keep_interactions = False``, every evaluation
+  computing bonds and contacts (bit for bit the same run): two per step;
+* at rest: no loader. The driven sample deforms, so its particles cross half the
+  skin and its pair list is rebuilt (the table counts the rebuilds): that part of
+  the difference to the run at rest is physics.
+
+Rounds alternate the order of the runs; the table gives the median of each and the
+median (range) of the rounds' ratios.
 """
 import sys
 import time
@@ -55,18 +59,24 @@ def scene(size, rotating=False, damping=True, regular=False):
     return atoms, hi - lo
 
 
-def run_one(size, steps, driven):
-    """ms per step of one run (after 20 untimed steps)."""
+#: the runs of a round: (driven, keep_interactions)
+RUNS = {"driven": (True, True), "driven, full": (True, False), "at rest": (False, True)}
+
+
+def run_one(size, steps, driven, keep=True):
+    """ms per step of one run (after 20 untimed steps), with the full and walls-only
+    evaluations per step and the list rebuilds."""
     import ase_lsm as lsm
     from ase_lsm.loading import WallMover
     atoms, height = scene(size)
+    calc = atoms.calc
+    calc.keep_interactions = keep
     atoms.get_forces()
     dyn = lsm.md.LSMVerlet(atoms, timestep=0.1)
     if driven:
         dyn.attach(WallMover(dyn, "top", velocity=(0, -1e-4 * height, 0), ramp=20),
                    interval=1)
     dyn.run(20)
-    calc = atoms.calc
     e0, r0, b0 = calc.nevaluations, calc.nreused, calc.nlist.nbuilds
     t0 = time.perf_counter()
     dyn.run(steps)
@@ -76,26 +86,34 @@ def run_one(size, steps, driven):
             "kept": (calc.nreused - r0) / steps, "rebuilds": calc.nlist.nbuilds - b0}
 
 
+def _ratio(num, den):
+    r = sorted(a["ms"] / b["ms"] for a, b in zip(num, den))
+    return f"{float(np.median(r)):.2f}" + (f" ({r[0]:.2f}-{r[-1]:.2f})"
+                                           if len(r) > 1 else "")
+
+
 def run(args):
-    rows = {True: [], False: []}
+    rows = {name: [] for name in RUNS}
     for k in range(args.rounds):
-        for driven in ((True, False) if k % 2 == 0 else (False, True)):
-            rows[driven].append(run_one(args.size, args.steps, driven))
-        print(f"round {k + 1}/{args.rounds}: driven {rows[True][-1]['ms']:.3f} ms/step,"
-              f" walls at rest {rows[False][-1]['ms']:.3f} ms/step", flush=True)
-    ratios = sorted(d["ms"] / s["ms"] for d, s in zip(rows[True], rows[False]))
-    med = {kind: float(np.median([r["ms"] for r in rows[kind]])) for kind in rows}
-    n = rows[True][0]["n"]
-    rng = f" ({ratios[0]:.2f}-{ratios[-1]:.2f})" if len(ratios) > 1 else ""
-    d, s = rows[True][0], rows[False][0]
-    tab = ("| scene | N | steps | walls at rest [ms/step] | WallMover every step "
-           "[ms/step] | driven / at rest | full evaluations per step (driven, at "
-           "rest) | walls-only per step (driven) | list rebuilds (driven, at rest) |\n"
-           "|---|---|---|---|---|---|---|---|---|\n"
-           f"| bonded 2D packing in compression, Friction, 2 BondedWalls, damping | "
-           f"{n} | {args.steps} | {med[False]:.3f} | {med[True]:.3f} | "
-           f"{float(np.median(ratios)):.2f}{rng} | {d['full']:.2f}, {s['full']:.2f} | "
-           f"{d['kept']:.2f} | {d['rebuilds']}, {s['rebuilds']} |")
+        names = list(RUNS) if k % 2 == 0 else list(RUNS)[::-1]
+        for name in names:
+            rows[name].append(run_one(args.size, args.steps, *RUNS[name]))
+        print(f"round {k + 1}/{args.rounds}: " + ", ".join(
+            f"{name} {rows[name][-1]['ms']:.3f} ms/step" for name in RUNS), flush=True)
+    med = {name: float(np.median([r["ms"] for r in rows[name]])) for name in RUNS}
+    first = {name: rows[name][0] for name in RUNS}
+    out = ["| run | N | steps | ms/step (median) | full evaluations per step | "
+           "walls-only per step | list rebuilds |", "|---|---|---|---|---|---|---|"]
+    for name in RUNS:
+        r = first[name]
+        out.append(f"| {name} | {r['n']} | {args.steps} | {med[name]:.3f} | "
+                   f"{r['full']:.2f} | {r['kept']:.2f} | {r['rebuilds']} |")
+    out.append("")
+    out.append("driven / driven, full: "
+               f"{_ratio(rows['driven'], rows['driven, full'])}; driven / at rest: "
+               f"{_ratio(rows['driven'], rows['at rest'])} (medians and ranges of the "
+               "rounds' paired ratios)")
+    tab = "\n".join(out)
     print()
     print(tab)
     if args.out:
@@ -103,15 +121,16 @@ def run(args):
         cmd = (f"python -m ase_lsm.bench walls --size {args.size} --steps "
                f"{args.steps} --rounds {args.rounds}")
         write_section(args.out, "walls", "## A wall moved every step\n\n"
-                      + machine_line(cmd) + " Scene: `ase_lsm/bench/walls.py`.\n\n"
-                      + tab)
+                      + machine_line(cmd) + " Scene: a bonded 2D packing in "
+                      "compression (Friction, 2 BondedWalls, damping), "
+                      "`ase_lsm/bench/walls.py`.\n\n" + tab)
         print(f"wrote section 'walls' of {args.out}")
     return 0
 
 
 def add_parser(sub):
-    p = sub.add_parser("walls", help="a wall-driven step against one with the walls "
-                       "at rest (the cost of moving walls)")
+    p = sub.add_parser("walls", help="a wall-driven step, with the bond and pair "
+                       "forces kept and without, and at rest")
     p.add_argument("--size", type=int, default=120,
                    help="box width (height 2x; default 120: ~37,000 particles)")
     p.add_argument("--steps", type=int, default=300)

@@ -235,34 +235,30 @@ def _make_bond_loop_2d(tally, breakable=True, extra=True):
     return loop
 
 
+#: every loop, by (planar, tally, breakable, extra): forces only (tally False), the
+#: energy only (extra False) or every tally, for tables that can break or not
+_LOOPS = {(planar, tally, breakable, extra):
+          (_make_bond_loop_2d if planar else _make_bond_loop)(tally, breakable, extra)
+          for planar in (False, True) for breakable in (True, False)
+          for tally, extra in ((True, True), (False, True), (True, False))}
 #: accumulate bond forces (energy, per-particle energy and virial when asked)
-bond_loop = _make_bond_loop(True)
+bond_loop = _LOOPS[(False, True, True, True)]
 #: :data:`bond_loop` for a planar model
-bond_loop_2d = _make_bond_loop_2d(True)
+bond_loop_2d = _LOOPS[(True, True, True, True)]
 #: forces, lengths and breaks only: the same arguments (the tally ones ignored, the
 #: energy returned is 0) and bit for bit the same forces as :data:`bond_loop`
-bond_forces = _make_bond_loop(False)
-bond_forces_2d = _make_bond_loop_2d(False)
-#: the loops for a table none of whose bonds can break (the same arguments;
-#: ``r_now`` and ``r_break`` are not accessed, no break is reported)
-_UNBREAKABLE = {(planar, tally): (_make_bond_loop_2d if planar else _make_bond_loop)(
-    tally, False) for planar in (False, True) for tally in (False, True)}
-_BREAKABLE = {(False, False): bond_forces, (False, True): bond_loop,
-              (True, False): bond_forces_2d, (True, True): bond_loop_2d}
-#: the energy-only loops (no per-particle energy or virial code), by (planar,
-#: breakable)
-_ENERGY_ONLY = {(planar, breakable): (_make_bond_loop_2d if planar else
-                                      _make_bond_loop)(True, breakable, False)
-                for planar in (False, True) for breakable in (False, True)}
+bond_forces = _LOOPS[(False, False, True, True)]
+bond_forces_2d = _LOOPS[(True, False, True, True)]
 
 
 def bond_kernel(planar, tally, breakable, extra=True):
     """The bond loop for a planar model or not, with tallies (energy, per-particle
-    energy, virial) or not, for a table that can break or not; ``extra`` False
-    with ``tally``: the energy only (see :func:`_make_bond_loop`)."""
-    if tally and not extra:
-        return _ENERGY_ONLY[(bool(planar), bool(breakable))]
-    return (_BREAKABLE if breakable else _UNBREAKABLE)[(bool(planar), bool(tally))]
+    energy, virial) or not, for a table that can break or not (a table none of whose
+    bonds can break: ``r_now`` and ``r_break`` are not accessed, no break is
+    reported); ``extra`` False with ``tally``: the energy only (see
+    :func:`_make_bond_loop`)."""
+    tally = bool(tally)
+    return _LOOPS[(bool(planar), tally, bool(breakable), bool(extra) or not tally)]
 
 
 @njit(cache=True)

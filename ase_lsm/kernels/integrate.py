@@ -112,6 +112,10 @@ def kick(p, f, dt, dim):
     return ok
 
 
+#: the ``viscous`` mask of :func:`damped_kick_viscous` for no viscous damping
+NO_VISCOUS = np.zeros(0, dtype=np.bool_)
+
+
 @njit(cache=True)
 def damped_kick(p, f, m, h, alpha, damped, fixed, dim):
     """p += h (f - alpha |f| sign(p)) on damped particles (local, non-viscous
@@ -120,44 +124,25 @@ def damped_kick(p, f, m, h, alpha, damped, fixed, dim):
     Returns (kinetic energy removed by the damping relative to the plain kick,
     True if every force is finite).
     """
-    removed = 0.0
-    ok = True
-    nd = 3 if dim == 3 else 2
-    for a in range(p.shape[0]):
-        if fixed[a]:
-            for d in range(3):
-                p[a, d] = 0.0
-            continue
-        for d in range(nd):
-            fd = f[a, d]
-            if not np.isfinite(fd):
-                ok = False
-            if not damped[a]:
-                # plain kick: nothing removed (the sum below would add exact zeros)
-                p[a, d] += h * fd
-                continue
-            plain = p[a, d] + h * fd
-            if p[a, d] != 0.0:
-                fd -= alpha * abs(fd) * np.sign(p[a, d])
-            new = p[a, d] + h * fd
-            removed += 0.5 * (plain * plain - new * new) / m[a]
-            p[a, d] = new
+    removed, ok, _ = damped_kick_viscous(p, f, m, h, alpha, damped, fixed, dim,
+                                         NO_VISCOUS, 1.0)
     return removed, ok
 
 
 @njit(cache=True)
 def damped_kick_viscous(p, f, m, h, alpha, damped, fixed, dim, viscous, factor):
     """:func:`damped_kick`, then ``p <- p * factor`` on the ``viscous`` particles
-    (``particle_loop.viscous_damping``), in one pass: the same operations on each
-    particle in the same order, so bit for bit the two loops one after the other.
-    Returns (removed by the kick's damping, every force finite, removed by the
-    viscous factor). (The kick is written out as in :func:`damped_kick`: through an
-    inline helper per particle the loop took 7x as long, 10.1 against 1.4 ms for
-    2e5 particles, measured.)"""
+    (``particle_loop.viscous_damping``; an empty mask, :data:`NO_VISCOUS`: none),
+    in one pass: the same operations on each particle in the same order, so bit for
+    bit the two loops one after the other. Returns (removed by the kick's damping,
+    every force finite, removed by the viscous factor). (The kick is written out in
+    the loop: through an inline helper per particle it took 7x as long, 10.1
+    against 1.4 ms for 2e5 particles, measured.)"""
     removed = 0.0
     visc = 0.0
     ok = True
     nd = 3 if dim == 3 else 2
+    any_viscous = viscous.shape[0] > 0
     for a in range(p.shape[0]):
         if fixed[a]:
             for d in range(3):
@@ -168,6 +153,7 @@ def damped_kick_viscous(p, f, m, h, alpha, damped, fixed, dim, viscous, factor):
                 if not np.isfinite(fd):
                     ok = False
                 if not damped[a]:
+                    # plain kick: nothing removed (the sum would add exact zeros)
                     p[a, d] += h * fd
                     continue
                 plain = p[a, d] + h * fd
@@ -176,7 +162,7 @@ def damped_kick_viscous(p, f, m, h, alpha, damped, fixed, dim, viscous, factor):
                 new = p[a, d] + h * fd
                 removed += 0.5 * (plain * plain - new * new) / m[a]
                 p[a, d] = new
-        if viscous[a]:
+        if any_viscous and viscous[a]:
             for d in range(3):
                 before = p[a, d]
                 after = before * factor
