@@ -103,6 +103,7 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from ..state.memory import refuse_huge
+from .order import spatial_order
 from .particles import make_particles
 
 _PHI_MAX = {2: 0.9069, 3: 0.7405}   # densest packings: caps the particle count
@@ -1038,7 +1039,7 @@ def _seed_cluster(rng, L, dim, rmin, rmax, periodic):
 
 
 def random_packing(size, rmin, rmax, dim=3, seed=0, density=1.0, mass=None,
-                   pbc=False, overlap_tol=1e-3, max_particles=None):
+                   pbc=False, overlap_tol=1e-3, max_particles=None, order="spatial"):
     """Dense polydisperse random packing of spheres (3D) or discs in the xy plane (2D).
 
     Built by insertion by tangency (see the module docstring): every particle touches
@@ -1070,6 +1071,12 @@ def random_packing(size, rmin, rmax, dim=3, seed=0, density=1.0, mass=None,
         ``0 < overlap_tol < 0.1``.
     max_particles : int, optional
         Stop after this many particles (default: until the box is full).
+    order : "spatial" or "insertion"
+        The particles' order (and ids): through the box bin by bin
+        (:func:`~ase_lsm.lattice.order.spatial_order`: the force loops read nearby
+        memory; steps 1.5x faster at 8.6e4 particles, 2.2x at 3.5e5), or the order
+        in which they were inserted (random in space; the packings of ase_lsm
+        before 2026-12-24).
 
     Returns
     -------
@@ -1108,6 +1115,9 @@ def random_packing(size, rmin, rmax, dim=3, seed=0, density=1.0, mass=None,
                          f"got {mass!r}")
     if not (np.isscalar(density) and float(density) > 0):
         raise ValueError(f"density must be a scalar > 0, got {density!r}")
+    if order not in ("spatial", "insertion"):
+        raise ValueError(f"order must be 'spatial' (bin by bin through the box) "
+                         f"or 'insertion', got {order!r}")
 
     L = np.zeros(3)
     L[:dim] = size
@@ -1153,8 +1163,13 @@ def random_packing(size, rmin, rmax, dim=3, seed=0, density=1.0, mass=None,
                  (np.empty(ncells, np.int64), np.empty(cap, np.int64),
                   np.empty(ncells, np.int64)), _aligned_empty((ncells, _SLOTS, 4)),
                  _PF_LINES)
-    pos = pos[:n].copy()
-    rad = rad[:n].copy()
+    if order == "spatial":
+        p = spatial_order(pos[:n], dim)
+        pos = pos[p]
+        rad = rad[p]
+    else:
+        pos = pos[:n].copy()
+        rad = rad[:n].copy()
     if mass is None:
         masses = float(density) * unit * rad ** dim
     else:

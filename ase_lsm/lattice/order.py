@@ -1,0 +1,74 @@
+"""Spatial order of particles: neighbours in space become neighbours in memory.
+
+The force loops visit the pair rows in the order of the particles' global ids
+(``neighbors.canonical_pair_order``) and read both ends of every row. When the ids
+and the rows of ``atoms`` follow the particles through space, consecutive rows read
+nearby memory and each particle's data is fetched into the cache once for all its
+rows; when they are random in space (the insertion order of a random packing, a file
+written by another tool), nearly every read is a cache miss. LAMMPS sorts its atoms
+by bins for the same reason (``atom_modify sort``); an ASE calculator cannot reorder
+the user's atoms, so the order is chosen when a sample is built:
+:func:`~ase_lsm.lattice.random_packing` returns its particles in this order, and
+:func:`spatially_sorted` puts any other sample in it before a calculator is attached.
+
+The order is that of LAMMPS's sort: bins of the mean particle spacing
+``(volume / N) ** (1 / dim)``, taken row by row with the shortest axis of the sample
+fastest and the longest slowest (the order of the lattice builders). A row sweep
+keeps the rows of the last two slabs of bins in the cache and reads memory in
+streams the CPU prefetches. Measured on a polydisperse packing (radii 0.1-1.0,
+rotating grains; ``docs/benchmarks.md``): per step 1.5x (85,809 particles) and 2.2x
+(351,418) faster than the insertion order, against 1.4x and 1.9x for a Z-order
+(Morton) curve, whose jumps across its blocks the prefetcher cannot follow.
+"""
+import numpy as np
+
+from .particles import DIM, ID
+
+
+def spatial_order(positions, dim=3):
+    """The permutation that puts ``positions`` (N, 3) in bin order: ``positions[p]``
+    runs through bins of the mean spacing row by row, the shortest axis fastest
+    (within a bin, the particles keep their order). ``dim`` 2 orders by x and y."""
+    if dim not in (2, 3):
+        raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+    x = np.asarray(positions, dtype=float)
+    if x.ndim != 2 or x.shape[1] != 3:
+        raise ValueError(f"positions must have shape (N, 3), got {x.shape}")
+    n = len(x)
+    if n < 2:
+        return np.arange(n, dtype=np.int64)
+    if not np.all(np.isfinite(x)):
+        raise ValueError("positions contain NaN or inf: they have no spatial order")
+    x = x[:, :dim]
+    lo = x.min(axis=0)
+    span = x.max(axis=0) - lo
+    extent = np.where(span > 0, span, 1.0)
+    h = float(np.prod(extent) / n) ** (1.0 / dim)
+    nb = (span // h).astype(np.int64) + 1
+    key = np.zeros(n, dtype=np.int64)
+    for a in np.argsort(-span, kind="stable"):       # the longest axis slowest
+        c = np.minimum(((x[:, a] - lo[a]) / h).astype(np.int64), nb[a] - 1)
+        key = key * nb[a] + c
+    return np.argsort(key, kind="stable")
+
+
+def spatially_sorted(atoms, renumber=True):
+    """A copy of ``atoms`` with its particles in :func:`spatial_order` (every per-
+    particle array permuted alike, the constraints not carried: ASE drops them).
+
+    ``renumber`` (default): the global ids ``lsm_id`` become 0..N-1 in the new order,
+    so that the pair rows, ordered by id, follow space too (what gives the force
+    loops their locality); ``renumber=False`` keeps each particle's id. Use it on a
+    sample before a calculator is attached: the copy has none, and a calculator's
+    bond and contact state refers to the old rows.
+    """
+    if getattr(atoms, "constraints", None):
+        raise ValueError("spatially_sorted: these atoms have constraints, which "
+                         "refer to rows; sort the sample first, then add them")
+    dim = int(atoms.info.get(DIM, 3))
+    p = spatial_order(atoms.positions, dim)
+    out = atoms[p]
+    out.calc = None
+    if renumber or ID not in out.arrays:
+        out.arrays[ID] = np.arange(len(out), dtype=np.int64)
+    return out
