@@ -11,7 +11,8 @@ from ase_lsm.bench import lammps as bl
 
 
 @pytest.mark.parametrize("scene,size", [("tri2d", 6), ("fcc3d", 2), ("granular", 3),
-                                        ("rotating", 3)])
+                                        ("rotating", 3), ("poly", 7),
+                                        ("poly_rot", 7)])
 def test_input_and_data_describe_the_scene(scene, size, tmp_path):
     atoms, dt, _ = bl.build(scene, size)
     atoms.get_forces()
@@ -37,7 +38,8 @@ def test_input_and_data_describe_the_scene(scene, size, tmp_path):
         assert np.array_equal(bonds[:, 2] - 1, atoms.calc.bonds.i)
     else:
         assert f"gran/hooke/history {bl.KN}" in script and "newton off" in script
-        assert ("nve/sphere" in script) == (scene == "rotating")
+        assert ("nve/sphere" in script) == (scene in ("rotating", "poly_rot"))
+        assert ("lsm_quat" in atoms.arrays) == (scene in ("rotating", "poly_rot"))
         rows = np.loadtxt(text.split("Atoms # sphere\n\n")[1].split("\n\n")[0]
                           .splitlines())
         # diameter and density reproduce the ase_lsm masses: m = rho pi/6 d^3

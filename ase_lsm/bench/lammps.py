@@ -1,4 +1,5 @@
-"""ase_lsm against LAMMPS on the four scenes of issue 12, one core each.
+"""ase_lsm against LAMMPS on the four scenes of issue 12 and two polydisperse
+ones, one core each.
 
 ``python -m ase_lsm.bench lammps [--steps N] [--scenes ...] [--rounds R] [--ranks N]
 [--out docs/benchmarks.md]``
@@ -21,6 +22,11 @@ reads them from a data file written from the ase_lsm scene):
               (translations only).
 ``rotating``  the same with rotating grains: RotationalFriction + RotationalVerlet;
               LAMMPS ``fix nve/sphere``.
+``poly``      a dense random packing (``lattice.random_packing``, radii U[0.2, 1.0],
+              periodic 45^3 box, seed 1: ~50,000 spheres in its spatial order),
+              lifted 1.0 off the floor; the contact law, gravity and floor of
+              ``granular``, dt = 0.001 (the smallest grains' bound is ~0.0026).
+``poly_rot``  the same with rotating grains (``fix nve/sphere``).
 
 LAMMPS is optional (``pip install ase_lsm[bench]`` brings the ``lammps`` wheel): it
 is looked for as ``lmp``/``lmp_serial``/``lmp_mpi`` on PATH or as the executable of
@@ -41,6 +47,7 @@ On the bonded scenes a third row, "ASE alone", times ASE VelocityVerlet's own st
 with forces that cost nothing (handed back with no state check and no copy): the
 ceiling of any calculator driven by plain ASE VelocityVerlet, in the same run.
 """
+import functools
 import os
 import re
 import shutil
@@ -58,8 +65,18 @@ SCENES = {
     "fcc3d": "3D bonded FCC 29^3 cells",
     "granular": "granular 37^3 spheres, Friction, gravity, floor",
     "rotating": "granular, rotating (RotationalFriction)",
+    "poly": "polydisperse packing, radii 0.2-1.0, Friction, gravity, floor",
+    "poly_rot": "polydisperse packing, rotating (RotationalFriction)",
 }
-DEFAULT_STEPS = {"tri2d": 1000, "fcc3d": 500, "granular": 200, "rotating": 200}
+DEFAULT_STEPS = {"tri2d": 1000, "fcc3d": 500, "granular": 200, "rotating": 200,
+                 "poly": 200, "poly_rot": 200}
+#: the grain scenes (no bonds; LAMMPS gran/hooke/history) and the rotating ones
+GRAINS = ("granular", "rotating", "poly", "poly_rot")
+ROTATING = ("rotating", "poly_rot")
+#: radii of the polydisperse scenes (a radius ratio of 5, as ESyS-Particle's
+#: usual samples) and the edge of their periodic packing box
+POLY_R = (0.2, 1.0)
+POLY_L = 45
 #: untimed steps before the timed ones (the contact scenes rebuild their lists every
 #: ~10 steps: the warm-up covers the first rebuild, and migration under MPI)
 WARMUP = 20
@@ -75,8 +92,8 @@ def calculator(scene):
     import ase_lsm as lsm
     if scene in ("tri2d", "fcc3d"):
         return lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
-    if scene in ("granular", "rotating"):
-        fric = lsm.effects.RotationalFriction if scene == "rotating" \
+    if scene in GRAINS:
+        fric = lsm.effects.RotationalFriction if scene in ROTATING \
             else lsm.effects.Friction
         eff = [fric(k_n=KN, k_s=KS, mu_s=MU, mu_d=MU),
                lsm.effects.Gravity(g=(0.0, 0.0, -1.0)),
@@ -121,7 +138,31 @@ def build(scene, size=None, speed=None):
             lsm.lattice.add_rotation(atoms)
         atoms.calc = calculator(scene)
         return atoms, 0.002, "rot" if scene == "rotating" else "lsm"
+    if scene in ("poly", "poly_rot"):
+        # a dense random packing (in the spatial order random_packing returns)
+        # lifted one rmax off the floor, with room above it; density 1
+        L = float(size or POLY_L)
+        pos, r = _poly_packing(L)
+        m = 4.0 / 3.0 * np.pi * r ** 3
+        atoms = lsm.lattice.make_particles(pos, r, m, cell=[L, L, L + 2.0 * POLY_R[1]
+                                                            + 10.0],
+                                           pbc=(True, True, False))
+        if scene == "poly_rot":
+            lsm.lattice.add_rotation(atoms)
+        atoms.calc = calculator(scene)
+        return atoms, 0.001, "rot" if scene == "poly_rot" else "lsm"
     raise ValueError(f"unknown scene {scene!r}; choose from {list(SCENES)}")
+
+
+@functools.lru_cache(maxsize=2)
+def _poly_packing(L):
+    """Centres and radii of the polydisperse scenes' packing (built once per
+    process: ~5 s at the default size)."""
+    import ase_lsm as lsm
+    p = lsm.lattice.random_packing((L, L, L), *POLY_R, dim=3, seed=1, pbc=True)
+    pos = p.positions.copy()
+    pos[:, 2] += POLY_R[1]
+    return pos, p.arrays["radius"].copy()
 
 
 class FixedForces:
@@ -285,7 +326,7 @@ def lammps_input(scene, data, steps, dt):
                  f"fix wall all wall/gran granular hooke {KN} 0 tangential "
                  "linear_nohistory 0 0 zplane 0 NULL",
                  "fix grav all gravity 1.0 vector 0 0 -1",
-                 "fix 1 all nve/sphere" if scene == "rotating" else "fix 1 all nve"]
+                 "fix 1 all nve/sphere" if scene in ROTATING else "fix 1 all nve"]
     lines += [common[2], common[3], "thermo 0", f"run {WARMUP}", f"run {steps}"]
     return "\n".join(lines) + "\n"
 
@@ -430,7 +471,7 @@ def run(args):
                    and ranks == 1 else [None])
         name = {"ase": "ASE VelocityVerlet", "lsm": "LSMVerlet",
                 "floor": "ASE VelocityVerlet, free forces (floor)",
-                None: ("RotationalVerlet" if scene == "rotating"
+                None: ("RotationalVerlet" if scene in ROTATING
                        else "LSMVerlet") + on}
         runs = {drv: [] for drv in drivers}
         lmps = []
@@ -458,8 +499,8 @@ def run(args):
             rows.append(dict(median_run(runs[drv]), scene=scene, code=code,
                              driver=name[drv], ratio=ratio))
         if lmps:
-            drv = {"tri2d": "fix nve + enforce2d", "fcc3d": "fix nve",
-                   "granular": "fix nve", "rotating": "fix nve/sphere"}[scene] + on
+            drv = ("fix nve + enforce2d" if scene == "tri2d" else
+                   "fix nve/sphere" if scene in ROTATING else "fix nve") + on
             rows.append(dict(median_run(lmps), scene=scene,
                              code=f"LAMMPS {version}", driver=drv, ratio="1"))
     tab = table(rows, version)

@@ -13,12 +13,13 @@ the user's atoms, so the order is chosen when a sample is built:
 
 The order is that of LAMMPS's sort: bins of the mean particle spacing
 ``(volume / N) ** (1 / dim)``, taken row by row with the shortest axis of the sample
-fastest and the longest slowest (the order of the lattice builders). A row sweep
-keeps the rows of the last two slabs of bins in the cache and reads memory in
-streams the CPU prefetches. Measured on a polydisperse packing (radii 0.1-1.0,
-rotating grains; ``docs/benchmarks.md``): per step 1.5x (85,809 particles) and 2.2x
-(351,418) faster than the insertion order, against 1.4x and 1.9x for a Z-order
-(Morton) curve, whose jumps across its blocks the prefetcher cannot follow.
+fastest and the longest slowest. A row sweep keeps the rows of the last two slabs
+of bins in the cache and reads memory in streams the CPU prefetches. Measured by ``python -m ase_lsm.bench order``
+(polydisperse packings, radii 0.2-1.0; docs/benchmarks.md): insertion order takes
+1.0x the time per step of this order at 15,438 particles, 1.08x (Friction) and 1.29x
+(rotating grains) at 51,992, 1.46x and 1.86x at 195,831. A Z-order (Morton) curve
+gained less (1.4x against 1.5x at 85,809 rotating grains, 1.9x against 2.2x at
+351,418, radii 0.1-1.0): the prefetcher cannot follow its jumps between blocks.
 """
 import numpy as np
 

@@ -1074,9 +1074,9 @@ def random_packing(size, rmin, rmax, dim=3, seed=0, density=1.0, mass=None,
     order : "spatial" or "insertion"
         The particles' order (and ids): through the box bin by bin
         (:func:`~ase_lsm.lattice.order.spatial_order`: the force loops read nearby
-        memory; steps 1.5x faster at 8.6e4 particles, 2.2x at 3.5e5), or the order
-        in which they were inserted (random in space; the packings of ase_lsm
-        before 2026-12-24).
+        memory; steps up to 1.3x faster at 5e4 particles and 1.9x at 2e5, ``bench
+        order``), or the order in which they were inserted (random in space; the
+        packings of ase_lsm before 2026-12-24).
 
     Returns
     -------
