@@ -7,10 +7,12 @@
 """
 from . import effects, lattice
 from .calculator import LatticeSolid, LSMError
+from .errors import LSMPerformanceWarning
 from .scene import Scene
 from . import md
 
-__all__ = ["effects", "lattice", "md", "LatticeSolid", "LSMError", "Scene", "parallel"]
+__all__ = ["effects", "lattice", "md", "LatticeSolid", "LSMError",
+           "LSMPerformanceWarning", "Scene", "parallel"]
 
 
 def __getattr__(name):

@@ -29,18 +29,20 @@ Public state: :meth:`LatticeSolid.state_dict` / :meth:`LatticeSolid.load_state_d
 that leaves no trace).
 """
 import math
+import warnings
 
 import numpy as np
 from ase.calculators.calculator import (Calculator, all_changes,
                                         PropertyNotImplementedError)
 
 from .effects.base import Context, _copy
-from .errors import LSMError
+from .errors import LSMError, LSMPerformanceWarning
 from .heap import keep_step_temporaries
 from .kernels.geometry import finite_and_planar
 from .kernels.neighbors import bond_csr, mark_bonded_pairs, max_displacement2
 from .kernels.integrate import (NO_REFERENCE, any_nonzero, same_positions, same_values,
                                 rotational_kinetic, translational_kinetic)
+from .lattice.order import scattered
 from .lattice.particles import ID, RADIUS, DIM, QUAT, OMEGA, moment_of_inertia
 from .scene import Scene
 from .stability import gershgorin_load
@@ -125,6 +127,7 @@ class LatticeSolid(Calculator):
         self._moved = None              # evaluate_step: the drift's displacement
         self._turned = None             # evaluate_step: the drift's rotations
         self._dq_hint = None            # (buffer of rotation_reference)
+        self._order_checked = False     # warned (or not) of a scattered order once
         self._energy_skipped = False    # the last evaluation skipped the energy
         #: set by the stability guard to stop before an evaluation (parallel: reduced)
         self.halt_reason = None
@@ -541,6 +544,9 @@ class LatticeSolid(Calculator):
                                             or "ids" in system_changes):
                 # particles changed: the rotation since the last step is unknown
                 self._q_ref = None
+        if not self._order_checked and (self.scene.pair_laws or self._bond_rts):
+            self._order_checked = True
+            self._warn_if_scattered(a["positions"], a[ID])
         ctx = self._context(a["positions"], r, a[ID], self._tags, n,
                             masses=self._masses(atoms))
         self._check_selections(ctx)
@@ -572,6 +578,20 @@ class LatticeSolid(Calculator):
                         f"{e.name}({name}={sel!r}) selects no particle: no particle "
                         f"carries any of the tags {list(sel)} (tags present: "
                         f"{present[:10].tolist()}); set them with atoms.set_tags(...)")
+
+    def _warn_if_scattered(self, positions, ids):
+        """Warn once if the particles' order in memory is random in space (the
+        force loops then miss the cache on most reads)."""
+        step = scattered(positions, ids, self.dim)
+        if step is not None:
+            warnings.warn(
+                f"the {len(ids):,} particles are in random order in space (consecutive "
+                f"rows or ids are {step:.0f} particle spacings apart, median): the "
+                "force loops then miss the cache on most reads, up to 1.9x slower "
+                "per step at 2e5 particles (python -m ase_lsm.bench order). Put the "
+                "sample in spatial order before attaching the calculator: atoms = "
+                "ase_lsm.lattice.spatially_sorted(atoms) (random_packing returns "
+                "that order).", LSMPerformanceWarning, stacklevel=2)
 
     def _default_skin(self, r_min):
         return self._skin_arg if self._skin_arg is not None else 0.3 * r_min

@@ -9,3 +9,8 @@ class LSMError(RuntimeError):
 class HaltRequested(LSMError):
     """The stability guard asked the run to stop before a force evaluation (under MPI
     agreed by every rank in the calculator's first reduction, so all stop together)."""
+
+
+class LSMPerformanceWarning(UserWarning):
+    """A run will work, but slower than it could (e.g. particles in random order in
+    memory); the message says what to change."""

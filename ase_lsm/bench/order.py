@@ -19,6 +19,7 @@ ratios insertion / spatial.
 """
 import sys
 import time
+import warnings
 
 import numpy as np
 
@@ -51,7 +52,10 @@ def run_one(scene, L, sample, steps):
     atoms.calc = calculator(scene)
     cls = lsm.md.RotationalVerlet if rotating else lsm.md.LSMVerlet
     dyn = cls(atoms, timestep=0.001)
-    dyn.run(WARMUP)
+    with warnings.catch_warnings():
+        # (the insertion order is scattered on purpose: the calculator says so)
+        warnings.simplefilter("ignore", lsm.LSMPerformanceWarning)
+        dyn.run(WARMUP)
     t0 = time.perf_counter()
     dyn.run(steps)
     return 1e3 * (time.perf_counter() - t0) / steps, len(atoms)

@@ -53,6 +53,32 @@ def spatial_order(positions, dim=3):
     return np.argsort(key, kind="stable")
 
 
+#: samples below this many particles fit the caches in any order (docs/benchmarks.md,
+#: bench order: 1.0x at 15,438 particles, 1.08-1.29x at 51,992)
+SCATTER_MIN_N = 40_000
+#: the median step between consecutive particles, in mean spacings, beyond which an
+#: order counts as scattered (bin order and lattices: ~1; random: ~N^(1/dim) / 3)
+SCATTER_STEP = 10.0
+
+
+def scattered(positions, ids, dim=3):
+    """None if consecutive rows, and consecutive ids, are mostly near in space (or
+    the sample is small); else the median distance between consecutive particles
+    of the worse of the two orders, in mean spacings. The force loops visit the
+    pair rows by id and read the rows: both orders decide their memory locality."""
+    x = np.asarray(positions, dtype=float)[:, :dim]
+    n = len(x)
+    if n < SCATTER_MIN_N or not np.all(np.isfinite(x)):
+        return None
+    span = x.max(axis=0) - x.min(axis=0)
+    h = float(np.prod(np.where(span > 0, span, 1.0)) / n) ** (1.0 / dim)
+    worst = 0.0
+    for y in (x, x[np.argsort(ids, kind="stable")]):
+        step = np.sqrt(((y[1:] - y[:-1]) ** 2).sum(axis=1))
+        worst = max(worst, float(np.median(step)) / h)
+    return worst if worst > SCATTER_STEP else None
+
+
 def spatially_sorted(atoms, renumber=True):
     """A copy of ``atoms`` with its particles in :func:`spatial_order` (every per-
     particle array permuted alike, the constraints not carried: ASE drops them).

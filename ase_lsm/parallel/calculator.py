@@ -181,6 +181,11 @@ class ParallelLatticeSolid(LatticeSolid):
     def _f_rows(self):
         return self._f_all
 
+    def _warn_if_scattered(self, positions, ids):
+        """Rank 0 alone judges (its own particles) and warns."""
+        if self.comm is None or self.comm.Get_rank() == 0:
+            super()._warn_if_scattered(positions, ids)
+
     # --------------------------------------------------------------------- calculate
     def calculate(self, atoms=None, properties=("energy",),
                   system_changes=("positions",)):

@@ -168,3 +168,51 @@ def test_a_bonded_run_with_breaks_depends_on_the_ids_not_the_rows():
     ib = np.argsort(b.arrays["lsm_id"])
     for name in ("positions", "momenta"):
         assert np.array_equal(a.arrays[name][ia], b.arrays[name][ib]), name
+
+
+def shuffled_lattice(nx=220, ny=200, seed=0):
+    """A triangular lattice (44,000 discs) with its rows and ids shuffled."""
+    atoms = lsm.lattice.triangular(nx, ny)
+    p = np.random.default_rng(seed).permutation(len(atoms))
+    out = atoms[p]
+    out.arrays["lsm_id"] = np.arange(len(out))
+    return atoms, out
+
+
+def attach(atoms):
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
+    atoms.get_forces()
+
+
+def test_a_scattered_sample_gets_one_warning_that_says_what_to_do():
+    ordered, shuffled = shuffled_lattice()
+    with pytest.warns(lsm.LSMPerformanceWarning,
+                      match=r"44,000 particles are in random order.*"
+                            r"spatially_sorted\(atoms\)"):
+        attach(shuffled)
+    # rows in order but ids random: the pair rows are visited by id, also scattered
+    ids_random = ordered.copy()
+    ids_random.arrays["lsm_id"] = np.random.default_rng(1).permutation(len(ordered))
+    with pytest.warns(lsm.LSMPerformanceWarning):
+        attach(ids_random)
+    # once per calculator: a second evaluation of new positions does not warn again
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        shuffled.positions += 1e-3
+        shuffled.get_forces()
+
+
+@pytest.mark.parametrize("make", ["lattice", "sorted", "small"])
+def test_ordered_or_small_samples_do_not_warn(make):
+    import warnings
+    ordered, shuffled = shuffled_lattice()
+    atoms = {"lattice": ordered, "sorted": spatially_sorted(shuffled),
+             "small": shuffled_lattice(100, 100)[1]}[make]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        attach(atoms)
+    # (the measure itself: a lattice steps ~1 spacing between rows, shuffled ~70)
+    from ase_lsm.lattice.order import scattered
+    assert scattered(ordered.positions, ordered.arrays["lsm_id"], 2) is None
+    assert scattered(shuffled.positions, shuffled.arrays["lsm_id"], 2) > 50
