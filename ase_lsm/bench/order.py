@@ -88,16 +88,14 @@ def run(args):
     print()
     print(tab)
     if args.out:
-        from .report import machine_line, write_section
+        from .report import publish
         cmd = ("python -m ase_lsm.bench order --sizes "
                + " ".join(str(s) for s in args.sizes) + " --scenes "
                + " ".join(args.scenes) + f" --steps {args.steps} --rounds "
                f"{args.rounds}")
-        write_section(args.out, "order", "## The particles' order in memory\n\n"
-                      + machine_line(cmd) + " The same polydisperse packing (radii "
-                      "0.2-1.0) in insertion order and in `lattice.spatial_order`, "
-                      "`ase_lsm/bench/order.py`.\n\n" + tab)
-        print(f"wrote section 'order' of {args.out}")
+        publish(args.out, "order", "The particles' order in memory", cmd,
+                "The same polydisperse packing (radii 0.2-1.0) in insertion order "
+                "and in `lattice.spatial_order`, `ase_lsm/bench/order.py`.", tab)
     return 0
 
 

@@ -29,3 +29,11 @@ def write_section(path, name, text):
         new = old.rstrip() + "\n\n" + body + "\n"
     with open(path, "w") as fh:
         fh.write(new)
+
+
+def publish(path, name, title, command, about, table):
+    """Write section ``name`` of ``path``: ``## title``, the machine line of
+    ``command``, the sentence(s) ``about`` and ``table``; say so."""
+    write_section(path, name, f"## {title}\n\n{machine_line(command)} {about}\n\n"
+                  f"{table}")
+    print(f"wrote section '{name}' of {path}")

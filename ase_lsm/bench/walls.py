@@ -117,14 +117,12 @@ def run(args):
     print()
     print(tab)
     if args.out:
-        from .report import machine_line, write_section
+        from .report import publish
         cmd = (f"python -m ase_lsm.bench walls --size {args.size} --steps "
                f"{args.steps} --rounds {args.rounds}")
-        write_section(args.out, "walls", "## A wall moved every step\n\n"
-                      + machine_line(cmd) + " Scene: a bonded 2D packing in "
-                      "compression (Friction, 2 BondedWalls, damping), "
-                      "`ase_lsm/bench/walls.py`.\n\n" + tab)
-        print(f"wrote section 'walls' of {args.out}")
+        publish(args.out, "walls", "A wall moved every step", cmd,
+                "Scene: a bonded 2D packing in compression (Friction, 2 BondedWalls, "
+                "damping), `ase_lsm/bench/walls.py`.", tab)
     return 0
 
 

@@ -81,7 +81,8 @@ def scattered(positions, ids, dim=3):
 
 def spatially_sorted(atoms, renumber=True):
     """A copy of ``atoms`` with its particles in :func:`spatial_order` (every per-
-    particle array permuted alike, the constraints not carried: ASE drops them).
+    particle array permuted alike; a sample with constraints is refused, as they
+    refer to rows: add them after sorting).
 
     ``renumber`` (default): the global ids ``lsm_id`` become 0..N-1 in the new order,
     so that the pair rows, ordered by id, follow space too (what gives the force
