@@ -29,6 +29,7 @@ Public state: :meth:`LatticeSolid.state_dict` / :meth:`LatticeSolid.load_state_d
 that leaves no trace).
 """
 import math
+import sys
 import warnings
 
 import numpy as np
@@ -55,6 +56,18 @@ _STEP_CHANGES = {"positions", "momenta", "inputs", "orientations"}
 #: the evaluation order of effect kinds (fixed: force sums depend on it)
 KIND_ORDER = ("bond", "pair", "particle", "wall")
 STATE_FORMAT = 2
+
+
+def _caller_level():
+    """The ``stacklevel`` of the first caller outside ase_lsm and ASE (a warning
+    then points at the user's line, whichever path led to it)."""
+    level = 2                     # (1 is the function calling warnings.warn)
+    f = sys._getframe(2)
+    while f is not None and f.f_globals.get("__name__", "").split(".")[0] in (
+            "ase_lsm", "ase"):
+        f = f.f_back
+        level += 1
+    return level
 
 
 class LatticeSolid(Calculator):
@@ -544,9 +557,7 @@ class LatticeSolid(Calculator):
                                             or "ids" in system_changes):
                 # particles changed: the rotation since the last step is unknown
                 self._q_ref = None
-        if not self._order_checked and (self.scene.pair_laws or self._bond_rts):
-            self._order_checked = True
-            self._warn_if_scattered(a["positions"], a[ID])
+        self._check_order(atoms)
         ctx = self._context(a["positions"], r, a[ID], self._tags, n,
                             masses=self._masses(atoms))
         self._check_selections(ctx)
@@ -579,9 +590,17 @@ class LatticeSolid(Calculator):
                         f"carries any of the tags {list(sel)} (tags present: "
                         f"{present[:10].tolist()}); set them with atoms.set_tags(...)")
 
+    def _check_order(self, atoms):
+        """At the first preparation of a scene with bonds or contacts: warn once if
+        the particles' order in memory is random in space (the force loops then
+        miss the cache on most reads)."""
+        if self._order_checked or not (self.scene.pair_laws or self._bond_rts):
+            return
+        self._order_checked = True
+        a = atoms.arrays
+        self._warn_if_scattered(a["positions"], a[ID])
+
     def _warn_if_scattered(self, positions, ids):
-        """Warn once if the particles' order in memory is random in space (the
-        force loops then miss the cache on most reads)."""
         step = scattered(positions, ids, self.dim)
         if step is not None:
             warnings.warn(
@@ -591,7 +610,7 @@ class LatticeSolid(Calculator):
                 "per step at 2e5 particles (python -m ase_lsm.bench order). Put the "
                 "sample in spatial order before attaching the calculator: atoms = "
                 "ase_lsm.lattice.spatially_sorted(atoms) (random_packing returns "
-                "that order).", LSMPerformanceWarning, stacklevel=2)
+                "that order).", LSMPerformanceWarning, stacklevel=_caller_level())
 
     def _default_skin(self, r_min):
         return self._skin_arg if self._skin_arg is not None else 0.3 * r_min

@@ -13,17 +13,42 @@ the user's atoms, so the order is chosen when a sample is built:
 
 The order is that of LAMMPS's sort: bins of the mean particle spacing
 ``(volume / N) ** (1 / dim)``, taken row by row with the shortest axis of the sample
-fastest and the longest slowest. A row sweep keeps the rows of the last two slabs
-of bins in the cache and reads memory in streams the CPU prefetches. Measured by ``python -m ase_lsm.bench order``
-(polydisperse packings, radii 0.2-1.0; docs/benchmarks.md): insertion order takes
-1.0x the time per step of this order at 15,438 particles, 1.08x (Friction) and 1.29x
-(rotating grains) at 51,992, 1.46x and 1.86x at 195,831. A Z-order (Morton) curve
-gained less (1.4x against 1.5x at 85,809 rotating grains, 1.9x against 2.2x at
-351,418, radii 0.1-1.0): the prefetcher cannot follow its jumps between blocks.
+fastest and the longest slowest (an axis thinner than a spacing has one bin). A
+row sweep keeps the rows of the last two slabs of bins in the cache and reads
+memory in streams the CPU prefetches. Measured by ``python -m ase_lsm.bench
+order`` (polydisperse packings, radii 0.2-1.0; docs/benchmarks.md): insertion
+order takes 1.0x the time per step of this order at 15,438 particles, 1.08x
+(Friction) and 1.29x (rotating grains) at 51,992, 1.46x and 1.86x at 195,831. A
+Z-order (Morton) curve gained less (1.41x against 1.58x at 85,809 rotating grains,
+1.90x against 2.18x at 351,418, radii 0.1-1.0): the prefetcher cannot follow its
+jumps between blocks.
 """
 import numpy as np
 
 from .particles import DIM, ID
+
+
+def _bins(x):
+    """(lo, h, nb) of the bins of the mean spacing over the sample ``x`` (N, d):
+    origin, edge and count per axis. An axis thinner than a spacing (a flat 3D
+    sample, a single row) is not counted in the spacing and has one bin."""
+    n = len(x)
+    lo = x.min(axis=0)
+    span = x.max(axis=0) - lo
+    thick = span > 0
+    while True:
+        h = float(np.prod(span[thick]) / n) ** (1.0 / max(int(thick.sum()), 1))
+        thin = thick & (span < h)
+        if not thin.any():
+            break
+        thick &= ~thin
+    if not thick.any() or not h > 0:
+        return lo, 1.0, np.ones(len(span), dtype=np.int64)
+    nb = np.where(thick, np.floor(span / h), 0).astype(np.int64) + 1
+    if float(np.prod(nb.astype(float))) >= 2.0 ** 62:
+        raise ValueError(f"positions span {span.tolist()} in bins of {h:.3g}: too "
+                         "many bins for a 64-bit key (is a coordinate far off?)")
+    return lo, h, nb
 
 
 def spatial_order(positions, dim=3):
@@ -41,11 +66,8 @@ def spatial_order(positions, dim=3):
     if not np.all(np.isfinite(x)):
         raise ValueError("positions contain NaN or inf: they have no spatial order")
     x = x[:, :dim]
-    lo = x.min(axis=0)
+    lo, h, nb = _bins(x)
     span = x.max(axis=0) - lo
-    extent = np.where(span > 0, span, 1.0)
-    h = float(np.prod(extent) / n) ** (1.0 / dim)
-    nb = (span // h).astype(np.int64) + 1
     key = np.zeros(n, dtype=np.int64)
     for a in np.argsort(-span, kind="stable"):       # the longest axis slowest
         c = np.minimum(((x[:, a] - lo[a]) / h).astype(np.int64), nb[a] - 1)
@@ -57,7 +79,8 @@ def spatial_order(positions, dim=3):
 #: bench order: 1.0x at 15,438 particles, 1.08-1.29x at 51,992)
 SCATTER_MIN_N = 40_000
 #: the median step between consecutive particles, in mean spacings, beyond which an
-#: order counts as scattered (bin order and lattices: ~1; random: ~N^(1/dim) / 3)
+#: order counts as scattered (bin order and lattices: ~1; random: ~0.5 N^(1/2) in
+#: 2D, ~0.66 N^(1/3) in 3D, i.e. > 100 and > 20 at 40,000 particles)
 SCATTER_STEP = 10.0
 
 
@@ -70,8 +93,7 @@ def scattered(positions, ids, dim=3):
     n = len(x)
     if n < SCATTER_MIN_N or not np.all(np.isfinite(x)):
         return None
-    span = x.max(axis=0) - x.min(axis=0)
-    h = float(np.prod(np.where(span > 0, span, 1.0)) / n) ** (1.0 / dim)
+    _, h, _ = _bins(x)
     worst = 0.0
     for y in (x, x[np.argsort(ids, kind="stable")]):
         step = np.sqrt(((y[1:] - y[:-1]) ** 2).sum(axis=1))

@@ -182,7 +182,8 @@ class ParallelLatticeSolid(LatticeSolid):
         return self._f_all
 
     def _warn_if_scattered(self, positions, ids):
-        """Rank 0 alone judges (its own particles) and warns."""
+        """Rank 0 alone judges its own rows (each rank's loops run over its own:
+        their number and order set the cache misses) and warns."""
         if self.comm is None or self.comm.Get_rank() == 0:
             super()._warn_if_scattered(positions, ids)
 
@@ -422,6 +423,7 @@ class ParallelLatticeSolid(LatticeSolid):
             self._after_load = self._loaded
             self._loaded = None
         self._migrate(atoms, full=True)
+        self._check_order(atoms)            # (this rank's rows, after migration)
         # ghosts first (a bond table is made over local + ghost rows: both holders of
         # a boundary bond see the same pairs), then the effects, then the halo their
         # state needs

@@ -5,6 +5,8 @@ measured by benchmarks, docs/benchmarks.md); here: that it is a permutation of t
 same sample, that it puts touching particles near each other in the arrays, and that
 a simulation depends on the particles' ids, not on their rows.
 """
+import warnings
+
 import numpy as np
 import pytest
 from ase.constraints import FixAtoms
@@ -195,24 +197,46 @@ def test_a_scattered_sample_gets_one_warning_that_says_what_to_do():
     ids_random.arrays["lsm_id"] = np.random.default_rng(1).permutation(len(ordered))
     with pytest.warns(lsm.LSMPerformanceWarning):
         attach(ids_random)
-    # once per calculator: a second evaluation of new positions does not warn again
-    import warnings
+    # once per calculator: a new preparation (the cell changed: everything is
+    # validated and rebuilt again) does not warn again
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        shuffled.cell = shuffled.cell * 1.01
         shuffled.positions += 1e-3
         shuffled.get_forces()
+    # while a new calculator, once more
+    with pytest.warns(lsm.LSMPerformanceWarning):
+        attach(shuffled)
 
 
 @pytest.mark.parametrize("make", ["lattice", "sorted", "small"])
 def test_ordered_or_small_samples_do_not_warn(make):
-    import warnings
     ordered, shuffled = shuffled_lattice()
     atoms = {"lattice": ordered, "sorted": spatially_sorted(shuffled),
              "small": shuffled_lattice(100, 100)[1]}[make]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         attach(atoms)
-    # (the measure itself: a lattice steps ~1 spacing between rows, shuffled ~70)
+    # (the measure itself: a lattice steps ~1 spacing between rows; shuffled, 108
+    # spacings, measured: ~0.5 sqrt(N) for random points in a square)
     from ase_lsm.lattice.order import scattered
     assert scattered(ordered.positions, ordered.arrays["lsm_id"], 2) is None
-    assert scattered(shuffled.positions, shuffled.arrays["lsm_id"], 2) > 50
+    assert 90 < scattered(shuffled.positions, shuffled.arrays["lsm_id"], 2) < 130
+
+
+@pytest.mark.parametrize("jitter", [0.0, 1e-6, 1e-2])
+def test_a_flat_sample_marked_3d_is_ordered_as_2d(jitter):
+    # a planar lattice with dim 3 (z equal, or nearly): z is thinner than a spacing,
+    # so it does not shrink the bins; the lattice is ordered, its shuffle is not
+    from ase_lsm.lattice.order import scattered
+    atoms = lsm.lattice.triangular(210, 210)
+    x = atoms.positions.copy()
+    x[:, 2] += np.random.default_rng(0).normal(0.0, jitter, len(x))
+    ids = np.arange(len(x))
+    assert scattered(x, ids, 3) is None
+    p = np.random.default_rng(1).permutation(len(x))
+    assert scattered(x[p], ids, 3) > 90
+    q = spatial_order(x[p], dim=3)
+    assert scattered(x[p][q], ids, 3) is None
+    # the same order as the planar one
+    assert np.array_equal(q, spatial_order(x[p], dim=2))
