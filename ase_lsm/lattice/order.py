@@ -28,13 +28,21 @@ import numpy as np
 from .particles import DIM, ID
 
 
+def _extent(x):
+    """(lo, hi) of ``x`` (N, d) per axis (column by column: numpy's reduction over
+    axis 0 of rows of 2-3 values took 10x as long, 0.27 s at 1e7 particles)."""
+    lo = np.array([x[:, a].min() for a in range(x.shape[1])])
+    hi = np.array([x[:, a].max() for a in range(x.shape[1])])
+    return lo, hi
+
+
 def _bins(x):
     """(lo, h, nb) of the bins of the mean spacing over the sample ``x`` (N, d):
     origin, edge and count per axis. An axis thinner than a spacing (a flat 3D
     sample, a single row) is not counted in the spacing and has one bin."""
     n = len(x)
-    lo = x.min(axis=0)
-    span = x.max(axis=0) - lo
+    lo, hi = _extent(x)
+    span = hi - lo
     thick = span > 0
     while True:
         h = float(np.prod(span[thick]) / n) ** (1.0 / max(int(thick.sum()), 1))
@@ -67,7 +75,7 @@ def spatial_order(positions, dim=3):
         raise ValueError("positions contain NaN or inf: they have no spatial order")
     x = x[:, :dim]
     lo, h, nb = _bins(x)
-    span = x.max(axis=0) - lo
+    span = _extent(x)[1] - lo
     key = np.zeros(n, dtype=np.int64)
     for a in np.argsort(-span, kind="stable"):       # the longest axis slowest
         c = np.minimum(((x[:, a] - lo[a]) / h).astype(np.int64), nb[a] - 1)
@@ -84,19 +92,31 @@ SCATTER_MIN_N = 40_000
 SCATTER_STEP = 10.0
 
 
+#: consecutive pairs whose median step is taken (evenly spaced through the rows):
+#: the measure then costs O(N) passes, not a sort (1.6-2.2 s at 1e7 particles)
+SCATTER_SAMPLE = 20_000
+
+
 def scattered(positions, ids, dim=3):
     """None if consecutive rows, and consecutive ids, are mostly near in space (or
     the sample is small); else the median distance between consecutive particles
-    of the worse of the two orders, in mean spacings. The force loops visit the
-    pair rows by id and read the rows: both orders decide their memory locality."""
+    of the worse of the two orders, in mean spacings (over :data:`SCATTER_SAMPLE`
+    evenly spaced pairs). The force loops visit the pair rows by id and read the
+    rows: both orders decide their memory locality."""
     x = np.asarray(positions, dtype=float)[:, :dim]
     n = len(x)
     if n < SCATTER_MIN_N or not np.all(np.isfinite(x)):
         return None
     _, h, _ = _bins(x)
+    k = np.unique(np.linspace(0, n - 2, min(SCATTER_SAMPLE, n - 1)).astype(np.int64))
+    ids = np.asarray(ids)
+    orders = [None]
+    if not np.all(ids[1:] > ids[:-1]):          # (ids in row order: the same order)
+        orders.append(np.argsort(ids, kind="stable"))
     worst = 0.0
-    for y in (x, x[np.argsort(ids, kind="stable")]):
-        step = np.sqrt(((y[1:] - y[:-1]) ** 2).sum(axis=1))
+    for rows in orders:
+        a, b = (k, k + 1) if rows is None else (rows[k], rows[k + 1])
+        step = np.sqrt(((x[b] - x[a]) ** 2).sum(axis=1))
         worst = max(worst, float(np.median(step)) / h)
     return worst if worst > SCATTER_STEP else None
 
