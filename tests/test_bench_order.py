@@ -5,6 +5,7 @@ import argparse
 import numpy as np
 
 from ase_lsm.bench import order
+from ase_lsm.bench.lammps import POLY_R
 
 
 def test_the_two_samples_are_one_packing_in_two_orders():
@@ -15,7 +16,7 @@ def test_the_two_samples_are_one_packing_in_two_orders():
     q = np.lexsort(xs.T)
     assert np.array_equal(xi[p], xs[q]) and np.array_equal(ri[p], rs[q])
     assert not np.array_equal(xi, xs)
-    assert xi[:, 2].min() >= order.POLY_R[1]        # lifted off the floor
+    assert xi[:, 2].min() >= POLY_R[1]              # lifted off the floor
 
 
 def test_the_command_prints_both_orders_per_scene(capsys, tmp_path):

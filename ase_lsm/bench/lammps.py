@@ -139,30 +139,38 @@ def build(scene, size=None, speed=None):
         atoms.calc = calculator(scene)
         return atoms, 0.002, "rot" if scene == "rotating" else "lsm"
     if scene in ("poly", "poly_rot"):
-        # a dense random packing (in the spatial order random_packing returns)
-        # lifted one rmax off the floor, with room above it; density 1
         L = float(size or POLY_L)
-        pos, r = _poly_packing(L)
-        m = 4.0 / 3.0 * np.pi * r ** 3
-        atoms = lsm.lattice.make_particles(pos, r, m, cell=[L, L, L + 2.0 * POLY_R[1]
-                                                            + 10.0],
-                                           pbc=(True, True, False))
-        if scene == "poly_rot":
-            lsm.lattice.add_rotation(atoms)
-        atoms.calc = calculator(scene)
-        return atoms, 0.001, "rot" if scene == "poly_rot" else "lsm"
+        return poly_scene(scene, L, *poly_packing(L))
     raise ValueError(f"unknown scene {scene!r}; choose from {list(SCENES)}")
 
 
-@functools.lru_cache(maxsize=2)
-def _poly_packing(L):
-    """Centres and radii of the polydisperse scenes' packing (built once per
-    process: ~5 s at the default size)."""
+@functools.lru_cache(maxsize=4)
+def poly_packing(L, order="spatial"):
+    """Centres and radii of the polydisperse scenes' packing of edge ``L``, lifted
+    one rmax off the floor (``order``: that of ``random_packing``; built once per
+    process: ~5 s at the default size). Read only: the scenes copy them."""
     import ase_lsm as lsm
-    p = lsm.lattice.random_packing((L, L, L), *POLY_R, dim=3, seed=1, pbc=True)
+    p = lsm.lattice.random_packing((L, L, L), *POLY_R, dim=3, seed=1, pbc=True,
+                                   order=order)
     pos = p.positions.copy()
     pos[:, 2] += POLY_R[1]
-    return pos, p.arrays["radius"].copy()
+    r = p.arrays["radius"].copy()
+    pos.flags.writeable = r.flags.writeable = False
+    return pos, r
+
+
+def poly_scene(scene, L, pos, r):
+    """(atoms, dt, driver) of ``poly`` / ``poly_rot`` on the grains ``pos``, ``r``
+    (in their order) in a box of edge ``L``, with room above; density 1."""
+    import ase_lsm as lsm
+    m = 4.0 / 3.0 * np.pi * r ** 3
+    atoms = lsm.lattice.make_particles(pos, r, m, cell=[L, L, L + 2.0 * POLY_R[1]
+                                                        + 10.0],
+                                       pbc=(True, True, False))
+    if scene == "poly_rot":
+        lsm.lattice.add_rotation(atoms)
+    atoms.calc = calculator(scene)
+    return atoms, 0.001, "rot" if scene == "poly_rot" else "lsm"
 
 
 class FixedForces:

@@ -23,18 +23,15 @@ import warnings
 
 import numpy as np
 
-from .lammps import POLY_R, WARMUP, calculator
+from .lammps import WARMUP, poly_packing, poly_scene
+from .report import publish
 
 
 def samples(L):
-    """{order: (positions, radii)} of one packing of edge ``L``, lifted off the
-    floor as the ``poly`` scene."""
+    """{order: (positions, radii)}: the ``poly`` scene's packing of edge ``L`` in
+    insertion order, and the same grains in ``lattice.spatial_order``."""
     import ase_lsm as lsm
-    p = lsm.lattice.random_packing((L, L, L), *POLY_R, dim=3, seed=1, pbc=True,
-                                   order="insertion")
-    pos = p.positions.copy()
-    pos[:, 2] += POLY_R[1]
-    r = p.arrays["radius"].copy()
+    pos, r = poly_packing(L, "insertion")
     s = lsm.lattice.spatial_order(pos)
     return {"insertion": (pos, r), "spatial": (pos[s], r[s])}
 
@@ -42,16 +39,9 @@ def samples(L):
 def run_one(scene, L, sample, steps):
     """ms per step of ``steps`` steps (after the warm-up) of one sample."""
     import ase_lsm as lsm
-    pos, r = sample
-    atoms = lsm.lattice.make_particles(pos, r, 4.0 / 3.0 * np.pi * r ** 3,
-                                       cell=[L, L, L + 2.0 * POLY_R[1] + 10.0],
-                                       pbc=(True, True, False))
-    rotating = scene == "poly_rot"
-    if rotating:
-        lsm.lattice.add_rotation(atoms)
-    atoms.calc = calculator(scene)
-    cls = lsm.md.RotationalVerlet if rotating else lsm.md.LSMVerlet
-    dyn = cls(atoms, timestep=0.001)
+    atoms, dt, kind = poly_scene(scene, L, *sample)
+    cls = lsm.md.RotationalVerlet if kind == "rot" else lsm.md.LSMVerlet
+    dyn = cls(atoms, timestep=dt)
     with warnings.catch_warnings():
         # (the insertion order is scattered on purpose: the calculator says so)
         warnings.simplefilter("ignore", lsm.LSMPerformanceWarning)
@@ -84,18 +74,12 @@ def run(args):
             out.append(f"| {scene} | {L} | {n} | {args.steps} | "
                        f"{np.median(ms['insertion']):.2f} | "
                        f"{np.median(ms['spatial']):.2f} | {ratio} |")
-    tab = "\n".join(out)
-    print()
-    print(tab)
-    if args.out:
-        from .report import publish
-        cmd = ("python -m ase_lsm.bench order --sizes "
-               + " ".join(str(s) for s in args.sizes) + " --scenes "
-               + " ".join(args.scenes) + f" --steps {args.steps} --rounds "
-               f"{args.rounds}")
-        publish(args.out, "order", "The particles' order in memory", cmd,
-                "The same polydisperse packing (radii 0.2-1.0) in insertion order "
-                "and in `lattice.spatial_order`, `ase_lsm/bench/order.py`.", tab)
+    cmd = ("python -m ase_lsm.bench order --sizes "
+           + " ".join(str(s) for s in args.sizes) + " --scenes "
+           + " ".join(args.scenes) + f" --steps {args.steps} --rounds {args.rounds}")
+    publish(args.out, "order", "The particles' order in memory", cmd,
+            "The same polydisperse packing (radii 0.2-1.0) in insertion order and in "
+            "`lattice.spatial_order`, `ase_lsm/bench/order.py`.", "\n".join(out))
     return 0
 
 

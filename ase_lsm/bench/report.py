@@ -32,8 +32,12 @@ def write_section(path, name, text):
 
 
 def publish(path, name, title, command, about, table):
-    """Write section ``name`` of ``path``: ``## title``, the machine line of
-    ``command``, the sentence(s) ``about`` and ``table``; say so."""
-    write_section(path, name, f"## {title}\n\n{machine_line(command)} {about}\n\n"
-                  f"{table}")
-    print(f"wrote section '{name}' of {path}")
+    """Print ``table``; with a ``path``, also write it as section ``name`` of that
+    file: ``## title``, the machine line of ``command``, the sentence(s) ``about``
+    and the table."""
+    print()
+    print(table)
+    if path:
+        write_section(path, name, f"## {title}\n\n{machine_line(command)} {about}"
+                      f"\n\n{table}")
+        print(f"wrote section '{name}' of {path}")

@@ -25,6 +25,8 @@ import time
 
 import numpy as np
 
+from .report import publish
+
 
 def scene(size, rotating=False, damping=True, regular=False):
     """(atoms, height) of the compression sample in a ``size`` x 2 ``size`` box
@@ -113,16 +115,11 @@ def run(args):
                f"{_ratio(rows['driven'], rows['driven, full'])}; driven / at rest: "
                f"{_ratio(rows['driven'], rows['at rest'])} (medians and ranges of the "
                "rounds' paired ratios)")
-    tab = "\n".join(out)
-    print()
-    print(tab)
-    if args.out:
-        from .report import publish
-        cmd = (f"python -m ase_lsm.bench walls --size {args.size} --steps "
-               f"{args.steps} --rounds {args.rounds}")
-        publish(args.out, "walls", "A wall moved every step", cmd,
-                "Scene: a bonded 2D packing in compression (Friction, 2 BondedWalls, "
-                "damping), `ase_lsm/bench/walls.py`.", tab)
+    publish(args.out, "walls", "A wall moved every step",
+            f"python -m ase_lsm.bench walls --size {args.size} --steps {args.steps} "
+            f"--rounds {args.rounds}",
+            "Scene: a bonded 2D packing in compression (Friction, 2 BondedWalls, "
+            "damping), `ase_lsm/bench/walls.py`.", "\n".join(out))
     return 0
 
 

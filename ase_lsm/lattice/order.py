@@ -28,21 +28,16 @@ import numpy as np
 from .particles import DIM, ID
 
 
-def _extent(x):
-    """(lo, hi) of ``x`` (N, d) per axis (column by column: numpy's reduction over
-    axis 0 of rows of 2-3 values took 10x as long, 0.27 s at 1e7 particles)."""
-    lo = np.array([x[:, a].min() for a in range(x.shape[1])])
-    hi = np.array([x[:, a].max() for a in range(x.shape[1])])
-    return lo, hi
-
-
 def _bins(x):
-    """(lo, h, nb) of the bins of the mean spacing over the sample ``x`` (N, d):
-    origin, edge and count per axis. An axis thinner than a spacing (a flat 3D
-    sample, a single row) is not counted in the spacing and has one bin."""
+    """(lo, span, h, nb) of the bins of the mean spacing over the sample ``x``
+    (N, d): origin and extent per axis, the bins' edge, their count per axis. An
+    axis thinner than a spacing (a flat 3D sample, a single row) is not counted in
+    the spacing and has one bin."""
     n = len(x)
-    lo, hi = _extent(x)
-    span = hi - lo
+    # (column by column: numpy's reduction over axis 0 of rows of 2-3 values took
+    # 10x as long, 0.27 s at 1e7 particles)
+    lo = np.array([x[:, a].min() for a in range(x.shape[1])])
+    span = np.array([x[:, a].max() for a in range(x.shape[1])]) - lo
     thick = span > 0
     while True:
         h = float(np.prod(span[thick]) / n) ** (1.0 / max(int(thick.sum()), 1))
@@ -51,12 +46,12 @@ def _bins(x):
             break
         thick &= ~thin
     if not thick.any() or not h > 0:
-        return lo, 1.0, np.ones(len(span), dtype=np.int64)
+        return lo, span, 1.0, np.ones(len(span), dtype=np.int64)
     nb = np.where(thick, np.floor(span / h), 0).astype(np.int64) + 1
     if float(np.prod(nb.astype(float))) >= 2.0 ** 62:
         raise ValueError(f"positions span {span.tolist()} in bins of {h:.3g}: too "
                          "many bins for a 64-bit key (is a coordinate far off?)")
-    return lo, h, nb
+    return lo, span, h, nb
 
 
 def spatial_order(positions, dim=3):
@@ -74,8 +69,7 @@ def spatial_order(positions, dim=3):
     if not np.all(np.isfinite(x)):
         raise ValueError("positions contain NaN or inf: they have no spatial order")
     x = x[:, :dim]
-    lo, h, nb = _bins(x)
-    span = _extent(x)[1] - lo
+    lo, span, h, nb = _bins(x)
     key = np.zeros(n, dtype=np.int64)
     for a in np.argsort(-span, kind="stable"):       # the longest axis slowest
         c = np.minimum(((x[:, a] - lo[a]) / h).astype(np.int64), nb[a] - 1)
@@ -107,7 +101,7 @@ def scattered(positions, ids, dim=3):
     n = len(x)
     if n < SCATTER_MIN_N or not np.all(np.isfinite(x)):
         return None
-    _, h, _ = _bins(x)
+    h = _bins(x)[2]
     k = np.unique(np.linspace(0, n - 2, min(SCATTER_SAMPLE, n - 1)).astype(np.int64))
     ids = np.asarray(ids)
     orders = [None]
