@@ -12,7 +12,8 @@ from ase_lsm.bench import lammps as bl
 
 @pytest.mark.parametrize("scene,size", [("tri2d", 6), ("fcc3d", 2), ("granular", 3),
                                         ("rotating", 3), ("poly", 7),
-                                        ("poly_rot", 7)])
+                                        ("poly_rot", 7), ("bpm", 7),
+                                        ("bpm_rot", 7)])
 def test_input_and_data_describe_the_scene(scene, size, tmp_path):
     atoms, dt, _ = bl.build(scene, size)
     atoms.get_forces()
@@ -36,6 +37,25 @@ def test_input_and_data_describe_the_scene(scene, size, tmp_path):
         assert ("fix 2 all enforce2d" in script) == (scene == "tri2d")
         bonds = np.loadtxt(text.split("Bonds\n\n")[1].splitlines(), dtype=int)
         assert np.array_equal(bonds[:, 2] - 1, atoms.calc.bonds.i)
+    elif scene in bl.BPM:
+        t = atoms.calc.bonds
+        assert len(t) > 2 * n and f"\n{len(t)} bonds\n" in text
+        bonds = np.loadtxt(text.split("Bonds\n\n")[1].splitlines(), dtype=int)
+        assert np.array_equal(bonds[:, 2:] - 1, np.column_stack([t.i, t.j]))
+        # the same stiffness, strength and contact law in both codes
+        style = ("bpm/rotational smooth no\nbond_coeff 1 1000.0 400.0 50.0 50.0 "
+                 "1000.0 1000.0 1000.0 1000.0 0 0 0 0" if scene == "bpm_rot" else
+                 "bpm/spring smooth no\nbond_coeff 1 1000.0 0.5 0")
+        assert f"bond_style {style}\n" in script
+        assert "gran/hooke/history 1000.0 400.0 0 0 0.6 0" in script
+        assert "special_bonds lj 0.0 1.0 1.0" in script and "boundary p p p" in script
+        assert ("nve/bpm/sphere" in script) == (scene == "bpm_rot")
+        assert ("lsm_quat" in atoms.arrays) == (scene == "bpm_rot")
+        rows = np.loadtxt(text.split("Atoms # bpm/sphere\n\n")[1].split("\n\n")[0]
+                          .splitlines())
+        np.testing.assert_allclose(rows[:, 4] * np.pi / 6 * rows[:, 3] ** 3,
+                                   atoms.get_masses(), rtol=1e-14)
+        np.testing.assert_array_equal(rows[:, 5:], atoms.positions)
     else:
         assert f"gran/hooke/history {bl.KN}" in script and "newton off" in script
         assert ("nve/sphere" in script) == (scene in ("rotating", "poly_rot"))
@@ -58,6 +78,28 @@ def test_tiny_lammps_job_runs(scene, size):
     assert r["wall"] > 0 and np.isfinite(r["pss"])
 
 
+@pytest.mark.parametrize("scene,size,rtol", [
+    # the same law (harmonic bonds, bpm/spring without damping and smoothing):
+    # round-off of another summation order only (measured 5e-14 and 8e-14)
+    ("tri2d", 16, 1e-12), ("bpm", 10, 1e-12),
+    # LAMMPS' bpm/rotational takes shear, bending and twist from the particles'
+    # relative rotation (Wang 2009), ase_lsm's RotationalBond from body-frame
+    # vectors (Wang et al. 2006): the same to first order in the deformation;
+    # measured 3.0e-6 apart here (1.5e-6 at the benchmark's 51,992 particles)
+    ("bpm_rot", 10, 3e-5)])
+def test_lammps_simulates_the_same_scene(scene, size, rtol):
+    # 20 + 40 steps of the same scene in both codes end with the same kinetic
+    # energy per particle: the benchmark compares like with like (LAMMPS is an
+    # independent code; its figure is read from its thermo output)
+    if bl.find_lammps() is None:
+        pytest.skip("no LAMMPS executable (pip install lammps, or lmp on PATH): the "
+                    "LAMMPS comparison is optional")
+    ours = bl.run_ase_lsm(scene, 40, size=size)
+    theirs = bl.run_lammps(scene, 40, size=size)
+    assert ours["n"] == theirs["n"] and ours["ke"] > 1e-6
+    assert ours["ke"] == pytest.approx(theirs["ke"], rel=rtol, abs=0)
+
+
 @pytest.mark.mpi
 @pytest.mark.parametrize("scene,size", [("tri2d", 16), ("granular", 6)])
 def test_mpi_worker_reports_the_whole_scene(scene, size):
@@ -78,6 +120,10 @@ def test_mpi_worker_reports_the_whole_scene(scene, size):
     # the particles each rank owns, together the whole scene
     assert len(r["per_rank"]) == 2 and sum(r["per_rank"]) == r["n"]
     assert min(r["per_rank"]) > 0
+    # the kinetic energy of the whole system, as the serial run's (MPI = serial by
+    # id; the sum over ranks in another order: round-off)
+    serial = bl.run_ase_lsm(scene, 5, size=size)
+    assert r["ke"] == pytest.approx(serial["ke"], rel=1e-12, abs=0)
 
 
 @pytest.mark.mpi

@@ -27,6 +27,20 @@ reads them from a data file written from the ase_lsm scene):
               lifted 1.0 off the floor; the contact law, gravity and floor of
               ``granular``, dt = 0.001 (the smallest grains' bound is ~0.0026).
 ``poly_rot``  the same with rotating grains (``fix nve/sphere``).
+``bpm``       a bonded rock of the same packing, periodic in x, y and z: ElasticBond
+              (k = 1000, breaking at strain 0.5) between every pair with a gap
+              <= 0.2 (R_i + R_j) (``bond_tol``; ~205,000 bonds), Friction (k_n =
+              1000, k_s = 400, mu 0.6) between unbonded touching pairs, thermal
+              speeds 0.01, dt = 0.001. LAMMPS' BPM package: ``atom_style
+              bpm/sphere``, ``bond_style bpm/spring smooth no`` (k, strain 0.5, no
+              damping) on the same bonds, ``pair_style gran/hooke/history`` with
+              ``special_bonds lj 0 1 1`` (bonded pairs not in the pair list;
+              ``coul 1 1 1``, as BPM's breaking bonds require), ``fix nve``.
+``bpm_rot``   the same with rotating particles: RotationalBond (kn = 1000, ks = 400,
+              kb = kt = 50, all four strengths 1000) + RotationalFriction +
+              RotationalVerlet; LAMMPS ``bond_style bpm/rotational smooth no``
+              (Wang and Mora's bond, no damping) and ``fix nve/bpm/sphere``. After
+              220 steps both codes' kinetic energies agree to ~1e-6 (tested).
 
 LAMMPS is optional (``pip install ase_lsm[bench]`` brings the ``lammps`` wheel): it
 is looked for as ``lmp``/``lmp_serial``/``lmp_mpi`` on PATH or as the executable of
@@ -43,7 +57,7 @@ an order that alternates between rounds. The ratio printed is the median of the
 rounds' ratios, with their range: on a shared machine one pair of runs can be off
 by 1.3x.
 
-On the bonded scenes a third row, "ASE alone", times ASE VelocityVerlet's own step
+On the bonded lattices a third row, "ASE alone", times ASE VelocityVerlet's own step
 with forces that cost nothing (handed back with no state check and no copy): the
 ceiling of any calculator driven by plain ASE VelocityVerlet, in the same run.
 """
@@ -67,12 +81,17 @@ SCENES = {
     "rotating": "granular, rotating (RotationalFriction)",
     "poly": "polydisperse packing, radii 0.2-1.0, Friction, gravity, floor",
     "poly_rot": "polydisperse packing, rotating (RotationalFriction)",
+    "bpm": "bonded packing (BPM), ElasticBond + Friction",
+    "bpm_rot": "bonded packing (BPM), rotating: RotationalBond + RotationalFriction",
 }
 DEFAULT_STEPS = {"tri2d": 1000, "fcc3d": 500, "granular": 200, "rotating": 200,
-                 "poly": 200, "poly_rot": 200}
+                 "poly": 200, "poly_rot": 200, "bpm": 200, "bpm_rot": 200}
 #: the grain scenes (no bonds; LAMMPS gran/hooke/history) and the rotating ones
 GRAINS = ("granular", "rotating", "poly", "poly_rot")
-ROTATING = ("rotating", "poly_rot")
+ROTATING = ("rotating", "poly_rot", "bpm_rot")
+#: the harmonic bonded lattices and the bonded packings (LAMMPS' BPM package)
+LATTICES = ("tri2d", "fcc3d")
+BPM = ("bpm", "bpm_rot")
 #: radii of the polydisperse scenes (a radius ratio of 5, as ESyS-Particle's
 #: usual samples) and the edge of their periodic packing box
 POLY_R = (0.2, 1.0)
@@ -84,13 +103,24 @@ KN = 2000.0
 KS = 2.0 / 7.0 * KN
 MU = 0.5
 SKIN = 0.1
+#: the bonded packings: bond and contact stiffness, shear stiffness, bending and
+#: torsion stiffness, the strengths (every one), the bond search gap, the breaking
+#: strain of ElasticBond, the thermal speed
+BPM_KN = 1000.0
+BPM_KS = 400.0
+BPM_KB = 50.0
+BPM_STRENGTH = 1000.0
+BPM_TOL = 0.2
+BPM_STRAIN = 0.5
+BPM_MU = 0.6
+BPM_SPEED = 0.01
 
 
 # --------------------------------------------------------------------- scenes
 def calculator(scene):
     """A new LatticeSolid with the scene's effects (and contact skin)."""
     import ase_lsm as lsm
-    if scene in ("tri2d", "fcc3d"):
+    if scene in LATTICES:
         return lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
     if scene in GRAINS:
         fric = lsm.effects.RotationalFriction if scene in ROTATING \
@@ -100,16 +130,29 @@ def calculator(scene):
                lsm.effects.ElasticWall(label="floor", origin=(0, 0, 0),
                                        normal=(0, 0, 1), k=KN)]
         return lsm.LatticeSolid(eff, skin=SKIN)
+    if scene in BPM:
+        e = lsm.effects
+        if scene == "bpm_rot":
+            s = BPM_STRENGTH
+            eff = [e.RotationalBond(kn=BPM_KN, ks=BPM_KS, kb=BPM_KB, kt=BPM_KB,
+                                    fn_max=s, fs_max=s, mt_max=s, mb_max=s),
+                   e.RotationalFriction(k_n=BPM_KN, k_s=BPM_KS, mu_s=BPM_MU,
+                                        mu_d=BPM_MU)]
+        else:
+            eff = [e.ElasticBond(k=BPM_KN, r_cut=1.0 + BPM_STRAIN),
+                   e.Friction(k_n=BPM_KN, k_s=BPM_KS, mu_s=BPM_MU, mu_d=BPM_MU)]
+        return lsm.LatticeSolid(eff, bond_tol=BPM_TOL, skin=SKIN)
     raise ValueError(f"unknown scene {scene!r}; choose from {list(SCENES)}")
 
 
 def build(scene, size=None, speed=None):
     """(atoms, dt, driver) of a scene; ``size`` overrides the lattice size (an int,
     or cells per axis: (nx, ny) for tri2d, (nx, ny, nz) for fcc3d); ``speed``
-    overrides the bonded scenes' thermal speed (0.002)."""
+    overrides the thermal speed of the bonded lattices (0.002) and packings
+    (0.01)."""
     import ase_lsm as lsm
     rng = np.random.default_rng(0)
-    if scene in ("tri2d", "fcc3d"):
+    if scene in LATTICES:
         nd = 2 if scene == "tri2d" else 3
         n = size or (256 if scene == "tri2d" else 29)
         cells = tuple(n) if np.ndim(n) else (n,) * nd
@@ -141,21 +184,42 @@ def build(scene, size=None, speed=None):
     if scene in ("poly", "poly_rot"):
         L = float(size or POLY_L)
         return poly_scene(scene, L, *poly_packing(L))
+    if scene in BPM:
+        L = float(size or POLY_L)
+        pos, r = packing(L)
+        m = 4.0 / 3.0 * np.pi * r ** 3
+        atoms = lsm.lattice.make_particles(pos.copy(), r.copy(), m, cell=[L, L, L],
+                                           pbc=True)
+        if scene == "bpm_rot":
+            lsm.lattice.add_rotation(atoms)
+        atoms.calc = calculator(scene)
+        v = rng.normal(0.0, BPM_SPEED if speed is None else speed, (len(atoms), 3))
+        atoms.set_velocities(v)
+        return atoms, 0.001, "rot" if scene == "bpm_rot" else "lsm"
     raise ValueError(f"unknown scene {scene!r}; choose from {list(SCENES)}")
 
 
 @functools.lru_cache(maxsize=4)
-def poly_packing(L, order="spatial"):
-    """Centres and radii of the polydisperse scenes' packing of edge ``L``, lifted
-    one rmax off the floor (``order``: that of ``random_packing``; built once per
-    process: ~5 s at the default size). Read only: the scenes copy them."""
+def packing(L, order="spatial"):
+    """Centres and radii of the polydisperse periodic packing of edge ``L`` the
+    ``poly`` and ``bpm`` scenes share (``order``: that of ``random_packing``; built
+    once per process: ~5 s at the default size). Read only: the scenes copy them."""
     import ase_lsm as lsm
     p = lsm.lattice.random_packing((L, L, L), *POLY_R, dim=3, seed=1, pbc=True,
                                    order=order)
     pos = p.positions.copy()
-    pos[:, 2] += POLY_R[1]
     r = p.arrays["radius"].copy()
     pos.flags.writeable = r.flags.writeable = False
+    return pos, r
+
+
+@functools.lru_cache(maxsize=4)
+def poly_packing(L, order="spatial"):
+    """:func:`packing`, lifted one rmax off the floor (the ``poly`` scenes). Read
+    only."""
+    pos, r = packing(L, order)
+    pos = pos + np.array([0.0, 0.0, POLY_R[1]])
+    pos.flags.writeable = False
     return pos, r
 
 
@@ -205,7 +269,8 @@ def run_ase_lsm(scene, steps, driver=None, size=None, speed=None):
     dyn.run(steps)
     wall = time.perf_counter() - t0
     return {"n": len(atoms), "steps": steps, "wall": wall,
-            "pss": len(atoms) * steps / wall}
+            "pss": len(atoms) * steps / wall,
+            "ke": atoms.get_kinetic_energy() / len(atoms)}
 
 
 # --------------------------------------------------------------------- LAMMPS
@@ -267,12 +332,13 @@ def write_data(path, scene, atoms):
     n = len(atoms)
     v = atoms.get_velocities()
     cell = np.diag(atoms.cell[:])
-    bonded = scene in ("tri2d", "fcc3d")
+    lattice = scene in LATTICES
+    t = atoms.calc.bonds if lattice or scene in BPM else None
     with open(path, "w") as fh:
         fh.write(f"ase_lsm scene {scene}\n\n{n} atoms\n1 atom types\n")
-        if bonded:
-            t = atoms.calc.bonds
+        if t is not None:
             fh.write(f"{len(t)} bonds\n1 bond types\n")
+        if lattice:
             lo = x.min(axis=0) - 1.0
             hi = x.max(axis=0) + 1.0
             if scene == "tri2d":
@@ -282,25 +348,28 @@ def write_data(path, scene, atoms):
             hi = cell
         for a, ax in enumerate("xyz"):
             fh.write(f"{lo[a]:.17g} {hi[a]:.17g} {ax}lo {ax}hi\n")
-        if bonded:
+        ids = np.arange(1, n + 1)
+        one = np.ones(n)
+        if lattice:
             fh.write("\nMasses\n\n1 1.0\n\nAtoms # bond\n\n")
-            rows = np.column_stack([np.arange(1, n + 1), np.ones(n), np.ones(n), x])
-            np.savetxt(fh, rows, fmt=["%d", "%d", "%d", "%.17g", "%.17g", "%.17g"])
+            np.savetxt(fh, np.column_stack([ids, one, one, x]),
+                       fmt=["%d", "%d", "%d", "%.17g", "%.17g", "%.17g"])
         else:
             d = 2.0 * atoms.arrays["radius"]
             rho = atoms.get_masses() / (np.pi / 6.0 * d ** 3)
-            fh.write("\nAtoms # sphere\n\n")
-            rows = np.column_stack([np.arange(1, n + 1), np.ones(n), d, rho, x])
-            np.savetxt(fh, rows, fmt=["%d", "%d", "%.17g", "%.17g", "%.17g", "%.17g",
-                                      "%.17g"])
+            if scene in BPM:     # atom-ID molecule-ID atom-type diameter density x
+                fh.write("\nAtoms # bpm/sphere\n\n")
+                cols = [ids, one, one, d, rho, x]
+            else:                # atom-ID atom-type diameter density x
+                fh.write("\nAtoms # sphere\n\n")
+                cols = [ids, one, d, rho, x]
+            ints = len(cols) - 3
+            np.savetxt(fh, np.column_stack(cols), fmt=["%d"] * ints + ["%.17g"] * 5)
         fh.write("\nVelocities\n\n")
-        if bonded:
-            rows = np.column_stack([np.arange(1, n + 1), v])
-            np.savetxt(fh, rows, fmt=["%d"] + ["%.17g"] * 3)
-        else:
-            rows = np.column_stack([np.arange(1, n + 1), v, np.zeros((n, 3))])
-            np.savetxt(fh, rows, fmt=["%d"] + ["%.17g"] * 6)
-        if bonded:
+        w = [] if lattice else [np.zeros((n, 3))]   # (angular velocities: 0)
+        np.savetxt(fh, np.column_stack([ids, v] + w),
+                   fmt=["%d"] + ["%.17g"] * (3 + 3 * len(w)))
+        if t is not None:
             fh.write("\nBonds\n\n")
             rows = np.column_stack([np.arange(1, len(t) + 1), np.ones(len(t)),
                                     t.i + 1, t.j + 1])
@@ -311,7 +380,7 @@ def lammps_input(scene, data, steps, dt):
     """The LAMMPS input script of a scene reading ``data``."""
     common = ["units lj", "atom_modify map array", "thermo_modify lost error",
               f"timestep {dt}"]
-    if scene in ("tri2d", "fcc3d"):
+    if scene in LATTICES:
         lines = (["dimension 2", "boundary s s p"] if scene == "tri2d" else
                  ["dimension 3", "boundary s s s"])
         lines += ["atom_style bond", common[0], common[1], f"read_data {data}",
@@ -322,6 +391,23 @@ def lammps_input(scene, data, steps, dt):
                   "comm_modify cutoff 2.5", "fix 1 all nve"]
         if scene == "tri2d":
             lines.append("fix 2 all enforce2d")
+    elif scene in BPM:
+        s = BPM_STRENGTH
+        bond = (f"bond_style bpm/rotational smooth no\nbond_coeff 1 {BPM_KN} {BPM_KS} "
+                f"{BPM_KB} {BPM_KB} {s} {s} {s} {s} 0 0 0 0" if scene == "bpm_rot"
+                else f"bond_style bpm/spring smooth no\nbond_coeff 1 {BPM_KN} "
+                f"{BPM_STRAIN} 0")
+        # bonded pairs out of the pair list (lj 0); BPM's breaking bonds require
+        # coul 1 1 1. A breaking bond's pair then enters the list and touches
+        lines = ["dimension 3", "boundary p p p", "atom_style bpm/sphere", common[0],
+                 common[1], "special_bonds lj 0.0 1.0 1.0 coul 1.0 1.0 1.0",
+                 "newton on off",
+                 f"read_data {data} extra/special/per/atom 64",
+                 "comm_modify vel yes",
+                 f"pair_style gran/hooke/history {BPM_KN} {BPM_KS} 0 0 {BPM_MU} 0",
+                 "pair_coeff * *", bond,
+                 f"neighbor {SKIN} bin", "neigh_modify delay 0 every 1 check yes",
+                 "fix 1 all nve/bpm/sphere" if scene in ROTATING else "fix 1 all nve"]
     else:
         lines = ["dimension 3", "boundary p p fm", "atom_style sphere", common[0],
                  common[1], "newton off", f"read_data {data}",
@@ -335,7 +421,11 @@ def lammps_input(scene, data, steps, dt):
                  "linear_nohistory 0 0 zplane 0 NULL",
                  "fix grav all gravity 1.0 vector 0 0 -1",
                  "fix 1 all nve/sphere" if scene in ROTATING else "fix 1 all nve"]
-    lines += [common[2], common[3], "thermo 0", f"run {WARMUP}", f"run {steps}"]
+    # (thermo 0: the kinetic energy per particle at the start and end of each run
+    # only, to compare with ase_lsm's)
+    lines += [common[2], common[3], "thermo_style custom step ke",
+              "thermo_modify format float %.17g", "thermo 0", f"run {WARMUP}",
+              f"run {steps}"]
     return "\n".join(lines) + "\n"
 
 
@@ -371,8 +461,10 @@ def run_lammps(scene, steps, size=None, workdir=None, ranks=1, speed=None,
                        r"with (\d+) atoms", log)
     wall, procs, nsteps, natoms = loops[-1]
     wall, nsteps, natoms = float(wall), int(nsteps), int(natoms)
+    # the thermo line of the last step: "step ke" (ke per particle in lj units)
+    last = log[:log.rindex("Loop time of")].rstrip().splitlines()[-1].split()
     return {"n": natoms, "steps": nsteps, "wall": wall,
-            "pss": natoms * nsteps / wall, "procs": int(procs)}
+            "pss": natoms * nsteps / wall, "procs": int(procs), "ke": float(last[1])}
 
 
 # --------------------------------------------------------------------- MPI
@@ -423,11 +515,13 @@ def _mpi_worker(scene, steps, size=None, speed=None):
     comm.Barrier()
     wall = time.perf_counter() - t0
     owned = comm.gather(len(atoms), root=0)      # (a rank's atoms: the ones it owns)
+    ke = atoms.get_kinetic_energy()     # (collective: the whole system's)
     if comm.Get_rank() == 0:
         print("MPIRESULT " + json.dumps({"n": n, "steps": steps, "wall": wall,
                                           "pss": n * steps / wall,
                                           "procs": comm.Get_size(),
-                                          "per_rank": owned}), flush=True)
+                                          "per_rank": owned, "ke": ke / n}),
+              flush=True)
 
 
 # --------------------------------------------------------------------- command
@@ -446,13 +540,24 @@ def paired_ratios(runs, lmps):
     return f"{med:.2f} ({ratios[0]:.2f}-{ratios[-1]:.2f})"
 
 
+def kinetic(r, lmp=None):
+    """The kinetic energy per particle at the end of a run, and its relative
+    difference from LAMMPS' (``lmp``) in brackets; "-" for the floor rows."""
+    if r.get("ke") is None:
+        return "-"
+    if lmp is None or not lmp.get("ke"):
+        return f"{r['ke']:.6g}"
+    return f"{r['ke']:.6g} ({abs(r['ke'] - lmp['ke']) / lmp['ke']:.1e})"
+
+
 def table(rows, version):
     out = ["| scene | N | steps | code | driver | wall [s] | particle-steps/s "
-           "| ase_lsm / LAMMPS |", "|---|---|---|---|---|---|---|---|"]
+           "| ase_lsm / LAMMPS | E_kin / N at the end |",
+           "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         out.append(f"| {SCENES[r['scene']]} | {r['n']} | {r['steps']} | {r['code']} "
                    f"| {r['driver']} | {r['wall']:.2f} | {r['pss']:.3g} | "
-                   f"{r['ratio']} |")
+                   f"{r['ratio']} | {r['ke']} |")
     return "\n".join(out)
 
 
@@ -475,7 +580,7 @@ def run(args):
     on = f", {ranks} ranks" if ranks > 1 else ""
     for scene in args.scenes:
         steps = args.steps or DEFAULT_STEPS[scene]
-        drivers = (["lsm", "ase", "floor"] if scene in ("tri2d", "fcc3d")
+        drivers = (["lsm", "ase", "floor"] if scene in LATTICES
                    and ranks == 1 else [None])
         name = {"ase": "ASE VelocityVerlet", "lsm": "LSMVerlet",
                 "floor": "ASE VelocityVerlet, free forces (floor)",
@@ -504,13 +609,17 @@ def run(args):
         for drv in drivers:
             ratio = paired_ratios(runs[drv], lmps) if lmps else "-"
             code = "ASE alone" if drv == "floor" else "ase_lsm"
-            rows.append(dict(median_run(runs[drv]), scene=scene, code=code,
-                             driver=name[drv], ratio=ratio))
+            r = median_run(runs[drv])
+            ke = "-" if drv == "floor" else kinetic(r, lmps[-1] if lmps else None)
+            rows.append(dict(r, scene=scene, code=code, driver=name[drv],
+                             ratio=ratio, ke=ke))
         if lmps:
             drv = ("fix nve + enforce2d" if scene == "tri2d" else
+                   "fix nve/bpm/sphere" if scene == "bpm_rot" else
                    "fix nve/sphere" if scene in ROTATING else "fix nve") + on
-            rows.append(dict(median_run(lmps), scene=scene,
-                             code=f"LAMMPS {version}", driver=drv, ratio="1"))
+            r = median_run(lmps)
+            rows.append(dict(r, scene=scene, code=f"LAMMPS {version}", driver=drv,
+                             ratio="1", ke=kinetic(r)))
     tab = table(rows, version)
     print()
     print(tab)
