@@ -210,8 +210,9 @@ def add_parser(sub):
     p.add_argument("--scenes", nargs="+", default=["tri", "fcc", "pack"],
                    choices=list(SIZES))
     p.add_argument("--max", type=float, default=1e7, help="largest nominal N")
-    p.add_argument("--max-3d", type=float, default=1e6,
-                   help="largest nominal N of the 3D scenes")
+    p.add_argument("--max-3d", type=float, default=1e7,
+                   help="largest nominal N of the 3D scenes (FCC has sizes up to "
+                   "1e7: ~8 GB; the random packing up to 1e6)")
     p.add_argument("--proposed-bond-search", action="store_true",
                    help="make the calculator use state.neighbors.touching_pairs "
                    "(the change proposed for calculator.py) in the measured runs")
