@@ -12,7 +12,8 @@ from ase_lsm.bench import lammps as bl
 
 @pytest.mark.parametrize("scene,size", [("tri2d", 6), ("fcc3d", 2), ("granular", 3),
                                         ("rotating", 3), ("poly", 7),
-                                        ("poly_rot", 7), ("bpm", 7),
+                                        ("poly_rot", 7), ("poly2d", 30),
+                                        ("poly2d_rot", 30), ("bpm", 7),
                                         ("bpm_rot", 7)])
 def test_input_and_data_describe_the_scene(scene, size, tmp_path):
     atoms, dt, _ = bl.build(scene, size)
@@ -57,9 +58,22 @@ def test_input_and_data_describe_the_scene(scene, size, tmp_path):
                                    atoms.get_masses(), rtol=1e-14)
         np.testing.assert_array_equal(rows[:, 5:], atoms.positions)
     else:
+        rotating = scene in ("rotating", "poly_rot", "poly2d_rot")
         assert f"gran/hooke/history {bl.KN}" in script and "newton off" in script
-        assert ("nve/sphere" in script) == (scene in ("rotating", "poly_rot"))
-        assert ("lsm_quat" in atoms.arrays) == (scene in ("rotating", "poly_rot"))
+        assert ("nve/sphere" in script) == rotating
+        assert ("lsm_quat" in atoms.arrays) == rotating
+        planar = scene.startswith("poly2d")
+        assert ("dimension 2" in script) == planar
+        assert ("fix 2 all enforce2d" in script) == planar
+        # gravity and floor along -y in 2D, -z in 3D, as the ase_lsm scene's
+        assert ("yplane 0 NULL" in script and "vector 0 -1 0" in script) == planar
+        assert ("zplane 0 NULL" in script and "vector 0 0 -1" in script) != planar
+        # discs: LAMMPS' moment of inertia m r^2 / 2, as ase_lsm's in 2D
+        assert ("nve/sphere disc" in script) == (scene == "poly2d_rot")
+        if planar:
+            assert atoms.info["lsm_dim"] == 2 and "-0.5 0.5 zlo zhi" in text
+            v = atoms.get_velocities()
+            assert np.all(v[:, 2] == 0.0) and 0.4 < v[:, :2].std() < 0.6
         rows = np.loadtxt(text.split("Atoms # sphere\n\n")[1].split("\n\n")[0]
                           .splitlines())
         # diameter and density reproduce the ase_lsm masses: m = rho pi/6 d^3

@@ -27,6 +27,18 @@ reads them from a data file written from the ase_lsm scene):
               lifted 1.0 off the floor; the contact law, gravity and floor of
               ``granular``, dt = 0.001 (the smallest grains' bound is ~0.0026).
 ``poly_rot``  the same with rotating grains (``fix nve/sphere``).
+``poly2d``    the 2D scene of the same kind: a random packing of discs (radii U[0.2,
+              1.0], periodic 300 x 300, seed 1: 64,341 discs, masses pi r^2),
+              lifted 1.0 off a floor y = 0, gravity (0, -1, 0), periodic in x;
+              the contact law of ``granular``, dt = 0.001, and random in-plane
+              velocities (normal, sigma 0.5 per axis): the grains collide, touch,
+              slip and part, and the lists are rebuilt (the 3D ``poly`` packing
+              falls freely in the timed steps: its contacts hardly change, and
+              no list is rebuilt). LAMMPS: ``dimension 2``,
+              ``fix enforce2d``, the same pair style, wall (``yplane``) and
+              gravity.
+``poly2d_rot`` the same with rotating discs (moment of inertia m r^2 / 2): LAMMPS
+              ``fix nve/sphere disc``.
 ``bpm``       a bonded rock of the same packing, periodic in x, y and z: ElasticBond
               (k = 1000, breaking at strain 0.5) between every pair with a gap
               <= 0.2 (R_i + R_j) (``bond_tol``; ~205,000 bonds), Friction (k_n =
@@ -81,14 +93,20 @@ SCENES = {
     "rotating": "granular, rotating (RotationalFriction)",
     "poly": "polydisperse packing, radii 0.2-1.0, Friction, gravity, floor",
     "poly_rot": "polydisperse packing, rotating (RotationalFriction)",
+    "poly2d": "2D polydisperse discs, radii 0.2-1.0, Friction, gravity, floor",
+    "poly2d_rot": "2D polydisperse discs, rotating (RotationalFriction)",
     "bpm": "bonded packing (BPM), ElasticBond + Friction",
     "bpm_rot": "bonded packing (BPM), rotating: RotationalBond + RotationalFriction",
 }
 DEFAULT_STEPS = {"tri2d": 1000, "fcc3d": 500, "granular": 200, "rotating": 200,
-                 "poly": 200, "poly_rot": 200, "bpm": 200, "bpm_rot": 200}
+                 "poly": 200, "poly_rot": 200, "poly2d": 200, "poly2d_rot": 200,
+                 "bpm": 200, "bpm_rot": 200}
 #: the grain scenes (no bonds; LAMMPS gran/hooke/history) and the rotating ones
-GRAINS = ("granular", "rotating", "poly", "poly_rot")
-ROTATING = ("rotating", "poly_rot", "bpm_rot")
+GRAINS = ("granular", "rotating", "poly", "poly_rot", "poly2d", "poly2d_rot")
+ROTATING = ("rotating", "poly_rot", "poly2d_rot", "bpm_rot")
+#: the polydisperse packings (their edge: POLY_L in 3D, POLY2D_L in 2D)
+POLY = ("poly", "poly_rot", "poly2d", "poly2d_rot")
+PLANAR = ("poly2d", "poly2d_rot")
 #: the harmonic bonded lattices and the bonded packings (LAMMPS' BPM package)
 LATTICES = ("tri2d", "fcc3d")
 BPM = ("bpm", "bpm_rot")
@@ -96,6 +114,8 @@ BPM = ("bpm", "bpm_rot")
 #: usual samples) and the edge of their periodic packing box
 POLY_R = (0.2, 1.0)
 POLY_L = 45
+POLY2D_L = 300
+POLY2D_SPEED = 0.5
 #: untimed steps before the timed ones (the contact scenes rebuild their lists every
 #: ~10 steps: the warm-up covers the first rebuild, and migration under MPI)
 WARMUP = 20
@@ -125,10 +145,11 @@ def calculator(scene):
     if scene in GRAINS:
         fric = lsm.effects.RotationalFriction if scene in ROTATING \
             else lsm.effects.Friction
+        up = np.eye(3)[1 if scene in PLANAR else 2]     # gravity along -up
         eff = [fric(k_n=KN, k_s=KS, mu_s=MU, mu_d=MU),
-               lsm.effects.Gravity(g=(0.0, 0.0, -1.0)),
+               lsm.effects.Gravity(g=tuple(-up)),
                lsm.effects.ElasticWall(label="floor", origin=(0, 0, 0),
-                                       normal=(0, 0, 1), k=KN)]
+                                       normal=tuple(up), k=KN)]
         return lsm.LatticeSolid(eff, skin=SKIN)
     if scene in BPM:
         e = lsm.effects
@@ -148,8 +169,8 @@ def calculator(scene):
 def build(scene, size=None, speed=None):
     """(atoms, dt, driver) of a scene; ``size`` overrides the lattice size (an int,
     or cells per axis: (nx, ny) for tri2d, (nx, ny, nz) for fcc3d); ``speed``
-    overrides the thermal speed of the bonded lattices (0.002) and packings
-    (0.01)."""
+    overrides the thermal speed of the bonded lattices (0.002), the bonded
+    packings (0.01) and the 2D discs (0.5)."""
     import ase_lsm as lsm
     rng = np.random.default_rng(0)
     if scene in LATTICES:
@@ -181,9 +202,16 @@ def build(scene, size=None, speed=None):
             lsm.lattice.add_rotation(atoms)
         atoms.calc = calculator(scene)
         return atoms, 0.002, "rot" if scene == "rotating" else "lsm"
-    if scene in ("poly", "poly_rot"):
-        L = float(size or POLY_L)
-        return poly_scene(scene, L, *poly_packing(L))
+    if scene in POLY:
+        dim = 2 if scene in PLANAR else 3
+        L = float(size or (POLY2D_L if dim == 2 else POLY_L))
+        got = poly_scene(scene, L, *poly_packing(L, dim=dim))
+        if dim == 2:
+            v = rng.normal(0.0, POLY2D_SPEED if speed is None else speed,
+                           (len(got[0]), 3))
+            v[:, 2] = 0.0
+            got[0].set_velocities(v)
+        return got
     if scene in BPM:
         L = float(size or POLY_L)
         pos, r = packing(L)
@@ -200,12 +228,13 @@ def build(scene, size=None, speed=None):
 
 
 @functools.lru_cache(maxsize=4)
-def packing(L, order="spatial"):
+def packing(L, order="spatial", dim=3):
     """Centres and radii of the polydisperse periodic packing of edge ``L`` the
-    ``poly`` and ``bpm`` scenes share (``order``: that of ``random_packing``; built
-    once per process: ~5 s at the default size). Read only: the scenes copy them."""
+    ``poly`` and ``bpm`` scenes share (``order``: that of ``random_packing``;
+    ``dim`` 2: the discs of ``poly2d``; built once per process: ~5 s at the
+    default size). Read only: the scenes copy them."""
     import ase_lsm as lsm
-    p = lsm.lattice.random_packing((L, L, L), *POLY_R, dim=3, seed=1, pbc=True,
+    p = lsm.lattice.random_packing((L,) * dim, *POLY_R, dim=dim, seed=1, pbc=True,
                                    order=order)
     pos = p.positions.copy()
     r = p.arrays["radius"].copy()
@@ -214,27 +243,33 @@ def packing(L, order="spatial"):
 
 
 @functools.lru_cache(maxsize=4)
-def poly_packing(L, order="spatial"):
-    """:func:`packing`, lifted one rmax off the floor (the ``poly`` scenes). Read
-    only."""
-    pos, r = packing(L, order)
-    pos = pos + np.array([0.0, 0.0, POLY_R[1]])
+def poly_packing(L, order="spatial", dim=3):
+    """:func:`packing`, lifted one rmax off the floor (the ``poly`` scenes: up is
+    z in 3D, y in 2D). Read only."""
+    pos, r = packing(L, order, dim)
+    pos = pos + POLY_R[1] * np.eye(3)[dim - 1]
     pos.flags.writeable = False
     return pos, r
 
 
 def poly_scene(scene, L, pos, r):
-    """(atoms, dt, driver) of ``poly`` / ``poly_rot`` on the grains ``pos``, ``r``
-    (in their order) in a box of edge ``L``, with room above; density 1."""
+    """(atoms, dt, driver) of a ``poly`` scene on the grains ``pos``, ``r`` (in
+    their order) in a box of edge ``L``, with room above; density 1 (discs in 2D:
+    masses pi r^2)."""
     import ase_lsm as lsm
-    m = 4.0 / 3.0 * np.pi * r ** 3
-    atoms = lsm.lattice.make_particles(pos, r, m, cell=[L, L, L + 2.0 * POLY_R[1]
-                                                        + 10.0],
-                                       pbc=(True, True, False))
-    if scene == "poly_rot":
+    high = L + 2.0 * POLY_R[1] + 10.0
+    if scene in PLANAR:
+        atoms = lsm.lattice.make_particles(pos, r, np.pi * r ** 2,
+                                           cell=[L, high, 2.0],
+                                           pbc=(True, False, False), dim=2)
+    else:
+        atoms = lsm.lattice.make_particles(pos, r, 4.0 / 3.0 * np.pi * r ** 3,
+                                           cell=[L, L, high],
+                                           pbc=(True, True, False))
+    if scene in ROTATING:
         lsm.lattice.add_rotation(atoms)
     atoms.calc = calculator(scene)
-    return atoms, 0.001, "rot" if scene == "poly_rot" else "lsm"
+    return atoms, 0.001, "rot" if scene in ROTATING else "lsm"
 
 
 class FixedForces:
@@ -345,7 +380,9 @@ def write_data(path, scene, atoms):
                 lo[2], hi[2] = -0.5, 0.5
         else:
             lo = np.zeros(3)
-            hi = cell
+            hi = cell.copy()
+            if scene in PLANAR:          # (LAMMPS in 2D: z = 0 inside the box)
+                lo[2], hi[2] = -0.5, 0.5
         for a, ax in enumerate("xyz"):
             fh.write(f"{lo[a]:.17g} {hi[a]:.17g} {ax}lo {ax}hi\n")
         ids = np.arange(1, n + 1)
@@ -409,18 +446,26 @@ def lammps_input(scene, data, steps, dt):
                  f"neighbor {SKIN} bin", "neigh_modify delay 0 every 1 check yes",
                  "fix 1 all nve/bpm/sphere" if scene in ROTATING else "fix 1 all nve"]
     else:
-        lines = ["dimension 3", "boundary p p fm", "atom_style sphere", common[0],
-                 common[1], "newton off", f"read_data {data}",
-                 "comm_modify vel yes",
-                 f"pair_style gran/hooke/history {KN} {KS:.17g} 0 0 {MU} 0",
-                 "pair_coeff * *",
-                 f"neighbor {SKIN} bin", "neigh_modify delay 0 every 1 check yes",
-                 # frictionless, undamped Hooke floor (the ``hooke`` wall style with
-                 # xmu = 0 gives NaN velocities in this LAMMPS version)
-                 f"fix wall all wall/gran granular hooke {KN} 0 tangential "
-                 "linear_nohistory 0 0 zplane 0 NULL",
-                 "fix grav all gravity 1.0 vector 0 0 -1",
-                 "fix 1 all nve/sphere" if scene in ROTATING else "fix 1 all nve"]
+        planar = scene in PLANAR
+        up = "y" if planar else "z"
+        nve = "fix 1 all nve/sphere" if scene in ROTATING else "fix 1 all nve"
+        lines = (["dimension 2", "boundary p fm p"] if planar else
+                 ["dimension 3", "boundary p p fm"])
+        lines += ["atom_style sphere", common[0],
+                  common[1], "newton off", f"read_data {data}",
+                  "comm_modify vel yes",
+                  f"pair_style gran/hooke/history {KN} {KS:.17g} 0 0 {MU} 0",
+                  "pair_coeff * *",
+                  f"neighbor {SKIN} bin", "neigh_modify delay 0 every 1 check yes",
+                  # frictionless, undamped Hooke floor (the ``hooke`` wall style
+                  # with xmu = 0 gives NaN velocities in this LAMMPS version)
+                  f"fix wall all wall/gran granular hooke {KN} 0 tangential "
+                  f"linear_nohistory 0 0 {up}plane 0 NULL",
+                  "fix grav all gravity 1.0 vector 0 " + ("-1 0" if planar else "0 -1"),
+                  # (discs: moment of inertia m r^2 / 2, as ase_lsm's in 2D)
+                  nve + (" disc" if planar and scene in ROTATING else "")]
+        if planar:
+            lines.append("fix 2 all enforce2d")
     # (thermo 0: the kinetic energy per particle at the start and end of each run
     # only, to compare with ase_lsm's)
     lines += [common[2], common[3], "thermo_style custom step ke",
@@ -614,9 +659,12 @@ def run(args):
             rows.append(dict(r, scene=scene, code=code, driver=name[drv],
                              ratio=ratio, ke=ke))
         if lmps:
-            drv = ("fix nve + enforce2d" if scene == "tri2d" else
-                   "fix nve/bpm/sphere" if scene == "bpm_rot" else
-                   "fix nve/sphere" if scene in ROTATING else "fix nve") + on
+            drv = ("fix nve/bpm/sphere" if scene == "bpm_rot" else
+                   "fix nve/sphere disc" if scene == "poly2d_rot" else
+                   "fix nve/sphere" if scene in ROTATING else "fix nve")
+            if scene in ("tri2d",) + PLANAR:
+                drv += " + enforce2d"
+            drv += on
             r = median_run(lmps)
             rows.append(dict(r, scene=scene, code=f"LAMMPS {version}", driver=drv,
                              ratio="1", ke=kinetic(r)))
