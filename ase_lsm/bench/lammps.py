@@ -1,5 +1,5 @@
-"""ase_lsm against LAMMPS on the four scenes of issue 12 and two polydisperse
-ones, one core each.
+"""ase_lsm against LAMMPS on the four scenes of issue 12, polydisperse grains in
+3D and 2D, and bonded packings (LAMMPS' BPM package), one core each.
 
 ``python -m ase_lsm.bench lammps [--steps N] [--scenes ...] [--rounds R] [--ranks N]
 [--out docs/benchmarks.md]``
@@ -695,7 +695,8 @@ def run(args):
 
 
 def add_parser(sub):
-    p = sub.add_parser("lammps", help="the issue-12 scenes in ase_lsm and LAMMPS")
+    p = sub.add_parser("lammps", help="lattices, grains and bonded packings in "
+                       "ase_lsm and LAMMPS")
     p.add_argument("--steps", type=int, default=None,
                    help="steps per scene (default: " + ", ".join(
                        f"{k} {v}" for k, v in DEFAULT_STEPS.items()) + ")")
