@@ -48,6 +48,9 @@ reads them from a data file written from the ase_lsm scene):
               damping) on the same bonds, ``pair_style gran/hooke/history`` with
               ``special_bonds lj 0 1 1`` (bonded pairs not in the pair list;
               ``coul 1 1 1``, as BPM's breaking bonds require), ``fix nve``.
+              No bond breaks here; where bonds break the models differ:
+              bpm/spring breaks at |strain| > epsilon_c, in compression too,
+              ElasticBond (as ESyS-Particle) in tension only.
 ``bpm_rot``   the same with rotating particles: RotationalBond (kn = 1000, ks = 400,
               kb = kt = 50, all four strengths 1000) + RotationalFriction +
               RotationalVerlet; LAMMPS ``bond_style bpm/rotational smooth no``
