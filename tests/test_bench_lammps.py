@@ -14,7 +14,7 @@ from ase_lsm.bench import lammps as bl
                                         ("rotating", 3), ("poly", 7),
                                         ("poly_rot", 7), ("poly2d", 30),
                                         ("poly2d_rot", 30), ("bpm", 7),
-                                        ("bpm_rot", 7)])
+                                        ("bpm_rot", 7), ("bpm_break", 7)])
 def test_input_and_data_describe_the_scene(scene, size, tmp_path):
     atoms, dt, _ = bl.build(scene, size)
     atoms.get_forces()
@@ -44,14 +44,23 @@ def test_input_and_data_describe_the_scene(scene, size, tmp_path):
         bonds = np.loadtxt(text.split("Bonds\n\n")[1].splitlines(), dtype=int)
         assert np.array_equal(bonds[:, 2:] - 1, np.column_stack([t.i, t.j]))
         # the same stiffness, strength and contact law in both codes
+        rot = scene in ("bpm_rot", "bpm_break")
+        s = 3.0 if scene == "bpm_break" else 1000.0
         style = ("bpm/rotational smooth no\nbond_coeff 1 1000.0 400.0 50.0 50.0 "
-                 "1000.0 1000.0 1000.0 1000.0 0 0 0 0" if scene == "bpm_rot" else
+                 f"{s} {s} {s} {s} 0 0 0 0" if rot else
                  "bpm/spring smooth no\nbond_coeff 1 1000.0 0.5 0")
         assert f"bond_style {style}\n" in script
+        if rot:
+            b = atoms.calc.runtimes[0].effect
+            assert (b.fn_max, b.fs_max, b.mt_max, b.mb_max) == (s, s, s, s)
+        # LAMMPS reports its intact bonds: the broken ones are counted from them
+        assert "thermo_style custom step ke bonds" in script
         assert "gran/hooke/history 1000.0 400.0 0 0 0.6 0" in script
         assert "special_bonds lj 0.0 1.0 1.0" in script and "boundary p p p" in script
-        assert ("nve/bpm/sphere" in script) == (scene == "bpm_rot")
-        assert ("lsm_quat" in atoms.arrays) == (scene == "bpm_rot")
+        assert ("nve/bpm/sphere" in script) == rot
+        assert ("lsm_quat" in atoms.arrays) == rot
+        speed = atoms.get_velocities().std()
+        assert (0.08 < speed < 0.12) if scene == "bpm_break" else (speed < 0.012)
         rows = np.loadtxt(text.split("Atoms # bpm/sphere\n\n")[1].split("\n\n")[0]
                           .splitlines())
         np.testing.assert_allclose(rows[:, 4] * np.pi / 6 * rows[:, 3] ** 3,
@@ -112,6 +121,25 @@ def test_lammps_simulates_the_same_scene(scene, size, rtol):
     theirs = bl.run_lammps(scene, 40, size=size)
     assert ours["n"] == theirs["n"] and ours["ke"] > 1e-6
     assert ours["ke"] == pytest.approx(theirs["ke"], rel=rtol, abs=0)
+    assert ours["broken"] == theirs["broken"] == 0
+
+
+def test_lammps_breaks_as_many_rotational_bonds():
+    # the breaking rock: both codes break a bond when max(Fn, 0)/Fn0 + Fs/Fs0 +
+    # Mt/Mt0 + Mb/Mb0 reaches 1, from loads that agree to first order (see
+    # bpm_rot above); a cascade amplifies the difference. Measured: 447 and 436
+    # of 2,373 bonds broken after 20 + 40 steps (2.5%; 1,312 and 1,282 of the
+    # 6,233 at size 14, 2.3%), kinetic energies 4.6% apart
+    if bl.find_lammps() is None:
+        pytest.skip("no LAMMPS executable (pip install lammps, or lmp on PATH): the "
+                    "LAMMPS comparison is optional")
+    ours = bl.run_ase_lsm("bpm_break", 40, size=10)
+    theirs = bl.run_lammps("bpm_break", 40, size=10)
+    atoms, _, _ = bl.build("bpm_break", 10)
+    atoms.get_forces()
+    nb = len(atoms.calc.bonds)
+    assert ours["broken"] > 0.15 * nb and theirs["broken"] > 0.15 * nb
+    assert ours["broken"] == pytest.approx(theirs["broken"], rel=0.05)
 
 
 @pytest.mark.mpi

@@ -56,6 +56,11 @@ reads them from a data file written from the ase_lsm scene):
               RotationalVerlet; LAMMPS ``bond_style bpm/rotational smooth no``
               (Wang and Mora's bond, no damping) and ``fix nve/bpm/sphere``. After
               220 steps both codes' kinetic energies agree to ~1e-6 (tested).
+``bpm_break`` the same rock, hot and weak: speeds 0.1, every strength 3 (both
+              codes' criterion: max(Fn, 0)/Fn0 + Fs/Fs0 + Mt/Mt0 + Mb/Mb0 >= 1),
+              so that ~40% of its bonds break in 220 steps and the freed pairs
+              touch, slip and part: the cost of fracture. Both codes' counts of
+              broken bonds are printed (they agree to ~1%).
 
 LAMMPS is optional (``pip install ase_lsm[bench]`` brings the ``lammps`` wheel): it
 is looked for as ``lmp``/``lmp_serial``/``lmp_mpi`` on PATH or as the executable of
@@ -100,19 +105,20 @@ SCENES = {
     "poly2d_rot": "2D polydisperse discs, rotating (RotationalFriction)",
     "bpm": "bonded packing (BPM), ElasticBond + Friction",
     "bpm_rot": "bonded packing (BPM), rotating: RotationalBond + RotationalFriction",
+    "bpm_break": "bonded packing (BPM), rotating, breaking: ~40% of the bonds",
 }
 DEFAULT_STEPS = {"tri2d": 1000, "fcc3d": 500, "granular": 200, "rotating": 200,
                  "poly": 200, "poly_rot": 200, "poly2d": 200, "poly2d_rot": 200,
-                 "bpm": 200, "bpm_rot": 200}
+                 "bpm": 200, "bpm_rot": 200, "bpm_break": 200}
 #: the grain scenes (no bonds; LAMMPS gran/hooke/history) and the rotating ones
 GRAINS = ("granular", "rotating", "poly", "poly_rot", "poly2d", "poly2d_rot")
-ROTATING = ("rotating", "poly_rot", "poly2d_rot", "bpm_rot")
+ROTATING = ("rotating", "poly_rot", "poly2d_rot", "bpm_rot", "bpm_break")
 #: the polydisperse packings (their edge: POLY_L in 3D, POLY2D_L in 2D)
 POLY = ("poly", "poly_rot", "poly2d", "poly2d_rot")
 PLANAR = ("poly2d", "poly2d_rot")
 #: the harmonic bonded lattices and the bonded packings (LAMMPS' BPM package)
 LATTICES = ("tri2d", "fcc3d")
-BPM = ("bpm", "bpm_rot")
+BPM = ("bpm", "bpm_rot", "bpm_break")
 #: radii of the polydisperse scenes (a radius ratio of 5, as ESyS-Particle's
 #: usual samples) and the edge of their periodic packing box
 POLY_R = (0.2, 1.0)
@@ -133,6 +139,9 @@ BPM_KN = 1000.0
 BPM_KS = 400.0
 BPM_KB = 50.0
 BPM_STRENGTH = 1000.0
+#: the breaking rock: its strengths and speed
+BREAK_STRENGTH = 3.0
+BREAK_SPEED = 0.1
 BPM_TOL = 0.2
 BPM_STRAIN = 0.5
 BPM_MU = 0.6
@@ -156,8 +165,8 @@ def calculator(scene):
         return lsm.LatticeSolid(eff, skin=SKIN)
     if scene in BPM:
         e = lsm.effects
-        if scene == "bpm_rot":
-            s = BPM_STRENGTH
+        if scene in ROTATING:
+            s = BREAK_STRENGTH if scene == "bpm_break" else BPM_STRENGTH
             eff = [e.RotationalBond(kn=BPM_KN, ks=BPM_KS, kb=BPM_KB, kt=BPM_KB,
                                     fn_max=s, fs_max=s, mt_max=s, mb_max=s),
                    e.RotationalFriction(k_n=BPM_KN, k_s=BPM_KS, mu_s=BPM_MU,
@@ -221,12 +230,14 @@ def build(scene, size=None, speed=None):
         m = 4.0 / 3.0 * np.pi * r ** 3
         atoms = lsm.lattice.make_particles(pos.copy(), r.copy(), m, cell=[L, L, L],
                                            pbc=True)
-        if scene == "bpm_rot":
+        if scene in ROTATING:
             lsm.lattice.add_rotation(atoms)
         atoms.calc = calculator(scene)
-        v = rng.normal(0.0, BPM_SPEED if speed is None else speed, (len(atoms), 3))
+        if speed is None:
+            speed = BREAK_SPEED if scene == "bpm_break" else BPM_SPEED
+        v = rng.normal(0.0, speed, (len(atoms), 3))
         atoms.set_velocities(v)
-        return atoms, 0.001, "rot" if scene == "bpm_rot" else "lsm"
+        return atoms, 0.001, "rot" if scene in ROTATING else "lsm"
     raise ValueError(f"unknown scene {scene!r}; choose from {list(SCENES)}")
 
 
@@ -308,7 +319,14 @@ def run_ase_lsm(scene, steps, driver=None, size=None, speed=None):
     wall = time.perf_counter() - t0
     return {"n": len(atoms), "steps": steps, "wall": wall,
             "pss": len(atoms) * steps / wall,
-            "ke": atoms.get_kinetic_energy() / len(atoms)}
+            "ke": atoms.get_kinetic_energy() / len(atoms),
+            "broken": _broken(atoms.calc)}
+
+
+def _broken(calc):
+    """Bonds broken so far (the whole system's), None without bonds."""
+    t = getattr(calc, "bonds", None)
+    return None if t is None else int(t.n_broken)
 
 
 # --------------------------------------------------------------------- LAMMPS
@@ -432,9 +450,9 @@ def lammps_input(scene, data, steps, dt):
         if scene == "tri2d":
             lines.append("fix 2 all enforce2d")
     elif scene in BPM:
-        s = BPM_STRENGTH
+        s = BREAK_STRENGTH if scene == "bpm_break" else BPM_STRENGTH
         bond = (f"bond_style bpm/rotational smooth no\nbond_coeff 1 {BPM_KN} {BPM_KS} "
-                f"{BPM_KB} {BPM_KB} {s} {s} {s} {s} 0 0 0 0" if scene == "bpm_rot"
+                f"{BPM_KB} {BPM_KB} {s} {s} {s} {s} 0 0 0 0" if scene in ROTATING
                 else f"bond_style bpm/spring smooth no\nbond_coeff 1 {BPM_KN} "
                 f"{BPM_STRAIN} 0")
         # bonded pairs out of the pair list (lj 0); BPM's breaking bonds require
@@ -469,9 +487,10 @@ def lammps_input(scene, data, steps, dt):
                   nve + (" disc" if planar and scene in ROTATING else "")]
         if planar:
             lines.append("fix 2 all enforce2d")
-    # (thermo 0: the kinetic energy per particle at the start and end of each run
-    # only, to compare with ase_lsm's)
-    lines += [common[2], common[3], "thermo_style custom step ke",
+    # (thermo 0: the kinetic energy per particle, and the number of intact bonds,
+    # at the start and end of each run only, to compare with ase_lsm's)
+    bonds = " bonds" if scene in LATTICES or scene in BPM else ""
+    lines += [common[2], common[3], "thermo_style custom step ke" + bonds,
               "thermo_modify format float %.17g", "thermo 0", f"run {WARMUP}",
               f"run {steps}"]
     return "\n".join(lines) + "\n"
@@ -509,10 +528,14 @@ def run_lammps(scene, steps, size=None, workdir=None, ranks=1, speed=None,
                        r"with (\d+) atoms", log)
     wall, procs, nsteps, natoms = loops[-1]
     wall, nsteps, natoms = float(wall), int(nsteps), int(natoms)
-    # the thermo line of the last step: "step ke" (ke per particle in lj units)
+    # the thermo line of the last step: "step ke [bonds]" (ke per particle in lj
+    # units, the number of intact bonds)
     last = log[:log.rindex("Loop time of")].rstrip().splitlines()[-1].split()
+    t = atoms.calc.bonds
+    broken = len(t) - int(last[2]) if len(last) > 2 else None
     return {"n": natoms, "steps": nsteps, "wall": wall,
-            "pss": natoms * nsteps / wall, "procs": int(procs), "ke": float(last[1])}
+            "pss": natoms * nsteps / wall, "procs": int(procs), "ke": float(last[1]),
+            "broken": broken}
 
 
 # --------------------------------------------------------------------- MPI
@@ -564,11 +587,13 @@ def _mpi_worker(scene, steps, size=None, speed=None):
     wall = time.perf_counter() - t0
     owned = comm.gather(len(atoms), root=0)      # (a rank's atoms: the ones it owns)
     ke = atoms.get_kinetic_energy()     # (collective: the whole system's)
+    broken = _broken(atoms.calc)         # (the whole system's count)
     if comm.Get_rank() == 0:
         print("MPIRESULT " + json.dumps({"n": n, "steps": steps, "wall": wall,
                                           "pss": n * steps / wall,
                                           "procs": comm.Get_size(),
-                                          "per_rank": owned, "ke": ke / n}),
+                                          "per_rank": owned, "ke": ke / n,
+                                          "broken": broken}),
               flush=True)
 
 
@@ -600,12 +625,13 @@ def kinetic(r, lmp=None):
 
 def table(rows, version):
     out = ["| scene | N | steps | code | driver | wall [s] | particle-steps/s "
-           "| ase_lsm / LAMMPS | E_kin / N at the end |",
-           "|---|---|---|---|---|---|---|---|---|"]
+           "| ase_lsm / LAMMPS | E_kin / N at the end | bonds broken |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        broken = "-" if r.get("broken") is None else r["broken"]
         out.append(f"| {SCENES[r['scene']]} | {r['n']} | {r['steps']} | {r['code']} "
                    f"| {r['driver']} | {r['wall']:.2f} | {r['pss']:.3g} | "
-                   f"{r['ratio']} | {r['ke']} |")
+                   f"{r['ratio']} | {r['ke']} | {broken} |")
     return "\n".join(out)
 
 
@@ -662,7 +688,7 @@ def run(args):
             rows.append(dict(r, scene=scene, code=code, driver=name[drv],
                              ratio=ratio, ke=ke))
         if lmps:
-            drv = ("fix nve/bpm/sphere" if scene == "bpm_rot" else
+            drv = ("fix nve/bpm/sphere" if scene in ("bpm_rot", "bpm_break") else
                    "fix nve/sphere disc" if scene == "poly2d_rot" else
                    "fix nve/sphere" if scene in ROTATING else "fix nve")
             if scene in ("tri2d",) + PLANAR:
