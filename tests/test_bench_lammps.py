@@ -11,7 +11,7 @@ from ase_lsm.bench import lammps as bl
 
 
 @pytest.mark.parametrize("scene,size", [("tri2d", 6), ("fcc3d", 2), ("granular", 3),
-                                        ("rotating", 3), ("poly", 7),
+                                        ("rotating", 3), ("hertz", 3), ("poly", 7),
                                         ("poly_rot", 7), ("poly2d", 30),
                                         ("poly2d_rot", 30), ("bpm", 7),
                                         ("bpm_rot", 7), ("bpm_break", 7)])
@@ -68,7 +68,16 @@ def test_input_and_data_describe_the_scene(scene, size, tmp_path):
         np.testing.assert_array_equal(rows[:, 5:], atoms.positions)
     else:
         rotating = scene in ("rotating", "poly_rot", "poly2d_rot")
-        assert f"gran/hooke/history {bl.KN}" in script and "newton off" in script
+        assert "newton off" in script
+        if scene == "hertz":
+            # E, no normal damping, nu; Mindlin's stiffness from them (NULL), no
+            # tangential damping, mu; the history a force, as HertzMindlin's
+            assert ("pair_style granular\npair_coeff * * hertz/material 25000.0 0.0 "
+                    "0.25 tangential mindlin/force NULL 0.0 0.5\n") in script
+            law = atoms.calc.runtimes[0].effect
+            assert (law.E, law.nu, law.mu_s, law.mu_d) == (25000.0, 0.25, 0.5, 0.5)
+        else:
+            assert f"gran/hooke/history {bl.KN}" in script
         assert ("nve/sphere" in script) == rotating
         assert ("lsm_quat" in atoms.arrays) == rotating
         planar = scene.startswith("poly2d")
@@ -109,7 +118,12 @@ def test_tiny_lammps_job_runs(scene, size):
     # relative rotation (Wang 2009), ase_lsm's RotationalBond from body-frame
     # vectors (Wang et al. 2006): the same to first order in the deformation;
     # measured 3.0e-6 apart here (1.5e-6 at the benchmark's 51,992 particles)
-    ("bpm_rot", 10, 3e-5)])
+    ("bpm_rot", 10, 3e-5),
+    # Hertz normal force and an incremental Mindlin spring in both codes; LAMMPS
+    # credits a new contact's spring with the last step's tangential displacement,
+    # ase_lsm (as ESyS-Particle) starts it at zero (docs/benchmarks.md): measured
+    # 3.2e-4 apart here (the linear law's grid, `granular`, 9.4e-3)
+    ("hertz", 6, 3e-3)])
 def test_lammps_simulates_the_same_scene(scene, size, rtol):
     # 20 + 40 steps of the same scene in both codes end with the same kinetic
     # energy per particle: the benchmark compares like with like (LAMMPS is an
@@ -121,7 +135,7 @@ def test_lammps_simulates_the_same_scene(scene, size, rtol):
     theirs = bl.run_lammps(scene, 40, size=size)
     assert ours["n"] == theirs["n"] and ours["ke"] > 1e-6
     assert ours["ke"] == pytest.approx(theirs["ke"], rel=rtol, abs=0)
-    assert ours["broken"] == theirs["broken"] == 0
+    assert ours["broken"] == theirs["broken"] and ours["broken"] in (0, None)
 
 
 def test_lammps_breaks_as_many_rotational_bonds():

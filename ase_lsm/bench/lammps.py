@@ -22,6 +22,12 @@ reads them from a data file written from the ase_lsm scene):
               (translations only).
 ``rotating``  the same with rotating grains: RotationalFriction + RotationalVerlet;
               LAMMPS ``fix nve/sphere``.
+``hertz``     the same grains with HertzMindlin (E = 25,000, nu = 0.25, mu 0.5;
+              Hertz normal force, Mindlin's no-slip tangential stiffness, the
+              spring's force accumulated incrementally). LAMMPS: ``pair_style
+              granular``, ``hertz/material`` with no damping, ``tangential
+              mindlin/force NULL 0 0.5`` (the stiffness from E and nu, the
+              history a force, as ase_lsm's).
 ``poly``      a dense random packing (``lattice.random_packing``, radii U[0.2, 1.0],
               periodic 45^3 box, seed 1: ~50,000 spheres in its spatial order),
               lifted 1.0 off the floor; the contact law, gravity and floor of
@@ -99,6 +105,7 @@ SCENES = {
     "fcc3d": "3D bonded FCC 29^3 cells",
     "granular": "granular 37^3 spheres, Friction, gravity, floor",
     "rotating": "granular, rotating (RotationalFriction)",
+    "hertz": "granular, Hertz-Mindlin contacts (HertzMindlin)",
     "poly": "polydisperse packing, radii 0.2-1.0, Friction, gravity, floor",
     "poly_rot": "polydisperse packing, rotating (RotationalFriction)",
     "poly2d": "2D polydisperse discs, radii 0.2-1.0, Friction, gravity, floor",
@@ -108,10 +115,12 @@ SCENES = {
     "bpm_break": "bonded packing (BPM), rotating, breaking: ~40% of the bonds",
 }
 DEFAULT_STEPS = {"tri2d": 1000, "fcc3d": 500, "granular": 200, "rotating": 200,
+                 "hertz": 200,
                  "poly": 200, "poly_rot": 200, "poly2d": 200, "poly2d_rot": 200,
                  "bpm": 200, "bpm_rot": 200, "bpm_break": 200}
 #: the grain scenes (no bonds; LAMMPS gran/hooke/history) and the rotating ones
-GRAINS = ("granular", "rotating", "poly", "poly_rot", "poly2d", "poly2d_rot")
+GRAINS = ("granular", "rotating", "hertz", "poly", "poly_rot", "poly2d",
+          "poly2d_rot")
 ROTATING = ("rotating", "poly_rot", "poly2d_rot", "bpm_rot", "bpm_break")
 #: the polydisperse packings (their edge: POLY_L in 3D, POLY2D_L in 2D)
 POLY = ("poly", "poly_rot", "poly2d", "poly2d_rot")
@@ -132,6 +141,10 @@ KN = 2000.0
 KS = 2.0 / 7.0 * KN
 MU = 0.5
 SKIN = 0.1
+#: the hertz scene's Young's modulus and Poisson ratio (its tangent normal
+#: stiffness 2 E* sqrt(R* d) is ~KN at an overlap of 0.02)
+HERTZ_E = 25000.0
+HERTZ_NU = 0.25
 #: the bonded packings: bond and contact stiffness, shear stiffness, bending and
 #: torsion stiffness, the strengths (every one), the bond search gap, the breaking
 #: strain of ElasticBond, the thermal speed
@@ -158,7 +171,9 @@ def calculator(scene):
         fric = lsm.effects.RotationalFriction if scene in ROTATING \
             else lsm.effects.Friction
         up = np.eye(3)[1 if scene in PLANAR else 2]     # gravity along -up
-        eff = [fric(k_n=KN, k_s=KS, mu_s=MU, mu_d=MU),
+        law = (lsm.effects.HertzMindlin(E=HERTZ_E, nu=HERTZ_NU, mu_s=MU, mu_d=MU)
+               if scene == "hertz" else fric(k_n=KN, k_s=KS, mu_s=MU, mu_d=MU))
+        eff = [law,
                lsm.effects.Gravity(g=tuple(-up)),
                lsm.effects.ElasticWall(label="floor", origin=(0, 0, 0),
                                        normal=tuple(up), k=KN)]
@@ -199,7 +214,7 @@ def build(scene, size=None, speed=None):
             p[:, 2] = 0.0
         atoms.set_momenta(p)
         return atoms, 0.1, "lsm"
-    if scene in ("granular", "rotating"):
+    if scene in ("granular", "rotating", "hertz"):
         n = size or 37
         a = 0.9
         g = np.arange(n) * a + 0.5 * a
@@ -213,7 +228,7 @@ def build(scene, size=None, speed=None):
         if scene == "rotating":
             lsm.lattice.add_rotation(atoms)
         atoms.calc = calculator(scene)
-        return atoms, 0.002, "rot" if scene == "rotating" else "lsm"
+        return atoms, 0.002, "rot" if scene in ROTATING else "lsm"
     if scene in POLY:
         dim = 2 if scene in PLANAR else 3
         L = float(size or (POLY2D_L if dim == 2 else POLY_L))
@@ -475,8 +490,12 @@ def lammps_input(scene, data, steps, dt):
         lines += ["atom_style sphere", common[0],
                   common[1], "newton off", f"read_data {data}",
                   "comm_modify vel yes",
-                  f"pair_style gran/hooke/history {KN} {KS:.17g} 0 0 {MU} 0",
-                  "pair_coeff * *",
+                  *(["pair_style granular",
+                     f"pair_coeff * * hertz/material {HERTZ_E} 0.0 {HERTZ_NU} "
+                     f"tangential mindlin/force NULL 0.0 {MU}"]
+                    if scene == "hertz" else
+                    [f"pair_style gran/hooke/history {KN} {KS:.17g} 0 0 {MU} 0",
+                     "pair_coeff * *"]),
                   f"neighbor {SKIN} bin", "neigh_modify delay 0 every 1 check yes",
                   # frictionless, undamped Hooke floor (the ``hooke`` wall style
                   # with xmu = 0 gives NaN velocities in this LAMMPS version)
