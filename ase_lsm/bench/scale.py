@@ -22,7 +22,11 @@ touching pairs + the neighbour list when the scene has one), run LSMVerlet steps
 Scenes: ``tri`` 2D bonded triangular lattice (ElasticBond k = 1, breaking at
 r_cut = 1.05, thermal speeds 0.002, dt = 0.05, as ``bench throughput``), ``fcc`` 3D
 bonded FCC, ``pack`` 3D random packing (radii [0.4, 0.8], build only: its
-first evaluation is a contact scene's).
+first evaluation is a contact scene's), ``grains`` the contact scene of ``bench
+lammps``' ``granular`` (spheres of diameters U[0.85, 0.95] on a cubic grid of
+spacing 0.9, Friction, gravity, a floor; dt 0.002): its first evaluation builds the
+pair list and the contact history, and its steps compact the grains (contacts made
+and lost, lists rebuilt).
 """
 import json
 import os
@@ -36,9 +40,13 @@ SIZES = {   # nominal N -> builder arguments
     "fcc": {1e3: (6, 6, 7), 1e4: (14, 14, 14), 1e5: (29, 29, 29),
             1e6: (63, 63, 63), 1e7: (136, 136, 136)},
     "pack": {1e3: (12.0,), 1e4: (26.0,), 1e5: (55.0,), 1e6: (118.0,)},
+    "grains": {1e3: (10,), 1e4: (22,), 1e5: (46,), 1e6: (100,), 1e7: (215,)},
 }
 LABELS = {"tri": "2D triangular, bonded", "fcc": "3D FCC, bonded",
-          "pack": "3D random packing (build)"}
+          "pack": "3D random packing (build)",
+          "grains": "3D grains, Friction (contacts)"}
+#: the 3D scenes (``--max-3d``)
+SCENES_3D = ("fcc", "pack", "grains")
 
 
 def _child(scene, nominal):
@@ -60,6 +68,10 @@ def _child(scene, nominal):
     touching_pairs(w.positions, w.arrays["radius"], *geometry_of(w), 0.01)
     if scene == "pack":
         lsm.lattice.random_packing((6.0, 6.0, 6.0), 0.4, 0.8, dim=3)
+    from . import lammps as scenes
+    if scene == "grains":
+        w, dt, _ = scenes.build("granular", 3)
+        lsm.md.LSMVerlet(w, timestep=dt).run(2)
     args = SIZES[scene][nominal]
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     tracemalloc.start()
@@ -68,13 +80,21 @@ def _child(scene, nominal):
         atoms = lsm.lattice.triangular(*args)
     elif scene == "fcc":
         atoms = lsm.lattice.fcc(*args)
+    elif scene == "grains":
+        atoms, dt, _ = scenes.build("granular", args[0])
     else:
         L = args[0]
         atoms = lsm.lattice.random_packing((L, L, L), 0.4, 0.8, dim=3, seed=0)
     t_build = time.perf_counter() - t0
     n = len(atoms)
     out = {"scene": scene, "nominal": nominal, "n": n, "build": t_build}
-    if scene != "pack":
+    if scene == "grains":
+        t0 = time.perf_counter()
+        atoms.get_forces()
+        out["first_eval"] = time.perf_counter() - t0
+        out["steps"], out["ns_per_particle_step"] = _steps(lsm.md.LSMVerlet(
+            atoms, timestep=dt), n)
+    elif scene != "pack":
         from ase_lsm.state.neighbors import geometry_of
         box, per = geometry_of(atoms)
         t0 = time.perf_counter()
@@ -90,20 +110,24 @@ def _child(scene, nominal):
         t0 = time.perf_counter()
         atoms.get_forces()
         out["first_eval"] = time.perf_counter() - t0
-        dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
-        steps = max(5, int(2e7 // n))
-        dyn.run(1)
-        t0 = time.perf_counter()
-        dyn.run(steps)
-        wall = time.perf_counter() - t0
-        out["steps"] = steps
-        out["ns_per_particle_step"] = wall / (n * steps) * 1e9
+        out["steps"], out["ns_per_particle_step"] = _steps(lsm.md.LSMVerlet(
+            atoms, timestep=0.05), n)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     out["traced_bytes_per_particle"] = peak / n
     out["rss_bytes_per_particle"] = (rss - rss0) / n
     print("RESULT " + json.dumps(out), flush=True)
+
+
+def _steps(dyn, n):
+    """(steps, ns per particle-step): about 2e7 particle-steps (at least 5) after
+    one untimed step."""
+    steps = max(5, int(2e7 // n))
+    dyn.run(1)
+    t0 = time.perf_counter()
+    dyn.run(steps)
+    return steps, (time.perf_counter() - t0) / (n * steps) * 1e9
 
 
 def measure(scene, nominal, timeout=1800):
@@ -140,7 +164,8 @@ def figure(rows, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
-    for scene, style in (("tri", "o-"), ("fcc", "s-"), ("pack", "^--")):
+    for scene, style in (("tri", "o-"), ("fcc", "s-"), ("pack", "^--"),
+                         ("grains", "d-")):
         rs = [r for r in rows if r["scene"] == scene]
         if not rs:
             continue
@@ -171,8 +196,8 @@ def run(args):
     rows = []
     for scene in args.scenes:
         for nominal in sorted(SIZES[scene]):
-            if nominal > args.max or (scene == "fcc" and nominal > args.max_3d) \
-                    or (scene == "pack" and nominal > args.max_3d):
+            if nominal > args.max or (scene in SCENES_3D
+                                      and nominal > args.max_3d):
                 continue
             r = measure(scene, nominal)
             rows.append(r)
@@ -207,12 +232,12 @@ def run(args):
 
 def add_parser(sub):
     p = sub.add_parser("scale", help="build / first evaluation / step / memory vs N")
-    p.add_argument("--scenes", nargs="+", default=["tri", "fcc", "pack"],
+    p.add_argument("--scenes", nargs="+", default=["tri", "fcc", "pack", "grains"],
                    choices=list(SIZES))
     p.add_argument("--max", type=float, default=1e7, help="largest nominal N")
     p.add_argument("--max-3d", type=float, default=1e7,
-                   help="largest nominal N of the 3D scenes (FCC has sizes up to "
-                   "1e7: ~8 GB; the random packing up to 1e6)")
+                   help="largest nominal N of the 3D scenes (FCC and the grains "
+                   "have sizes up to 1e7: ~8-9 GB; the random packing up to 1e6)")
     p.add_argument("--proposed-bond-search", action="store_true",
                    help="make the calculator use state.neighbors.touching_pairs "
                    "(the change proposed for calculator.py) in the measured runs")
