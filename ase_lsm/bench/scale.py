@@ -164,17 +164,16 @@ def figure(rows, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
-    for scene, style in (("tri", "o-"), ("fcc", "s-"), ("pack", "^--"),
-                         ("grains", "d-")):
+    for k, (scene, fmt) in enumerate((("tri", "o-"), ("fcc", "s-"), ("pack", "^--"),
+                                      ("grains", "d-"))):
+        kw = dict(color=f"C{k}", label=LABELS[scene])   # one colour per scene
         rs = [r for r in rows if r["scene"] == scene]
         if not rs:
             continue
         n = [r["n"] for r in rs]
         if scene != "pack":
-            ax[0].loglog(n, [r["ns_per_particle_step"] for r in rs], style,
-                         label=LABELS[scene])
-        ax[1].semilogx(n, [r["traced_bytes_per_particle"] for r in rs], style,
-                       label=LABELS[scene])
+            ax[0].loglog(n, [r["ns_per_particle_step"] for r in rs], fmt, **kw)
+        ax[1].semilogx(n, [r["traced_bytes_per_particle"] for r in rs], fmt, **kw)
     ax[0].set_xlabel("particles N")
     ax[0].set_ylabel("ns per particle-step (LSMVerlet)")
     ax[0].axhline(60, color="grey", lw=0.8, ls=":")
