@@ -60,7 +60,8 @@ def test_input_and_data_describe_the_scene(scene, size, tmp_path):
         assert ("nve/bpm/sphere" in script) == rot
         assert ("lsm_quat" in atoms.arrays) == rot
         speed = atoms.get_velocities().std()
-        assert (0.08 < speed < 0.12) if scene == "bpm_break" else (speed < 0.012)
+        assert (0.08 < speed < 0.12) if scene == "bpm_break" else (
+            0.008 < speed < 0.012)
         rows = np.loadtxt(text.split("Atoms # bpm/sphere\n\n")[1].split("\n\n")[0]
                           .splitlines())
         np.testing.assert_allclose(rows[:, 4] * np.pi / 6 * rows[:, 3] ** 3,
@@ -123,7 +124,11 @@ def test_tiny_lammps_job_runs(scene, size):
     # credits a new contact's spring with the last step's tangential displacement,
     # ase_lsm (as ESyS-Particle) starts it at zero (docs/benchmarks.md): measured
     # 3.2e-4 apart here (the linear law's grid, `granular`, 9.4e-3)
-    ("hertz", 6, 3e-3)])
+    ("hertz", 6, 3e-3),
+    # the 2D discs (masses pi r^2 through LAMMPS' density, disc inertia m r^2 / 2,
+    # gravity and floor along y), colliding: the same new-contact convention;
+    # measured 1.7e-3 and 1.3e-3 apart
+    ("poly2d", 30, 2e-2), ("poly2d_rot", 30, 2e-2)])
 def test_lammps_simulates_the_same_scene(scene, size, rtol):
     # 20 + 40 steps of the same scene in both codes end with the same kinetic
     # energy per particle: the benchmark compares like with like (LAMMPS is an

@@ -61,7 +61,8 @@ reads them from a data file written from the ase_lsm scene):
               kb = kt = 50, all four strengths 1000) + RotationalFriction +
               RotationalVerlet; LAMMPS ``bond_style bpm/rotational smooth no``
               (Wang and Mora's bond, no damping) and ``fix nve/bpm/sphere``. After
-              220 steps both codes' kinetic energies agree to ~1e-6 (tested).
+              220 steps both codes' kinetic energies agree to 1.5e-6 (a test
+              runs both at size 10: measured 3.0e-6, allowed 3e-5).
 ``bpm_break`` the same rock, hot and weak: speeds 0.1, every strength 3 (both
               codes' criterion: max(Fn, 0)/Fn0 + Fs/Fs0 + Mt/Mt0 + Mb/Mb0 >= 1),
               so that ~40% of its bonds break in 220 steps and the freed pairs
@@ -118,7 +119,8 @@ DEFAULT_STEPS = {"tri2d": 1000, "fcc3d": 500, "granular": 200, "rotating": 200,
                  "hertz": 200,
                  "poly": 200, "poly_rot": 200, "poly2d": 200, "poly2d_rot": 200,
                  "bpm": 200, "bpm_rot": 200, "bpm_break": 200}
-#: the grain scenes (no bonds; LAMMPS gran/hooke/history) and the rotating ones
+#: the grain scenes (no bonds; LAMMPS gran/hooke/history, pair granular for
+#: hertz) and the rotating ones
 GRAINS = ("granular", "rotating", "hertz", "poly", "poly_rot", "poly2d",
           "poly2d_rot")
 ROTATING = ("rotating", "poly_rot", "poly2d_rot", "bpm_rot", "bpm_break")
@@ -159,6 +161,8 @@ BPM_TOL = 0.2
 BPM_STRAIN = 0.5
 BPM_MU = 0.6
 BPM_SPEED = 0.01
+#: LAMMPS' ghost cutoff of the bonded packings (every bond partner a ghost)
+BPM_CUTOFF = round((1.0 + BPM_TOL) * 2.0 * POLY_R[1] * (1.0 + BPM_STRAIN) + SKIN, 6)
 
 
 # --------------------------------------------------------------------- scenes
@@ -339,9 +343,11 @@ def run_ase_lsm(scene, steps, driver=None, size=None, speed=None):
 
 
 def _broken(calc):
-    """Bonds broken so far (the whole system's), None without bonds."""
-    t = getattr(calc, "bonds", None)
-    return None if t is None else int(t.n_broken)
+    """Bonds broken so far (the whole system's, every bond effect's), None without
+    bonds."""
+    if getattr(calc, "bonds", None) is None:
+        return None
+    return calc.get_number_of_broken_bonds()
 
 
 # --------------------------------------------------------------------- LAMMPS
@@ -476,7 +482,9 @@ def lammps_input(scene, data, steps, dt):
                  common[1], "special_bonds lj 0.0 1.0 1.0 coul 1.0 1.0 1.0",
                  "newton on off",
                  f"read_data {data} extra/special/per/atom 64",
-                 "comm_modify vel yes",
+                 # ghosts out to the longest bond: (1 + BPM_TOL) 2 rmax stretched
+                 # to BPM_STRAIN (3.6), and the skin
+                 f"comm_modify vel yes cutoff {BPM_CUTOFF}",
                  f"pair_style gran/hooke/history {BPM_KN} {BPM_KS} 0 0 {BPM_MU} 0",
                  "pair_coeff * *", bond,
                  f"neighbor {SKIN} bin", "neigh_modify delay 0 every 1 check yes",
@@ -509,7 +517,8 @@ def lammps_input(scene, data, steps, dt):
     # (thermo 0: the kinetic energy per particle, and the number of intact bonds,
     # at the start and end of each run only, to compare with ase_lsm's)
     bonds = " bonds" if scene in LATTICES or scene in BPM else ""
-    lines += [common[2], common[3], "thermo_style custom step ke" + bonds,
+    # (thermo_style first: it resets the thermo_modify settings before it)
+    lines += ["thermo_style custom step ke" + bonds, common[2], common[3],
               "thermo_modify format float %.17g", "thermo 0", f"run {WARMUP}",
               f"run {steps}"]
     return "\n".join(lines) + "\n"
