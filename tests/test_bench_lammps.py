@@ -162,7 +162,8 @@ def test_lammps_breaks_as_many_rotational_bonds():
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("scene,size", [("tri2d", 16), ("granular", 6)])
+@pytest.mark.parametrize("scene,size", [("tri2d", 16), ("granular", 6),
+                                        ("bpm_break", 10)])
 def test_mpi_worker_reports_the_whole_scene(scene, size):
     # the ase_lsm side of `--ranks 2`: every rank builds the scene, keeps its part,
     # runs it; rank 0 prints the figures of the whole system
@@ -185,6 +186,10 @@ def test_mpi_worker_reports_the_whole_scene(scene, size):
     # id; the sum over ranks in another order: round-off)
     serial = bl.run_ase_lsm(scene, 5, size=size)
     assert r["ke"] == pytest.approx(serial["ke"], rel=1e-12, abs=0)
+    # and the bonds broken, the whole system's (bpm_break: breaking from the start)
+    assert r["broken"] == serial["broken"]
+    if scene == "bpm_break":
+        assert serial["broken"] > 100
 
 
 @pytest.mark.mpi

@@ -236,13 +236,7 @@ def build(scene, size=None, speed=None):
     if scene in POLY:
         dim = 2 if scene in PLANAR else 3
         L = float(size or (POLY2D_L if dim == 2 else POLY_L))
-        got = poly_scene(scene, L, *poly_packing(L, dim=dim))
-        if dim == 2:
-            v = rng.normal(0.0, POLY2D_SPEED if speed is None else speed,
-                           (len(got[0]), 3))
-            v[:, 2] = 0.0
-            got[0].set_velocities(v)
-        return got
+        return poly_scene(scene, L, *poly_packing(L, dim=dim), speed=speed)
     if scene in BPM:
         L = float(size or POLY_L)
         pos, r = packing(L)
@@ -285,16 +279,21 @@ def poly_packing(L, order="spatial", dim=3):
     return pos, r
 
 
-def poly_scene(scene, L, pos, r):
+def poly_scene(scene, L, pos, r, speed=None):
     """(atoms, dt, driver) of a ``poly`` scene on the grains ``pos``, ``r`` (in
     their order) in a box of edge ``L``, with room above; density 1 (discs in 2D:
-    masses pi r^2)."""
+    masses pi r^2, and random in-plane velocities of ``speed``, default
+    :data:`POLY2D_SPEED`; the 3D grains start at rest)."""
     import ase_lsm as lsm
     high = L + 2.0 * POLY_R[1] + 10.0
     if scene in PLANAR:
         atoms = lsm.lattice.make_particles(pos, r, np.pi * r ** 2,
                                            cell=[L, high, 2.0],
                                            pbc=(True, False, False), dim=2)
+        v = np.random.default_rng(0).normal(
+            0.0, POLY2D_SPEED if speed is None else speed, (len(atoms), 3))
+        v[:, 2] = 0.0
+        atoms.set_velocities(v)
     else:
         atoms = lsm.lattice.make_particles(pos, r, 4.0 / 3.0 * np.pi * r ** 3,
                                            cell=[L, L, high],
@@ -712,7 +711,8 @@ def run(args):
             ratio = paired_ratios(runs[drv], lmps) if lmps else "-"
             code = "ASE alone" if drv == "floor" else "ase_lsm"
             r = median_run(runs[drv])
-            ke = "-" if drv == "floor" else kinetic(r, lmps[-1] if lmps else None)
+            ke = "-" if drv == "floor" else kinetic(r, median_run(lmps) if lmps
+                                                    else None)
             rows.append(dict(r, scene=scene, code=code, driver=name[drv],
                              ratio=ratio, ke=ke))
         if lmps:
