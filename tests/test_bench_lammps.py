@@ -2,12 +2,28 @@
 
 The input generator is checked without LAMMPS (every scene's script names the styles
 docs/benchmarks.md states, and the data file holds the scene's particles, bonds and
-velocities); a tiny job runs only where a LAMMPS executable is found.
+velocities); the jobs that run LAMMPS need its executable, and fail where the
+lammps wheel is installed without one (``need_lammps``).
 """
+import importlib.util
+
 import numpy as np
 import pytest
 
 from ase_lsm.bench import lammps as bl
+
+
+def need_lammps():
+    """Skip where LAMMPS is absent (it is optional), but fail where the ``lammps``
+    wheel is installed (CI installs it, ``.[test]``) and no executable is found:
+    the comparison must not vanish from CI unnoticed."""
+    if bl.find_lammps() is not None:
+        return
+    if importlib.util.find_spec("lammps") is not None:
+        pytest.fail("the lammps package is installed but find_lammps() found no "
+                    "executable")
+    pytest.skip("no LAMMPS executable (pip install lammps, or lmp on PATH): the "
+                "LAMMPS comparison is optional")
 
 
 @pytest.mark.parametrize("scene,size", [("tri2d", 6), ("fcc3d", 2), ("granular", 3),
@@ -102,9 +118,7 @@ def test_input_and_data_describe_the_scene(scene, size, tmp_path):
 
 @pytest.mark.parametrize("scene,size", [("tri2d", 6), ("granular", 3)])
 def test_tiny_lammps_job_runs(scene, size):
-    if bl.find_lammps() is None:
-        pytest.skip("no LAMMPS executable (pip install lammps, or lmp on PATH): the "
-                    "LAMMPS comparison is optional")
+    need_lammps()
     r = bl.run_lammps(scene, 5, size=size)
     atoms, _, _ = bl.build(scene, size)
     assert r["n"] == len(atoms) and r["steps"] == 5 and r["procs"] == 1
@@ -133,9 +147,7 @@ def test_lammps_simulates_the_same_scene(scene, size, rtol):
     # 20 + 40 steps of the same scene in both codes end with the same kinetic
     # energy per particle: the benchmark compares like with like (LAMMPS is an
     # independent code; its figure is read from its thermo output)
-    if bl.find_lammps() is None:
-        pytest.skip("no LAMMPS executable (pip install lammps, or lmp on PATH): the "
-                    "LAMMPS comparison is optional")
+    need_lammps()
     ours = bl.run_ase_lsm(scene, 40, size=size)
     theirs = bl.run_lammps(scene, 40, size=size)
     assert ours["n"] == theirs["n"] and ours["ke"] > 1e-6
@@ -149,9 +161,7 @@ def test_lammps_breaks_as_many_rotational_bonds():
     # bpm_rot above); a cascade amplifies the difference. Measured: 447 and 436
     # of 2,373 bonds broken after 20 + 40 steps (2.5%; 1,312 and 1,282 of the
     # 6,233 at size 14, 2.3%), kinetic energies 4.6% apart
-    if bl.find_lammps() is None:
-        pytest.skip("no LAMMPS executable (pip install lammps, or lmp on PATH): the "
-                    "LAMMPS comparison is optional")
+    need_lammps()
     ours = bl.run_ase_lsm("bpm_break", 40, size=10)
     theirs = bl.run_lammps("bpm_break", 40, size=10)
     atoms, _, _ = bl.build("bpm_break", 10)

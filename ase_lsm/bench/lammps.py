@@ -100,6 +100,7 @@ import time
 import numpy as np
 
 from ..parallel.bench import mpi_env
+from .report import median_range
 
 SCENES = {
     "tri2d": "2D bonded triangular 256 x 256",
@@ -229,10 +230,7 @@ def build(scene, size=None, speed=None):
         cell = [n * a, n * a, n * a + 10.0]
         atoms = lsm.lattice.make_particles(pos, r, m, cell=cell,
                                            pbc=(True, True, False))
-        if scene == "rotating":
-            lsm.lattice.add_rotation(atoms)
-        atoms.calc = calculator(scene)
-        return atoms, 0.002, "rot" if scene in ROTATING else "lsm"
+        return _finish(scene, atoms, 0.002)
     if scene in POLY:
         dim = 2 if scene in PLANAR else 3
         L = float(size or (POLY2D_L if dim == 2 else POLY_L))
@@ -243,14 +241,10 @@ def build(scene, size=None, speed=None):
         m = 4.0 / 3.0 * np.pi * r ** 3
         atoms = lsm.lattice.make_particles(pos.copy(), r.copy(), m, cell=[L, L, L],
                                            pbc=True)
-        if scene in ROTATING:
-            lsm.lattice.add_rotation(atoms)
-        atoms.calc = calculator(scene)
         if speed is None:
             speed = BREAK_SPEED if scene == "bpm_break" else BPM_SPEED
-        v = rng.normal(0.0, speed, (len(atoms), 3))
-        atoms.set_velocities(v)
-        return atoms, 0.001, "rot" if scene in ROTATING else "lsm"
+        atoms.set_velocities(rng.normal(0.0, speed, (len(atoms), 3)))
+        return _finish(scene, atoms, 0.001)
     raise ValueError(f"unknown scene {scene!r}; choose from {list(SCENES)}")
 
 
@@ -298,10 +292,17 @@ def poly_scene(scene, L, pos, r, speed=None):
         atoms = lsm.lattice.make_particles(pos, r, 4.0 / 3.0 * np.pi * r ** 3,
                                            cell=[L, L, high],
                                            pbc=(True, True, False))
+    return _finish(scene, atoms, 0.001)
+
+
+def _finish(scene, atoms, dt):
+    """A scene's particles made rotational if the scene rotates, with its
+    calculator: (atoms, dt, driver)."""
+    import ase_lsm as lsm
     if scene in ROTATING:
         lsm.lattice.add_rotation(atoms)
     atoms.calc = calculator(scene)
-    return atoms, 0.001, "rot" if scene in ROTATING else "lsm"
+    return atoms, dt, "rot" if scene in ROTATING else "lsm"
 
 
 class FixedForces:
@@ -454,6 +455,18 @@ def write_data(path, scene, atoms):
             np.savetxt(fh, rows, fmt="%d")
 
 
+def integrators(scene):
+    """LAMMPS' integrator fixes of a scene (the script's and the table's)."""
+    nve = ("nve/bpm/sphere" if scene in BPM else "nve/sphere") \
+        if scene in ROTATING else "nve"
+    if scene in PLANAR and scene in ROTATING:
+        nve += " disc"           # (discs: moment of inertia m r^2 / 2, as ase_lsm's)
+    fixes = [f"fix 1 all {nve}"]
+    if scene == "tri2d" or scene in PLANAR:
+        fixes.append("fix 2 all enforce2d")
+    return fixes
+
+
 def lammps_input(scene, data, steps, dt):
     """The LAMMPS input script of a scene reading ``data``."""
     common = ["units lj", "atom_modify map array", "thermo_modify lost error",
@@ -466,9 +479,7 @@ def lammps_input(scene, data, steps, dt):
                   "pair_style zero 1.0", "pair_coeff * *",
                   "special_bonds lj/coul 1 1 1",
                   "neighbor 0.3 bin", "neigh_modify delay 0 every 1 check yes",
-                  "comm_modify cutoff 2.5", "fix 1 all nve"]
-        if scene == "tri2d":
-            lines.append("fix 2 all enforce2d")
+                  "comm_modify cutoff 2.5", *integrators(scene)]
     elif scene in BPM:
         s = BREAK_STRENGTH if scene == "bpm_break" else BPM_STRENGTH
         bond = (f"bond_style bpm/rotational smooth no\nbond_coeff 1 {BPM_KN} {BPM_KS} "
@@ -487,11 +498,10 @@ def lammps_input(scene, data, steps, dt):
                  f"pair_style gran/hooke/history {BPM_KN} {BPM_KS} 0 0 {BPM_MU} 0",
                  "pair_coeff * *", bond,
                  f"neighbor {SKIN} bin", "neigh_modify delay 0 every 1 check yes",
-                 "fix 1 all nve/bpm/sphere" if scene in ROTATING else "fix 1 all nve"]
+                 *integrators(scene)]
     else:
         planar = scene in PLANAR
         up = "y" if planar else "z"
-        nve = "fix 1 all nve/sphere" if scene in ROTATING else "fix 1 all nve"
         lines = (["dimension 2", "boundary p fm p"] if planar else
                  ["dimension 3", "boundary p p fm"])
         lines += ["atom_style sphere", common[0],
@@ -509,10 +519,7 @@ def lammps_input(scene, data, steps, dt):
                   f"fix wall all wall/gran granular hooke {KN} 0 tangential "
                   f"linear_nohistory 0 0 {up}plane 0 NULL",
                   "fix grav all gravity 1.0 vector 0 " + ("-1 0" if planar else "0 -1"),
-                  # (discs: moment of inertia m r^2 / 2, as ase_lsm's in 2D)
-                  nve + (" disc" if planar and scene in ROTATING else "")]
-        if planar:
-            lines.append("fix 2 all enforce2d")
+                  *integrators(scene)]
     # (thermo 0: the kinetic energy per particle, and the number of intact bonds,
     # at the start and end of each run only, to compare with ase_lsm's)
     bonds = " bonds" if scene in LATTICES or scene in BPM else ""
@@ -633,11 +640,7 @@ def median_run(runs):
 def paired_ratios(runs, lmps):
     """Throughput ratios of the runs against LAMMPS' run of the same round: the
     median, and the range over rounds when there are several."""
-    ratios = sorted(r["pss"] / l["pss"] for r, l in zip(runs, lmps))
-    med = float(np.median(ratios))
-    if len(ratios) == 1:
-        return f"{med:.2f}"
-    return f"{med:.2f} ({ratios[0]:.2f}-{ratios[-1]:.2f})"
+    return median_range(r["pss"] / l["pss"] for r, l in zip(runs, lmps))
 
 
 def kinetic(r, lmp=None):
@@ -716,12 +719,8 @@ def run(args):
             rows.append(dict(r, scene=scene, code=code, driver=name[drv],
                              ratio=ratio, ke=ke))
         if lmps:
-            drv = ("fix nve/bpm/sphere" if scene in ("bpm_rot", "bpm_break") else
-                   "fix nve/sphere disc" if scene == "poly2d_rot" else
-                   "fix nve/sphere" if scene in ROTATING else "fix nve")
-            if scene in ("tri2d",) + PLANAR:
-                drv += " + enforce2d"
-            drv += on
+            drv = "fix " + " + ".join(f.split(" all ", 1)[1]
+                                      for f in integrators(scene)) + on
             r = median_run(lmps)
             rows.append(dict(r, scene=scene, code=f"LAMMPS {version}", driver=drv,
                              ratio="1", ke=kinetic(r)))

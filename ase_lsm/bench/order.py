@@ -24,7 +24,7 @@ import warnings
 import numpy as np
 
 from .lammps import WARMUP, poly_packing, poly_scene
-from .report import publish
+from .report import median_range, publish
 
 
 def samples(L):
@@ -68,9 +68,8 @@ def run(args):
                 print(f"{scene:8s} L={L} N={n} round {k + 1}/{args.rounds}: "
                       f"insertion {ms['insertion'][-1]:.2f}, spatial "
                       f"{ms['spatial'][-1]:.2f} ms/step", flush=True)
-            r = sorted(a / b for a, b in zip(ms["insertion"], ms["spatial"]))
-            ratio = f"{float(np.median(r)):.2f}" + (
-                f" ({r[0]:.2f}-{r[-1]:.2f})" if len(r) > 1 else "")
+            ratio = median_range(a / b for a, b in zip(ms["insertion"],
+                                                      ms["spatial"]))
             out.append(f"| {scene} | {L} | {n} | {args.steps} | "
                        f"{np.median(ms['insertion']):.2f} | "
                        f"{np.median(ms['spatial']):.2f} | {ratio} |")

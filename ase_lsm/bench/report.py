@@ -8,6 +8,16 @@ import os
 import platform
 import time
 
+import numpy as np
+
+
+def median_range(ratios):
+    """"median (lowest-highest)" of paired rounds' ratios; the median alone for one
+    round."""
+    r = sorted(float(x) for x in ratios)
+    med = f"{float(np.median(r)):.2f}"
+    return med if len(r) == 1 else f"{med} ({r[0]:.2f}-{r[-1]:.2f})"
+
 
 def machine_line(command):
     stamp = time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())

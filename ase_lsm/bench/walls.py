@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-from .report import publish
+from .report import median_range, publish
 
 
 def scene(size, rotating=False, damping=True, regular=False):
@@ -89,9 +89,7 @@ def run_one(size, steps, driven, keep=True):
 
 
 def _ratio(num, den):
-    r = sorted(a["ms"] / b["ms"] for a, b in zip(num, den))
-    return f"{float(np.median(r)):.2f}" + (f" ({r[0]:.2f}-{r[-1]:.2f})"
-                                           if len(r) > 1 else "")
+    return median_range(a["ms"] / b["ms"] for a, b in zip(num, den))
 
 
 def run(args):
