@@ -419,7 +419,11 @@ class BondRuntime(Runtime):
         t = BondTable.from_columns(cols)       # (copies every column)
         self._shared = False
         for c in self.extra_columns:
-            setattr(t, c, np.ascontiguousarray(cols[c]))
+            # a column the table writes is copied (the state must stay as it was:
+            # it may be loaded again); a static one is shared, as state() shares it
+            v = cols[c]
+            setattr(t, c, np.ascontiguousarray(v) if c in self.static_columns
+                    else np.array(v, order="C"))
         t.totals = (self.n_bonds, self.n_broken)
         self.table = t
         # the first ghost halo must reach the longest intact unbreakable bond: its

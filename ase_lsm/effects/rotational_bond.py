@@ -68,6 +68,10 @@ class RotationalBondRuntime(BondRuntime):
     at the last evaluation) and ``e_now``/``e_prev`` (bond energy at the last
     evaluation / committed step, for the energy accounting of breaks)."""
     extra_columns = ("frame", "load", "e_now", "e_prev")
+    #: the frames are made with the table and never written again: a state (the
+    #: guard's snapshots, checkpoints, MPI migration) shares them, no copy (96 B
+    #: per bond, 560 B per particle of an FCC rock)
+    static_columns = BondRuntime.static_columns + ("frame",)
     evaluated_columns = ("e_now", "load")
 
     def made_table(self, ctx):

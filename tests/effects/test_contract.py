@@ -8,6 +8,7 @@ the scene sits, a saved and loaded state continues bit for bit, ``peek`` leaves 
 trace, the Gershgorin stiffness bounds the exact Hessian, and two MPI ranks give the
 serial forces by global id.
 """
+import copy
 import sys
 
 import numpy as np
@@ -164,6 +165,23 @@ def test_saved_state_continues_bit_for_bit(cls):
     assert np.array_equal(b.positions, atoms.positions)
     assert np.array_equal(b.get_momenta(), atoms.get_momenta())
     _same_state(b.calc.state_dict(), atoms.calc.state_dict())
+
+
+@pytest.mark.parametrize("cls", EFFECTS, ids=IDS)
+def test_a_loaded_state_is_not_changed_by_the_run_after_it(cls):
+    # Given a saved state, and a copy of it made before it is loaded
+    atoms = scene(cls, momenta=0.05)
+    dyn = dynamics(atoms)
+    dyn.run(20)
+    d = atoms.calc.state_dict()
+    before = copy.deepcopy(d)
+    # When it is loaded and the run goes on from it
+    atoms.calc.load_state_dict(d, atoms)
+    dyn.run(20)
+    # Then the state is as it was saved: it may be loaded again (a sweep of loadings
+    # from one state) and give the same run; a runtime keeps no view of it that it
+    # writes into
+    _same_state(d, before)
 
 
 def _same_state(a, b):
