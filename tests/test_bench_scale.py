@@ -17,3 +17,17 @@ def test_a_contact_scene_is_measured_in_a_fresh_process():
     assert row.startswith("| 3D grains, Friction (contacts) | 1000 |")
     assert "| - |" in row          # no bond search in a contact scene
 
+
+
+def test_the_rocks_are_measured_with_their_bonds_and_contacts():
+    # the smallest rotating rock (RotationalBond + RotationalFriction, RotationalVerlet)
+    r = scale.measure("rock_rot", 1e3, timeout=600)
+    assert r["scene"] == "rock_rot" and r["n"] == 1008       # 6 x 6 x 7 FCC cells
+    # the bond search finds every touching pair of the lattice (each one bonded)
+    assert r["pairs"] == 5126 and r["steps"] == 19841
+    for key in ("build", "bond_search", "first_eval", "ns_per_particle_step",
+                "traced_bytes_per_particle"):
+        assert np.isfinite(r[key]) and r[key] > 0, key
+    row = scale.table([r]).splitlines()[-1]
+    assert row.startswith("| 3D rock, rotating: RotationalBond + RotationalFriction "
+                          "| 1008 |")

@@ -10,7 +10,7 @@ touching pairs + the neighbour list when the scene has one), run LSMVerlet steps
 
 * build [s], first evaluation [s], and the bond search alone
   (``state.neighbors.touching_pairs``) [s];
-* ns per particle-step of LSMVerlet;
+* ns per particle-step of LSMVerlet (RotationalVerlet for the rotating rock);
 * peak traced bytes per particle: ``tracemalloc`` peak over build + first evaluation
   + steps / N (numpy registers its buffers with tracemalloc, so this counts every
   array, ASE's and the calculator's, and the temporaries of the build and the bond
@@ -26,7 +26,10 @@ first evaluation is a contact scene's), ``grains`` the contact scene of ``bench
 lammps``' ``granular`` (spheres of diameters U[0.85, 0.95] on a cubic grid of
 spacing 0.9, Friction, gravity, a floor; dt 0.002): its first evaluation builds the
 pair list and the contact history, and its steps compact the grains (contacts made
-and lost, lists rebuilt).
+and lost, lists rebuilt); ``rock`` the FCC lattice with ElasticBond + Friction (every
+touching pair, bonded ones included, is in the contact list: the Lattice Solid Model's
+rock) and ``rock_rot`` with RotationalBond + RotationalFriction under RotationalVerlet
+(ESyS-Particle's rotating rock), both at thermal speeds 0.002, dt 0.05.
 """
 import json
 import os
@@ -41,12 +44,36 @@ SIZES = {   # nominal N -> builder arguments
             1e6: (63, 63, 63), 1e7: (136, 136, 136)},
     "pack": {1e3: (12.0,), 1e4: (26.0,), 1e5: (55.0,), 1e6: (118.0,)},
     "grains": {1e3: (10,), 1e4: (22,), 1e5: (46,), 1e6: (100,), 1e7: (215,)},
+    "rock": {1e3: (6, 6, 7), 1e4: (14, 14, 14), 1e5: (29, 29, 29),
+             1e6: (63, 63, 63)},
+    "rock_rot": {1e3: (6, 6, 7), 1e4: (14, 14, 14), 1e5: (29, 29, 29),
+                 1e6: (63, 63, 63)},
 }
 LABELS = {"tri": "2D triangular, bonded", "fcc": "3D FCC, bonded",
           "pack": "3D random packing (build)",
-          "grains": "3D grains, Friction (contacts)"}
+          "grains": "3D grains, Friction (contacts)",
+          "rock": "3D rock: FCC, ElasticBond + Friction",
+          "rock_rot": "3D rock, rotating: RotationalBond + RotationalFriction"}
 #: the 3D scenes (``--max-3d``)
-SCENES_3D = ("fcc", "pack", "grains")
+SCENES_3D = ("fcc", "pack", "grains", "rock", "rock_rot")
+#: the bonded rocks (sizes to 1e6 by default: at 1e7 a rock needs 13-33 GB)
+ROCKS = ("rock", "rock_rot")
+
+
+def _effects(scene):
+    """The bonded scenes' effects: ElasticBond (k = 1, breaking at r_cut = 1.05) for
+    the lattices; a rock adds frictional contacts between every touching pair (its
+    bonded ones too: a pair becomes a contact where its bond breaks), the rotating
+    rock ESyS-Particle's RotationalBond + RotationalFriction (unbreakable bonds)."""
+    import ase_lsm as lsm
+    E = lsm.effects
+    if scene == "rock_rot":
+        return [E.RotationalBond(kn=1.0, ks=0.4, kb=0.05, kt=0.05),
+                E.RotationalFriction(k_n=1.0, k_s=0.3, mu_s=0.5, mu_d=0.5)]
+    eff = [E.ElasticBond(k=1.0, r_cut=1.05)]
+    if scene == "rock":
+        eff.append(E.Friction(k_n=1.0, k_s=0.3, mu_s=0.5, mu_d=0.5))
+    return eff
 
 
 def _child(scene, nominal):
@@ -61,9 +88,12 @@ def _child(scene, nominal):
         import ase_lsm.calculator as calculator
         calculator.touching_pairs = touching_pairs
     # warm numba on a tiny scene so compilation is not timed
-    w = lsm.lattice.triangular(6, 6) if scene != "fcc" else lsm.lattice.fcc(2, 2, 2)
-    w.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=1.05)])
-    lsm.md.LSMVerlet(w, timestep=0.05).run(2)
+    w = lsm.lattice.fcc(2, 2, 2) if scene in ("fcc",) + ROCKS \
+        else lsm.lattice.triangular(6, 6)
+    if scene == "rock_rot":
+        lsm.lattice.add_rotation(w)
+    w.calc = lsm.LatticeSolid(_effects(scene))
+    _dynamics(scene, w).run(2)
     from ase_lsm.state.neighbors import geometry_of
     touching_pairs(w.positions, w.arrays["radius"], *geometry_of(w), 0.01)
     if scene == "pack":
@@ -78,8 +108,10 @@ def _child(scene, nominal):
     t0 = time.perf_counter()
     if scene == "tri":
         atoms = lsm.lattice.triangular(*args)
-    elif scene == "fcc":
+    elif scene in ("fcc",) + ROCKS:
         atoms = lsm.lattice.fcc(*args)
+        if scene == "rock_rot":
+            lsm.lattice.add_rotation(atoms)
     elif scene == "grains":
         atoms, dt, _ = scenes.build("granular", args[0])
     else:
@@ -102,7 +134,7 @@ def _child(scene, nominal):
         out["bond_search"] = time.perf_counter() - t0
         out["pairs"] = len(pairs)
         del pairs
-        atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=1.05)])
+        atoms.calc = lsm.LatticeSolid(_effects(scene))
         p = np.random.default_rng(0).normal(0.0, 0.002, (n, 3))
         if scene == "tri":
             p[:, 2] = 0.0
@@ -110,14 +142,21 @@ def _child(scene, nominal):
         t0 = time.perf_counter()
         atoms.get_forces()
         out["first_eval"] = time.perf_counter() - t0
-        out["steps"], out["ns_per_particle_step"] = _steps(lsm.md.LSMVerlet(
-            atoms, timestep=0.05), n)
+        out["steps"], out["ns_per_particle_step"] = _steps(_dynamics(scene, atoms),
+                                                            n)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     out["traced_bytes_per_particle"] = peak / n
     out["rss_bytes_per_particle"] = (rss - rss0) / n
     print("RESULT " + json.dumps(out), flush=True)
+
+
+def _dynamics(scene, atoms):
+    """The scene's integrator at dt 0.05 (RotationalVerlet for the rotating rock)."""
+    import ase_lsm as lsm
+    cls = lsm.md.RotationalVerlet if scene == "rock_rot" else lsm.md.LSMVerlet
+    return cls(atoms, timestep=0.05)
 
 
 def _steps(dyn, n):
@@ -165,7 +204,8 @@ def figure(rows, path):
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
     for k, (scene, fmt) in enumerate((("tri", "o-"), ("fcc", "s-"), ("pack", "^--"),
-                                      ("grains", "d-"))):
+                                      ("grains", "d-"), ("rock", "v-"),
+                                      ("rock_rot", "x-"))):
         kw = dict(color=f"C{k}", label=LABELS[scene])   # one colour per scene
         rs = [r for r in rows if r["scene"] == scene]
         if not rs:
@@ -175,7 +215,7 @@ def figure(rows, path):
             ax[0].loglog(n, [r["ns_per_particle_step"] for r in rs], fmt, **kw)
         ax[1].semilogx(n, [r["traced_bytes_per_particle"] for r in rs], fmt, **kw)
     ax[0].set_xlabel("particles N")
-    ax[0].set_ylabel("ns per particle-step (LSMVerlet)")
+    ax[0].set_ylabel("ns per particle-step")
     ax[0].axhline(60, color="grey", lw=0.8, ls=":")
     ax[0].legend(fontsize=8)
     ax[1].set_xlabel("particles N")
@@ -231,12 +271,14 @@ def run(args):
 
 def add_parser(sub):
     p = sub.add_parser("scale", help="build / first evaluation / step / memory vs N")
-    p.add_argument("--scenes", nargs="+", default=["tri", "fcc", "pack", "grains"],
+    p.add_argument("--scenes", nargs="+",
+                   default=["tri", "fcc", "pack", "grains", "rock", "rock_rot"],
                    choices=list(SIZES))
     p.add_argument("--max", type=float, default=1e7, help="largest nominal N")
     p.add_argument("--max-3d", type=float, default=1e7,
                    help="largest nominal N of the 3D scenes (FCC and the grains "
-                   "have sizes up to 1e7: ~8-9 GB; the random packing up to 1e6)")
+                   "have sizes up to 1e7: ~8-9 GB; the random packing and the "
+                   "rocks up to 1e6)")
     p.add_argument("--proposed-bond-search", action="store_true",
                    help="make the calculator use state.neighbors.touching_pairs "
                    "(the change proposed for calculator.py) in the measured runs")
