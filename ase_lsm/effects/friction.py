@@ -23,8 +23,9 @@ from ..state.contacts import ContactTable
 
 class FrictionRuntime(PairRuntime):
     """Contact history of this law's pairs: ``table`` (a
-    :class:`~ase_lsm.state.contacts.ContactTable` over the pair-list rows; committed
-    ``ft, d0, slip, active``, staged ``new_*``), pair-keyed by global id pair, and the
+    :class:`~ase_lsm.state.contacts.ContactTable` over the pair-list rows, in slots
+    of the touching ones; committed ``ft, d0, slip, active``, staged ``new_*``),
+    pair-keyed by global id pair, and the
     global ``energy_dissipated`` (slip work and the springs of lost contacts)."""
 
     def __init__(self, effect):
@@ -49,6 +50,18 @@ class FrictionRuntime(PairRuntime):
             self._todo = np.empty(max(npairs, 16), dtype=np.int32)
         return self._todo
 
+    def run_loop(self, call):
+        """``call(*history)``: the contact loop on the table's slots
+        (``ContactTable.loop_arrays``), called again with longer columns while it
+        finds them too short (-2; rare: the contacts that start between rebuilds
+        outgrew the room the last rebuild left)."""
+        c = self.table
+        while True:
+            out = call(*c.loop_arrays())
+            if out[2] != -2:
+                return out
+            c.grow(int(c.count[1]))
+
     def rotations(self, ctx):
         """Each row's rotation since the committed step (unit quaternions, rows x 4):
         the integrator's (``ctx.dq``), or computed once per evaluation into a buffer
@@ -62,24 +75,27 @@ class FrictionRuntime(PairRuntime):
 
     def evaluate(self, ctx):
         nl = ctx.nlist
-        c = self.table
         law = self.effect
         if law.rotational:
-            e, e_diss, bad = rot_friction_loop(
-                ctx.x, self.rotations(ctx), ctx.radius, nl.pi, nl.pj, ctx.pb, self.mask,
-                nl.npairs, ctx.intact, law.k_n, law.k_s, law.mu_s, law.mu_d, ctx.box,
-                ctx.per, c.ft, c.d0, c.slip, c.active, c.new_ft, c.new_d0,
-                c.new_slip, c.new_active, ctx.f, ctx.tq, ctx.e_atom,
-                ctx.want_e_atom, ctx.vir, ctx.want_vir, ctx.n_local,
-                self.scratch(nl.npairs), ctx.want_energy, ctx.at_committed)
+            dq = self.rotations(ctx)
+
+            def call(*hist):
+                return rot_friction_loop(
+                    ctx.x, dq, ctx.radius, nl.pi, nl.pj, ctx.pb, self.mask,
+                    nl.npairs, ctx.intact, law.k_n, law.k_s, law.mu_s, law.mu_d,
+                    ctx.box, ctx.per, *hist, ctx.f, ctx.tq, ctx.e_atom,
+                    ctx.want_e_atom, ctx.vir, ctx.want_vir, ctx.n_local,
+                    self.scratch(nl.npairs), ctx.want_energy, ctx.at_committed)
         else:
-            e, e_diss, bad = friction_loop(
-                ctx.x, ctx.radius, nl.pi, nl.pj, ctx.pb, self.mask, nl.npairs,
-                ctx.intact, law.k_n, law.k_s, law.mu_s, law.mu_d, ctx.box, ctx.per,
-                c.ft, c.d0, c.slip, c.active, c.new_ft, c.new_d0, c.new_slip,
-                c.new_active, ctx.f, ctx.e_atom, ctx.want_e_atom, ctx.vir,
-                ctx.want_vir, ctx.n_local, self.scratch(nl.npairs), ctx.want_energy,
-                ctx.at_committed)
+            def call(*hist):
+                return friction_loop(
+                    ctx.x, ctx.radius, nl.pi, nl.pj, ctx.pb, self.mask, nl.npairs,
+                    ctx.intact, law.k_n, law.k_s, law.mu_s, law.mu_d, ctx.box,
+                    ctx.per, *hist, ctx.f, ctx.e_atom, ctx.want_e_atom, ctx.vir,
+                    ctx.want_vir, ctx.n_local, self.scratch(nl.npairs),
+                    ctx.want_energy, ctx.at_committed)
+        e, e_diss, bad = self.run_loop(call)
+        c = self.table
         c.stage(e_diss)
         self.check_bad(ctx, bad)
         return e

@@ -59,12 +59,15 @@ class HertzMindlinRuntime(FrictionRuntime):
         dq = self.rotations(ctx) if e.rotational else NO_ROTATION
         tq = ctx.tq if e.rotational else ctx.f
         loop = frictional_kernel(ctx.want_energy, ctx.want_e_atom, ctx.want_vir)
-        en, e_diss, bad = loop(
-            HERTZ_MINDLIN, self.p, e.mu_s, e.mu_d, ctx.x, dq, ctx.radius,
-            nl.pi, nl.pj, ctx.pb, self.mask, nl.npairs, ctx.intact, ctx.box, ctx.per,
-            c.ft, c.d0, c.slip, c.active, c.new_ft, c.new_d0, c.new_slip, c.new_active,
-            ctx.f, tq, ctx.e_atom, ctx.want_e_atom, ctx.vir, ctx.want_vir, ctx.n_local,
-            e.rotational, self.scratch(nl.npairs), ctx.want_energy, ctx.at_committed)
+
+        def call(*hist):
+            return loop(
+                HERTZ_MINDLIN, self.p, e.mu_s, e.mu_d, ctx.x, dq, ctx.radius,
+                nl.pi, nl.pj, ctx.pb, self.mask, nl.npairs, ctx.intact, ctx.box,
+                ctx.per, *hist, ctx.f, tq, ctx.e_atom, ctx.want_e_atom, ctx.vir,
+                ctx.want_vir, ctx.n_local, e.rotational, self.scratch(nl.npairs),
+                ctx.want_energy, ctx.at_committed)
+        en, e_diss, bad = self.run_loop(call)
         c.stage(e_diss)
         self.check_bad(ctx, bad)
         return en

@@ -125,7 +125,7 @@ def _make_frictional_loop(tally):
     tallies (a closure constant: compiled away, as ``bond_loop._make_bond_loop``)."""
     @njit(cache=True)
     def loop(law, p, mu_s, mu_d, x, dq, radius, pi, pj, pb, sel,
-             npairs, intact, box, per, ft, d0, slip, active, new_ft,
+             npairs, intact, box, per, slot, count, ft, d0, slip, active, new_ft,
              new_d0, new_slip, new_active, f, tq, e_atom, want_e_atom, vir,
              want_vir, n_local, rotational, todo, want_e=True, committed=False):
         """A contact law with a Coulomb-capped incremental shear spring.
@@ -146,6 +146,15 @@ def _make_frictional_loop(tally):
         turning of the spring into the tangent plane and by the Coulomb cap (which,
         applied again, move it at round-off), and dissipates nothing. Such an
         evaluation gives the forces of the committed one bit for bit.
+
+        History is in slots (``state/contacts.py``): row k's is slot ``slot[k]`` of
+        the columns ``ft, d0, slip, active`` (committed) and ``new_*`` (staged), 0
+        if it has none (slot 0 stays zero and inactive: reading it is reading "no
+        history"). A row that starts touching without a slot gets the next free one,
+        ``count[0]``. If the columns are too short for the rows that may need one,
+        the loop returns ``bad_pair = -2`` before it writes anything but flags it
+        writes the same again, with the number asked for in ``count[1]``: the
+        caller grows the columns (``ContactTable.grow``) and calls again.
         Returns (elastic energy, energy dissipated, bad_pair).
         """
         e_tot = 0.0
@@ -159,6 +168,7 @@ def _make_frictional_loop(tally):
         # of a skin list do not touch; deciding that with a branch per row costs a
         # misprediction each time (measured: the branch-free test takes half the time).
         nw = 0
+        nneed = 0
         # rows as unsigned ints: numba then omits its negative-index wraparound on
         # every array access (~10% of the bond loop, measured)
         nloc = np.uint64(n_local)
@@ -177,9 +187,8 @@ def _make_frictional_loop(tally):
         # row, most of them not touching (3.80 against 3.62 ms for the rotating bench
         # scene's loop, 149k rows, measured).
         for k in range(npairs):
-            stale = new_active[k]
-            new_active[k] = False
-            new_slip[k] = False
+            hs = slot[k]
+            stale = new_active[hs]
             # a row joined by an intact bond, or of another law, has no contact: a
             # branch, but a predictable one (in a bonded sample nearly every row is
             # bonded, in a granular one none), and it spares those rows the
@@ -189,11 +198,15 @@ def _make_frictional_loop(tally):
                 b = pb[k]
                 if b >= 0 and intact[b]:
                     if stale:        # (a bond broken only in a discarded evaluation)
-                        _clear_row(new_ft, k)
+                        _clear_row(new_ft, hs)
+                        new_active[hs] = False
+                        new_slip[hs] = False
                     continue
             if not sel[k]:
                 if stale:
-                    _clear_row(new_ft, k)
+                    _clear_row(new_ft, hs)
+                    new_active[hs] = False
+                    new_slip[hs] = False
                 continue
             i = np.uint64(pi[k])
             j = np.uint64(pj[k])
@@ -202,11 +215,16 @@ def _make_frictional_loop(tally):
             # not (r2 >= rs^2), so that a NaN separation reaches pass 2 and its forces
             near = not (dx * dx + dy * dy + dz * dz >= rs * rs)
             todo[nw] = k
-            nw += near | active[k] | stale
+            nw += near | active[hs] | stale
+            nneed += near & (hs == 0)
+        if count[0] + nneed > ft.shape[0]:
+            count[1] = nneed        # (pass 1 wrote nothing it will not write again)
+            return 0.0, 0.0, -2
         # Pass 2: the contact law on those rows, in row order (the same operations in
         # the same order as one loop over every row)
         for t in range(nw):
             k = todo[t]
+            hs = slot[k]
             i = np.uint64(pi[k])
             j = np.uint64(pj[k])
             w = 1.0 if (serial or (i < nloc and j < nloc)) else 0.5
@@ -214,20 +232,33 @@ def _make_frictional_loop(tally):
             r2 = dx * dx + dy * dy + dz * dz
             rs = radius[i] + radius[j]
             if r2 >= rs * rs:
-                _clear_row(new_ft, k)
-                if active[k]:
+                _clear_row(new_ft, hs)
+                new_active[hs] = False
+                new_slip[hs] = False
+                if active[hs]:
                     # contact lost: the spring's energy at the committed step is lost
-                    r_c = np.sqrt(d0[k, 0] ** 2 + d0[k, 1] ** 2 + d0[k, 2] ** 2)
+                    r_c = np.sqrt(d0[hs, 0] ** 2 + d0[hs, 1] ** 2 + d0[hs, 2] ** 2)
                     if r_c < rs:
                         _, _, kt_c = builtin_law(law, r_c, radius[i], radius[j], p)
                         if kt_c > 0.0:
-                            e_diss += w * 0.5 * (ft[k, 0] ** 2 + ft[k, 1] ** 2
-                                                 + ft[k, 2] ** 2) / kt_c
+                            e_diss += w * 0.5 * (ft[hs, 0] ** 2 + ft[hs, 1] ** 2
+                                                 + ft[hs, 2] ** 2) / kt_c
                 continue
             if r2 == 0.0:
-                _clear_row(new_ft, k)
+                _clear_row(new_ft, hs)
+                new_active[hs] = False
+                new_slip[hs] = False
                 bad = k
                 continue
+            if hs == 0:
+                # a new contact without a slot: the next free one, no history yet
+                hs = count[0]
+                count[0] = hs + 1
+                slot[k] = hs
+                active[hs] = False
+                slip[hs] = False
+                _clear_row(ft, hs)
+                _clear_row(d0, hs)
             r = np.sqrt(r2)
             inv_r = 1.0 / r         # (one division, not three: off the critical path)
             nx = dx * inv_r
@@ -246,15 +277,15 @@ def _make_frictional_loop(tally):
             uyt = 0.0
             uzt = 0.0
             mag0_sq = 0.0
-            kept = committed and active[k]
+            kept = committed and active[hs]
             if kept:
-                tx = ft[k, 0]
-                ty = ft[k, 1]
-                tz = ft[k, 2]
-            elif active[k]:
-                ox = ft[k, 0]
-                oy = ft[k, 1]
-                oz = ft[k, 2]
+                tx = ft[hs, 0]
+                ty = ft[hs, 1]
+                tz = ft[hs, 2]
+            elif active[hs]:
+                ox = ft[hs, 0]
+                oy = ft[hs, 1]
+                oz = ft[hs, 2]
                 # (squared magnitudes and one square root of their ratio: a shorter
                 # chain of dependent square roots and divisions per contact)
                 mag0_sq = ox * ox + oy * oy + oz * oz
@@ -271,9 +302,9 @@ def _make_frictional_loop(tally):
                 ox_r = tx
                 oy_r = ty
                 oz_r = tz
-                ux = dx - d0[k, 0]
-                uy = dy - d0[k, 1]
-                uz = dz - d0[k, 2]
+                ux = dx - d0[hs, 0]
+                uy = dy - d0[hs, 1]
+                uz = dz - d0[hs, 2]
                 if rotational:
                     # rotation of the material points at the contact since the committed
                     # step, about the mean lever: ((Q - I) l0 - (Q^T - I) l) / 2 per
@@ -281,9 +312,9 @@ def _make_frictional_loop(tally):
                     # phi x (l0 + l)/2, matching velocity Verlet's trapezoidal kicks)
                     # with l0 = c d0, l = c d (c = R_i / (R_i + R_j) for i,
                     # -R_j / (R_i + R_j) for j): c x turned_levers(d0 + d, d0 - d)
-                    sx = d0[k, 0] + dx
-                    sy = d0[k, 1] + dy
-                    sz = d0[k, 2] + dz
+                    sx = d0[hs, 0] + dx
+                    sy = d0[hs, 1] + dy
+                    sz = d0[hs, 2] + dz
                     ex = -ux
                     ey = -uy
                     ez = -uz
@@ -307,8 +338,8 @@ def _make_frictional_loop(tally):
             # the Coulomb test on squares (fn >= 0 while touching): the magnitude's
             # square root only for a slipping contact
             mag_sq = tx * tx + ty * ty + tz * tz
-            limit = (mu_d if slip[k] else mu_s) * fn
-            slipping = kept and slip[k]
+            limit = (mu_d if slip[hs] else mu_s) * fn
+            slipping = kept and slip[hs]
             if not kept and mag_sq > limit * limit and mag_sq > 0.0:
                 slipping = True
                 scale = mu_d * fn / np.sqrt(mag_sq)
@@ -324,14 +355,14 @@ def _make_frictional_loop(tally):
                 tx = tx_s
                 ty = ty_s
                 tz = tz_s
-            new_active[k] = True
-            new_slip[k] = slipping
-            new_ft[k, 0] = tx
-            new_ft[k, 1] = ty
-            new_ft[k, 2] = tz
-            new_d0[k, 0] = dx
-            new_d0[k, 1] = dy
-            new_d0[k, 2] = dz
+            new_active[hs] = True
+            new_slip[hs] = slipping
+            new_ft[hs, 0] = tx
+            new_ft[hs, 1] = ty
+            new_ft[hs, 2] = tz
+            new_d0[hs, 0] = dx
+            new_d0[hs, 1] = dy
+            new_d0[hs, 2] = dz
             fx = -fn * nx + tx
             fy = -fn * ny + ty
             fz = -fn * nz + tz

@@ -54,10 +54,8 @@ def test_remap_matches_reference(seed, renumber, ids_kind):
     c.remap(ids, old[:, 0], old[:, 1])            # rows, no history yet
     assert not c.active.any()
     m = len(old)
-    c.ft[:] = rng.normal(size=(m, 3))
-    c.d0[:] = rng.normal(size=(m, 3))
-    c.slip[:] = rng.random(m) < 0.3
-    c.active[:] = rng.random(m) < 0.7
+    c.set_rows(rng.normal(size=(m, 3)), rng.normal(size=(m, 3)),
+               rng.random(m) < 0.3, rng.random(m) < 0.7)
     # the new list: a random subset of all pairs, each in a random orientation
     new = rows[rng.random(len(rows)) < 0.7]
     flip = rng.random(len(new)) < 0.5
@@ -95,10 +93,8 @@ def test_remap_translates_rows_only_when_every_id_is_held_once(monkeypatch):
     c = ContactTable()
     c.remap(ids, rows[:, 0], rows[:, 1])
     m = len(rows)
-    c.ft[:] = rng.normal(size=(m, 3))
-    c.d0[:] = rng.normal(size=(m, 3))
-    c.slip[:] = rng.random(m) < 0.3
-    c.active[:] = rng.random(m) < 0.7
+    c.set_rows(rng.normal(size=(m, 3)), rng.normal(size=(m, 3)),
+               rng.random(m) < 0.3, rng.random(m) < 0.7)
     trusted.clear()
     for dup in (False, True):
         keep = np.flatnonzero(rng.random(n) < 0.8)          # some particles left
@@ -160,10 +156,8 @@ def test_canonical_rows_of_derived_and_installed_keys_agree():
     c = ContactTable()
     c.remap(ids, pi, pj)
     m = len(pi)
-    c.ft[:] = rng.normal(size=(m, 3))
-    c.d0[:] = rng.normal(size=(m, 3))
-    c.slip[:] = rng.random(m) < 0.3
-    c.active[:] = rng.random(m) < 0.6
+    c.set_rows(rng.normal(size=(m, 3)), rng.normal(size=(m, 3)),
+               rng.random(m) < 0.3, rng.random(m) < 0.6)
     got = c.canonical_rows()
     act = np.flatnonzero(c.active)
     a, b = ids[pi[act]], ids[pj[act]]
@@ -210,14 +204,13 @@ def test_consecutive_remaps_reuse_buffers_without_aliasing():
     c = ContactTable()
     rows = pool[rng.random(len(pool)) < 0.7]
     c.remap(ids, rows[:, 0], rows[:, 1])
-    views = []
+    reused = []
     for step in range(6):
-        m = len(c.ft)
-        # an evaluation's proposals, committed
-        c.new_ft[:] = rng.normal(size=(m, 3))
-        c.new_d0[:] = rng.normal(size=(m, 3))
-        c.new_slip[:] = rng.random(m) < 0.3
-        c.new_active[:] = rng.random(m) < 0.7
+        m = len(c)
+        # an evaluation's proposals (every row with a slot of its own), committed
+        c.set_rows(c.ft, c.d0, c.slip, c.active)
+        c.set_rows(rng.normal(size=(m, 3)), rng.normal(size=(m, 3)),
+                   rng.random(m) < 0.3, rng.random(m) < 0.7, staged=True)
         c.commit()
         saved = c.stash()
         before = {k: getattr(c, k).copy() for k in ("ft", "d0", "slip", "active")}
@@ -225,19 +218,23 @@ def test_consecutive_remaps_reuse_buffers_without_aliasing():
         want = reference(c.keys, c.sign, c.ft, c.d0, c.slip, c.active,
                          ids[rows[:, 0]], ids[rows[:, 1]])
         assert want["active"].sum() > 100
+        staged = c.h_new_ft
         c.remap(ids, rows[:, 0], rows[:, 1])
         for name in ("ft", "d0", "slip", "active"):
             np.testing.assert_array_equal(getattr(c, name), want[name], err_msg=name)
-        views.append(c.ft.base is not None)
-        assert not np.shares_memory(c.ft, c.new_ft)
+        # the carried history went into the staged columns (no new memory), and
+        # only the touching rows have slots
+        reused.append(c.h_ft is staged)
+        assert not np.shares_memory(c.h_ft, c.h_new_ft)
+        assert int(c.count[0]) == want["active"].sum() + 1
         if step == 2:           # a peek that rebuilt and evaluated: put back
-            c.new_ft[:] = 7.0   # what was stashed (the staged columns reuse the
-            c.new_active[:] = True      # buffers the committed ones were in)
+            c.h_new_ft[:] = 7.0     # what was stashed (the staged columns reuse
+            c.h_new_active[:] = True    # the buffers the committed ones were in)
             c.unstash(saved)
             for k, v in before.items():
                 np.testing.assert_array_equal(getattr(c, k), v, err_msg=k)
             c.remap(ids, rows[:, 0], rows[:, 1])
-    assert all(views)
+    assert all(reused)
 
 
 def _canonical(pairs, key):
@@ -269,27 +266,35 @@ def test_merged_remap_equals_the_bucketed_one_on_canonical_lists(seed):
     oi, oj = _canonical(old, key)
     ni, nj = _canonical(new, key)
     m = len(oi)
-    ft, d0 = rng.normal(size=(m, 3)), rng.normal(size=(m, 3))
-    slip, act = rng.random(m) < 0.5, rng.random(m) < 0.7
+    # the old history in slots 1..m (slot 0: none), in a shuffled order
+    old_slot = (rng.permutation(m) + 1).astype(np.int32)
+    ft, d0 = np.zeros((m + 1, 3)), np.zeros((m + 1, 3))
+    slip, act = np.zeros(m + 1, bool), np.zeros(m + 1, bool)
+    ft[1:], d0[1:] = rng.normal(size=(m, 3)), rng.normal(size=(m, 3))
+    slip[1:], act[1:] = rng.random(m) < 0.5, rng.random(m) < 0.7
+    old = (old_slot, ft, d0, slip, act)
 
     def out():
-        k = len(ni)
-        return (np.full((k, 3), 7.0), np.full((k, 3), 7.0), np.ones(k, bool),
-                np.ones(k, bool))
+        k = len(ni) + 1
+        return (np.full(k - 1, -5, np.int32), np.array([1, 0]), np.full((k, 3), 7.0),
+                np.full((k, 3), 7.0), np.ones(k, bool), np.ones(k, bool))
     a, b = out(), out()
-    found = remap_history_merged(oi, oj, ft, d0, slip, act, key, ni, nj, *a)
-    assert found == remap_history_rows(oi, oj, ft, d0, slip, act, n, ni, nj, *b)
-    assert found >= 0
-    for x, y in zip(a, b):
-        assert np.array_equal(x, y)
+    found = remap_history_merged(oi, oj, *old, key, ni, nj, *a)
+    assert found == remap_history_rows(oi, oj, *old, n, ni, nj, *b)
+    assert found >= 0 and a[1][0] == found + 1
+    # the same slots (consecutive in row order, 0 where no history) and columns
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    assert np.all((a[0] == 0) | (a[0] >= 1)) and np.count_nonzero(a[0]) == found
+    h = found + 1
+    for x, y in zip(a[2:], b[2:]):
+        assert np.array_equal(x[1:h], y[1:h])
     # out of order (old or new list), or an old row naming no particle: refused
     perm = np.roll(np.arange(m), 1)
-    assert remap_history_merged(oi[perm], oj[perm], ft, d0, slip, act, key, ni, nj,
-                                *out()) == -1
+    assert remap_history_merged(oi[perm], oj[perm], old_slot[perm], *old[1:], key,
+                                ni, nj, *out()) == -1
     perm = np.roll(np.arange(len(ni)), 1)
-    assert remap_history_merged(oi, oj, ft, d0, slip, act, key, ni[perm], nj[perm],
+    assert remap_history_merged(oi, oj, *old, key, ni[perm], nj[perm],
                                 *out()) == -1
     gone = oi.copy()
     gone[m // 2] = -1
-    assert remap_history_merged(gone, oj, ft, d0, slip, act, key, ni, nj,
-                                *out()) == -1
+    assert remap_history_merged(gone, oj, *old, key, ni, nj, *out()) == -1
