@@ -20,10 +20,10 @@ normal from i to j:
   actually transfer), so E_kin + E_elastic + E_dissipated closes to O(dt^2);
 * forces: ``+Ft`` on i, ``-Ft`` on j, energy ``|Ft|^2 / 2 k_s``.
 
-History per contact, in slots (``slot[k]``: row k's, 0 for none; committed, read
-only): ``ft`` (3,), ``d0`` (3,), ``slip``, ``active``. The kernel writes the
-proposals of this evaluation into the ``new_*`` columns (a new contact takes the next
-free slot, ``count[0]``); the calculator commits them once per step.
+History per contact, in slots (``slot[k]``: row k's, 0 where it was not touching;
+committed, read only): ``ft`` (3,), ``d0`` (3,), ``slip``. The kernel stages the
+proposals of this evaluation into the ``new_*`` columns, densely in row order
+(``new_slot``); the calculator commits them once per step.
 
 The loop itself is ``law_loop.frictional_loop`` with its linear law (one frictional
 loop for every contact law with a shear spring: HertzMindlin runs the same one).
@@ -37,9 +37,9 @@ NO_ROTATION = np.zeros((0, 4))
 
 
 def friction_loop(x, radius, pi, pj, pb, law, npairs, intact, kn, ks, mu_s, mu_d,
-                  box, per, slot, count, ft, d0, slip, active, new_ft, new_d0,
-                  new_slip, new_active, f, e_atom, want_e_atom, vir, want_vir, n_local,
-                  todo, want_e=True, committed=False):
+                  box, per, slot, new_slot, count, ft, d0, slip, new_ft, new_d0,
+                  new_slip, f, e_atom, want_e_atom, vir, want_vir, n_local, todo,
+                  want_e=True, committed=False):
     """Returns (elastic energy, energy dissipated by slip, bad_pair; -2: the
     history columns are too short, see ``law_loop``).
 
@@ -49,17 +49,15 @@ def friction_loop(x, radius, pi, pj, pb, law, npairs, intact, kn, ks, mu_s, mu_d
     """
     loop = frictional_kernel(want_e, want_e_atom, want_vir)
     return loop(LINEAR, np.array([kn, ks]), mu_s, mu_d, x, NO_ROTATION, radius, pi, pj,
-                pb, law, npairs, intact, box, per, slot, count, ft, d0, slip, active,
-                new_ft,
-                new_d0, new_slip, new_active, f, f, e_atom, want_e_atom, vir,
+                pb, law, npairs, intact, box, per, slot, new_slot, count, ft, d0, slip,
+                new_ft, new_d0, new_slip, f, f, e_atom, want_e_atom, vir,
                 want_vir, n_local, False, todo, want_e, committed)
 
 
 def rot_friction_loop(x, dq, radius, pi, pj, pb, law, npairs, intact, kn, ks,
-                      mu_s, mu_d, box, per, slot, count, ft, d0, slip, active,
-                      new_ft, new_d0, new_slip, new_active, f, tq, e_atom,
-                      want_e_atom, vir, want_vir, n_local, todo, want_e=True,
-                      committed=False):
+                      mu_s, mu_d, box, per, slot, new_slot, count, ft, d0, slip,
+                      new_ft, new_d0, new_slip, f, tq, e_atom, want_e_atom, vir,
+                      want_vir, n_local, todo, want_e=True, committed=False):
     """:func:`friction_loop` with particle rotation (ESyS RotFriction).
 
     The tangential relative displacement is that of the two material points at the
@@ -76,7 +74,6 @@ def rot_friction_loop(x, dq, radius, pi, pj, pb, law, npairs, intact, kn, ks,
     """
     loop = frictional_kernel(want_e, want_e_atom, want_vir)
     return loop(LINEAR, np.array([kn, ks]), mu_s, mu_d, x, dq, radius, pi, pj,
-                pb, law, npairs, intact, box, per, slot, count, ft, d0, slip, active,
-                new_ft,
-                new_d0, new_slip, new_active, f, tq, e_atom, want_e_atom, vir,
+                pb, law, npairs, intact, box, per, slot, new_slot, count, ft, d0, slip,
+                new_ft, new_d0, new_slip, f, tq, e_atom, want_e_atom, vir,
                 want_vir, n_local, True, todo, want_e, committed)

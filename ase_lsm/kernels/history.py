@@ -7,11 +7,11 @@ probing, capacity a power of two >= 2 x the active rows), instead of sorting the
 old keys and binary-searching them: one pass over each list, no temporaries of the
 lists' size beyond the table.
 
-History lives in *slots*, not pair rows (``state/contacts.py``): ``slot[m]`` is row
-m's index into the history columns, 0 (a row kept zero and inactive) where the row
-has none. A remap gives the new rows that find their history consecutive slots
-from ``count[0]`` on, in row order, and slot 0 to the others (``new_slot``), so
-that the columns hold only touching pairs.
+History lives in *slots*, not pair rows (``state/contacts.py``): ``slot[m]`` is
+row m's index into the columns ``ft, d0, slip``, 0 where the row has no contact (a
+row is active exactly where its slot is not 0). A remap gives the new rows that find
+their history consecutive slots from ``count[0]`` on, in row order, and slot 0 to
+the others (``new_slot``), so that the columns hold the touching pairs densely.
 """
 import numpy as np
 from numba import njit
@@ -42,43 +42,43 @@ def _key(m, id_i, id_j):
 
 
 @njit(cache=True, inline="always")
-def _carry(t, m, sg, old_sg, ft, d0, slip, new_slot, count, new_ft, new_d0,
-           new_slip, new_active):
-    """Old slot t's history into the next free slot, row m's, turned to the new
-    row's orientation (``old_sg * sg``: the rows' orientation signs)."""
+def _carry(t, m, sg, old_sg, old_slot, ft, d0, slip, new_slot, count, new_ft, new_d0,
+           new_slip):
+    """Old row t's history into new row m, at the next free slot, turned to the
+    new row's orientation (``old_sg * sg``: the rows' orientation signs)."""
     s = count[0]
     count[0] = s + 1
     new_slot[m] = s
+    o = old_slot[t]
     turn = old_sg * sg
     for d in range(3):
-        new_ft[s, d] = ft[t, d] * turn
-        new_d0[s, d] = d0[t, d] * turn
-    new_slip[s] = slip[t]
-    new_active[s] = True
+        new_ft[s, d] = ft[o, d] * turn
+        new_d0[s, d] = d0[o, d] * turn
+    new_slip[s] = slip[o]
 
 
 @njit(cache=True, inline="always")
 def _no_history(m, new_slot):
-    """New row m starts without history (slot 0: zeros, inactive)."""
+    """New row m starts without history (slot 0)."""
     new_slot[m] = 0
 
 
 @njit(cache=True)
-def remap_history(old_keys, old_sign, old_slot, ft, d0, slip, active, id_i, id_j,
-                  new_slot, count, new_ft, new_d0, new_slip, new_active):
+def remap_history(old_keys, old_sign, old_slot, ft, d0, slip, id_i, id_j,
+                  new_slot, count, new_ft, new_d0, new_slip):
     """Attach the old active rows' history to the new rows (given by global ids).
 
-    Old row k's history is in slot ``old_slot[k]`` of ``ft, d0, slip, active``. A
+    Old row k's history is in slot ``old_slot[k]`` of ``ft, d0, slip`` (0: none). A
     new row whose key (lo, hi) was active before gets the next slot (``new_slot``,
     from ``count[0]``) with ``new_ft``, ``new_d0`` turned to the row's orientation
-    (``old_sign * new_sign``, a row's sign being +1 if id_i <= id_j else -1),
-    ``new_slip`` and ``new_active = True``; every other row gets slot 0 (no
-    history). If an old key appears twice (never in a half list), the first active
-    row wins. Returns the number of rows that found their history.
+    (``old_sign * new_sign``, a row's sign being +1 if id_i <= id_j else -1) and
+    ``new_slip``; every other row gets slot 0 (no history). If an old key appears
+    twice (never in a half list), the first active row wins. Returns the number of
+    rows that found their history.
     """
     n_act = 0
     for k in range(old_slot.shape[0]):
-        if active[old_slot[k]]:
+        if old_slot[k] != 0:
             n_act += 1
     cap = 16
     while cap < 2 * n_act:
@@ -87,7 +87,7 @@ def remap_history(old_keys, old_sign, old_slot, ft, d0, slip, active, id_i, id_j
     # slots (row, lo, hi) side by side: one cache line per probe
     table = np.full((cap, 3), _EMPTY, dtype=np.int64)
     for k in range(old_slot.shape[0]):
-        if not active[old_slot[k]]:
+        if old_slot[k] == 0:
             continue
         lo = old_keys[k, 0]
         hi = old_keys[k, 1]
@@ -111,8 +111,8 @@ def remap_history(old_keys, old_sign, old_slot, ft, d0, slip, active, id_i, id_j
             if t == _EMPTY:
                 break
             if table[s, 1] == lo and table[s, 2] == hi:
-                _carry(old_slot[t], m, sg, old_sign[t], ft, d0, slip, new_slot,
-                       count, new_ft, new_d0, new_slip, new_active)
+                _carry(t, m, sg, old_sign[t], old_slot, ft, d0, slip, new_slot,
+                       count, new_ft, new_d0, new_slip)
                 found += 1
                 hit = True
                 break
@@ -123,8 +123,8 @@ def remap_history(old_keys, old_sign, old_slot, ft, d0, slip, active, id_i, id_j
 
 
 @njit(cache=True)
-def remap_history_merged(old_ri, old_rj, old_slot, ft, d0, slip, active, key, pi,
-                         pj, new_slot, count, new_ft, new_d0, new_slip, new_active):
+def remap_history_merged(old_ri, old_rj, old_slot, ft, d0, slip, key, pi,
+                         pj, new_slot, count, new_ft, new_d0, new_slip):
     """:func:`remap_history_rows` for two lists in the canonical order of ``key``
     (``neighbors.canonical_pair_order``, compared by ``neighbors.pair_order_key``;
     the old rows are those of the last list,
@@ -156,10 +156,10 @@ def remap_history_merged(old_ri, old_rj, old_slot, ft, d0, slip, active, key, pi
                 c0, c1, c2, c3 = pair_order_key(old_ri[s], old_rj[s], key)
                 if not order_before(p0, p1, p2, p3, c0, c1, c2, c3):
                     return -1           # the old rows are not in canonical order
-        if (s < n_old and active[old_slot[s]] and c0 == t0 and c1 == t1
-                and c2 == t2 and c3 == t3):
-            _carry(old_slot[s], m, 1.0 if old_ri[s] == pi[m] else -1.0, 1.0, ft, d0,
-                   slip, new_slot, count, new_ft, new_d0, new_slip, new_active)
+        if (s < n_old and old_slot[s] != 0 and c0 == t0 and c1 == t1 and c2 == t2
+                and c3 == t3):
+            _carry(s, m, 1.0 if old_ri[s] == pi[m] else -1.0, 1.0, old_slot, ft, d0,
+                   slip, new_slot, count, new_ft, new_d0, new_slip)
             found += 1
         else:
             _no_history(m, new_slot)
@@ -177,8 +177,8 @@ def remap_history_merged(old_ri, old_rj, old_slot, ft, d0, slip, active, key, pi
 
 
 @njit(cache=True)
-def remap_history_rows(old_ri, old_rj, old_slot, ft, d0, slip, active, n_rows, pi,
-                       pj, new_slot, count, new_ft, new_d0, new_slip, new_active):
+def remap_history_rows(old_ri, old_rj, old_slot, ft, d0, slip, n_rows, pi,
+                       pj, new_slot, count, new_ft, new_d0, new_slip):
     """:func:`remap_history` when the particle rows are those of the old list
     (``old_ri, old_rj``: its local rows): the old active rows are bucketed by their
     lower row (a counting sort, CSR) and each new row (``pi, pj``) scans the bucket
@@ -191,14 +191,14 @@ def remap_history_rows(old_ri, old_rj, old_slot, ft, d0, slip, active, n_rows, p
     start = np.zeros(n_rows + 1, dtype=np.int64)
     n_old = old_slot.shape[0]
     for k in range(n_old):
-        if active[old_slot[k]] and old_ri[k] >= 0 and old_rj[k] >= 0:
+        if old_slot[k] != 0 and old_ri[k] >= 0 and old_rj[k] >= 0:
             start[min(old_ri[k], old_rj[k]) + 1] += 1
     for a in range(n_rows):
         start[a + 1] += start[a]
     fill = start[:n_rows].copy()
     entry = np.empty(start[n_rows], dtype=np.int64)
     for k in range(n_old):
-        if active[old_slot[k]] and old_ri[k] >= 0 and old_rj[k] >= 0:
+        if old_slot[k] != 0 and old_ri[k] >= 0 and old_rj[k] >= 0:
             a = min(old_ri[k], old_rj[k])
             entry[fill[a]] = k
             fill[a] += 1
@@ -210,9 +210,8 @@ def remap_history_rows(old_ri, old_rj, old_slot, ft, d0, slip, active, n_rows, p
         for e in range(start[lo], start[lo + 1]):
             t = entry[e]
             if max(old_ri[t], old_rj[t]) == hi:
-                _carry(old_slot[t], m, 1.0 if old_ri[t] == pi[m] else -1.0, 1.0, ft,
-                       d0, slip, new_slot, count, new_ft, new_d0, new_slip,
-                       new_active)
+                _carry(t, m, 1.0 if old_ri[t] == pi[m] else -1.0, 1.0, old_slot, ft,
+                       d0, slip, new_slot, count, new_ft, new_d0, new_slip)
                 found += 1
                 hit = True
                 break
@@ -222,16 +221,16 @@ def remap_history_rows(old_ri, old_rj, old_slot, ft, d0, slip, active, n_rows, p
 
 
 @njit(cache=True)
-def canonical_history(ri, rj, row_ids, slot, ft, d0, slip, active, lo, hi, ft_out,
-                      d0_out, slip_out):
+def canonical_history(ri, rj, row_ids, slot, ft, d0, slip, lo, hi, ft_out, d0_out,
+                      slip_out):
     """The active rows (rows ``ri, rj`` of particles with ids ``row_ids``, their
-    history in slots ``slot``) in the canonical orientation, lower id -> higher id,
+    vectors in slots ``slot``) in the canonical orientation, lower id -> higher id,
     in row order: ``lo, hi``, ``ft`` and ``d0`` turned (x -1 where the row runs the
     other way), ``slip``. The outputs have one row per active row."""
     c = 0
     for k in range(slot.shape[0]):
         t = slot[k]
-        if not active[t]:
+        if t == 0:
             continue
         a = row_ids[ri[k]]
         b = row_ids[rj[k]]

@@ -125,9 +125,9 @@ def _make_frictional_loop(tally):
     tallies (a closure constant: compiled away, as ``bond_loop._make_bond_loop``)."""
     @njit(cache=True)
     def loop(law, p, mu_s, mu_d, x, dq, radius, pi, pj, pb, sel,
-             npairs, intact, box, per, slot, count, ft, d0, slip, active, new_ft,
-             new_d0, new_slip, new_active, f, tq, e_atom, want_e_atom, vir,
-             want_vir, n_local, rotational, todo, want_e=True, committed=False):
+             npairs, intact, box, per, slot, new_slot, count, ft, d0, slip, new_ft,
+             new_d0, new_slip, f, tq, e_atom, want_e_atom, vir, want_vir, n_local,
+             rotational, todo, want_e=True, committed=False):
         """A contact law with a Coulomb-capped incremental shear spring.
 
         The history algorithm, the objectivity of the turned spring and the slip work
@@ -147,14 +147,16 @@ def _make_frictional_loop(tally):
         applied again, move it at round-off), and dissipates nothing. Such an
         evaluation gives the forces of the committed one bit for bit.
 
-        History is in slots (``state/contacts.py``): row k's is slot ``slot[k]`` of
-        the columns ``ft, d0, slip, active`` (committed) and ``new_*`` (staged), 0
-        if it has none (slot 0 stays zero and inactive: reading it is reading "no
-        history"). A row that starts touching without a slot gets the next free one,
-        ``count[0]``. If the columns are too short for the rows that may need one,
-        the loop returns ``bad_pair = -2`` before it writes anything but flags it
-        writes the same again, with the number asked for in ``count[1]``: the
-        caller grows the columns (``ContactTable.grow``) and calls again.
+        History in slots (``state/contacts.py``): row k's committed contact is slot
+        ``slot[k]`` of ``ft, d0, slip``, 0 if the row was not touching (slot 0 is
+        never read as history). The loop stages every touching row's proposal into
+        the next slot of ``new_ft, new_d0, new_slip`` (1, 2, ... in row order:
+        ``new_slot[k]``, 0 for a row not touching now), so the staged columns, which
+        a commit makes the committed ones, hold the contacts densely and in row order.
+        ``count[0]``: the slots staged + 1. If the staged columns are shorter than
+        the rows that may touch + 1, the loop returns ``bad_pair = -2`` before it
+        writes anything it would not write the same again, with that number in
+        ``count[1]``: the caller grows them (``ContactTable.grow``) and calls again.
         Returns (elastic energy, energy dissipated, bad_pair).
         """
         e_tot = 0.0
@@ -162,13 +164,13 @@ def _make_frictional_loop(tally):
         bad = -1
         px, py, pz = per[0], per[1], per[2]
         lx, ly, lz = box[0], box[1], box[2]
-        # Pass 1, without data-dependent branches: reset the proposals' flags and list
-        # the rows with work (touching, touching at the committed step, or a staged
-        # proposal to zero, below). About half the rows
+        # Pass 1, without data-dependent branches: list the rows with work (touching,
+        # touching at the committed step, or a staged proposal of an earlier
+        # evaluation to withdraw: ``new_slot`` must be 0 wherever the row does not
+        # touch now). About half the rows
         # of a skin list do not touch; deciding that with a branch per row costs a
         # misprediction each time (measured: the branch-free test takes half the time).
         nw = 0
-        nneed = 0
         # rows as unsigned ints: numba then omits its negative-index wraparound on
         # every array access (~10% of the bond loop, measured)
         nloc = np.uint64(n_local)
@@ -179,16 +181,8 @@ def _make_frictional_loop(tally):
         want_e_atom = tally and want_e_atom
         want_vir = tally and want_vir
         bonded = intact.shape[0] > 0    # no bond table: pb is all -1, not read
-        # The proposals hold zeros where not touching (``new_ft`` = 0 where
-        # ``new_active`` is False, as the committed columns), without a write per row:
-        # a row whose proposal was touching at an earlier evaluation (``stale``, read
-        # before it is cleared) joins the rows with work and is zeroed in pass 2 if it
-        # does not touch now. Clearing every row's ``new_ft`` instead wrote 24 B per
-        # row, most of them not touching (3.80 against 3.62 ms for the rotating bench
-        # scene's loop, 149k rows, measured).
         for k in range(npairs):
-            hs = slot[k]
-            stale = new_active[hs]
+            stale = new_slot[k] != 0
             # a row joined by an intact bond, or of another law, has no contact: a
             # branch, but a predictable one (in a bonded sample nearly every row is
             # bonded, in a granular one none), and it spares those rows the
@@ -198,15 +192,11 @@ def _make_frictional_loop(tally):
                 b = pb[k]
                 if b >= 0 and intact[b]:
                     if stale:        # (a bond broken only in a discarded evaluation)
-                        _clear_row(new_ft, hs)
-                        new_active[hs] = False
-                        new_slip[hs] = False
+                        new_slot[k] = 0
                     continue
             if not sel[k]:
                 if stale:
-                    _clear_row(new_ft, hs)
-                    new_active[hs] = False
-                    new_slip[hs] = False
+                    new_slot[k] = 0
                 continue
             i = np.uint64(pi[k])
             j = np.uint64(pj[k])
@@ -215,16 +205,17 @@ def _make_frictional_loop(tally):
             # not (r2 >= rs^2), so that a NaN separation reaches pass 2 and its forces
             near = not (dx * dx + dy * dy + dz * dz >= rs * rs)
             todo[nw] = k
-            nw += near | active[hs] | stale
-            nneed += near & (hs == 0)
-        if count[0] + nneed > ft.shape[0]:
-            count[1] = nneed        # (pass 1 wrote nothing it will not write again)
+            nw += near | (slot[k] != 0) | stale
+        if nw + 1 > new_ft.shape[0]:
+            count[1] = nw + 1       # (pass 1 wrote nothing it will not write again)
             return 0.0, 0.0, -2
         # Pass 2: the contact law on those rows, in row order (the same operations in
         # the same order as one loop over every row)
+        c = np.uint64(1)            # the next staged slot
         for t in range(nw):
             k = todo[t]
-            hs = slot[k]
+            hs = np.uint64(slot[k])
+            active = hs != 0
             i = np.uint64(pi[k])
             j = np.uint64(pj[k])
             w = 1.0 if (serial or (i < nloc and j < nloc)) else 0.5
@@ -232,10 +223,8 @@ def _make_frictional_loop(tally):
             r2 = dx * dx + dy * dy + dz * dz
             rs = radius[i] + radius[j]
             if r2 >= rs * rs:
-                _clear_row(new_ft, hs)
-                new_active[hs] = False
-                new_slip[hs] = False
-                if active[hs]:
+                new_slot[k] = 0
+                if active:
                     # contact lost: the spring's energy at the committed step is lost
                     r_c = np.sqrt(d0[hs, 0] ** 2 + d0[hs, 1] ** 2 + d0[hs, 2] ** 2)
                     if r_c < rs:
@@ -245,20 +234,9 @@ def _make_frictional_loop(tally):
                                                  + ft[hs, 2] ** 2) / kt_c
                 continue
             if r2 == 0.0:
-                _clear_row(new_ft, hs)
-                new_active[hs] = False
-                new_slip[hs] = False
+                new_slot[k] = 0
                 bad = k
                 continue
-            if hs == 0:
-                # a new contact without a slot: the next free one, no history yet
-                hs = count[0]
-                count[0] = hs + 1
-                slot[k] = hs
-                active[hs] = False
-                slip[hs] = False
-                _clear_row(ft, hs)
-                _clear_row(d0, hs)
             r = np.sqrt(r2)
             inv_r = 1.0 / r         # (one division, not three: off the critical path)
             nx = dx * inv_r
@@ -277,12 +255,12 @@ def _make_frictional_loop(tally):
             uyt = 0.0
             uzt = 0.0
             mag0_sq = 0.0
-            kept = committed and active[hs]
+            kept = committed and active
             if kept:
                 tx = ft[hs, 0]
                 ty = ft[hs, 1]
                 tz = ft[hs, 2]
-            elif active[hs]:
+            elif active:
                 ox = ft[hs, 0]
                 oy = ft[hs, 1]
                 oz = ft[hs, 2]
@@ -338,7 +316,7 @@ def _make_frictional_loop(tally):
             # the Coulomb test on squares (fn >= 0 while touching): the magnitude's
             # square root only for a slipping contact
             mag_sq = tx * tx + ty * ty + tz * tz
-            limit = (mu_d if slip[hs] else mu_s) * fn
+            limit = (mu_d if active and slip[hs] else mu_s) * fn
             slipping = kept and slip[hs]
             if not kept and mag_sq > limit * limit and mag_sq > 0.0:
                 slipping = True
@@ -355,14 +333,15 @@ def _make_frictional_loop(tally):
                 tx = tx_s
                 ty = ty_s
                 tz = tz_s
-            new_active[hs] = True
-            new_slip[hs] = slipping
-            new_ft[hs, 0] = tx
-            new_ft[hs, 1] = ty
-            new_ft[hs, 2] = tz
-            new_d0[hs, 0] = dx
-            new_d0[hs, 1] = dy
-            new_d0[hs, 2] = dz
+            new_slot[k] = c
+            new_slip[c] = slipping
+            new_ft[c, 0] = tx
+            new_ft[c, 1] = ty
+            new_ft[c, 2] = tz
+            new_d0[c, 0] = dx
+            new_d0[c, 1] = dy
+            new_d0[c, 2] = dz
+            c += np.uint64(1)
             fx = -fn * nx + tx
             fy = -fn * ny + ty
             fz = -fn * nz + tz
@@ -399,6 +378,7 @@ def _make_frictional_loop(tally):
                 vir[3] += w * dy * fz
                 vir[4] += w * dx * fz
                 vir[5] += w * dx * fy
+        count[0] = c
         return e_tot, e_diss, bad
     return loop
 

@@ -5,23 +5,20 @@ History per contact (committed state, changed only by :meth:`ContactTable.commit
 ``ft``      float64 (3,)  shear spring force on particle i [force]
 ``d0``      float64 (3,)  separation x_j - x_i at the last committed step [length]
 ``slip``    bool          the contact was sliding at the last committed step
-``active``  bool          the pair was touching at the last committed step
 
-History exists only while a pair touches: a separated pair is inactive, so the
-spring starts from zero at the next contact. It is kept in *slots*, not pair rows:
-``slot[k]`` (int32, one per pair row) is row k's slot in the columns, 0 where the
-row has no history (slot 0 stays zero and inactive). A rebuild gives the touching
-rows consecutive slots in row order; a pair that starts touching between rebuilds
-gets the next free slot in the contact loop. So the columns hold the pairs that
-touch, not every row of the list: a skin list has about twice as many rows as
-contacts, and in a bonded rock nearly every row is a bond, which has no contact
-while it is intact (the columns then hold ~100 B per contact instead of per row).
-``ft`` is zero on inactive slots, in the committed columns and in the staged
-``new_*`` ones (``new_ft`` is zero where ``new_active`` is False), which is what
-lets the contact loop skip the rows that neither touch nor touched. When the pair
-list is rebuilt, touching pairs are carried to the new rows by global id pair
-(never by local index). The per-row views :attr:`ContactTable.ft`, ``d0``,
-``slip``, ``active`` (copies) show the history row by row.
+History exists only while a pair touches: a separated pair has none, so the spring
+starts from zero at the next contact. It is kept in *slots*, not pair rows:
+``slot[k]`` (uint32, one per pair row) is row k's slot in the columns, 0 where the row
+was not touching at the committed step (``active`` is ``slot != 0``). The contact
+loop stages each evaluation's contacts into the staged columns densely and in row
+order (``new_slot``), and a commit swaps them in; a rebuild carries the touching
+pairs to the new rows by global id pair (never by local index), again densely in
+row order. So the columns hold the pairs that touch, in the order the loop reads
+them, not every row of the list: a skin list has about twice as many rows as
+contacts, and in a bonded rock nearly every row is a bond, which has no contact while
+it is intact (~100 B per contact for both sets of columns, 8 B per row for the two
+slot maps). The per-row views :attr:`ContactTable.ft`, ``d0``, ``slip``, ``active``
+(copies) show the history row by row.
 """
 import numpy as np
 
@@ -47,16 +44,19 @@ class ContactTable:
     (:attr:`keys`, :attr:`sign`). Only a table installed from canonical rows (a loaded
     state, before its first :meth:`remap`) holds them explicitly.
 
-    Slot columns: committed ``h_ft, h_d0, h_slip, h_active``, staged ``h_new_ft,
-    h_new_d0, h_new_slip, h_new_active`` (the contact loop's arguments, with
-    ``slot`` and ``count``: ``count[0]`` is the first free slot, ``count[1]`` the
-    slots an evaluation asked for when the columns were too short, see :meth:`grow`).
+    Arrays: the slot maps ``slot`` (committed) and ``new_slot`` (staged) per row; the
+    columns ``h_ft, h_d0, h_slip`` (committed) and ``h_new_ft, h_new_d0, h_new_slip``
+    (staged) per slot, slot 0 unused; ``count[0]`` is the slots staged + 1 (after a
+    commit: the committed ones), ``count[1]`` what an evaluation asked for when the
+    staged columns were too short (:meth:`grow`).
     """
 
     def __init__(self):
-        self.slot = np.zeros(0, dtype=np.int32)
+        self.slot = np.zeros(0, dtype=np.uint32)
+        self.new_slot = np.zeros(0, dtype=np.uint32)
         self.count = np.array([1, 0], dtype=np.int64)
-        self._alloc(1)
+        self.h_ft, self.h_d0, self.h_slip = self._columns(1)
+        self.h_new_ft, self.h_new_d0, self.h_new_slip = self._columns(1)
         self._keys = np.zeros((0, 2), dtype=np.int64)
         self._sign = np.zeros(0)
         # local rows of the list the history is attached to, and the ids of the
@@ -65,102 +65,95 @@ class ContactTable:
         self.row_ids = None
         self.e_dissipated = 0.0      # committed frictional dissipation [energy]
         self.staged_diss = 0.0
+        # two slot-map buffers with room to spare: a rebuild writes the new rows'
+        # slots into the one the committed map does not use and clears the other for
+        # staging, so that they are not new memory (fresh pages cost ~1.4 us each at
+        # first touch)
+        self._maps = [None, None]
 
     @staticmethod
     def _columns(cap):
-        """One set of slot columns, slot 0 zero and inactive (the rest uninitialised:
-        written before they are read)."""
-        cols = (np.empty((cap, 3)), np.empty((cap, 3)), np.empty(cap, dtype=np.bool_),
-                np.empty(cap, dtype=np.bool_))
+        """One set of columns (ft, d0, slip) of ``cap`` slots, slot 0 zero (the rest
+        uninitialised: written before they are read)."""
+        cols = (np.empty((cap, 3)), np.empty((cap, 3)), np.empty(cap, dtype=np.bool_))
         for a in cols:
             a[0] = 0
         return cols
 
-    def _alloc(self, cap):
-        self.h_ft, self.h_d0, self.h_slip, self.h_active = self._columns(cap)
-        (self.h_new_ft, self.h_new_d0, self.h_new_slip,
-         self.h_new_active) = self._columns(cap)
+    @staticmethod
+    def _room(n):
+        return int(_ROOM * n) + _ROOM_MIN
 
     @property
     def capacity(self):
-        return len(self.h_active)
+        """Slots the staged columns hold (slot 0 included)."""
+        return len(self.h_new_ft)
 
     def loop_arrays(self):
-        """The contact loop's history arguments: ``slot, count``, the committed and
-        the staged slot columns."""
-        return (self.slot, self.count, self.h_ft, self.h_d0, self.h_slip,
-                self.h_active, self.h_new_ft, self.h_new_d0, self.h_new_slip,
-                self.h_new_active)
+        """The contact loop's history arguments: ``slot, new_slot, count``, the
+        committed columns, the staged ones."""
+        return (self.slot, self.new_slot, self.count, self.h_ft, self.h_d0,
+                self.h_slip, self.h_new_ft, self.h_new_d0, self.h_new_slip)
 
     def grow(self, need):
-        """Room for ``need`` more slots (the contact loop returned -2 for want of
-        them: it stopped before writing anything but flags it rewrites the same);
-        the slots in use keep their numbers and contents."""
-        used = int(self.count[0])
-        cap = int(_ROOM * (used + need)) + _ROOM_MIN
-        if cap <= self.capacity:
-            return
-        for names in (("h_ft", "h_d0", "h_slip", "h_active"),
-                      ("h_new_ft", "h_new_d0", "h_new_slip", "h_new_active")):
-            fresh = self._columns(cap)
-            for name, a in zip(names, fresh):
-                a[:used] = getattr(self, name)[:used]
-                setattr(self, name, a)
+        """Staged columns of at least ``need`` slots (the contact loop returned -2
+        for want of them: it stopped before writing anything it would not write the
+        same again)."""
+        if need > self.capacity:
+            self.h_new_ft, self.h_new_d0, self.h_new_slip = self._columns(
+                self._room(need))
 
-    # per-row views (copies): what a row's history is
-    def _by_row(self, a):
-        return a[self.slot]
+    # per-row views (copies)
+    @property
+    def active(self):
+        """(P,) bool: touching at the committed step."""
+        return self.slot != 0
 
     @property
     def ft(self):
         """(P, 3) committed shear force of every row (zero where inactive)."""
-        return self._by_row(self.h_ft)
+        return np.where(self.active[:, None], self.h_ft[self.slot], 0.0)
 
     @property
     def d0(self):
-        """(P, 3) committed separation of every row (zero where no history)."""
-        return self._by_row(self.h_d0)
+        """(P, 3) committed separation of every row (zero where inactive)."""
+        return np.where(self.active[:, None], self.h_d0[self.slot], 0.0)
 
     @property
     def slip(self):
-        return self._by_row(self.h_slip)
-
-    @property
-    def active(self):
-        return self._by_row(self.h_active)
-
-    @property
-    def new_ft(self):
-        return self._by_row(self.h_new_ft)
+        return self.active & self.h_slip[self.slot]
 
     @property
     def new_active(self):
-        return self._by_row(self.h_new_active)
+        """(P,) bool: touching at the last evaluation (its staged proposal)."""
+        return self.new_slot != 0
+
+    @property
+    def new_ft(self):
+        return np.where(self.new_active[:, None], self.h_new_ft[self.new_slot], 0.0)
 
     def set_rows(self, ft, d0, slip, active, staged=False):
-        """Put per-row history in (tests, and a table made row by row): every row
-        gets a slot of its own (in row order), its history as given; inactive rows
-        get zeros. ``staged``: into the staged columns, over the committed ones'
-        slots (the committed ones must then have a slot for every row)."""
+        """Put per-row history in (tests, a table made row by row): the active rows
+        get slots 1, 2, ... in row order, with their ``ft, d0, slip``; ``staged``:
+        as the staged proposals instead of the committed history."""
         n = len(self.slot)
         active = np.asarray(active, dtype=bool)
+        slot = np.zeros(n, dtype=np.uint32)
+        act = np.flatnonzero(active)
+        slot[act] = np.arange(1, len(act) + 1)
+        cols = self._columns(self._room(len(act) + 1))
+        cols[0][1:len(act) + 1] = np.asarray(ft)[act]
+        cols[1][1:len(act) + 1] = np.asarray(d0)[act]
+        cols[2][1:len(act) + 1] = np.asarray(slip, dtype=bool)[act]
         if staged:
-            if not np.array_equal(self.slot, np.arange(1, n + 1)):
-                raise ValueError("set_rows(staged=True) needs one slot per row: call "
-                                 "set_rows for the committed columns first")
-            cols = (self.h_new_ft, self.h_new_d0, self.h_new_slip, self.h_new_active)
+            self.new_slot = slot
+            self.h_new_ft, self.h_new_d0, self.h_new_slip = cols
         else:
-            self._alloc(n + 1)
-            self.slot = np.arange(1, n + 1, dtype=np.int32)
-            self.count[0] = n + 1
-            for a in (self.h_new_ft, self.h_new_d0, self.h_new_slip,
-                      self.h_new_active):
-                a[1:] = 0
-            cols = (self.h_ft, self.h_d0, self.h_slip, self.h_active)
-        cols[0][1:] = np.where(active[:, None], ft, 0.0)
-        cols[1][1:] = d0
-        cols[2][1:] = np.asarray(slip, dtype=bool) & active
-        cols[3][1:] = active
+            self.slot = slot
+            self.h_ft, self.h_d0, self.h_slip = cols
+            if len(self.new_slot) != n:
+                self.new_slot = np.zeros(n, dtype=np.uint32)
+        self.count[0] = len(act) + 1
 
     @property
     def keys(self):
@@ -191,11 +184,10 @@ class ContactTable:
                    "ft": np.empty((c, 3)), "d0": np.empty((c, 3)),
                    "slip": np.empty(c, dtype=np.bool_)}
             canonical_history(self.rows[:, 0], self.rows[:, 1], self.row_ids,
-                              self.slot, self.h_ft, self.h_d0, self.h_slip,
-                              self.h_active, out["lo"], out["hi"], out["ft"],
-                              out["d0"], out["slip"])
+                              self.slot, self.h_ft, self.h_d0, self.h_slip, out["lo"],
+                              out["hi"], out["ft"], out["d0"], out["slip"])
             return out
-        act = np.flatnonzero(self.active)
+        act = np.flatnonzero(self.slot)
         sg = self._sign[act][:, None]
         keys = self._keys[act]
         sl = self.slot[act]
@@ -211,7 +203,8 @@ class ContactTable:
         n = len(rows["lo"])
         self._keys = np.stack([rows["lo"], rows["hi"]], axis=1).astype(np.int64)
         self._sign = np.ones(n)
-        self.slot = np.zeros(n, dtype=np.int32)      # (set_rows gives the slots)
+        self.slot = np.zeros(n, dtype=np.uint32)
+        self.new_slot = np.zeros(n, dtype=np.uint32)
         self.set_rows(rows["ft"], rows["d0"], rows["slip"], np.ones(n, dtype=bool))
         self.rows = np.zeros((0, 2), dtype=np.int64)
         self.row_ids = None
@@ -227,7 +220,7 @@ class ContactTable:
 
         History is matched by global id pair; vectors are carried in the canonical
         orientation (lower id -> higher id) and turned to each new row's own
-        orientation i -> j; the rows that find history get consecutive slots in row
+        orientation i -> j; the rows that find history get slots 1, 2, ... in row
         order. When the particle rows are those of the last remap
         (same ids in the same rows: serial runs between rebuilds), the old and new
         rows, both in the pair lists' canonical order by id, are merged
@@ -237,53 +230,42 @@ class ContactTable:
         through a dense id -> row table (``kernels.domain.localize_dense``, as a bond
         table is localized); with sparse ids or an id
         held twice the old keys are hashed (``remap_history``). All give the same
-        table.
+        table. The staged proposals are dropped (a rebuild starts an evaluation).
         """
         ids = np.ascontiguousarray(ids, dtype=np.int64)
         pi = np.ascontiguousarray(pi, dtype=np.int64)
         pj = np.ascontiguousarray(pj, dtype=np.int64)
-        old = (self.slot, self.h_ft, self.h_d0, self.h_slip, self.h_active)
+        old = (self.slot, self.h_ft, self.h_d0, self.h_slip)
         same_rows = self.row_ids is not None and same_values(self.row_ids, ids)
         old_rows = (self.rows[:, 0], self.rows[:, 1]) if same_rows \
             else self._translated(ids)
-        # the kernels write the carried history into the staged set of columns
-        # (what it held is superseded: this evaluation stages anew), which then
-        # holds the committed history, and the old committed set is staged into
-        # (its slots cleared here: the contact loop writes the proposals of the rows
-        # that touch or touched at an earlier evaluation): no new memory per
-        # rebuild unless the contacts outgrow the columns (fresh pages cost ~1.4 us
-        # each at first touch: ~1 ms per rebuild at 1.5e5 rows)
-        # (room for every old contact, the sentinel slot 0 and the contacts a few
-        # steps add; the contact loop asks for more if they outgrow it)
+        # the kernels write the carried history into the staged columns (what they
+        # held is superseded: this evaluation stages anew), which then become the
+        # committed ones, and the new rows' slots into the map buffer the committed
+        # map does not use: no new memory per rebuild unless the contacts outgrow
+        # the columns
         n_act = self.n_active
-        target = (self.h_new_ft, self.h_new_d0, self.h_new_slip, self.h_new_active)
-        if len(target[3]) < n_act + 1 + int((_ROOM - 1.0) / 2 * n_act) + _ROOM_MIN:
-            target = self._columns(int(_ROOM * (n_act + 1)) + _ROOM_MIN)
-        slot = np.empty(len(pi), dtype=np.int32)
+        if self.capacity < n_act + 1:
+            self.grow(n_act + 1)
+        target = (self.h_new_ft, self.h_new_d0, self.h_new_slip)
+        t = 1 if self._holds_committed(0) else 0
+        slot = self._map(t, len(pi))
         count = np.array([1, 0], dtype=np.int64)
         args = (slot, count) + target
-        merged = same_rows and remap_history_merged(
-            old_rows[0], old_rows[1], *old, ids, pi, pj, *args) >= 0
-        if merged:
-            pass        # both lists in the canonical order by id: one merge
-        elif old_rows is not None:
+        if not (same_rows and remap_history_merged(
+                old_rows[0], old_rows[1], *old, ids, pi, pj, *args) >= 0):
             count[0] = 1
-            remap_history_rows(old_rows[0], old_rows[1], *old, len(ids), pi, pj,
-                               *args)
-        else:
-            count[0] = 1
-            remap_history(self.keys, self.sign, *old, ids[pi], ids[pj], *args)
-        staged = (self.h_ft, self.h_d0, self.h_slip, self.h_active)
-        if len(staged[3]) < len(target[3]):
-            staged = self._columns(len(target[3]))
-        self.h_ft, self.h_d0, self.h_slip, self.h_active = target
-        self.h_new_ft, self.h_new_d0, self.h_new_slip, self.h_new_active = staged
-        h = int(count[0])
-        self.h_new_ft[:h] = 0.0
-        self.h_new_d0[:h] = 0.0
-        self.h_new_slip[:h] = False
-        self.h_new_active[:h] = False
+            if old_rows is not None:
+                remap_history_rows(old_rows[0], old_rows[1], *old, len(ids), pi, pj,
+                                   *args)
+            else:
+                remap_history(self.keys, self.sign, *old, ids[pi], ids[pj], *args)
+        (self.h_new_ft, self.h_new_d0, self.h_new_slip) = (self.h_ft, self.h_d0,
+                                                            self.h_slip)
+        self.h_ft, self.h_d0, self.h_slip = target
         self.slot = slot
+        self.new_slot = self._map(1 - t, len(pi))
+        self.new_slot[:] = 0
         self.count = count
         self._keys = self._sign = None
         self.row_ids = ids.copy()
@@ -315,12 +297,25 @@ class ContactTable:
                                np.empty(hi - lo + 1, dtype=np.int64), ri, rj)
         return None if found == -2 else (ri, rj)
 
-    _STATE = ("slot", "count", "h_ft", "h_d0", "h_slip", "h_active", "h_new_ft",
-              "h_new_d0", "h_new_slip", "h_new_active")
+    def _holds_committed(self, b):
+        """Is the committed slot map a view of map buffer b?"""
+        buf = self._maps[b]
+        return buf is not None and self.slot.base is buf
+
+    def _map(self, b, n):
+        """A view of n entries of slot-map buffer b (grown to 1.05 n if it is
+        smaller: the pair count drifts by about a percent between rebuilds)."""
+        buf = self._maps[b]
+        if buf is None or len(buf) < n:
+            buf = self._maps[b] = np.empty(int(1.05 * n) + 64, dtype=np.uint32)
+        return buf[:n]
+
+    _STATE = ("slot", "new_slot", "count", "h_ft", "h_d0", "h_slip", "h_new_ft",
+              "h_new_d0", "h_new_slip")
 
     def stash(self):
         """Everything, to be put back by :meth:`unstash` (a peek between steps):
-        copies of the slots and columns (a rebuild inside the peek reuses their
+        copies of the slot maps and columns (a rebuild inside the peek reuses their
         buffers)."""
         return {"columns": {k: getattr(self, k).copy() for k in self._STATE},
                 "keys": (self._keys, self._sign, self.rows, self.row_ids),
@@ -336,17 +331,17 @@ class ContactTable:
         self.staged_diss = float(e_diss)
 
     def commit(self):
+        self.slot, self.new_slot = self.new_slot, self.slot
         self.h_ft, self.h_new_ft = self.h_new_ft, self.h_ft
         self.h_d0, self.h_new_d0 = self.h_new_d0, self.h_d0
         self.h_slip, self.h_new_slip = self.h_new_slip, self.h_slip
-        self.h_active, self.h_new_active = self.h_new_active, self.h_active
         self.e_dissipated += self.staged_diss
         self.staged_diss = 0.0
 
     @property
     def n_active(self):
         """Rows touching at the committed step."""
-        return int(np.count_nonzero(self.h_active[:int(self.count[0])]))
+        return int(np.count_nonzero(self.slot))
 
     @property
     def nbytes(self):
@@ -356,4 +351,7 @@ class ContactTable:
             if a is not None:
                 base = a if a.base is None else a.base
                 held[id(base)] = base.nbytes
+        for a in self._maps:
+            if a is not None:
+                held[id(a)] = a.nbytes
         return sum(held.values())

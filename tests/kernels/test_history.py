@@ -207,8 +207,7 @@ def test_consecutive_remaps_reuse_buffers_without_aliasing():
     reused = []
     for step in range(6):
         m = len(c)
-        # an evaluation's proposals (every row with a slot of its own), committed
-        c.set_rows(c.ft, c.d0, c.slip, c.active)
+        # an evaluation's proposals, committed
         c.set_rows(rng.normal(size=(m, 3)), rng.normal(size=(m, 3)),
                    rng.random(m) < 0.3, rng.random(m) < 0.7, staged=True)
         c.commit()
@@ -223,18 +222,19 @@ def test_consecutive_remaps_reuse_buffers_without_aliasing():
         for name in ("ft", "d0", "slip", "active"):
             np.testing.assert_array_equal(getattr(c, name), want[name], err_msg=name)
         # the carried history went into the staged columns (no new memory), and
-        # only the touching rows have slots
+        # only the touching rows have slots, 1, 2, ... in row order
         reused.append(c.h_ft is staged)
         assert not np.shares_memory(c.h_ft, c.h_new_ft)
         assert int(c.count[0]) == want["active"].sum() + 1
+        assert np.array_equal(c.slot[c.slot != 0], np.arange(1, c.count[0]))
         if step == 2:           # a peek that rebuilt and evaluated: put back
             c.h_new_ft[:] = 7.0     # what was stashed (the staged columns reuse
-            c.h_new_active[:] = True    # the buffers the committed ones were in)
+            c.new_slot[:] = 1           # the buffers the committed ones were in)
             c.unstash(saved)
             for k, v in before.items():
                 np.testing.assert_array_equal(getattr(c, k), v, err_msg=k)
             c.remap(ids, rows[:, 0], rows[:, 1])
-    assert all(reused)
+    assert reused[1:] == [True] * 5     # (the first remap grew them)
 
 
 def _canonical(pairs, key):
@@ -266,25 +266,26 @@ def test_merged_remap_equals_the_bucketed_one_on_canonical_lists(seed):
     oi, oj = _canonical(old, key)
     ni, nj = _canonical(new, key)
     m = len(oi)
-    # the old history in slots 1..m (slot 0: none), in a shuffled order
-    old_slot = (rng.permutation(m) + 1).astype(np.int32)
+    # the old history in slots 1..m, in a shuffled order; an inactive row has slot 0
+    act = rng.random(m) < 0.7
+    old_slot = np.where(act, rng.permutation(m) + 1, 0).astype(np.uint32)
     ft, d0 = np.zeros((m + 1, 3)), np.zeros((m + 1, 3))
-    slip, act = np.zeros(m + 1, bool), np.zeros(m + 1, bool)
     ft[1:], d0[1:] = rng.normal(size=(m, 3)), rng.normal(size=(m, 3))
-    slip[1:], act[1:] = rng.random(m) < 0.5, rng.random(m) < 0.7
-    old = (old_slot, ft, d0, slip, act)
+    slip = np.r_[False, rng.random(m) < 0.5]
+    old = (old_slot, ft, d0, slip)
 
     def out():
-        k = len(ni) + 1
-        return (np.full(k - 1, -5, np.int32), np.array([1, 0]), np.full((k, 3), 7.0),
-                np.full((k, 3), 7.0), np.ones(k, bool), np.ones(k, bool))
+        k = len(ni)
+        return (np.full(k, 5, np.uint32), np.array([1, 0]), np.full((k + 1, 3), 7.0),
+                np.full((k + 1, 3), 7.0), np.ones(k + 1, bool))
     a, b = out(), out()
     found = remap_history_merged(oi, oj, *old, key, ni, nj, *a)
     assert found == remap_history_rows(oi, oj, *old, n, ni, nj, *b)
     assert found >= 0 and a[1][0] == found + 1
-    # the same slots (consecutive in row order, 0 where no history) and columns
+    # the same slots (1, 2, ... in row order, 0 where no history) and columns
     assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
-    assert np.all((a[0] == 0) | (a[0] >= 1)) and np.count_nonzero(a[0]) == found
+    used = a[0][a[0] != 0]
+    assert np.array_equal(used, np.arange(1, found + 1))
     h = found + 1
     for x, y in zip(a[2:], b[2:]):
         assert np.array_equal(x[1:h], y[1:h])
