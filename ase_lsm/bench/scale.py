@@ -202,7 +202,7 @@ def figure(rows, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4.8))
     for k, (scene, fmt) in enumerate((("tri", "o-"), ("fcc", "s-"), ("pack", "^--"),
                                       ("grains", "d-"), ("rock", "v-"),
                                       ("rock_rot", "x-"))):
@@ -217,14 +217,16 @@ def figure(rows, path):
     ax[0].set_xlabel("particles N")
     ax[0].set_ylabel("ns per particle-step")
     ax[0].axhline(60, color="grey", lw=0.8, ls=":")
-    ax[0].legend(fontsize=8)
     ax[1].set_xlabel("particles N")
     ax[1].set_ylabel("peak traced bytes per particle")
     ax[1].axhline(1000, color="grey", lw=0.8, ls=":")
     ax[1].set_ylim(bottom=0)
-    ax[1].legend(fontsize=8)
+    # one legend for both panels, below them (inside, it hid the curves)
+    handles, labels = ax[1].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8,
+               frameon=False)
     fig.suptitle("ase_lsm scale curve (one core of a shared machine)", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.14, 1, 1))
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
     fig.savefig(path, dpi=120)
 

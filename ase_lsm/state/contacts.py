@@ -103,7 +103,14 @@ class ContactTable:
             self.h_new_ft, self.h_new_d0, self.h_new_slip = self._columns(
                 self._room(need))
 
-    # per-row views (copies)
+    # per-row views (copies): a column's entry of every row's slot, zero (False)
+    # where the row has none
+    @staticmethod
+    def _per_row(column, slot):
+        v = column[slot]
+        v[slot == 0] = 0
+        return v
+
     @property
     def active(self):
         """(P,) bool: touching at the committed step."""
@@ -111,17 +118,17 @@ class ContactTable:
 
     @property
     def ft(self):
-        """(P, 3) committed shear force of every row (zero where inactive)."""
-        return np.where(self.active[:, None], self.h_ft[self.slot], 0.0)
+        """(P, 3) committed shear force of every row."""
+        return self._per_row(self.h_ft, self.slot)
 
     @property
     def d0(self):
-        """(P, 3) committed separation of every row (zero where inactive)."""
-        return np.where(self.active[:, None], self.h_d0[self.slot], 0.0)
+        """(P, 3) committed separation of every row."""
+        return self._per_row(self.h_d0, self.slot)
 
     @property
     def slip(self):
-        return self.active & self.h_slip[self.slot]
+        return self._per_row(self.h_slip, self.slot)
 
     @property
     def new_active(self):
@@ -130,7 +137,7 @@ class ContactTable:
 
     @property
     def new_ft(self):
-        return np.where(self.new_active[:, None], self.h_new_ft[self.new_slot], 0.0)
+        return self._per_row(self.h_new_ft, self.new_slot)
 
     def set_rows(self, ft, d0, slip, active, staged=False):
         """Put per-row history in (tests, a table made row by row): the active rows
