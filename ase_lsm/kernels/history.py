@@ -45,9 +45,15 @@ def _key(m, id_i, id_j):
 def _carry(t, m, sg, old_sg, old_slot, ft, d0, slip, new_slot, count, new_ft, new_d0,
            new_slip):
     """Old row t's history into new row m, at the next free slot, turned to the
-    new row's orientation (``old_sg * sg``: the rows' orientation signs)."""
+    new row's orientation (``old_sg * sg``: the rows' orientation signs). Past the
+    end of the columns only counted (``count[0]``; the row gets slot 0): the caller
+    grows them and remaps again (the hash path can give one old contact to several
+    new rows, a particle held twice)."""
     s = count[0]
     count[0] = s + 1
+    if s >= new_ft.shape[0]:
+        new_slot[m] = 0
+        return
     new_slot[m] = s
     o = old_slot[t]
     turn = old_sg * sg

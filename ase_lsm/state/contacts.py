@@ -254,19 +254,29 @@ class ContactTable:
         n_act = self.n_active
         if self.capacity < n_act + 1:
             self.grow(n_act + 1)
-        target = (self.h_new_ft, self.h_new_d0, self.h_new_slip)
         t = 1 if self._holds_committed(0) else 0
         slot = self._map(t, len(pi))
         count = np.array([1, 0], dtype=np.int64)
-        args = (slot, count) + target
-        if not (same_rows and remap_history_merged(
-                old_rows[0], old_rows[1], *old, ids, pi, pj, *args) >= 0):
+        merge = same_rows
+        while True:
+            target = (self.h_new_ft, self.h_new_d0, self.h_new_slip)
+            args = (slot, count) + target
             count[0] = 1
-            if old_rows is not None:
-                remap_history_rows(old_rows[0], old_rows[1], *old, len(ids), pi, pj,
-                                   *args)
-            else:
-                remap_history(self.keys, self.sign, *old, ids[pi], ids[pj], *args)
+            if not (merge and remap_history_merged(
+                    old_rows[0], old_rows[1], *old, ids, pi, pj, *args) >= 0):
+                merge = False
+                count[0] = 1
+                if old_rows is not None:
+                    remap_history_rows(old_rows[0], old_rows[1], *old, len(ids), pi,
+                                       pj, *args)
+                else:
+                    remap_history(self.keys, self.sign, *old, ids[pi], ids[pj],
+                                  *args)
+            if count[0] <= len(target[0]):
+                break
+            # (more carried contacts than old ones: a particle held twice, whose
+            # contact two rows carry; the kernels counted them: grow, remap again)
+            self.grow(int(count[0]))
         (self.h_new_ft, self.h_new_d0, self.h_new_slip) = (self.h_ft, self.h_d0,
                                                             self.h_slip)
         self.h_ft, self.h_d0, self.h_slip = target

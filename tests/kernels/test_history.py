@@ -299,3 +299,24 @@ def test_merged_remap_equals_the_bucketed_one_on_canonical_lists(seed):
     gone = oi.copy()
     gone[m // 2] = -1
     assert remap_history_merged(gone, oj, *old, key, ni, nj, *out()) == -1
+
+
+def test_a_contact_carried_to_several_rows_grows_the_columns(monkeypatch):
+    # a particle held twice (a periodic image under MPI): the hashed remap gives the
+    # contact (5, 9) to every row naming that pair, more rows than there were
+    # contacts; with no spare room the columns must grow, not be written past
+    from ase_lsm.state import contacts
+    monkeypatch.setattr(contacts, "_ROOM", 1.0)
+    monkeypatch.setattr(contacts, "_ROOM_MIN", 0)
+    c = ContactTable()
+    c.install({"lo": np.array([5]), "hi": np.array([9]), "ft": np.ones((1, 3)),
+               "d0": np.full((1, 3), 2.0), "slip": np.array([True])})
+    ids = np.array([5, 9, 9, 5, 9])
+    pi, pj = np.array([0, 0, 3, 3]), np.array([1, 2, 1, 4])
+    c.remap(ids, pi, pj)
+    want = reference(np.array([[5, 9]]), np.ones(1), np.ones((1, 3)),
+                     np.full((1, 3), 2.0), np.array([True]), np.array([True]),
+                     ids[pi], ids[pj])
+    assert want["active"].all() and int(c.count[0]) == 5 <= len(c.h_ft)
+    for name in ("ft", "d0", "slip", "active", "keys", "sign"):
+        np.testing.assert_array_equal(getattr(c, name), want[name], err_msg=name)
