@@ -103,18 +103,22 @@ class ContactTable:
             self.h_new_ft, self.h_new_d0, self.h_new_slip = self._columns(
                 self._room(need))
 
-    # per-row views (copies): a column's entry of every row's slot, zero (False)
-    # where the row has none
+    # per-row views: a column's entry of every row's slot, zero (False) where the
+    # row has none; read-only copies (a write into one would change nothing: it
+    # raises instead)
     @staticmethod
     def _per_row(column, slot):
         v = column[slot]
         v[slot == 0] = 0
+        v.flags.writeable = False
         return v
 
     @property
     def active(self):
         """(P,) bool: touching at the committed step."""
-        return self.slot != 0
+        v = self.slot != 0
+        v.flags.writeable = False
+        return v
 
     @property
     def ft(self):
@@ -133,7 +137,9 @@ class ContactTable:
     @property
     def new_active(self):
         """(P,) bool: touching at the last evaluation (its staged proposal)."""
-        return self.new_slot != 0
+        v = self.new_slot != 0
+        v.flags.writeable = False
+        return v
 
     @property
     def new_ft(self):

@@ -117,3 +117,14 @@ def test_a_bonded_rock_keeps_no_history_for_its_bonds():
     assert c.n_active == 0 and int(c.count[0]) == 1
     assert c.capacity <= 1 + 64 + 1
     assert c.nbytes < 30 * len(c)       # the slot map (4 B) and the pair rows (16 B)
+
+
+def test_the_per_row_views_of_the_history_refuse_writes():
+    # the views are copies made from the slots: a write into one would change
+    # nothing, so it raises
+    atoms = _run("granular", 5, 20)
+    c = atoms.calc.contacts
+    assert c.active.any()
+    for name in ("ft", "d0", "slip", "active", "new_active", "new_ft"):
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(c, name)[0] = 1
