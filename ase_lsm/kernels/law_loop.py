@@ -113,13 +113,6 @@ def builtin_law(law, r, ri, rj, p):
     return linear_law(r, ri, rj, p)
 
 
-@njit(cache=True, inline="always")
-def _clear_row(a, k):
-    a[k, 0] = 0.0
-    a[k, 1] = 0.0
-    a[k, 2] = 0.0
-
-
 def _make_frictional_loop(tally):
     """:func:`frictional_loop`; ``tally`` False: without the energy and virial
     tallies (a closure constant: compiled away, as ``bond_loop._make_bond_loop``)."""
