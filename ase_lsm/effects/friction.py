@@ -23,9 +23,9 @@ from ..state.contacts import ContactTable
 
 class FrictionRuntime(PairRuntime):
     """Contact history of this law's pairs: ``table`` (a
-    :class:`~ase_lsm.state.contacts.ContactTable` over the pair-list rows, in slots
-    of the touching ones; committed ``ft, d0, slip, active``, staged ``new_*``),
-    pair-keyed by global id pair, and the
+    :class:`~ase_lsm.state.contacts.ContactTable` over the pair-list rows: the
+    touching pairs' ``ft, d0, slip`` in slots, committed and staged), pair-keyed by
+    global id pair, and the
     global ``energy_dissipated`` (slip work and the springs of lost contacts)."""
 
     def __init__(self, effect):

@@ -157,10 +157,10 @@ def _make_frictional_loop(tally):
         bad = -1
         px, py, pz = per[0], per[1], per[2]
         lx, ly, lz = box[0], box[1], box[2]
-        # Pass 1, without data-dependent branches: list the rows with work (touching,
-        # touching at the committed step, or a staged proposal of an earlier
-        # evaluation to withdraw: ``new_slot`` must be 0 wherever the row does not
-        # touch now). About half the rows
+        # Pass 1, without data-dependent branches: withdraw every row's staged
+        # proposal (``new_slot`` 0: what an earlier evaluation staged is superseded;
+        # pass 2 stages the rows that touch now) and list the rows with work
+        # (touching, or touching at the committed step). About half the rows
         # of a skin list do not touch; deciding that with a branch per row costs a
         # misprediction each time (measured: the branch-free test takes half the time).
         nw = 0
@@ -175,7 +175,7 @@ def _make_frictional_loop(tally):
         want_vir = tally and want_vir
         bonded = intact.shape[0] > 0    # no bond table: pb is all -1, not read
         for k in range(npairs):
-            stale = new_slot[k] != 0
+            new_slot[k] = 0
             # a row joined by an intact bond, or of another law, has no contact: a
             # branch, but a predictable one (in a bonded sample nearly every row is
             # bonded, in a granular one none), and it spares those rows the
@@ -184,12 +184,8 @@ def _make_frictional_loop(tally):
             if bonded:
                 b = pb[k]
                 if b >= 0 and intact[b]:
-                    if stale:        # (a bond broken only in a discarded evaluation)
-                        new_slot[k] = 0
                     continue
             if not sel[k]:
-                if stale:
-                    new_slot[k] = 0
                 continue
             i = np.uint64(pi[k])
             j = np.uint64(pj[k])
@@ -198,9 +194,9 @@ def _make_frictional_loop(tally):
             # not (r2 >= rs^2), so that a NaN separation reaches pass 2 and its forces
             near = not (dx * dx + dy * dy + dz * dz >= rs * rs)
             todo[nw] = k
-            nw += near | (slot[k] != 0) | stale
+            nw += near | (slot[k] != 0)
         if nw + 1 > new_ft.shape[0]:
-            count[1] = nw + 1       # (pass 1 wrote nothing it will not write again)
+            count[1] = nw + 1       # (pass 1 wrote only what it writes again)
             return 0.0, 0.0, -2
         # Pass 2: the contact law on those rows, in row order (the same operations in
         # the same order as one loop over every row)
@@ -216,7 +212,6 @@ def _make_frictional_loop(tally):
             r2 = dx * dx + dy * dy + dz * dz
             rs = radius[i] + radius[j]
             if r2 >= rs * rs:
-                new_slot[k] = 0
                 if active:
                     # contact lost: the spring's energy at the committed step is lost
                     r_c = np.sqrt(d0[hs, 0] ** 2 + d0[hs, 1] ** 2 + d0[hs, 2] ** 2)
@@ -227,7 +222,6 @@ def _make_frictional_loop(tally):
                                                  + ft[hs, 2] ** 2) / kt_c
                 continue
             if r2 == 0.0:
-                new_slot[k] = 0
                 bad = k
                 continue
             r = np.sqrt(r2)

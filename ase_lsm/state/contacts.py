@@ -18,7 +18,7 @@ them, not every row of the list: a skin list has about twice as many rows as
 contacts, and in a bonded rock nearly every row is a bond, which has no contact while
 it is intact (~100 B per contact for both sets of columns, 8 B per row for the two
 slot maps). The per-row views :attr:`ContactTable.ft`, ``d0``, ``slip``, ``active``
-(copies) show the history row by row.
+(read-only copies) show the history row by row.
 """
 import numpy as np
 
@@ -257,9 +257,7 @@ class ContactTable:
         # committed ones, and the new rows' slots into the map buffer the committed
         # map does not use: no new memory per rebuild unless the contacts outgrow
         # the columns
-        n_act = self.n_active
-        if self.capacity < n_act + 1:
-            self.grow(n_act + 1)
+        self.grow(self.n_active + 1)
         t = 1 if self._holds_committed(0) else 0
         slot = self._map(t, len(pi))
         count = np.array([1, 0], dtype=np.int64)
