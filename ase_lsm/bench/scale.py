@@ -44,11 +44,11 @@ SIZES = {   # nominal N -> builder arguments
             1e6: (63, 63, 63), 1e7: (136, 136, 136)},
     "pack": {1e3: (12.0,), 1e4: (26.0,), 1e5: (55.0,), 1e6: (118.0,)},
     "grains": {1e3: (10,), 1e4: (22,), 1e5: (46,), 1e6: (100,), 1e7: (215,)},
-    "rock": {1e3: (6, 6, 7), 1e4: (14, 14, 14), 1e5: (29, 29, 29),
-             1e6: (63, 63, 63)},
-    "rock_rot": {1e3: (6, 6, 7), 1e4: (14, 14, 14), 1e5: (29, 29, 29),
-                 1e6: (63, 63, 63)},
 }
+#: the bonded rocks: the FCC lattice's sizes to 1e6 (at 1e7 a rock needs 13-28 GB)
+ROCKS = ("rock", "rock_rot")
+for _rock in ROCKS:
+    SIZES[_rock] = {k: v for k, v in SIZES["fcc"].items() if k <= 1e6}
 LABELS = {"tri": "2D triangular, bonded", "fcc": "3D FCC, bonded",
           "pack": "3D random packing (build)",
           "grains": "3D grains, Friction (contacts)",
@@ -56,8 +56,6 @@ LABELS = {"tri": "2D triangular, bonded", "fcc": "3D FCC, bonded",
           "rock_rot": "3D rock, rotating: RotationalBond + RotationalFriction"}
 #: the 3D scenes (``--max-3d``)
 SCENES_3D = ("fcc", "pack", "grains", "rock", "rock_rot")
-#: the bonded rocks (sizes to 1e6 by default: at 1e7 a rock needs 13-33 GB)
-ROCKS = ("rock", "rock_rot")
 
 
 def _effects(scene):
