@@ -145,13 +145,19 @@ def _copy_atoms(atoms):
     return b
 
 
-@pytest.mark.parametrize("cls", EFFECTS, ids=IDS)
-def test_saved_state_continues_bit_for_bit(cls):
-    # Given a run with history (20 steps with motion)
+def _saved_run(cls):
+    """A run of the effect's scene with history (20 steps with motion): (atoms,
+    dynamics, its state_dict)."""
     atoms = scene(cls, momenta=0.05)
     dyn = dynamics(atoms)
     dyn.run(20)
-    d = atoms.calc.state_dict()
+    return atoms, dyn, atoms.calc.state_dict()
+
+
+@pytest.mark.parametrize("cls", EFFECTS, ids=IDS)
+def test_saved_state_continues_bit_for_bit(cls):
+    # Given a run with history (20 steps with motion)
+    atoms, dyn, d = _saved_run(cls)
     # When its state is loaded into a fresh calculator on a copy of the atoms
     b = _copy_atoms(atoms)
     _, effects = cls.example()
@@ -170,10 +176,7 @@ def test_saved_state_continues_bit_for_bit(cls):
 @pytest.mark.parametrize("cls", EFFECTS, ids=IDS)
 def test_a_loaded_state_is_not_changed_by_the_run_after_it(cls):
     # Given a saved state, and a copy of it made before it is loaded
-    atoms = scene(cls, momenta=0.05)
-    dyn = dynamics(atoms)
-    dyn.run(20)
-    d = atoms.calc.state_dict()
+    atoms, dyn, d = _saved_run(cls)
     before = copy.deepcopy(d)
     # When it is loaded and the run goes on from it
     atoms.calc.load_state_dict(d, atoms)
