@@ -81,6 +81,7 @@ class BreakEventLog:
         calc = atoms.calc
         self._last = calc.nsteps
         self._nbroken = calc.bonds.n_broken if calc.bonds is not None else 0
+        self._nmig = getattr(calc, "nmigrations", 0)
         # bonds broken before the log was made are not logged; breaks committed
         # later with the same break_step (the proposals still pending then) are
         t = calc.bonds
@@ -97,7 +98,10 @@ class BreakEventLog:
         t = calc.bonds
         ev = empty_events()
         now = calc.nsteps
-        if t is not None and t.n_broken != self._nbroken:
+        # (MPI: a migration changes a rank's count too, and may bring in a bond
+        # that broke on another rank; a break and a departure can cancel out)
+        nmig = getattr(calc, "nmigrations", 0)
+        if t is not None and (t.n_broken != self._nbroken or nmig != self._nmig):
             rows = np.flatnonzero(~t.intact & (t.break_step >= self._last))
             if self._seen:
                 # breaks at the last call's step may be committed after that call
@@ -123,14 +127,22 @@ class BreakEventLog:
                   "id_j": t.id_j[rows].copy(), "position": x[i] + 0.5 * d,
                   "length": length, "energy": t.e_released[rows].copy()}
             self._nbroken = t.n_broken
+        self._nmig = nmig
+        seen = set()
         if t is not None:
             at_now = ~t.intact & (t.break_step == now)
-            self._seen = set(zip(t.id_i[at_now].tolist(), t.id_j[at_now].tolist()))
+            seen = set(zip(t.id_i[at_now].tolist(), t.id_j[at_now].tolist()))
         self._last = now
-        if not _serial(self.comm):
+        if _serial(self.comm):
+            self._seen = seen
+        else:
             # every rank merges (events are few) so len(log) is the global count
-            # everywhere; only rank 0 keeps them
-            ev = merge_events(self.comm.allgather(ev))
+            # everywhere; only rank 0 keeps them. The breaks seen at this step are
+            # the union over ranks: a bond that broke here and migrates before the
+            # next call is not logged again by the rank it arrives at
+            got = self.comm.allgather((ev, seen))
+            ev = merge_events([g[0] for g in got])
+            self._seen = set().union(*[g[1] for g in got])
         self._n += len(ev["step"])
         if is_root(self.comm) and len(ev["step"]):
             self._all.append(ev)

@@ -35,6 +35,32 @@ def owner_ranks(x, grid, lo, width, per, length, out):
 
 
 @njit(cache=True)
+def owner_ranks_cut(x, grid, cuts, per, length, out):
+    """:func:`owner_ranks` for slabs of any widths: ``cuts`` holds the slab bounds of
+    the three axes one after the other (``grid[d] + 1`` values each); a coordinate's
+    slab along d is the last k with ``cuts_d[k] <= x`` (clipped to ``[0, grid_d - 1]``;
+    a non-finite coordinate counts as slab 0)."""
+    s = (grid[1] * grid[2], grid[2], 1)
+    for a in range(x.shape[0]):
+        r = 0
+        off = 0
+        for d in range(3):
+            g = grid[d]
+            if g > 1:
+                xd = x[a, d]
+                if per[d]:
+                    ln = length[d]
+                    xd = xd - ln * np.floor(xd / ln)
+                k = 0
+                if np.isfinite(xd):
+                    while k < g - 1 and cuts[off + k + 1] <= xd:
+                        k += 1
+                r += k * s[d]
+            off += g + 1
+        out[a] = r
+
+
+@njit(cache=True)
 def localize_dense(ids, lo, id_i, id_j, allow_missing, where, out_i, out_j):
     """Rows of the bond ends ``id_i``, ``id_j`` among ``ids`` through a position-of-id
     table ``where`` (length: the id span from ``lo``), as ``BondTable.localize``'s

@@ -19,11 +19,12 @@ import numpy as np
 from ase import Atoms
 
 from ..calculator import LatticeSolid
-from ..lattice.particles import ID
+from ..lattice.particles import ID, RADIUS
 from .calculator import ParallelLatticeSolid
 from .comm import allreduce, install_abort_hook, world
 from ..effects.selection import integer
-from .decomposition import as_grid, decomposition_for
+from .decomposition import (BALANCE_BINS, BALANCE_MODES, as_grid, balanced_cuts,
+                            balance_min_width, decomposition_for)
 
 
 def _as_parallel_calculator(calc, comm):
@@ -91,10 +92,7 @@ class ParallelAtoms(Atoms):
 
     def sum_over_ranks(self, array):
         """Elementwise sum of a float array over all ranks (collective, uppercase)."""
-        a = np.ascontiguousarray(array, dtype=np.float64)
-        out = np.empty_like(a)
-        self.comm.Allreduce(a, out)
-        return out
+        return allreduce(self.comm, array, "sum")
 
     # ------------------------------------------------------------- refused operations
     def _refuse(self, *args, **kwargs):
@@ -117,7 +115,7 @@ class ParallelAtoms(Atoms):
         super().set_constraint(constraint)
 
 
-def distribute(atoms, comm=None, grid=None, root=None):
+def distribute(atoms, comm=None, grid=None, root=None, balance="count"):
     """Keep this rank's part of ``atoms`` (collective; one rank: keep everything).
 
     Parameters
@@ -132,6 +130,18 @@ def distribute(atoms, comm=None, grid=None, root=None):
         shape (z never cut in 2D). Anything else raises TypeError / ValueError naming
         the value.
     root : int or None
+    balance : "count" (default), "time" or None
+        Load balancing by moving the slab bounds (LAMMPS' ``balance shift`` and
+        ``fix balance ... shift``), never the grid. ``"count"``: the cuts start at the
+        quantiles of the particle count along each cut axis (instead of equal slabs)
+        and follow the particles during the run: when the most loaded rank holds
+        more than ``BALANCE_THRESHOLD`` times the least loaded one's particles, at
+        most every ``BALANCE_EVERY`` evaluations, the cuts are moved at a rebuild.
+        ``"time"``: the same, with each rank's particles weighted by its measured
+        busy time per particle (wall time minus time waiting in the per-step
+        reductions): for cores of unequal speed. None: equal slabs, never moved (as
+        ESyS-Particle). Forces and trajectories are the same in every case, bit for
+        bit (by global id): the decomposition only changes who computes what.
 
     Returns
     -------
@@ -172,7 +182,25 @@ def distribute(atoms, comm=None, grid=None, root=None):
                          "root=0 to broadcast rank 0's")
     if n and len(np.unique(ids)) != n:
         raise ValueError("atoms.arrays['lsm_id'] has duplicate ids")
+    if balance not in BALANCE_MODES:
+        raise ValueError(f"distribute: balance={balance!r}; use one of "
+                         f"{', '.join(repr(m) for m in BALANCE_MODES)}")
     dom = decomposition_for(atoms, size, rank, grid)
+    dom.balance = balance
+    if balance is not None and n and RADIUS in a:
+        w_min = balance_min_width(float(a[RADIUS].max()))
+        x = a["positions"]
+        hist = [np.histogram(np.clip(dom.coordinate(x, d), dom.cuts[d][0],
+                                     dom.cuts[d][-1]), bins=BALANCE_BINS,
+                             range=(dom.cuts[d][0], dom.cuts[d][-1]))[0]
+                if dom.grid[d] > 1 else None for d in range(3)]
+        # from equal slabs the cuts move by less than half a slab per pass (the run's
+        # rule); a few passes reach the quantiles (every rank the same: same data)
+        for _ in range(8):
+            cuts = balanced_cuts(dom, hist, BALANCE_BINS, w_min)
+            if cuts is None:
+                break
+            dom.set_cuts(cuts)
     mine = np.flatnonzero(dom.owner(a["positions"]) == rank)
     pa = ParallelAtoms(cell=atoms.cell.copy(), pbc=atoms.pbc.copy(),
                        info=dict(atoms.info), comm=comm, domain=dom)

@@ -75,7 +75,9 @@ from ..lattice.particles import ID, RADIUS, QUAT, INERTIA_FACTOR
 from ..state import NeighborList
 from ..state import rows as keyed
 from ..stability import gershgorin_load
-from .comm import allreduce, world
+from .comm import WAITED, allreduce, broadcast, reduce_to_root, world
+from .decomposition import (BALANCE_BINS, BALANCE_EVERY, BALANCE_THRESHOLD,
+                            balance_min_width, balanced_cuts)
 from .exchange import Exchanger, layout_of
 
 # the committed reference orientation of a migrating particle (RotationalFriction
@@ -142,6 +144,15 @@ class ParallelLatticeSolid(LatticeSolid):
         self.nmigrations = 0
         self.t_rebuild_wait = 0.0
         self._beyond_momenta = False
+        # load balancing (distribute(balance=...)): rebalances so far, the window
+        # the busy time is measured over, and the cuts in effect from each step on
+        # (a restored state puts back the cuts its particles were distributed by)
+        self.nrebalances = 0
+        self._bal_evals = 0
+        self._bal_t0 = None
+        self._bal_waited0 = 0.0
+        self._bal_due = False
+        self._cut_log = None
 
     # ------------------------------------------------------------- collective ASE glue
     def check_state(self, atoms, tol=1e-15):
@@ -209,15 +220,19 @@ class ParallelLatticeSolid(LatticeSolid):
         # rank may: see LatticeSolid._reuse_interactions)
         at_committed = not full and self._at_committed(atoms, system_changes)
         reuse = self._reuse_interactions(properties, system_changes, at_committed)
+        load = self._load(atoms)
         vec = [float(full), float(moved), float(commit), float(halt is not None)] \
             + agree + [-v for v in agree] + [float(not at_committed), float(not reuse),
-                                             float(self._wants_energy())]
+                                             float(self._wants_energy())] \
+            + [load, -load]
         t0 = time.perf_counter()
         # the ghost refresh travels during the flags reduction (every rank posts it
         # once decorated, whatever the flags decide: on a rebuild the rows received
         # are simply replaced), so a step synchronises once there, not twice
         refresh = self._start_refresh(atoms) if self._refresh_ready() else None
         flags = allreduce(self.comm, vec, "max")
+        self._bal_due = self._balance_due(flags[-2], -flags[-1])
+        flags = flags[:-2]
         # the energy is summed over ranks: computed on every rank if any wants it
         # (an observer attached on one rank only must not get a partial sum)
         want_energy = bool(flags[-1] > 0)
@@ -249,7 +264,7 @@ class ParallelLatticeSolid(LatticeSolid):
         if flags[0]:
             self._prepare_parallel(atoms)
             rebuilt = rows_new = True
-        elif flags[1]:
+        elif flags[1] or self._bal_due:
             self._rebuild(atoms)
             rebuilt, rows_new = True, self._rows_replaced
         else:
@@ -422,6 +437,7 @@ class ParallelLatticeSolid(LatticeSolid):
                 self._q_ref_load = (part["id"], part["q_ref"])
             self._after_load = self._loaded
             self._loaded = None
+            self._restore_cuts()
         self._migrate(atoms, full=True)
         self._check_order(atoms)            # (this rank's rows, after migration)
         # ghosts first (a bond table is made over local + ghost rows: both holders of
@@ -432,6 +448,107 @@ class ParallelLatticeSolid(LatticeSolid):
         for rt in self.runtimes:
             rt.prepare(ctx)
         self._decorate(atoms, self._halo())
+        self._log_cuts()
+        self._start_window()
+
+    # ----------------------------------------------------------- load balancing
+    def _load(self, atoms):
+        """This rank's load for the balancing decision (0 without balancing): its
+        particle count, or its busy seconds since the last rebalance."""
+        mode = getattr(self.domain, "balance", None)
+        if mode is None or self._bal_t0 is None:
+            return 0.0
+        if mode == "count":
+            return float(len(atoms))
+        return self._busy()
+
+    def _busy(self):
+        """Seconds this rank computed since the window started: wall time minus the
+        time it was blocked in MPI (reductions and message waits: waiting for the
+        other ranks, wherever the run synchronises)."""
+        return ((time.perf_counter() - self._bal_t0)
+                - (WAITED[0] - self._bal_waited0))
+
+    def _start_window(self):
+        self._bal_evals = 0
+        self._bal_t0 = time.perf_counter()
+        self._bal_waited0 = WAITED[0]
+
+    def _balance_due(self, lmax, lmin):
+        """Rebalance at this evaluation? The same answer on every rank (the loads'
+        max and min come from the flags reduction; the counter advances in step)."""
+        self._bal_evals += 1
+        if (getattr(self.domain, "balance", None) is None or self._peeking
+                or self._bal_t0 is None or not self.domain.neighbours):
+            return False
+        return (self._bal_evals >= BALANCE_EVERY and lmax > 0.0
+                and lmax > BALANCE_THRESHOLD * lmin)
+
+    def _rebalance(self, atoms):
+        """Move the slab bounds to the weighted quantiles of the particles
+        (collective): each rank histograms its particles along every cut axis,
+        weighted by its load per particle, rank 0 sums them and places the cuts
+        (:func:`balanced_cuts`), every rank installs what rank 0 broadcasts. The
+        migration that follows moves the particles to their new owners."""
+        dom = self.domain
+        a = atoms.arrays
+        x = a["positions"]
+        n = len(x)
+        w = 1.0 if dom.balance == "count" else self._busy() / max(n, 1)
+        axes = [d for d in range(3) if dom.grid[d] > 1]
+        local = np.zeros(len(axes) * BALANCE_BINS)
+        for j, d in enumerate(axes):
+            lo, hi = dom.cuts[d][0], dom.cuts[d][-1]
+            h, _ = np.histogram(np.clip(dom.coordinate(x, d), lo, hi),
+                                bins=BALANCE_BINS, range=(lo, hi))
+            local[j * BALANCE_BINS:(j + 1) * BALANCE_BINS] = h * w
+        total = reduce_to_root(self.comm, local)
+        cuts = None
+        if total is not None:
+            hist = [None] * 3
+            for j, d in enumerate(axes):
+                hist[d] = total[j * BALANCE_BINS:(j + 1) * BALANCE_BINS]
+            r_max = self.r_max if self.r_max is not None else 0.0
+            cuts = balanced_cuts(dom, hist, BALANCE_BINS,
+                                 balance_min_width(r_max, self.halo or 0.0))
+        cuts = broadcast(self.comm, cuts)
+        if cuts is not None:
+            dom.set_cuts(cuts)
+            self.nrebalances += 1
+            self._log_cuts(self.nsteps + 1)
+        self._start_window()
+
+    def _log_cuts(self, step=None):
+        """Record the cuts in effect from ``step`` on (the first preparation: the
+        ones distribute made, from step 0)."""
+        dom = self.domain
+        entry = (0 if step is None else step, [c.copy() for c in dom.cuts], dom.uniform)
+        if step is None:
+            if self._cut_log is None or self._cut_log[0] is not dom:
+                self._cut_log = (dom, [entry])
+            return
+        log = self._cut_log[1]
+        while log and log[-1][0] >= entry[0]:
+            log.pop()
+        log.append(entry)
+
+    def _restore_cuts(self):
+        """Before a loaded state's full preparation: the cuts in effect at its step
+        (its particles were distributed by them; a guard's snapshot is restored
+        whole on every rank). Only for the decomposition the log was made for."""
+        log = self._cut_log
+        dom = self.domain
+        if log is None or log[0] is not dom:
+            return
+        entries = [e for e in log[1] if e[0] <= self.nsteps] or log[1][:1]
+        step, cuts, uniform = entries[-1]
+        if uniform:
+            dom.cuts = [c.copy() for c in cuts]
+            dom.uniform = True
+            dom.box_lo, dom.box_hi = dom.box_of(dom.rank)
+        else:
+            dom.set_cuts(cuts)
+        log[1][:] = entries
 
     def _default_skin(self, r_min):
         """Without a pair law there is no pair list: the skin is only the ghost
@@ -455,6 +572,8 @@ class ParallelLatticeSolid(LatticeSolid):
             t0 = time.perf_counter()
             self.comm.Barrier()
             self.t_rebuild_wait += time.perf_counter() - t0
+        if self._bal_due:
+            self._rebalance(atoms)
         self._migrate(atoms)
         t0 = time.perf_counter()
         self._decorate(atoms, self._halo(self._reach_global))

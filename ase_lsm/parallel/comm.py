@@ -146,6 +146,17 @@ def install_abort_hook(comm=None):
 
 _OPS = {"sum": MPI.SUM, "max": MPI.MAX, "min": MPI.MIN}
 
+#: seconds this process spent blocked in MPI (reductions, message waits): the
+#: calculator's load balancing takes a rank's busy time as wall time minus this
+WAITED = [0.0]
+
+
+def wait_all(requests):
+    """``MPI.Request.Waitall``, its time added to :data:`WAITED`."""
+    t0 = time.perf_counter()
+    MPI.Request.Waitall(requests)
+    WAITED[0] += time.perf_counter() - t0
+
 
 def allreduce(comm, values, op="sum"):
     """Elementwise reduction of a small float64 vector over all ranks (uppercase).
@@ -156,8 +167,27 @@ def allreduce(comm, values, op="sum"):
         return np.array(values, dtype=np.float64)
     v = np.ascontiguousarray(values, dtype=np.float64)
     out = np.empty_like(v)
+    t0 = time.perf_counter()
     comm.Allreduce(v, out, op=mpi_op)
+    WAITED[0] += time.perf_counter() - t0
     return out
+
+
+def reduce_to_root(comm, values):
+    """Elementwise sum of a float64 vector onto rank 0 (None on the other ranks)."""
+    v = np.ascontiguousarray(values, dtype=np.float64)
+    if comm.Get_size() == 1:
+        return v.copy()
+    out = np.empty_like(v) if comm.Get_rank() == 0 else None
+    comm.Reduce(v, out, op=MPI.SUM, root=0)
+    return out
+
+
+def broadcast(comm, obj):
+    """Rank 0's ``obj`` on every rank (a small Python object)."""
+    if comm.Get_size() == 1:
+        return obj
+    return comm.bcast(obj, root=0)
 
 
 def allreduce_scalar(comm, value, op="sum"):

@@ -1,10 +1,16 @@
-"""Regular grid decomposition of the domain into one subdomain per rank.
+"""Grid decomposition of the domain into one subdomain per rank.
 
 The domain along axis d is ``[lo_d, hi_d)``: the periodic cell ``[0, L_d)`` on a
 periodic axis, the particles' bounding box (at distribution time) on an open axis. It is
-cut into ``grid[d]`` equal slabs; rank ``(cx * gy + cy) * gz + cz`` owns the box with
-grid coordinates ``(cx, cy, cz)``. On an open axis the first and last slabs extend to
+cut into ``grid[d]`` slabs; rank ``(cx * gy + cy) * gz + cz`` owns the box with grid
+coordinates ``(cx, cy, cz)``. On an open axis the first and last slabs extend to
 -inf / +inf, so a particle leaving the bounding box stays owned (by an edge rank).
+
+The slabs are equal unless the cuts are moved (load balancing, LAMMPS' ``balance
+shift``): ``cuts[d]`` holds the ``grid[d] + 1`` slab bounds along axis d, the first
+and last fixed at ``lo_d`` and ``hi_d``; a tensor-product grid, so the neighbours of
+a rank never change. :func:`balanced_cuts` places them at the quantiles of a weighted
+particle histogram.
 
 Ghost rule: rank q sends to rank r (a neighbour in the 3 x 3 x 3 stencil) every particle
 whose Euclidean distance to r's box (periodic minimum image on periodic axes) is below
@@ -17,7 +23,24 @@ import numpy as np
 from mpi4py import MPI
 
 from ..effects.selection import integer
-from ..kernels.domain import owner_ranks
+from ..kernels.domain import owner_ranks, owner_ranks_cut
+
+#: load-balancing modes of ``distribute(balance=...)``
+BALANCE_MODES = ("count", "time", None)
+#: bins of the particle histograms the cuts are placed on, per cut axis
+BALANCE_BINS = 1024
+#: rebalance when the most loaded rank carries more than this times the least
+BALANCE_THRESHOLD = 1.05
+#: evaluations between two rebalances (at least)
+BALANCE_EVERY = 50
+
+
+def balance_min_width(r_max, halo=0.0):
+    """Narrowest slab a rebalance may make: 1.5 x the ghost halo, and at least 6
+    R_max (before the first evaluation the halo is not known; a contact needs
+    2 R_max plus the skin)."""
+    return max(6.0 * r_max, 1.5 * halo)
+
 
 _GRID_FIX = ("grid=(gx, gy, gz) gives the subdomains per axis: three positive integers "
              "whose product is the number of ranks (grid=None chooses one)")
@@ -109,9 +132,32 @@ class Decomposition:
         span[span <= 0] = 1.0
         self.length = span
         self.width = span / self.grid          # nominal subdomain widths
+        #: slab bounds per axis (grid[d] + 1 values); equal slabs until set_cuts
+        self.cuts = [self.lo[d] + self.width[d] * np.arange(self.grid[d] + 1)
+                     for d in range(3)]
+        self.uniform = True
+        self.balance = None         # distribute(balance=...): the calculator's policy
         self.coords = self.coords_of(self.rank)
         self.box_lo, self.box_hi = self.box_of(self.rank)
         self.neighbours = self._stencil()
+
+    def set_cuts(self, cuts):
+        """Move the slab bounds: ``cuts[d]`` (grid[d] + 1 increasing values from lo_d
+        to hi_d; the outer two are kept). The same call on every rank (the
+        calculator's load balancing broadcasts them); particles then migrate at the
+        next rebuild."""
+        new = []
+        for d in range(3):
+            c = np.array(cuts[d], dtype=float)
+            g = int(self.grid[d])
+            if c.shape != (g + 1,) or not np.all(np.diff(c) > 0):
+                raise ValueError(f"cuts along axis {d} must be {g + 1} increasing "
+                                 f"values, got {c.tolist()}")
+            c[0], c[-1] = self.cuts[d][0], self.cuts[d][-1]
+            new.append(c)
+        self.cuts = new
+        self.uniform = False
+        self.box_lo, self.box_hi = self.box_of(self.rank)
 
     # ----------------------------------------------------------------- indexing
     def coords_of(self, rank):
@@ -125,8 +171,12 @@ class Decomposition:
     def box_of(self, rank):
         """(lo, hi) of a rank's subdomain; open edge slabs extend to -inf / +inf."""
         c = self.coords_of(rank)
-        blo = self.lo + c * self.width
-        bhi = self.lo + (c + 1) * self.width
+        if self.uniform:
+            blo = self.lo + c * self.width
+            bhi = self.lo + (c + 1) * self.width
+        else:
+            blo = np.array([self.cuts[d][c[d]] for d in range(3)])
+            bhi = np.array([self.cuts[d][c[d] + 1] for d in range(3)])
         for d in range(3):
             if self.grid[d] == 1:
                 blo[d], bhi[d] = -np.inf, np.inf
@@ -167,7 +217,11 @@ class Decomposition:
         """Rank owning each position (N,) int64."""
         x = np.ascontiguousarray(x, dtype=float)
         out = np.empty(len(x), dtype=np.int64)
-        owner_ranks(x, self.grid, self.lo, self.width, self.per, self.length, out)
+        if self.uniform:
+            owner_ranks(x, self.grid, self.lo, self.width, self.per, self.length, out)
+        else:
+            owner_ranks_cut(x, self.grid, np.concatenate(self.cuts), self.per,
+                            self.length, out)
         return out
 
     def distance2_to(self, rank, xw):
@@ -220,13 +274,83 @@ class Decomposition:
     def min_width(self):
         """Smallest subdomain width along a cut axis (inf if nothing is cut)."""
         cut = self.grid > 1
-        return float(self.width[cut].min()) if cut.any() else np.inf
+        if not cut.any():
+            return np.inf
+        if self.uniform:
+            return float(self.width[cut].min())
+        return float(min(np.diff(self.cuts[d]).min() for d in range(3) if cut[d]))
 
     def describe(self):
-        return (f"grid {tuple(int(g) for g in self.grid)} over "
-                f"[{', '.join(f'{a:.4g}' for a in self.lo)}] - "
-                f"[{', '.join(f'{b:.4g}' for b in self.hi)}], "
-                f"periodic {tuple(bool(p) for p in self.per)}")
+        out = (f"grid {tuple(int(g) for g in self.grid)} over "
+               f"[{', '.join(f'{a:.4g}' for a in self.lo)}] - "
+               f"[{', '.join(f'{b:.4g}' for b in self.hi)}], "
+               f"periodic {tuple(bool(p) for p in self.per)}")
+        if not self.uniform:
+            out += ", cuts " + "; ".join(
+                f"{'xyz'[d]} {', '.join(f'{v:.4g}' for v in self.cuts[d][1:-1])}"
+                for d in range(3) if self.grid[d] > 1)
+        return out
+
+    def coordinate(self, x, d):
+        """Coordinate ``d`` of positions ``x`` as the owner test sees it (wrapped into
+        [0, L) on a periodic axis)."""
+        xd = np.asarray(x, dtype=float)[:, d]
+        if self.per[d]:
+            L = self.length[d]
+            xd = xd - L * np.floor(xd / L)
+        return xd
+
+
+def balanced_cuts(dom, hist, bins, w_min):
+    """New slab bounds from weighted particle histograms (LAMMPS' ``balance shift``).
+
+    ``hist[d]``: the summed weight of the particles in each of ``bins`` equal bins over
+    ``[lo_d, hi_d]`` (open axes: particles outside counted in the edge bins). The
+    interior cuts go to the quantiles ``k / grid[d]`` of the weight (linear within a
+    bin), then are held to two limits, so that a rebalance is a rebuild like any
+    other:
+
+    * every slab at least ``w_min`` wide (the ghost halo needs a wider subdomain);
+    * every cut moves by less than half of each slab beside it, so a particle
+      changes slab by at most one per axis: its new owner is a neighbour of the old.
+
+    Returns the list of cut arrays, or None if nothing moves (an axis whose limits
+    cannot both be met keeps its cuts)."""
+    new = [c.copy() for c in dom.cuts]
+    moved = False
+    for d in range(3):
+        g = int(dom.grid[d])
+        if g == 1:
+            continue
+        old = dom.cuts[d]
+        h = np.asarray(hist[d], dtype=float)
+        total = h.sum()
+        if not total > 0 or g * w_min >= old[-1] - old[0]:
+            continue
+        edges = np.linspace(old[0], old[-1], bins + 1)
+        cum = np.concatenate([[0.0], np.cumsum(h)])
+        c = old.copy()
+        for k in range(1, g):
+            t = total * k / g
+            b = int(np.searchsorted(cum, t, side="left"))
+            b = min(max(b, 1), bins)
+            lo_w, hi_w = cum[b - 1], cum[b]
+            f = (t - lo_w) / (hi_w - lo_w) if hi_w > lo_w else 0.5
+            c[k] = edges[b - 1] + f * (edges[b] - edges[b - 1])
+        wid = np.diff(old)
+        for k in range(1, g):
+            cap = 0.499 * min(wid[k - 1], wid[k])
+            c[k] = min(max(c[k], old[k] - cap), old[k] + cap)
+        for k in range(1, g):               # slabs at least w_min wide
+            c[k] = max(c[k], c[k - 1] + w_min)
+        for k in range(g - 1, 0, -1):
+            c[k] = min(c[k], c[k + 1] - w_min)
+        ok = (np.all(np.diff(c) >= w_min * (1 - 1e-12))
+              and np.all(np.abs(c - old)[1:-1] < 0.5 * np.minimum(wid[:-1], wid[1:])))
+        if ok and np.any(c != old):
+            new[d] = c
+            moved = True
+    return new if moved else None
 
 
 def decomposition_for(atoms, size, rank, grid=None):

@@ -9,8 +9,12 @@ pairs. Rows of several arrays of different dtypes travel as one byte buffer
 ``Exchanger.bytes_sent`` / ``messages_sent`` count every payload byte and message this
 rank sent (counts included), for the benchmark's per-step communication volume.
 """
+import time
+
 import numpy as np
 from mpi4py import MPI
+
+from .comm import WAITED, wait_all
 
 TAG_COUNT = 11
 TAG_ROWS = 12
@@ -80,7 +84,7 @@ class Exchanger:
             reqs.append(self.comm.Isend(v, dest=q, tag=TAG_COUNT))
             self.bytes_sent += v.nbytes
             self.messages_sent += 1
-        MPI.Request.Waitall(reqs)
+        wait_all(reqs)
         return recv
 
     def buffers(self, send, recv_nbytes, tag=TAG_ROWS, neighbours=None):
@@ -95,7 +99,7 @@ class Exchanger:
             reqs.append(self.comm.Isend(b, dest=q, tag=tag))
             self.bytes_sent += b.nbytes
             self.messages_sent += 1
-        MPI.Request.Waitall(reqs)
+        wait_all(reqs)
         return recv
 
     def rows(self, blocks, layouts, neighbours=None):
@@ -154,7 +158,9 @@ class Exchanger:
         out = {}
         for q in nbrs:
             status = MPI.Status()
+            t0 = time.perf_counter()
             msg = self.comm.Mprobe(source=q, tag=tag, status=status)
+            WAITED[0] += time.perf_counter() - t0
             buf = np.empty(status.Get_count(MPI.BYTE), dtype=np.uint8)
             msg.Recv(buf)
             counts = buf[:8 * nl].view(np.int64)
@@ -166,7 +172,7 @@ class Exchanger:
                 res.append(unpack_rows(buf[off:off + nb], layouts[k], n))
                 off += nb
             out[q] = res
-        MPI.Request.Waitall(reqs)
+        wait_all(reqs)
         return out
 
     def start_ghost_refresh(self, x_all, q_all, export, recv_slices, sendbuf,
@@ -200,7 +206,7 @@ class Exchanger:
         """Wait for a posted refresh; ``install``: (rotational) copy the received rows
         into the ghost rows (positions are received in place)."""
         reqs, x_all, q_all, recv_slices, recvbuf = handle
-        MPI.Request.Waitall(reqs)
+        wait_all(reqs)
         if install and q_all is not None:
             for q in self.neighbours:
                 sl = recv_slices[q]
@@ -229,7 +235,7 @@ class Exchanger:
                 reqs.append(self.comm.Isend(b, dest=q, tag=TAG_GHOST_X))
                 self.bytes_sent += b.nbytes
                 self.messages_sent += 1
-        MPI.Request.Waitall(reqs)
+        wait_all(reqs)
 
     def ghost_state(self, x_all, q_all, export, recv_slices, sendbuf, recvbuf):
         """Per-step refresh of positions *and* orientations (rotational scenes): one
@@ -252,7 +258,7 @@ class Exchanger:
                 reqs.append(self.comm.Isend(b, dest=q, tag=TAG_GHOST_X))
                 self.bytes_sent += b.nbytes
                 self.messages_sent += 1
-        MPI.Request.Waitall(reqs)
+        wait_all(reqs)
         for q in self.neighbours:
             sl = recv_slices[q]
             if sl.stop > sl.start:

@@ -83,3 +83,60 @@ def test_distributed_atoms_refuse_index_based_operations():
     from ase.constraints import FixAtoms
     with pytest.raises(NotImplementedError, match="constraints"):
         p.set_constraint(FixAtoms([0]))
+
+
+def test_moved_cuts_give_owners_and_boxes_that_agree():
+    d = Decomposition((3, 2, 1), lo=[0, 0, 0], hi=[30, 10, 1],
+                      per=[True, False, False], rank=4)
+    d.set_cuts([[0.0, 4.0, 21.0, 30.0], [0.0, 7.0, 10.0], [0.0, 1.0]])
+    assert not d.uniform and d.min_width() == 3.0
+    rng = np.random.default_rng(0)
+    x = rng.uniform([-30, -5, 0], [60, 15, 1], (2000, 3))
+    own = d.owner(x)
+    xw = d.wrap(x)
+    for r in range(6):
+        inside = d.distance2_to(r, xw) == 0.0
+        # a position is in the box of its owner, and of no other rank's
+        assert np.array_equal(inside, own == r), r
+    # rank 4 = (cx 2, cy 0): x in [21, 30), y below 7 (open axis: down to -inf)
+    assert d.box_lo[0] == 21.0 and d.box_hi[0] == 30.0 and d.box_hi[1] == 7.0
+    with pytest.raises(ValueError, match="4 increasing values"):
+        d.set_cuts([[0.0, 22.0, 21.0, 30.0], [0.0, 7.0, 10.0], [0.0, 1.0]])
+
+
+def test_balanced_cuts_reach_the_quantiles_within_their_limits():
+    from ase_lsm.parallel.decomposition import balanced_cuts
+    d = Decomposition((4, 1, 1), lo=[0, 0, 0], hi=[40, 1, 1],
+                      per=[False] * 3, rank=0)
+    x = np.random.default_rng(1).uniform(0, 1, 40000) ** 3 * 40    # dense near 0
+    hist = [np.histogram(x, bins=400, range=(0, 40))[0], None, None]
+    passes = 0
+    while True:
+        old = d.cuts[0].copy()
+        c = balanced_cuts(d, hist, 400, w_min=1.5)
+        if c is None:
+            break
+        wid = np.diff(old)
+        # a cut moves by less than half of either slab beside it; no slab < w_min
+        assert np.all(np.abs(c[0] - old)[1:-1] < 0.5 * np.minimum(wid[:-1], wid[1:]))
+        assert np.diff(c[0]).min() >= 1.5 * (1 - 1e-12)
+        d.set_cuts(c)
+        passes += 1
+    counts = np.bincount(d.owner(np.c_[x, np.zeros((len(x), 2))]), minlength=4)
+    # the quantile 1/4 (40 * 0.25^3 = 0.625) is narrower than w_min: that cut is
+    # held at w_min; the others reach the quantiles 1/2 and 3/4 (a quarter each
+    # beyond them)
+    assert passes >= 2
+    assert np.isclose(d.cuts[0][1], 1.5)
+    assert np.allclose(d.cuts[0][2:4], 40 * np.array([0.5, 0.75]) ** 3, rtol=0.01)
+    assert np.all(np.abs(counts[2:] - 10000) < 150), counts
+    # nothing moves once the cuts are there
+    assert balanced_cuts(d, hist, 400, w_min=1.5) is None
+
+
+def test_distribute_refuses_an_unknown_balance_mode_and_keeps_equal_slabs_without():
+    a = lsm.lattice.triangular(8, 8)
+    with pytest.raises(ValueError, match=r"balance='fast'; use one of 'count', 'time'"):
+        lsm.parallel.distribute(a, balance="fast")
+    p = lsm.parallel.distribute(a, balance=None)
+    assert p.domain.uniform and p.domain.balance is None and len(p) == len(a)
