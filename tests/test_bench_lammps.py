@@ -172,16 +172,17 @@ def test_lammps_breaks_as_many_rotational_bonds():
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("scene,size", [("tri2d", 16), ("granular", 6),
-                                        ("bpm_break", 10)])
-def test_mpi_worker_reports_the_whole_scene(scene, size):
+@pytest.mark.parametrize("scene,size,balance", [("tri2d", 16, "count"),
+                                                ("granular", 6, "time"),
+                                                ("bpm_break", 10, None)])
+def test_mpi_worker_reports_the_whole_scene(scene, size, balance):
     # the ase_lsm side of `--ranks 2`: every rank builds the scene, keeps its part,
     # runs it; rank 0 prints the figures of the whole system
     import json
     import sys
     from mpi_helpers import mpi_env, run_mpi
     code = ("from ase_lsm.bench.lammps import _mpi_worker; "
-            f"_mpi_worker({scene!r}, 5, {size})")
+            f"_mpi_worker({scene!r}, 5, {size}, None, {balance!r})")
     p = run_mpi([sys.executable, "-c", code], n=2, timeout=200, env=mpi_env(False))
     lines = [ln for ln in p.stdout.splitlines() if ln.startswith("MPIRESULT ")]
     assert p.returncode == 0 and len(lines) == 1, (p.stdout[-2000:], p.stderr[-3000:])
@@ -192,6 +193,7 @@ def test_mpi_worker_reports_the_whole_scene(scene, size):
     # the particles each rank owns, together the whole scene
     assert len(r["per_rank"]) == 2 and sum(r["per_rank"]) == r["n"]
     assert min(r["per_rank"]) > 0
+    assert r["rebalances"] == 0       # (5 steps: fewer than BALANCE_EVERY)
     # the kinetic energy of the whole system, as the serial run's (MPI = serial by
     # id; the sum over ranks in another order: round-off)
     serial = bl.run_ase_lsm(scene, 5, size=size)
@@ -264,3 +266,16 @@ def test_rounds_pair_each_run_with_lammps_of_its_round():
     assert bl.paired_ratios(runs[:1], lmps[:1]) == "1.20"
     assert bl.median_run(runs)["wall"] == 2.0
     assert bl.median_run(runs[:2])["wall"] == 1.0     # the lower middle of two
+
+
+def test_balance_is_the_same_in_both_codes_and_absent_when_off():
+    # --balance: LAMMPS' fix balance with ase_lsm's threshold and interval
+    from ase_lsm.parallel.decomposition import BALANCE_EVERY, BALANCE_THRESHOLD
+    t = bl.lammps_input("poly2d_rot", "scene.data", 10, 0.01, balance="time")
+    line = [ln for ln in t.splitlines() if ln.startswith("fix bal")]
+    assert line == [f"fix bal all balance {BALANCE_EVERY} {BALANCE_THRESHOLD} shift "
+                    f"xy 10 {BALANCE_THRESHOLD} weight time 1.0"]
+    assert t.index("fix bal") < t.index("run ")
+    c = bl.lammps_input("granular", "scene.data", 10, 0.01, balance="count")
+    assert "shift xyz 10" in c and "weight" not in c
+    assert "fix bal" not in bl.lammps_input("granular", "scene.data", 10, 0.01)

@@ -467,8 +467,21 @@ def integrators(scene):
     return fixes
 
 
-def lammps_input(scene, data, steps, dt):
-    """The LAMMPS input script of a scene reading ``data``."""
+#: LAMMPS' counterpart of distribute(balance=...) (fix balance, shift style, every
+#: BALANCE_EVERY steps past a max / mean imbalance of BALANCE_THRESHOLD)
+def balance_fix(balance, dim):
+    """The ``fix balance`` line of a ``balance`` mode (None: no line)."""
+    from ..parallel.decomposition import BALANCE_EVERY, BALANCE_THRESHOLD
+    if balance is None:
+        return []
+    dims = "xy" if dim == 2 else "xyz"
+    return [f"fix bal all balance {BALANCE_EVERY} {BALANCE_THRESHOLD} shift {dims} 10 "
+            f"{BALANCE_THRESHOLD}" + (" weight time 1.0" if balance == "time" else "")]
+
+
+def lammps_input(scene, data, steps, dt, balance=None):
+    """The LAMMPS input script of a scene reading ``data`` (``balance``: see
+    :func:`balance_fix`)."""
     common = ["units lj", "atom_modify map array", "thermo_modify lost error",
               f"timestep {dt}"]
     if scene in LATTICES:
@@ -524,6 +537,7 @@ def lammps_input(scene, data, steps, dt):
     # at the start and end of each run only, to compare with ase_lsm's)
     bonds = " bonds" if scene in LATTICES or scene in BPM else ""
     # (thermo_style first: it resets the thermo_modify settings before it)
+    lines += balance_fix(balance, 2 if scene == "tri2d" or scene in PLANAR else 3)
     lines += ["thermo_style custom step ke" + bonds, common[2], common[3],
               "thermo_modify format float %.17g", "thermo 0", f"run {WARMUP}",
               f"run {steps}"]
@@ -531,7 +545,7 @@ def lammps_input(scene, data, steps, dt):
 
 
 def run_lammps(scene, steps, size=None, workdir=None, ranks=1, speed=None,
-               timeout=3600):
+               timeout=3600, balance=None):
     """Particle-steps per second of LAMMPS on a scene (on ``ranks`` MPI ranks), or
     None without LAMMPS. A job over ``timeout`` seconds is killed (an error)."""
     found = find_lammps()
@@ -548,7 +562,8 @@ def run_lammps(scene, steps, size=None, workdir=None, ranks=1, speed=None,
         write_data(data, scene, atoms)
         inp = os.path.join(tmp, "in.scene")
         with open(inp, "w") as fh:
-            fh.write(lammps_input(scene, data, steps, dt))
+            fh.write(lammps_input(scene, data, steps, dt,
+                                  balance if ranks > 1 else None))
         proc = subprocess.run(cmd + ["-in", inp, "-log", os.path.join(tmp, "log"),
                                      "-screen", "none", "-nocite"],
                               capture_output=True, text=True, env=env, cwd=tmp,
@@ -582,13 +597,14 @@ def _mpiexec():
     return exe
 
 
-def run_ase_lsm_mpi(scene, steps, ranks, size=None, speed=None, timeout=3600):
+def run_ase_lsm_mpi(scene, steps, ranks, size=None, speed=None, timeout=3600,
+                    balance="count"):
     """Particle-steps per second of ase_lsm on ``ranks`` MPI ranks (spatial
     decomposition, ``ase_lsm.parallel.distribute``), timed like :func:`run_ase_lsm`
     (:data:`WARMUP` warm-up steps; barriers around the timed steps)."""
     env = mpi_env(os.environ, ranks)
     code = ("from ase_lsm.bench.lammps import _mpi_worker; "
-            f"_mpi_worker({scene!r}, {int(steps)}, {size!r}, {speed!r})")
+            f"_mpi_worker({scene!r}, {int(steps)}, {size!r}, {speed!r}, {balance!r})")
     proc = subprocess.run([_mpiexec(), "-n", str(ranks), sys.executable, "-c", code],
                           capture_output=True, text=True, env=env, timeout=timeout)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("MPIRESULT ")]
@@ -599,7 +615,7 @@ def run_ase_lsm_mpi(scene, steps, ranks, size=None, speed=None, timeout=3600):
     return json.loads(lines[0].split(" ", 1)[1])
 
 
-def _mpi_worker(scene, steps, size=None, speed=None):
+def _mpi_worker(scene, steps, size=None, speed=None, balance="count"):
     """One rank of :func:`run_ase_lsm_mpi`: every rank builds the scene, keeps its
     part and runs it; rank 0 prints the figures."""
     import json
@@ -608,7 +624,7 @@ def _mpi_worker(scene, steps, size=None, speed=None):
     comm = world()
     atoms, dt, kind = build(scene, size, speed)
     n = len(atoms)
-    atoms = distribute(atoms, comm=comm)
+    atoms = distribute(atoms, comm=comm, balance=balance)
     atoms.calc = calculator(scene)
     atoms.get_forces()
     cls = {"lsm": lsm.md.LSMVerlet, "rot": lsm.md.RotationalVerlet}[kind]
@@ -627,6 +643,7 @@ def _mpi_worker(scene, steps, size=None, speed=None):
                                           "pss": n * steps / wall,
                                           "procs": comm.Get_size(),
                                           "per_rank": owned, "ke": ke / n,
+                                          "rebalances": atoms.calc.nrebalances,
                                           "broken": broken}),
               flush=True)
 
@@ -681,6 +698,8 @@ def run(args):
     rows = []
     ranks = getattr(args, "ranks", 1)
     rounds = max(1, getattr(args, "rounds", 1))
+    balance = getattr(args, "balance", "count")
+    balance = None if balance == "none" else balance
     on = f", {ranks} ranks" if ranks > 1 else ""
     for scene in args.scenes:
         steps = args.steps or DEFAULT_STEPS[scene]
@@ -698,10 +717,12 @@ def run(args):
             jobs = ["lammps"] * bool(version) + drivers
             for job in (jobs if k % 2 == 0 else jobs[::-1]):
                 if job == "lammps":
-                    lmps.append(run_lammps(scene, steps, ranks=ranks))
+                    lmps.append(run_lammps(scene, steps, ranks=ranks,
+                                           balance=balance))
                 else:
                     runs[job].append(run_ase_lsm(scene, steps, job) if ranks == 1
-                                     else run_ase_lsm_mpi(scene, steps, ranks))
+                                     else run_ase_lsm_mpi(scene, steps, ranks,
+                                                          balance=balance))
             for drv in drivers:
                 r = runs[drv][-1]
                 ratio = f"{r['pss'] / lmps[-1]['pss']:.2f}" if lmps else "-"
@@ -731,7 +752,8 @@ def run(args):
         from .report import machine_line, write_section
         cmd = "python -m ase_lsm.bench lammps" + (f" --steps {args.steps}"
                                                   if args.steps else "") + (
-            f" --ranks {ranks}" if ranks > 1 else "") + f" --rounds {rounds}"
+            f" --ranks {ranks} --balance {balance or 'none'}" if ranks > 1 else "") \
+            + f" --rounds {rounds}"
         title = "## ase_lsm against LAMMPS" + (f" on {ranks} MPI ranks" if ranks > 1
                                                 else "")
         section = "lammps" if ranks == 1 else f"lammps-{ranks}ranks"
@@ -739,7 +761,11 @@ def run(args):
                 " Scenes and LAMMPS styles: `ase_lsm/bench/lammps.py`." + (
                     " Both codes on the same number of MPI ranks, the same whole "
                     "scene (strong scaling); ase_lsm decomposes space with "
-                    "`ase_lsm.parallel.distribute`." if ranks > 1 else "")
+                    "`ase_lsm.parallel.distribute`; load balancing "
+                    + (f"`balance={balance!r}` in ase_lsm and LAMMPS' "
+                       f"`{balance_fix(balance, 3)[0].replace(' xyz', ' <axes>')}`"
+                       if balance else "off in both codes") + "."
+                    if ranks > 1 else "")
                 + (f" {rounds} rounds per scene, both codes back to back in each "
                    "(the order alternating); wall time and throughput of the median "
                    "run, ratio: the median of the rounds' ratios (their range in "
@@ -764,6 +790,10 @@ def add_parser(sub):
     p.add_argument("--ranks", type=int, default=1,
                    help="run both codes on this many MPI ranks (mpiexec; ase_lsm "
                    "with LSMVerlet/RotationalVerlet only)")
+    p.add_argument("--balance", default="count", choices=["count", "time", "none"],
+                   help="with --ranks: load balancing in both codes (ase_lsm's "
+                   "distribute(balance=...), LAMMPS' fix balance shift; 'time' "
+                   "weights by measured time). Default 'count'")
     p.add_argument("--out", default=None,
                    help="write the table into this markdown file's 'lammps' section "
                    "('lammps-<N>ranks' with --ranks N)")
