@@ -31,19 +31,21 @@ def problem(cells, ranks):
     return (cells[0] * ranks,) + tuple(cells[1:])
 
 
-def one_round(scene, ranks, steps, speed, with_lammps, cells=None, timeout=3600):
+def one_round(scene, ranks, steps, speed, with_lammps, cells=None, timeout=3600,
+              balance="count"):
     """{code: (serial figures, parallel figures)} of one round (``cells``: one
-    rank's problem, default :data:`PER_RANK`; ``timeout``: seconds per MPI job)."""
+    rank's problem, default :data:`PER_RANK`; ``timeout``: seconds per MPI job;
+    ``balance``: load balancing in both codes, see ``bench lammps --balance``)."""
     out = {}
     cells = cells or PER_RANK[scene]
     small, big = problem(cells, 1), problem(cells, ranks)
     if with_lammps:
         out["LAMMPS"] = (run_lammps(scene, steps, size=small, speed=speed),
                          run_lammps(scene, steps, size=big, ranks=ranks, speed=speed,
-                                    timeout=timeout))
+                                    timeout=timeout, balance=balance))
     out["ase_lsm"] = (run_ase_lsm(scene, steps, size=small, speed=speed),
                       run_ase_lsm_mpi(scene, steps, ranks, size=big, speed=speed,
-                                      timeout=timeout))
+                                      timeout=timeout, balance=balance))
     return out
 
 
@@ -66,10 +68,13 @@ def table(rows, ranks):
 def run(args):
     version = announce()
     rows = []
+    balance = getattr(args, "balance", "count")
+    balance = None if balance == "none" else balance
     for scene in args.scenes:
         steps = args.steps or STEPS[scene]
         for k in range(1, args.rounds + 1):
-            got = one_round(scene, args.ranks, steps, args.speed, bool(version))
+            got = one_round(scene, args.ranks, steps, args.speed, bool(version),
+                            balance=balance)
             e = {code: efficiency(s, p, args.ranks) for code, (s, p) in got.items()}
             for code, (s, p) in got.items():
                 rel = (f"{e[code] / e['LAMMPS']:.2f}" if "LAMMPS" in e else "-")
@@ -86,7 +91,7 @@ def run(args):
     if args.out:
         from .report import machine_line, write_section
         cmd = (f"python -m ase_lsm.bench weak --ranks {args.ranks} --speed "
-               f"{args.speed:g} --rounds {args.rounds}"
+               f"{args.speed:g} --rounds {args.rounds} --balance {balance or 'none'}"
                + (f" --steps {args.steps}" if args.steps else ""))
         text = ("## Weak scaling against LAMMPS\n\n" + machine_line(cmd)
                 + " Each round runs LAMMPS serial, LAMMPS on the ranks, ase_lsm "
@@ -110,6 +115,9 @@ def add_parser(sub):
     p.add_argument("--steps", type=int, default=None,
                    help="steps per job (default: " + ", ".join(
                        f"{k} {v}" for k, v in STEPS.items()) + ")")
+    p.add_argument("--balance", default="count", choices=["count", "time", "none"],
+                   help="load balancing in both codes on the ranks (see bench lammps "
+                   "--balance; default 'count')")
     p.add_argument("--out", default=None,
                    help="write the table into this markdown file's "
                    "'weak-<N>ranks' section")
