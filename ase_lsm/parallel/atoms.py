@@ -194,8 +194,9 @@ def distribute(atoms, comm=None, grid=None, root=None, balance="count"):
                                      dom.cuts[d][-1]), bins=BALANCE_BINS,
                              range=(dom.cuts[d][0], dom.cuts[d][-1]))[0]
                 if dom.grid[d] > 1 else None for d in range(3)]
-        # from equal slabs the cuts move by less than half a slab per pass (the run's
-        # rule); a few passes reach the quantiles (every rank the same: same data)
+        # from equal slabs a pass moves each cut at most 9/10 of the way to its
+        # neighbours (the run's rule); a few passes reach the quantiles (every rank
+        # the same: same data)
         for _ in range(8):
             cuts = balanced_cuts(dom, hist, BALANCE_BINS, w_min)
             if cuts is None:

@@ -496,10 +496,21 @@ class ParallelLatticeSolid(LatticeSolid):
         n = len(x)
         w = 1.0 if dom.balance == "count" else self._busy() / max(n, 1)
         axes = [d for d in range(3) if dom.grid[d] > 1]
+        # the histograms' ranges: [0, L) on a periodic axis, the particles' present
+        # extent on an open one (they may have left the box of the distribution)
+        coords = {d: dom.coordinate(x, d) for d in axes}
+        ext = allreduce(self.comm, [v for d in axes for v in (
+            coords[d].max() if n else -np.inf, -coords[d].min() if n else -np.inf)],
+            "max")
+        ranges = [None] * 3
+        for j, d in enumerate(axes):
+            lo, hi = -ext[2 * j + 1], ext[2 * j]
+            if not dom.per[d] and np.isfinite(hi) and np.isfinite(lo) and hi > lo:
+                ranges[d] = (float(lo), float(hi))
         local = np.zeros(len(axes) * BALANCE_BINS)
         for j, d in enumerate(axes):
-            lo, hi = dom.cuts[d][0], dom.cuts[d][-1]
-            h, _ = np.histogram(np.clip(dom.coordinate(x, d), lo, hi),
+            lo, hi = ranges[d] or (dom.cuts[d][0], dom.cuts[d][-1])
+            h, _ = np.histogram(np.clip(coords[d], lo, hi),
                                 bins=BALANCE_BINS, range=(lo, hi))
             local[j * BALANCE_BINS:(j + 1) * BALANCE_BINS] = h * w
         total = reduce_to_root(self.comm, local)
@@ -510,7 +521,7 @@ class ParallelLatticeSolid(LatticeSolid):
                 hist[d] = total[j * BALANCE_BINS:(j + 1) * BALANCE_BINS]
             r_max = self.r_max if self.r_max is not None else 0.0
             cuts = balanced_cuts(dom, hist, BALANCE_BINS,
-                                 balance_min_width(r_max, self.halo or 0.0))
+                                 balance_min_width(r_max, self.halo or 0.0), ranges)
         cuts = broadcast(self.comm, cuts)
         if cuts is not None:
             dom.set_cuts(cuts)

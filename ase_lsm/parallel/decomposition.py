@@ -7,8 +7,9 @@ coordinates ``(cx, cy, cz)``. On an open axis the first and last slabs extend to
 -inf / +inf, so a particle leaving the bounding box stays owned (by an edge rank).
 
 The slabs are equal unless the cuts are moved (load balancing, LAMMPS' ``balance
-shift``): ``cuts[d]`` holds the ``grid[d] + 1`` slab bounds along axis d, the first
-and last fixed at ``lo_d`` and ``hi_d``; a tensor-product grid, so the neighbours of
+shift``): ``cuts[d]`` holds the ``grid[d] + 1`` slab bounds along axis d (the first
+and last: 0 and L on a periodic axis, nominal on an open one, where they follow the
+particles' extent); a tensor-product grid, so the neighbours of
 a rank never change. :func:`balanced_cuts` places them at the quantiles of a weighted
 particle histogram.
 
@@ -142,18 +143,20 @@ class Decomposition:
         self.neighbours = self._stencil()
 
     def set_cuts(self, cuts):
-        """Move the slab bounds: ``cuts[d]`` (grid[d] + 1 increasing values from lo_d
-        to hi_d; the outer two are kept). The same call on every rank (the
+        """Move the slab bounds: ``cuts[d]`` (grid[d] + 1 increasing values; on a
+        periodic or uncut axis the outer two are kept, on an open one they are
+        nominal: the edge slabs extend to infinity). The same call on every rank (the
         calculator's load balancing broadcasts them); particles then migrate at the
         next rebuild."""
         new = []
         for d in range(3):
             c = np.array(cuts[d], dtype=float)
             g = int(self.grid[d])
+            if self.per[d] or g == 1:
+                c[0], c[-1] = self.cuts[d][0], self.cuts[d][-1]
             if c.shape != (g + 1,) or not np.all(np.diff(c) > 0):
                 raise ValueError(f"cuts along axis {d} must be {g + 1} increasing "
                                  f"values, got {c.tolist()}")
-            c[0], c[-1] = self.cuts[d][0], self.cuts[d][-1]
             new.append(c)
         self.cuts = new
         self.uniform = False
@@ -301,21 +304,24 @@ class Decomposition:
         return xd
 
 
-def balanced_cuts(dom, hist, bins, w_min):
+def balanced_cuts(dom, hist, bins, w_min, ranges=None):
     """New slab bounds from weighted particle histograms (LAMMPS' ``balance shift``).
 
     ``hist[d]``: the summed weight of the particles in each of ``bins`` equal bins over
-    ``[lo_d, hi_d]`` (open axes: particles outside counted in the edge bins). The
-    interior cuts go to the quantiles ``k / grid[d]`` of the weight (linear within a
-    bin), then are held to two limits, so that a rebalance is a rebuild like any
-    other:
+    ``ranges[d]`` (default: the current outer bounds; on an open axis the caller
+    passes the particles' present extent, particles outside it counted in the edge
+    bins; a periodic axis keeps [0, L)). The interior cuts go to the quantiles
+    ``k / grid[d]`` of the weight (linear within a bin), then are held to two limits,
+    so that a rebalance is a rebuild like any other:
 
     * every slab at least ``w_min`` wide (the ghost halo needs a wider subdomain);
-    * every cut moves by less than half of each slab beside it, so a particle
-      changes slab by at most one per axis: its new owner is a neighbour of the old.
+    * every cut stays between its old neighbour cuts (at most 9/10 of the way to
+      them), so a particle changes slab by at most one per axis: its new owner is a
+      neighbour of the old.
 
-    Returns the list of cut arrays, or None if nothing moves (an axis whose limits
-    cannot both be met keeps its cuts)."""
+    On an open axis the outer bounds become the range (they are nominal: the edge
+    slabs extend to infinity). Returns the list of cut arrays, or None if nothing
+    moves (an axis whose limits cannot both be met keeps its cuts)."""
     new = [c.copy() for c in dom.cuts]
     moved = False
     for d in range(3):
@@ -323,13 +329,16 @@ def balanced_cuts(dom, hist, bins, w_min):
         if g == 1:
             continue
         old = dom.cuts[d]
+        lo, hi = (old[0], old[-1]) if ranges is None or ranges[d] is None \
+            or dom.per[d] else ranges[d]
         h = np.asarray(hist[d], dtype=float)
         total = h.sum()
-        if not total > 0 or g * w_min >= old[-1] - old[0]:
+        if not total > 0 or g * w_min >= hi - lo:
             continue
-        edges = np.linspace(old[0], old[-1], bins + 1)
+        edges = np.linspace(lo, hi, bins + 1)
         cum = np.concatenate([[0.0], np.cumsum(h)])
         c = old.copy()
+        c[0], c[-1] = lo, hi
         for k in range(1, g):
             t = total * k / g
             b = int(np.searchsorted(cum, t, side="left"))
@@ -337,17 +346,24 @@ def balanced_cuts(dom, hist, bins, w_min):
             lo_w, hi_w = cum[b - 1], cum[b]
             f = (t - lo_w) / (hi_w - lo_w) if hi_w > lo_w else 0.5
             c[k] = edges[b - 1] + f * (edges[b] - edges[b - 1])
-        wid = np.diff(old)
+        # a cut stays strictly between its old neighbours (the outer bounds of an
+        # open axis are no limit: the edge slabs are unbounded), 9/10 of the way at
+        # most
+        lim_lo = np.full(g + 1, -np.inf)
+        lim_hi = np.full(g + 1, np.inf)
         for k in range(1, g):
-            cap = 0.499 * min(wid[k - 1], wid[k])
-            c[k] = min(max(c[k], old[k] - cap), old[k] + cap)
+            if k > 1 or dom.per[d]:
+                lim_lo[k] = old[k] - 0.9 * (old[k] - old[k - 1])
+            if k < g - 1 or dom.per[d]:
+                lim_hi[k] = old[k] + 0.9 * (old[k + 1] - old[k])
+            c[k] = min(max(c[k], lim_lo[k]), lim_hi[k])
         for k in range(1, g):               # slabs at least w_min wide
             c[k] = max(c[k], c[k - 1] + w_min)
         for k in range(g - 1, 0, -1):
             c[k] = min(c[k], c[k + 1] - w_min)
         ok = (np.all(np.diff(c) >= w_min * (1 - 1e-12))
-              and np.all(np.abs(c - old)[1:-1] < 0.5 * np.minimum(wid[:-1], wid[1:])))
-        if ok and np.any(c != old):
+              and np.all(c[1:-1] >= lim_lo[1:-1]) and np.all(c[1:-1] <= lim_hi[1:-1]))
+        if ok and np.any(c[1:-1] != old[1:-1]):
             new[d] = c
             moved = True
     return new if moved else None

@@ -116,9 +116,9 @@ def test_balanced_cuts_reach_the_quantiles_within_their_limits():
         c = balanced_cuts(d, hist, 400, w_min=1.5)
         if c is None:
             break
-        wid = np.diff(old)
-        # a cut moves by less than half of either slab beside it; no slab < w_min
-        assert np.all(np.abs(c[0] - old)[1:-1] < 0.5 * np.minimum(wid[:-1], wid[1:]))
+        # a cut stays between its old neighbours (a particle moves by one slab at
+        # most); no slab < w_min
+        assert np.all(c[0][1:-1] > old[:-2]) and np.all(c[0][1:-1] < old[2:])
         assert np.diff(c[0]).min() >= 1.5 * (1 - 1e-12)
         d.set_cuts(c)
         passes += 1
@@ -140,3 +140,21 @@ def test_distribute_refuses_an_unknown_balance_mode_and_keeps_equal_slabs_withou
         lsm.parallel.distribute(a, balance="fast")
     p = lsm.parallel.distribute(a, balance=None)
     assert p.domain.uniform and p.domain.balance is None and len(p) == len(a)
+
+
+def test_open_axis_cuts_follow_particles_that_left_the_distribution_box():
+    from ase_lsm.parallel.decomposition import balanced_cuts
+    # distributed over [0, 10); the particles then moved to [8, 30)
+    d = Decomposition((2, 1, 1), lo=[0, 0, 0], hi=[10, 1, 1], per=[False] * 3, rank=0)
+    x = np.linspace(8.0, 30.0, 2201)
+    hist = [np.histogram(x, bins=220, range=(8.0, 30.0))[0], None, None]
+    for _ in range(6):
+        c = balanced_cuts(d, hist, 220, w_min=1.0, ranges=[(8.0, 30.0), None, None])
+        if c is None:
+            break
+        assert c[0][0] == 8.0 and c[0][-1] == 30.0     # nominal outer bounds
+        d.set_cuts(c)
+    # the cut went past the old upper bound 10, to the median 19
+    assert np.isclose(d.cuts[0][1], 19.0, atol=0.02)
+    own = d.owner(np.c_[x, np.zeros((len(x), 2))])
+    assert abs(int((own == 0).sum()) - int((own == 1).sum())) <= 3
