@@ -22,11 +22,10 @@ import json
 import os
 import subprocess
 import sys
-import time
 
 import numpy as np
 
-from .lammps import _mpiexec
+from .lammps import _mpiexec, timed_run
 
 SCENES = {"half": "2D bonded triangular 256 x 256 in a periodic cell twice as wide",
           "stream": "2D discs streaming across the box (Friction)"}
@@ -74,13 +73,7 @@ def _worker(scene, steps, mode):
                        balance=None if mode == "none" else mode)
     atoms.calc = lsm.LatticeSolid(effects)
     atoms.get_forces()
-    dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
-    dyn.run(WARMUP)
-    comm.Barrier()
-    t0 = time.perf_counter()
-    dyn.run(steps)
-    comm.Barrier()
-    wall = time.perf_counter() - t0
+    wall = timed_run(lsm.md.LSMVerlet(atoms, timestep=0.05), steps, comm, WARMUP)
     per = comm.gather(len(atoms), root=0)
     if comm.Get_rank() == 0:
         print("BALANCERESULT " + json.dumps({"wall": wall, "per_rank": per,

@@ -615,6 +615,17 @@ def run_ase_lsm_mpi(scene, steps, ranks, size=None, speed=None, timeout=3600,
     return json.loads(lines[0].split(" ", 1)[1])
 
 
+def timed_run(dyn, steps, comm, warmup=WARMUP):
+    """Seconds of ``steps`` steps of ``dyn`` on every rank of ``comm``, after
+    ``warmup`` steps, between barriers (collective)."""
+    dyn.run(warmup)
+    comm.Barrier()
+    t0 = time.perf_counter()
+    dyn.run(steps)
+    comm.Barrier()
+    return time.perf_counter() - t0
+
+
 def _mpi_worker(scene, steps, size=None, speed=None, balance="count"):
     """One rank of :func:`run_ase_lsm_mpi`: every rank builds the scene, keeps its
     part and runs it; rank 0 prints the figures."""
@@ -628,13 +639,7 @@ def _mpi_worker(scene, steps, size=None, speed=None, balance="count"):
     atoms.calc = calculator(scene)
     atoms.get_forces()
     cls = {"lsm": lsm.md.LSMVerlet, "rot": lsm.md.RotationalVerlet}[kind]
-    dyn = cls(atoms, timestep=dt)
-    dyn.run(WARMUP)
-    comm.Barrier()
-    t0 = time.perf_counter()
-    dyn.run(steps)
-    comm.Barrier()
-    wall = time.perf_counter() - t0
+    wall = timed_run(cls(atoms, timestep=dt), steps, comm)
     owned = comm.gather(len(atoms), root=0)      # (a rank's atoms: the ones it owns)
     ke = atoms.get_kinetic_energy()     # (collective: the whole system's)
     broken = _broken(atoms.calc)         # (the whole system's count)
