@@ -273,8 +273,10 @@ def test_balance_is_the_same_in_both_codes_and_absent_when_off():
     from ase_lsm.parallel.decomposition import BALANCE_EVERY, BALANCE_THRESHOLD
     t = bl.lammps_input("poly2d_rot", "scene.data", 10, 0.01, balance="time")
     line = [ln for ln in t.splitlines() if ln.startswith("fix bal")]
-    assert line == [f"fix bal all balance {BALANCE_EVERY} {BALANCE_THRESHOLD} shift "
-                    f"xy 10 {BALANCE_THRESHOLD} weight time 1.0"]
+    # on 2 ranks max / min > t (ase_lsm's trigger) is max / mean > 2t / (1 + t)
+    lt = f"{2 * BALANCE_THRESHOLD / (1 + BALANCE_THRESHOLD):.6g}"
+    assert line == [f"fix bal all balance {BALANCE_EVERY} {lt} shift "
+                    f"xy 10 {lt} weight time 1.0"]
     assert t.index("fix bal") < t.index("run ")
     c = bl.lammps_input("granular", "scene.data", 10, 0.01, balance="count")
     assert "shift xyz 10" in c and "weight" not in c

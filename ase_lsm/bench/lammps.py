@@ -467,21 +467,26 @@ def integrators(scene):
     return fixes
 
 
-#: LAMMPS' counterpart of distribute(balance=...) (fix balance, shift style, every
-#: BALANCE_EVERY steps past a max / mean imbalance of BALANCE_THRESHOLD)
-def balance_fix(balance, dim):
-    """The ``fix balance`` line of a ``balance`` mode (None: no line)."""
+def balance_fix(balance, dim, ranks=2):
+    """LAMMPS' counterpart of ``distribute(balance=...)`` on ``ranks`` ranks: the
+    ``fix balance`` line (shift style, every ``BALANCE_EVERY`` steps; None: no
+    line). ase_lsm rebalances when max / min of the ranks' loads exceeds
+    ``BALANCE_THRESHOLD``, LAMMPS when max / mean does: on 2 ranks the same trigger
+    is LAMMPS' threshold 2 t / (1 + t); on more ranks no threshold is the same, and
+    ``t`` itself is given."""
     from ..parallel.decomposition import BALANCE_EVERY, BALANCE_THRESHOLD
     if balance is None:
         return []
+    t = BALANCE_THRESHOLD
+    t = 2.0 * t / (1.0 + t) if ranks == 2 else t
     dims = "xy" if dim == 2 else "xyz"
-    return [f"fix bal all balance {BALANCE_EVERY} {BALANCE_THRESHOLD} shift {dims} 10 "
-            f"{BALANCE_THRESHOLD}" + (" weight time 1.0" if balance == "time" else "")]
+    return [f"fix bal all balance {BALANCE_EVERY} {t:.6g} shift {dims} 10 {t:.6g}"
+            + (" weight time 1.0" if balance == "time" else "")]
 
 
-def lammps_input(scene, data, steps, dt, balance=None):
-    """The LAMMPS input script of a scene reading ``data`` (``balance``: see
-    :func:`balance_fix`)."""
+def lammps_input(scene, data, steps, dt, balance=None, ranks=2):
+    """The LAMMPS input script of a scene reading ``data`` (``balance`` on
+    ``ranks`` ranks: see :func:`balance_fix`)."""
     common = ["units lj", "atom_modify map array", "thermo_modify lost error",
               f"timestep {dt}"]
     if scene in LATTICES:
@@ -537,7 +542,8 @@ def lammps_input(scene, data, steps, dt, balance=None):
     # at the start and end of each run only, to compare with ase_lsm's)
     bonds = " bonds" if scene in LATTICES or scene in BPM else ""
     # (thermo_style first: it resets the thermo_modify settings before it)
-    lines += balance_fix(balance, 2 if scene == "tri2d" or scene in PLANAR else 3)
+    dim = 2 if scene == "tri2d" or scene in PLANAR else 3
+    lines += balance_fix(balance, dim, ranks)
     lines += ["thermo_style custom step ke" + bonds, common[2], common[3],
               "thermo_modify format float %.17g", "thermo 0", f"run {WARMUP}",
               f"run {steps}"]
@@ -563,7 +569,7 @@ def run_lammps(scene, steps, size=None, workdir=None, ranks=1, speed=None,
         inp = os.path.join(tmp, "in.scene")
         with open(inp, "w") as fh:
             fh.write(lammps_input(scene, data, steps, dt,
-                                  balance if ranks > 1 else None))
+                                  balance if ranks > 1 else None, ranks))
         proc = subprocess.run(cmd + ["-in", inp, "-log", os.path.join(tmp, "log"),
                                      "-screen", "none", "-nocite"],
                               capture_output=True, text=True, env=env, cwd=tmp,
@@ -768,7 +774,7 @@ def run(args):
                     "scene (strong scaling); ase_lsm decomposes space with "
                     "`ase_lsm.parallel.distribute`; load balancing "
                     + (f"`balance={balance!r}` in ase_lsm and LAMMPS' "
-                       f"`{balance_fix(balance, 3)[0].replace(' xyz', ' <axes>')}`"
+                       f"`{balance_fix(balance, 3, ranks)[0].replace(' xyz', ' <a>')}`"
                        if balance else "off in both codes") + "."
                     if ranks > 1 else "")
                 + (f" {rounds} rounds per scene, both codes back to back in each "

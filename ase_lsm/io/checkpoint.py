@@ -255,7 +255,7 @@ class Restart:
         return dyn
 
 
-def read_checkpoint(path, comm=None):
+def read_checkpoint(path, comm=None, balance="count"):
     """Rebuild the Atoms and a calculator in the checkpointed state.
 
     Parameters
@@ -266,6 +266,9 @@ def read_checkpoint(path, comm=None):
         the file): every rank reads the file, the system is distributed with
         :func:`ase_lsm.parallel.distribute` and each rank keeps the bonds of its
         particles. Collective.
+    balance : "count" (default), "time" or None
+        Under MPI: ``distribute``'s load balancing for the resumed run (the
+        trajectory is the same in every mode).
 
     Raises
     ------
@@ -277,7 +280,7 @@ def read_checkpoint(path, comm=None):
         from .. import parallel  # noqa: F401  (installs the MPI abort hook first)
     f = open_h5md(path)
     try:
-        return _read_state(f, path, comm)
+        return _read_state(f, path, comm, balance)
     except KeyError as err:
         raise LSMFileError(path, f"incomplete checkpoint: missing {err}") from None
     finally:
@@ -294,7 +297,7 @@ def _dynamics_class(name):
         return None
 
 
-def _read_state(f, path, comm=None):
+def _read_state(f, path, comm=None, balance="count"):
     if f["parameters/ase_lsm"].attrs.get("kind") != "checkpoint" or GROUP not in f:
         raise LSMFileError(path, "an ase_lsm trajectory, not a checkpoint (no "
                            f"/{GROUP}); write one with write_checkpoint")
@@ -335,7 +338,7 @@ def _read_state(f, path, comm=None):
     _check_state(path, state, ids)
     if comm is not None:
         from ..parallel import distribute
-        atoms = distribute(atoms, comm)
+        atoms = distribute(atoms, comm, balance=balance)
         atoms.calc = calc          # becomes a ParallelLatticeSolid
         calc = atoms.calc
     else:

@@ -57,7 +57,7 @@ class BreakEventLog:
     ----------
     atoms : ase.Atoms with an ase_lsm.LatticeSolid calculator
     comm : mpi4py communicator, optional
-        Default: the atoms' own (``ParallelAtoms.comm``). Events are gathered to rank 0 at every call (bonds held by two ranks once).
+        Default: the atoms' own (``ParallelAtoms.comm``). Events are gathered to rank 0 at every call (bonds held by two ranks once). Under MPI, making the log is collective (every rank makes it).
 
     Attributes (of :meth:`table`)
     -----------------------------
@@ -88,6 +88,9 @@ class BreakEventLog:
         self._seen = set() if t is None else set(zip(
             t.id_i[~t.intact & (t.break_step >= self._last)].tolist(),
             t.id_j[~t.intact & (t.break_step >= self._last)].tolist()))
+        if not _serial(self.comm):
+            # (every rank's: such a bond may migrate to a rank that did not hold it)
+            self._seen = set().union(*self.comm.allgather(self._seen))
         self._all = []
         self._undrained = []
         self._n = 0

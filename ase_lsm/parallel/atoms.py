@@ -19,12 +19,11 @@ import numpy as np
 from ase import Atoms
 
 from ..calculator import LatticeSolid
-from ..lattice.particles import ID, RADIUS
+from ..lattice.particles import ID
 from .calculator import ParallelLatticeSolid
 from .comm import allreduce, install_abort_hook, world
 from ..effects.selection import integer
-from .decomposition import (BALANCE_BINS, BALANCE_MODES, as_grid, balanced_cuts,
-                            balance_min_width, decomposition_for)
+from .decomposition import BALANCE_MODES, as_grid, decomposition_for
 
 
 def _as_parallel_calculator(calc, comm):
@@ -132,11 +131,13 @@ def distribute(atoms, comm=None, grid=None, root=None, balance="count"):
     root : int or None
     balance : "count" (default), "time" or None
         Load balancing by moving the slab bounds (LAMMPS' ``balance shift`` and
-        ``fix balance ... shift``), never the grid. ``"count"``: the cuts start at the
-        quantiles of the particle count along each cut axis (instead of equal slabs)
-        and follow the particles during the run: when the most loaded rank holds
-        more than ``BALANCE_THRESHOLD`` times the least loaded one's particles, at
-        most every ``BALANCE_EVERY`` evaluations, the cuts are moved at a rebuild.
+        ``fix balance ... shift``), never the grid. ``"count"``: the particles are
+        distributed by equal slabs; the first evaluation moves the cuts to the
+        quantiles of the particle count along each cut axis (once it knows the ghost
+        halo a slab must exceed), and they follow the particles during the run:
+        when the most loaded rank holds more than ``BALANCE_THRESHOLD`` times the
+        least loaded one's particles, at most every ``BALANCE_EVERY`` evaluations,
+        that evaluation rebuilds with moved cuts.
         ``"time"``: the same, with each rank's particles weighted by its measured
         busy time per particle (wall time minus time waiting in the per-step
         reductions): for cores of unequal speed. None: equal slabs, never moved (as
@@ -187,21 +188,6 @@ def distribute(atoms, comm=None, grid=None, root=None, balance="count"):
                          f"{', '.join(repr(m) for m in BALANCE_MODES)}")
     dom = decomposition_for(atoms, size, rank, grid)
     dom.balance = balance
-    if balance is not None and n and RADIUS in a:
-        w_min = balance_min_width(float(a[RADIUS].max()))
-        x = a["positions"]
-        hist = [np.histogram(np.clip(dom.coordinate(x, d), dom.cuts[d][0],
-                                     dom.cuts[d][-1]), bins=BALANCE_BINS,
-                             range=(dom.cuts[d][0], dom.cuts[d][-1]))[0]
-                if dom.grid[d] > 1 else None for d in range(3)]
-        # from equal slabs a pass moves each cut at most 9/10 of the way to its
-        # neighbours (the run's rule); a few passes reach the quantiles (every rank
-        # the same: same data)
-        for _ in range(8):
-            cuts = balanced_cuts(dom, hist, BALANCE_BINS, w_min)
-            if cuts is None:
-                break
-            dom.set_cuts(cuts)
     mine = np.flatnonzero(dom.owner(a["positions"]) == rank)
     pa = ParallelAtoms(cell=atoms.cell.copy(), pbc=atoms.pbc.copy(),
                        info=dict(atoms.info), comm=comm, domain=dom)

@@ -152,6 +152,7 @@ class ParallelLatticeSolid(LatticeSolid):
         self._bal_t0 = None
         self._bal_waited0 = 0.0
         self._bal_due = False
+        self._bal_every = BALANCE_EVERY   # (doubled after an attempt that moved nothing)
         self._cut_log = None
 
     # ------------------------------------------------------------- collective ASE glue
@@ -430,6 +431,8 @@ class ParallelLatticeSolid(LatticeSolid):
         self.skin = self._default_skin(self.r_min)
         if self.scene.pair_laws and self.nlist is None:
             self.nlist = NeighborList(self.skin)
+        first = self._loaded is None and (self._cut_log is None
+                                          or self._cut_log[0] is not self.domain)
         if self._loaded is not None:
             # committed orientations by id (migrated with the particles below)
             part = self._loaded["particle"]
@@ -447,6 +450,8 @@ class ParallelLatticeSolid(LatticeSolid):
         ctx = self._rows_context(atoms)
         for rt in self.runtimes:
             rt.prepare(ctx)
+        if first:
+            self._balance_at_start(atoms)
         self._decorate(atoms, self._halo())
         self._log_cuts()
         self._start_window()
@@ -481,20 +486,27 @@ class ParallelLatticeSolid(LatticeSolid):
         if (getattr(self.domain, "balance", None) is None or self._peeking
                 or self._bal_t0 is None or not self.domain.neighbours):
             return False
-        return (self._bal_evals >= BALANCE_EVERY and lmax > 0.0
+        return (self._bal_evals >= self._bal_every and lmax > 0.0
                 and lmax > BALANCE_THRESHOLD * lmin)
 
-    def _rebalance(self, atoms):
+    def _rebalance(self, atoms, mode=None, halo=None):
         """Move the slab bounds to the weighted quantiles of the particles
         (collective): each rank histograms its particles along every cut axis,
-        weighted by its load per particle, rank 0 sums them and places the cuts
-        (:func:`balanced_cuts`), every rank installs what rank 0 broadcasts. The
-        migration that follows moves the particles to their new owners."""
+        weighted by its load per particle (``mode``: "count" or "time", default the
+        domain's), rank 0 sums them and places the cuts (:func:`balanced_cuts`,
+        slabs wider than ``halo``-based limits, default the last rebuild's), every
+        rank installs what rank 0 broadcasts, unless a particle's new owner would
+        not be a neighbour of its rank (then the cuts stay: checked collectively).
+        The migration that follows moves the particles. Returns True if the cuts
+        moved; after an attempt that moved nothing, the next waits twice as long
+        (up to 16 x ``BALANCE_EVERY`` evaluations)."""
         dom = self.domain
+        mode = mode or dom.balance
+        halo = (self.halo or 0.0) if halo is None else halo
         a = atoms.arrays
         x = a["positions"]
         n = len(x)
-        w = 1.0 if dom.balance == "count" else self._busy() / max(n, 1)
+        w = 1.0 if mode == "count" else self._busy() / max(n, 1)
         axes = [d for d in range(3) if dom.grid[d] > 1]
         # the histograms' ranges: [0, L) on a periodic axis, the particles' present
         # extent on an open one (they may have left the box of the distribution)
@@ -520,18 +532,60 @@ class ParallelLatticeSolid(LatticeSolid):
             for j, d in enumerate(axes):
                 hist[d] = total[j * BALANCE_BINS:(j + 1) * BALANCE_BINS]
             r_max = self.r_max if self.r_max is not None else 0.0
+            # (a particle may be up to half a skin out of its box at a rebuild:
+            # the halo, wider than the skin, is the cuts' margin)
             cuts = balanced_cuts(dom, hist, BALANCE_BINS,
-                                 balance_min_width(r_max, self.halo or 0.0), ranges)
+                                 balance_min_width(r_max, halo), ranges, margin=halo)
         cuts = broadcast(self.comm, cuts)
+        moved = False
         if cuts is not None:
+            before = ([c.copy() for c in dom.cuts], dom.uniform)
             dom.set_cuts(cuts)
-            self.nrebalances += 1
-            self._log_cuts(self.nsteps + 1)
+            own = dom.owner(x) if n else np.zeros(0, dtype=np.int64)
+            far = bool(np.any((own != dom.rank) & ~np.isin(own, dom.neighbours)))
+            if allreduce(self.comm, [float(far)], "max")[0] > 0:
+                self._set_cuts(*before)          # (the same on every rank)
+            else:
+                moved = True
+                self.nrebalances += 1
+                if self._cut_log is not None and self._cut_log[0] is dom:
+                    self._log_cuts(self.nsteps + 1)
+        self._bal_every = (BALANCE_EVERY if moved
+                           else min(2 * self._bal_every, 16 * BALANCE_EVERY))
         self._start_window()
+        return moved
+
+    def _set_cuts(self, cuts, uniform):
+        dom = self.domain
+        if uniform:
+            dom.cuts = [c.copy() for c in cuts]
+            dom.uniform = True
+            dom.box_lo, dom.box_hi = dom.box_of(dom.rank)
+        else:
+            dom.set_cuts(cuts)
+
+    def _balance_at_start(self, atoms):
+        """At the first preparation: the cuts to the particle-count quantiles (in
+        both balancing modes), now that the ghost halo a slab must exceed is known;
+        a few passes of rebalance and migration (a pass moves a cut at most to near
+        its neighbours)."""
+        dom = self.domain
+        if dom.balance is None or not dom.neighbours:
+            return
+        for _ in range(8):
+            n = float(len(atoms))
+            g = allreduce(self.comm, [n, -n, self._local_reach()], "max")
+            if not g[0] > BALANCE_THRESHOLD * -g[1]:
+                break                        # (even enough: the cuts stay)
+            halo = max(g[2], 2.0 * self.r_max) + self.skin
+            if not self._rebalance(atoms, mode="count", halo=halo):
+                break
+            self._migrate(atoms)
+        self._bal_every = BALANCE_EVERY
 
     def _log_cuts(self, step=None):
-        """Record the cuts in effect from ``step`` on (the first preparation: the
-        ones distribute made, from step 0)."""
+        """Record the cuts in effect from ``step`` on (the first preparation: its
+        cuts, from step 0)."""
         dom = self.domain
         entry = (0 if step is None else step, [c.copy() for c in dom.cuts], dom.uniform)
         if step is None:
@@ -553,12 +607,7 @@ class ParallelLatticeSolid(LatticeSolid):
             return
         entries = [e for e in log[1] if e[0] <= self.nsteps] or log[1][:1]
         step, cuts, uniform = entries[-1]
-        if uniform:
-            dom.cuts = [c.copy() for c in cuts]
-            dom.uniform = True
-            dom.box_lo, dom.box_hi = dom.box_of(dom.rank)
-        else:
-            dom.set_cuts(cuts)
+        self._set_cuts(cuts, uniform)
         log[1][:] = entries
 
     def _default_skin(self, r_min):

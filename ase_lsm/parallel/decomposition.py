@@ -304,7 +304,7 @@ class Decomposition:
         return xd
 
 
-def balanced_cuts(dom, hist, bins, w_min, ranges=None):
+def balanced_cuts(dom, hist, bins, w_min, ranges=None, margin=0.0):
     """New slab bounds from weighted particle histograms (LAMMPS' ``balance shift``).
 
     ``hist[d]``: the summed weight of the particles in each of ``bins`` equal bins over
@@ -314,26 +314,29 @@ def balanced_cuts(dom, hist, bins, w_min, ranges=None):
     ``k / grid[d]`` of the weight (linear within a bin), then are held to two limits,
     so that a rebalance is a rebuild like any other:
 
-    * every slab at least ``w_min`` wide (the ghost halo needs a wider subdomain);
-    * every cut stays between its old neighbour cuts (at most 9/10 of the way to
-      them), so a particle changes slab by at most one per axis: its new owner is a
-      neighbour of the old.
+    * a cut stays between its old neighbour cuts, ``max(margin, 1/10 of the slab)``
+      away from them (``margin``: at least how far a particle may be outside its
+      owner's box at a rebuild): a particle then changes slab by at most one per
+      axis, so its new owner is a neighbour of the old;
+    * every slab is at least ``w_min`` wide (the ghost halo needs a wider subdomain);
+      on an open axis the outer bounds are nominal (the edge slabs extend to
+      infinity) and move out as needed.
 
-    On an open axis the outer bounds become the range (they are nominal: the edge
-    slabs extend to infinity). Returns the list of cut arrays, or None if nothing
-    moves (an axis whose limits cannot both be met keeps its cuts)."""
+    A cut that cannot meet both keeps its place. Returns the list of cut arrays, or
+    None if no cut moves."""
     new = [c.copy() for c in dom.cuts]
     moved = False
     for d in range(3):
         g = int(dom.grid[d])
         if g == 1:
             continue
+        per = bool(dom.per[d])
         old = dom.cuts[d]
         lo, hi = (old[0], old[-1]) if ranges is None or ranges[d] is None \
-            or dom.per[d] else ranges[d]
+            or per else ranges[d]
         h = np.asarray(hist[d], dtype=float)
         total = h.sum()
-        if not total > 0 or g * w_min >= hi - lo:
+        if not total > 0 or not hi > lo:
             continue
         edges = np.linspace(lo, hi, bins + 1)
         cum = np.concatenate([[0.0], np.cumsum(h)])
@@ -346,24 +349,29 @@ def balanced_cuts(dom, hist, bins, w_min, ranges=None):
             lo_w, hi_w = cum[b - 1], cum[b]
             f = (t - lo_w) / (hi_w - lo_w) if hi_w > lo_w else 0.5
             c[k] = edges[b - 1] + f * (edges[b] - edges[b - 1])
-        # a cut stays strictly between its old neighbours (the outer bounds of an
-        # open axis are no limit: the edge slabs are unbounded), 9/10 of the way at
-        # most
         lim_lo = np.full(g + 1, -np.inf)
         lim_hi = np.full(g + 1, np.inf)
         for k in range(1, g):
-            if k > 1 or dom.per[d]:
-                lim_lo[k] = old[k] - 0.9 * (old[k] - old[k - 1])
-            if k < g - 1 or dom.per[d]:
-                lim_hi[k] = old[k] + 0.9 * (old[k + 1] - old[k])
+            if k > 1 or per:
+                gap = old[k] - old[k - 1]
+                lim_lo[k] = min(old[k - 1] + max(margin, 0.1 * gap), old[k])
+            if k < g - 1 or per:
+                gap = old[k + 1] - old[k]
+                lim_hi[k] = max(old[k + 1] - max(margin, 0.1 * gap), old[k])
             c[k] = min(max(c[k], lim_lo[k]), lim_hi[k])
         for k in range(1, g):               # slabs at least w_min wide
-            c[k] = max(c[k], c[k - 1] + w_min)
+            if k > 1 or per:
+                c[k] = max(c[k], c[k - 1] + w_min)
         for k in range(g - 1, 0, -1):
-            c[k] = min(c[k], c[k + 1] - w_min)
-        ok = (np.all(np.diff(c) >= w_min * (1 - 1e-12))
-              and np.all(c[1:-1] >= lim_lo[1:-1]) and np.all(c[1:-1] <= lim_hi[1:-1]))
-        if ok and np.any(c[1:-1] != old[1:-1]):
+            if k < g - 1 or per:
+                c[k] = min(c[k], c[k + 1] - w_min)
+        for k in range(1, g):               # (pushed past a limit: stays)
+            if not lim_lo[k] <= c[k] <= lim_hi[k]:
+                c[k] = old[k]
+        if not per:
+            c[0] = min(c[0], c[1] - w_min)
+            c[-1] = max(c[-1], c[-2] + w_min)
+        if np.all(np.diff(c) >= w_min * (1 - 1e-12)) and np.any(c[1:-1] != old[1:-1]):
             new[d] = c
             moved = True
     return new if moved else None

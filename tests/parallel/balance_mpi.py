@@ -15,7 +15,13 @@ bonds' state must equal the serial run's bit for bit, by global id:
   arrays and ``state_dict()`` of every rank) after 40 steps; after 80 more steps
   (more rebalances) the snapshot is put back and the same 80 steps are run again:
   the cuts of the snapshot's step come back with it, and the two continuations are
-  the same bit for bit.
+  the same bit for bit;
+* ``strip``: bonds longer than 6 R_max in a narrow strip: the balanced slabs stay
+  wider than the ghost halo;
+* a bond that broke before a ``BreakEventLog`` was made, on a rank its particles
+  then leave, is not logged (as serially).
+
+On 3 ranks (``grid=(3, 1, 1)``) only the two streams run, 300 steps each.
 """
 import json
 import time
@@ -97,6 +103,28 @@ def same_as(a, s):
     return all(np.array_equal(a.arrays[k], s.arrays[k][ids]) for k in names_of(s))
 
 
+if comm.Get_size() == 3:
+    # three slabs along x: every interior cut moves between its neighbours' old
+    # positions, particles migrate one slab at a time
+    got = {}
+    for name in ("stream", "stream_rot"):
+        atoms, effects = make(name)
+        s, _ = run(name, False, 300)
+        atoms = distribute(atoms, grid=(3, 1, 1), balance="count")
+        atoms.calc = lsm.LatticeSolid(effects)
+        rot = "lsm_quat" in atoms.arrays
+        (lsm.md.RotationalVerlet if rot else lsm.md.LSMVerlet)(
+            atoms, timestep=0.05).run(300)
+        info = comm.allgather((same_as(atoms, s), len(atoms),
+                               int(atoms.calc.nrebalances)))
+        if comm.Get_rank() == 0:
+            assert all(x[0] for x in info), f"{name} on 3 ranks: differs from serial"
+            assert sum(x[1] for x in info) == len(s), f"{name}: particles lost"
+            got[name] = {"counts": [x[1] for x in info], "rebalances": info[0][2]}
+    if comm.Get_rank() == 0:
+        print("RESULT balance3 " + json.dumps(got), flush=True)
+    raise SystemExit(0)
+
 out = {}
 for name, steps in (("stream", 200), ("stream_rot", 200), ("slow_rank", 200)):
     s, _ = run(name, False, steps)
@@ -119,6 +147,59 @@ for name, steps in (("stream", 200), ("stream_rot", 200), ("slow_rank", 200)):
             assert s.calc.bonds.n_broken > 0, f"{name}: no bond broke"
         out[name] = {"rebalances": info[0][2], "counts": [x[1] for x in info],
                      "cut_x": info[0][3][0][1:-1]}
+# (review) a strip 6 columns wide in a periodic cell, bonds reaching 3.2: the
+# ghost halo is wider than 6 R_max, yet the count balancing at the first evaluation
+# keeps every slab wider than it; the forces are the serial ones
+def strip():
+    a = lsm.lattice.triangular(6, 60)
+    a.set_cell([40.0, a.positions[:, 1].max() + 1.0, 1.0])
+    a.pbc = (True, False, False)
+    return a
+
+
+s = strip()
+s.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=3.2)])
+fs = s.get_forces()
+a = distribute(strip(), grid=(2, 1, 1))
+a.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=3.2)])
+fa = a.get_forces()
+ok = np.array_equal(fa, fs[a.arrays["lsm_id"]])
+info = comm.allgather((ok, len(a), a.domain.min_width(), a.calc.halo))
+if comm.Get_rank() == 0:
+    assert all(x[0] for x in info), "strip: forces differ from serial"
+    assert all(x[2] > x[3] for x in info) and sum(x[1] for x in info) == len(s)
+    out["strip"] = {"counts": [x[1] for x in info]}
+
+
+# (review) a break just before the event log is made, then every particle migrates
+# (the whole system translated): the log must not list that break (serially: not)
+def broken_log(parallel):
+    from ase_lsm.io.events import BreakEventLog
+    a = lsm.lattice.triangular(12, 6)
+    p = np.zeros((len(a), 3))
+    p[np.flatnonzero(a.positions[:, 0] < 0.1)[2], 0] = -0.5
+    a.set_momenta(p)
+    if parallel:
+        a = distribute(a, grid=(2, 1, 1), balance=None)
+    a.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=1.02)])
+    dyn = lsm.md.LSMVerlet(a, timestep=0.05)
+    for _ in range(200):
+        dyn.run(1)
+        if a.calc.get_number_of_broken_bonds() > 0:
+            break
+    log = BreakEventLog(a)
+    a.arrays["positions"][:, 0] += 30.0
+    a.get_forces()
+    log()
+    return len(log), a.calc.get_number_of_broken_bonds()
+
+
+n_serial = broken_log(False)
+n_par = broken_log(True)
+if comm.Get_rank() == 0:
+    assert n_serial[1] > 0 and n_serial == (0, n_serial[1]), n_serial
+    assert n_par == n_serial, (n_par, n_serial)
+
 if comm.Get_rank() == 0:
     # the slow rank ends with fewer particles; the streams' cuts followed the flow
     assert out["slow_rank"]["counts"][0] < 0.85 * out["slow_rank"]["counts"][1], out

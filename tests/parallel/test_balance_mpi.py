@@ -19,3 +19,21 @@ def test_moving_cuts_keep_two_ranks_equal_to_serial_and_restore_with_the_state()
     n0, n1 = got["slow_rank"]["counts"]
     assert n0 + n1 == 1000 and n0 < 0.85 * n1             # the slow rank got fewer
     assert got["restore"]["rebalances_after_snapshot"] >= 1
+
+
+@pytest.mark.mpi
+def test_three_slabs_along_one_axis_move_and_stay_equal_to_serial():
+    # 3 ranks on 2 cores: MPICH's heavy yield (ranks share a core)
+    import os
+    import sys
+    from mpi_helpers import ROOT, mpi_env, run_mpi
+    here = os.path.join(ROOT, "tests", "parallel")
+    p = run_mpi([sys.executable, os.path.join(here, "balance_mpi.py")], n=3,
+                timeout=300, env=mpi_env(True))
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT balance3")]
+    assert p.returncode == 0 and len(lines) == 1, (p.stdout[-2000:], p.stderr[-3000:])
+    got = json.loads(lines[0].split(" ", 2)[2])
+    for name in ("stream", "stream_rot"):
+        # 900 discs streaming right: the cuts followed them to an even split
+        assert got[name]["counts"] == [300, 300, 300], got
+        assert got[name]["rebalances"] >= 3, got

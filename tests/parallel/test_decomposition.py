@@ -109,29 +109,48 @@ def test_balanced_cuts_reach_the_quantiles_within_their_limits():
     d = Decomposition((4, 1, 1), lo=[0, 0, 0], hi=[40, 1, 1],
                       per=[False] * 3, rank=0)
     x = np.random.default_rng(1).uniform(0, 1, 40000) ** 3 * 40    # dense near 0
-    hist = [np.histogram(x, bins=400, range=(0, 40))[0], None, None]
+    hist = [np.histogram(x, bins=4000, range=(0, 40))[0], None, None]
+    ranges = [(0.0, 40.0), None, None]
     passes = 0
     while True:
         old = d.cuts[0].copy()
-        c = balanced_cuts(d, hist, 400, w_min=1.5)
+        c = balanced_cuts(d, hist, 4000, w_min=0.5, ranges=ranges)
         if c is None:
             break
         # a cut stays between its old neighbours (a particle moves by one slab at
-        # most); no slab < w_min
-        assert np.all(c[0][1:-1] > old[:-2]) and np.all(c[0][1:-1] < old[2:])
-        assert np.diff(c[0]).min() >= 1.5 * (1 - 1e-12)
+        # most; the outer bounds of an open axis are no neighbours); no slab < w_min
+        assert np.all(c[0][2:-1] > old[1:-2]) and np.all(c[0][1:-2] < old[2:-1])
+        assert np.diff(c[0]).min() >= 0.5 * (1 - 1e-12)
         d.set_cuts(c)
         passes += 1
     counts = np.bincount(d.owner(np.c_[x, np.zeros((len(x), 2))]), minlength=4)
-    # the quantile 1/4 (40 * 0.25^3 = 0.625) is narrower than w_min: that cut is
-    # held at w_min; the others reach the quantiles 1/2 and 3/4 (a quarter each
-    # beyond them)
+    # the sample's quantiles (about 40 q^3: 0.625, 5, 16.875; to the bin width
+    # 0.01); the edge slab below the first is unbounded (open axis): its nominal
+    # bound, the particles' extent 0, is at least w_min below the first cut
     assert passes >= 2
-    assert np.isclose(d.cuts[0][1], 1.5)
-    assert np.allclose(d.cuts[0][2:4], 40 * np.array([0.5, 0.75]) ** 3, rtol=0.01)
-    assert np.all(np.abs(counts[2:] - 10000) < 150), counts
+    assert np.allclose(d.cuts[0][1:4], np.quantile(x, [0.25, 0.5, 0.75]), atol=0.02)
+    assert d.cuts[0][0] == min(0.0, d.cuts[0][1] - 0.5)
+    assert np.all(np.abs(counts - 10000) < 150), counts
     # nothing moves once the cuts are there
-    assert balanced_cuts(d, hist, 400, w_min=1.5) is None
+    assert balanced_cuts(d, hist, 4000, w_min=0.5, ranges=ranges) is None
+
+
+def test_periodic_cuts_keep_every_slab_at_w_min():
+    from ase_lsm.parallel.decomposition import balanced_cuts
+    d = Decomposition((4, 1, 1), lo=[0, 0, 0], hi=[40, 1, 1],
+                      per=[True, False, False], rank=0)
+    x = np.random.default_rng(1).uniform(0, 1, 40000) ** 3 * 40
+    hist = [np.histogram(x, bins=4000, range=(0, 40))[0], None, None]
+    for _ in range(10):
+        c = balanced_cuts(d, hist, 4000, w_min=1.5)
+        if c is None:
+            break
+        d.set_cuts(c)
+    # the first slab [0, c1) is a real one here: held at w_min (the quantile ~0.63
+    # is narrower); the others reach the sample's quantiles 1/2 and 3/4
+    assert d.cuts[0][0] == 0.0 and d.cuts[0][-1] == 40.0
+    assert np.isclose(d.cuts[0][1], 1.5)
+    assert np.allclose(d.cuts[0][2:4], np.quantile(x, [0.5, 0.75]), atol=0.02)
 
 
 def test_distribute_refuses_an_unknown_balance_mode_and_keeps_equal_slabs_without():
@@ -158,3 +177,44 @@ def test_open_axis_cuts_follow_particles_that_left_the_distribution_box():
     assert np.isclose(d.cuts[0][1], 19.0, atol=0.02)
     own = d.owner(np.c_[x, np.zeros((len(x), 2))])
     assert abs(int((own == 0).sum()) - int((own == 1).sum())) <= 3
+
+
+def test_a_particle_outside_its_box_moves_one_slab_at_most():
+    # (review of the balancing) open x, 3 slabs, the middle one at w_min; a particle
+    # of rank 0 has drifted 0.49 (< skin / 2) into rank 1's slab since the last
+    # rebuild. With the halo as margin, no cut passes within it of an old cut, so
+    # its new owner is still a neighbour of rank 0 (ranks 0 and 1), never rank 2
+    from ase_lsm.parallel.decomposition import balance_min_width, balanced_cuts
+    R, skin = 0.5, 1.0
+    halo = 2 * R + skin
+    w_min = balance_min_width(R, halo)
+    d = Decomposition((3, 1, 1), lo=[0, 0, 0], hi=[30, 1, 1], per=[False] * 3, rank=0)
+    d.set_cuts([[0.0, 10.0, 10.0 + w_min, 30.0], [0, 1], [0, 1]])
+    xp = np.array([[10.44, 0.5, 0.5]])
+    x = np.concatenate([np.random.default_rng(0).uniform(0, 10, 9000),
+                        np.linspace(10, 30, 1000)])
+    hist = [np.histogram(x, bins=1024, range=(0, 30))[0], None, None]
+    c = balanced_cuts(d, hist, 1024, w_min, ranges=[(0.0, 30.0), None, None],
+                      margin=halo)
+    assert c is not None
+    old = d.cuts[0].copy()
+    d.set_cuts(c)
+    assert d.owner(xp)[0] in (0, 1)
+    assert np.all(c[0][1:-1] >= old[:-2] + halo - 1e-12)
+
+
+def test_open_axis_with_three_slabs_follows_particles_past_every_cut():
+    # (review) every particle beyond the old last cut: the outer bounds are nominal,
+    # so the cuts are not held at w_min from them and keep moving
+    from ase_lsm.parallel.decomposition import balanced_cuts
+    d = Decomposition((3, 1, 1), lo=[0, 0, 0], hi=[30, 1, 1], per=[False] * 3, rank=0)
+    x = np.random.default_rng(2).uniform(25, 60, 3501)
+    for _ in range(12):
+        rng_ = (x.min(), x.max())
+        hist = [np.histogram(x, bins=1024, range=rng_)[0], None, None]
+        c = balanced_cuts(d, hist, 1024, 3.0, ranges=[rng_, None, None], margin=2.0)
+        if c is None:
+            break
+        d.set_cuts(c)
+    counts = np.bincount(d.owner(np.c_[x, np.zeros((len(x), 2))]), minlength=3)
+    assert counts.min() > 0.95 * len(x) / 3, counts
