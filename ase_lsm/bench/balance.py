@@ -95,9 +95,9 @@ def run_job(scene, steps, mode, ranks, timeout=1800):
     return json.loads(lines[0].split(" ", 1)[1])
 
 
-def table(rows, ranks):
-    out = [f"| scene | N | steps | balance | wall [s] (median) | rounds [s] | "
-           f"/ equal slabs | particles per rank (end) | rebalances |",
+def table(rows):
+    out = ["| scene | N | steps | balance | wall [s] (median) | rounds [s] | "
+           "/ equal slabs | particles per rank (end) | rebalances |",
            "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         out.append(f"| {SCENES[r['scene']]} | {r['n']} | {r['steps']} | {r['mode']} | "
@@ -126,7 +126,7 @@ def run(args):
                              wall=med[m], walls=[r["wall"] for r in got[m]],
                              rel=med[m] / med["none"], per_rank=last["per_rank"],
                              rebalances=last["rebalances"]))
-    tab = table(rows, args.ranks)
+    tab = table(rows)
     print()
     print(tab)
     if args.out:
