@@ -48,3 +48,13 @@ def test_worker_reports_every_particle_and_its_rebalances():
     assert sum(r["per_rank"]) == 9000 and r["wall"] > 0
     # 20 warm-up + 60 steps: one rebalance due at the 50th evaluation at most
     assert r["rebalances"] in (0, 1)
+
+
+def test_table_rows_give_the_mode_its_ratio_and_the_split():
+    rows = [dict(scene="half", n=65536, steps=500, mode=m, wall=w, walls=[w],
+                 rel=w / 1.6, per_rank=pr, rebalances=k)
+            for m, w, pr, k in (("none", 1.6, [65536, 0], 0),
+                                ("count", 0.65, [32768, 32768], 1))]
+    t = bb.table(rows).splitlines()
+    assert len(t) == 4 and t[0].startswith("| scene | N | steps | balance")
+    assert "| count | 0.650 | 0.65 | 0.41 | 32768 + 32768 | 1 |" in t[3]
