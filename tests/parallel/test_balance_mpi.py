@@ -37,3 +37,15 @@ def test_three_slabs_along_one_axis_move_and_stay_equal_to_serial():
         # 900 discs streaming right: the cuts followed them to an even split
         assert got[name]["counts"] == [300, 300, 300], got
         assert got[name]["rebalances"] >= 3, got
+
+
+@pytest.mark.mpi
+def test_uneven_starts_balance_at_the_first_evaluation_and_equal_serial():
+    # RotationalBond frames, BondedWall holds and damping, half a periodic cell
+    # each: equivalence.compare asserts everything against serial (its RESULT lines)
+    line = run_mpi_script("uneven_start_mpi.py", "uneven ")
+    got = json.loads(line.split(" ", 2)[2])
+    for name, n in (("uneven_rot", 512), ("uneven_pull", 256), ("uneven_damping", 512)):
+        # the cut moved before the first step (equal slabs: nearly all on rank 0)
+        assert got[name]["rebalances"] >= 1, got
+        assert sum(got[name]["counts"]) == n and min(got[name]["counts"]) > 0.4 * n
