@@ -139,8 +139,8 @@ def distribute(atoms, comm=None, grid=None, root=None, balance="count"):
         least loaded one's particles, at most every ``BALANCE_EVERY`` evaluations,
         that evaluation rebuilds with moved cuts.
         ``"time"``: the same, with each rank's particles weighted by its measured
-        busy time per particle (wall time minus time waiting in the per-step
-        reductions): for cores of unequal speed. None: equal slabs, never moved (as
+        busy time per particle (wall time minus the time blocked in MPI): for cores
+        of unequal speed. None: equal slabs, never moved (as
         ESyS-Particle). Forces and trajectories are the same in every case, bit for
         bit (by global id): the decomposition only changes who computes what.
 

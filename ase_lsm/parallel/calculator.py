@@ -539,12 +539,12 @@ class ParallelLatticeSolid(LatticeSolid):
         cuts = broadcast(self.comm, cuts)
         moved = False
         if cuts is not None:
-            before = ([c.copy() for c in dom.cuts], dom.uniform)
+            before = dom.layout()
             dom.set_cuts(cuts)
             own = dom.owner(x) if n else np.zeros(0, dtype=np.int64)
             far = bool(np.any((own != dom.rank) & ~np.isin(own, dom.neighbours)))
             if allreduce(self.comm, [float(far)], "max")[0] > 0:
-                self._set_cuts(*before)          # (the same on every rank)
+                dom.set_layout(before)          # (the same on every rank)
             else:
                 moved = True
                 self.nrebalances += 1
@@ -554,15 +554,6 @@ class ParallelLatticeSolid(LatticeSolid):
                            else min(2 * self._bal_every, 16 * BALANCE_EVERY))
         self._start_window()
         return moved
-
-    def _set_cuts(self, cuts, uniform):
-        dom = self.domain
-        if uniform:
-            dom.cuts = [c.copy() for c in cuts]
-            dom.uniform = True
-            dom.box_lo, dom.box_hi = dom.box_of(dom.rank)
-        else:
-            dom.set_cuts(cuts)
 
     def _balance_at_start(self, atoms):
         """At the first preparation: the cuts to the particle-count quantiles (in
@@ -587,7 +578,7 @@ class ParallelLatticeSolid(LatticeSolid):
         """Record the cuts in effect from ``step`` on (the first preparation: its
         cuts, from step 0)."""
         dom = self.domain
-        entry = (0 if step is None else step, [c.copy() for c in dom.cuts], dom.uniform)
+        entry = (0 if step is None else step, dom.layout())
         if step is None:
             if self._cut_log is None or self._cut_log[0] is not dom:
                 self._cut_log = (dom, [entry])
@@ -606,8 +597,7 @@ class ParallelLatticeSolid(LatticeSolid):
         if log is None or log[0] is not dom:
             return
         entries = [e for e in log[1] if e[0] <= self.nsteps] or log[1][:1]
-        step, cuts, uniform = entries[-1]
-        self._set_cuts(cuts, uniform)
+        dom.set_layout(entries[-1][1])
         log[1][:] = entries
 
     def _default_skin(self, r_min):

@@ -37,9 +37,9 @@ BALANCE_EVERY = 50
 
 
 def balance_min_width(r_max, halo=0.0):
-    """Narrowest slab a rebalance may make: 1.5 x the ghost halo, and at least 6
-    R_max (before the first evaluation the halo is not known; a contact needs
-    2 R_max plus the skin)."""
+    """Narrowest slab a rebalance may make: 1.5 x the ghost halo (room for the halo
+    to grow before the next rebalance), and at least 6 R_max (a contact needs 2 R_max
+    plus the skin)."""
     return max(6.0 * r_max, 1.5 * halo)
 
 
@@ -162,6 +162,20 @@ class Decomposition:
         self.uniform = False
         self.box_lo, self.box_hi = self.box_of(self.rank)
 
+    def layout(self):
+        """The slab bounds as they are (a copy): what :meth:`set_layout` puts back."""
+        return [c.copy() for c in self.cuts], self.uniform
+
+    def set_layout(self, layout):
+        """Put back a :meth:`layout` (equal slabs again if it was taken of them)."""
+        cuts, uniform = layout
+        if not uniform:
+            self.set_cuts(cuts)
+            return
+        self.cuts = [np.array(c, dtype=float) for c in cuts]
+        self.uniform = True
+        self.box_lo, self.box_hi = self.box_of(self.rank)
+
     # ----------------------------------------------------------------- indexing
     def coords_of(self, rank):
         g = self.grid
@@ -257,16 +271,10 @@ class Decomposition:
             return {}
         x = np.asarray(x, dtype=float)
         cand = np.zeros(len(x), dtype=bool)
-        xw_c = np.empty(len(x))
         for d in range(3):
             if self.grid[d] == 1:
                 continue
-            xd = x[:, d]
-            if self.per[d]:
-                L = self.length[d]
-                xw_c[:] = xd - L * np.floor(xd / L)     # as wrap()
-            else:
-                xw_c[:] = xd
+            xw_c = self.coordinate(x, d)
             cand |= (xw_c - self.box_lo[d]) < halo
             cand |= (self.box_hi[d] - xw_c) < halo
         rows = np.flatnonzero(cand)

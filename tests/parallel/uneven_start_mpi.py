@@ -13,8 +13,6 @@ import json
 import os
 import sys
 
-import numpy as np
-
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import equivalence as eq  # noqa: E402
 
@@ -41,13 +39,14 @@ rebalances = {}
 _orig = eq.distribute
 
 
-def counting_distribute(atoms, **kw):
+def capturing_distribute(atoms, **kw):
+    # (keeps compare's distributed atoms, to read their calculator afterwards)
     p = _orig(atoms, **kw)
     rebalances["last"] = p
     return p
 
 
-eq.distribute = counting_distribute
+eq.distribute = capturing_distribute
 
 
 def case(name, **kw):
