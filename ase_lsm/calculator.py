@@ -422,13 +422,17 @@ class LatticeSolid(Calculator):
             "tags": atoms.get_tags().copy() if self.scene.uses_tags else None,
             "quat": a[QUAT].copy() if self.scene.rotational else None}
 
-    def _update_snapshot(self, atoms):
-        """The per-step path: only positions (momenta, orientations) moved."""
+    def _update_snapshot(self, atoms, moved=True):
+        """The per-step path: only positions (momenta, orientations) moved;
+        ``moved`` False: the positions and orientations are known to equal the
+        snapshot's (an evaluation at the committed state), only the momenta are
+        copied."""
         s = self._snap
-        np.copyto(s["positions"], atoms.arrays["positions"])
+        if moved:
+            np.copyto(s["positions"], atoms.arrays["positions"])
         if s["momenta"] is not None:
             np.copyto(s["momenta"], atoms.arrays["momenta"])
-        if s["quat"] is not None:
+        if moved and s["quat"] is not None:
             np.copyto(s["quat"], atoms.arrays[QUAT])
 
     def calculate(self, atoms=None, properties=("energy",),
@@ -480,7 +484,9 @@ class LatticeSolid(Calculator):
         elif defer:
             self._dirty = True          # (completed by sync)
         else:
-            self._update_snapshot(atoms)
+            # (at the committed state the positions and orientations were just
+            # found equal to the snapshot's: not copied again)
+            self._update_snapshot(atoms, moved=not ctx.at_committed)
         self._apply_after_load(atoms)
 
     def _results(self, atoms, energy, parts, ctx, e_atom_rows=None):

@@ -65,7 +65,7 @@ class WallMover:
     #: (``ase_lsm.md.verlet.reads_energy``)
     reads_energy = False
     #: it changes only a wall (an input outside the Atoms): after loaders alone the
-    #: next step compares no arrays (``ase_lsm.md.verlet.changes_only_inputs``)
+    #: next step compares no arrays (``ase_lsm.md.verlet.declared_changes``)
     changes = ("inputs",)
 
     def __init__(self, dyn, label, velocity, ramp=0, along=None):

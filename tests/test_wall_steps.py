@@ -12,6 +12,7 @@ import pytest
 from ase.md.verlet import VelocityVerlet
 
 import ase_lsm as lsm
+from ase.io import read
 from ase_lsm.bench import walls
 from ase_lsm.loading import WallMover, WallServo
 
@@ -162,3 +163,52 @@ def test_after_loaders_alone_no_arrays_are_compared():
     # an observer that may change anything makes the next step compare everything
     calls, _ = counted(True)
     assert 5 <= calls <= 7
+
+
+def test_after_loggers_and_writers_the_step_compares_no_arrays(tmp_path, monkeypatch):
+    # Given a driven run with the loggers and writers of ase_lsm.io attached every
+    # step: they read the state and say so (changes = ())
+    from ase_lsm import io
+    from ase_lsm.md.verlet import declared_changes
+    kinds = (io.BreakEventLog, io.Progress, io.H5MDWriter, io.GSDWriter,
+             io.VTKWriter, io.ExtXYZWriter, io.WallLog)
+
+    def run(tag):
+        atoms, height = compressed_sample()
+        calc = atoms.calc
+        dyn = lsm.md.LSMVerlet(atoms, timestep=0.1, guard=False)
+        dyn.attach(WallMover(dyn, "top", velocity=(0, -2e-3 * height, 0)),
+                   interval=1)
+        log = io.BreakEventLog(atoms)
+        d = tmp_path / tag
+        d.mkdir()
+        readers = [log, io.Progress(40, dyn=dyn, stream=open(d / "p.txt", "w")),
+                   io.H5MDWriter(str(d / "a.h5md"), atoms, dyn=dyn, events=log),
+                   io.GSDWriter(str(d / "a.gsd"), atoms, dyn=dyn),
+                   io.VTKWriter(str(d / "a.pvd"), atoms, dyn=dyn),
+                   io.ExtXYZWriter(str(d / "a.xyz"), atoms, dyn=dyn),
+                   io.WallLog(str(d / "w.csv"), atoms, dyn=dyn)]
+        for r in readers:
+            dyn.attach(r, interval=1)
+        calls = []
+        orig = calc.check_state
+        calc.check_state = lambda a, *x, **k: (calls.append(1), orig(a, *x, **k))[1]
+        dyn.run(40)
+        readers[2].close()
+        readers[3].close()
+        frames = len(read(str(d / "a.xyz"), ":"))
+        return len(calls), frames, atoms.positions.copy(), atoms.get_momenta()
+
+    said = run("said")
+    for k in kinds:
+        assert declared_changes(k) == ()
+        monkeypatch.delattr(k, "changes")
+    unsaid = run("unsaid")
+    # Then the same run, the frames written every step, and one state comparison
+    # per step fewer than when they did not say it (their own queries through
+    # ASE's get_forces / get_potential_energy still compare, as ASE's cache does)
+    assert said[1] == unsaid[1] == 41
+    assert np.array_equal(said[2], unsaid[2]) and np.array_equal(said[3], unsaid[3])
+    assert unsaid[0] - said[0] >= 39
+    # while an observer that does not say what it changes may change anything
+    assert declared_changes(lambda: None) is None

@@ -2,9 +2,12 @@
 
 ``ElasticWall``: an infinite plane through ``origin`` with unit ``normal`` pointing
 into the sample. A particle with signed distance ``s = (x - o) . n`` below its radius is
-pushed out: ``F = k (R - s) n``, energy ``k/2 (R - s)^2``. Every selected particle is
-tested at every evaluation (no candidate list), so a wall moved by any distance in one
-step still meets the particles (lsm-physics.md 5.10).
+pushed out: ``F = k (R - s) n``, energy ``k/2 (R - s)^2``. A wall moved by any distance
+in one step still meets the particles (lsm-physics.md 5.10): in a scene with a Verlet
+list only the particles that can touch it are tested, the ones near it, listed again
+whenever the list is rebuilt or the wall has moved a skin (see
+``ElasticWallRuntime._candidates``); without one, every selected particle at every
+evaluation.
 
 ``BondedWall``: the selected particles are tied to the wall by springs on the relative
 displacement ``u = u_p - u_w`` since the wall was attached (ESyS NRotBondedWall,
@@ -24,7 +27,8 @@ import numpy as np
 from .base import Effect, Runtime, Springs, positive
 from .body import _vector
 from .selection import as_tags, mask_of
-from ..kernels.particle_loop import elastic_wall, bonded_wall
+from ..kernels.particle_loop import (elastic_wall, elastic_wall_rows,
+                                     bonded_wall, wall_candidates)
 from ..state.walls import WallState
 
 
@@ -180,6 +184,7 @@ class ElasticWallRuntime(WallRuntime):
 
     def rows_changed(self, ctx):
         self.sel = mask_of(self.effect.tags, ctx.tags[:ctx.n_local])
+        self._near = None
 
     def indices(self):
         return np.flatnonzero(self.sel)
@@ -187,8 +192,43 @@ class ElasticWallRuntime(WallRuntime):
     def _loop(self, ctx, fw):
         n = ctx.n_local
         w = self.wall
-        return elastic_wall(ctx.x[:n], ctx.radius[:n], self.sel, w.origin, w.normal,
-                            self.effect.k, ctx.f[:n], ctx.e_atom, ctx.want_e_atom, fw)
+        rows = self._candidates(ctx)
+        if rows is None:
+            return elastic_wall(ctx.x[:n], ctx.radius[:n], self.sel, w.origin,
+                                w.normal, self.effect.k, ctx.f[:n], ctx.e_atom,
+                                ctx.want_e_atom, fw)
+        return elastic_wall_rows(ctx.x[:n], ctx.radius[:n], rows, w.origin, w.normal,
+                                 self.effect.k, ctx.f[:n], ctx.e_atom,
+                                 ctx.want_e_atom, fw)
+
+    def _candidates(self, ctx):
+        """The selected rows that can touch the wall, or None: test every one.
+
+        With the scene's Verlet list (skin ``s``) no particle is more than s/2 from
+        its position at the list's last build (the list's rebuild criterion), so
+        none moves more than s from where it was when the candidates were listed
+        (within the same build). The candidates are the particles then less than
+        2 s beyond touching; they are listed again when the list is rebuilt (its
+        positions ``x_build`` are a new array) or the wall has moved more than s
+        towards the sample since. The others cannot touch: the force loop over
+        the candidates is the full scan's, bit for bit, at a fraction of its
+        cost. Without a pair list (bonds only) every selected particle is tested,
+        at every evaluation: a wall moved by any distance still meets the
+        particles (lsm-physics.md 5.10)."""
+        nl = ctx.nlist
+        xb = getattr(nl, "x_build", None)
+        if xb is None or not getattr(nl, "skin", 0.0) > 0.0:
+            return None
+        w = self.wall
+        near = getattr(self, "_near", None)
+        if (near is None or near[0] is not xb
+                or float((w.origin - near[1]) @ w.normal) > nl.skin):
+            n = ctx.n_local
+            # (a relative 1e-6 more than the bound: rounding of the distances)
+            rows = wall_candidates(ctx.x[:n], ctx.radius[:n], self.sel, w.origin,
+                                   w.normal, 2.0 * nl.skin * (1.0 + 1e-6))
+            near = self._near = (xb, w.origin.copy(), rows)
+        return near[2]
 
 
 class BondedWallRuntime(WallRuntime):

@@ -386,6 +386,10 @@ class Checkpointer:
     replace the checkpoint this object wrote (temporary file + ``os.replace``).
     """
 
+    #: it changes nothing (it reads): after it the next step compares no arrays
+    #: (``ase_lsm.md.verlet.declared_changes``)
+    changes = ()
+
     def __init__(self, path, atoms, dyn=None, overwrite=False, comm=None):
         comm = comm_of(atoms, comm, "Checkpointer")
         check_new_path_on_root(path, overwrite, comm)

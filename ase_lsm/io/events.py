@@ -16,7 +16,7 @@ import warnings
 
 import numpy as np
 
-from ..kernels.bond_loop import bond_lengths
+from ..kernels.bond_loop import bond_lengths, broken_since
 from ._gather import _serial, comm_of, is_root
 
 EVENT_COLUMNS = ("step", "id_i", "id_j", "position", "length", "energy")
@@ -75,6 +75,10 @@ class BreakEventLog:
     Bonds already broken when the log is created are not logged.
     """
 
+    #: it changes nothing (it reads): after it the next step compares no arrays
+    #: (``ase_lsm.md.verlet.declared_changes``)
+    changes = ()
+
     def __init__(self, atoms, comm=None):
         self.atoms = atoms
         self.comm = comm_of(atoms, comm, "BreakEventLog")
@@ -104,8 +108,11 @@ class BreakEventLog:
         # (MPI: a migration changes a rank's count too, and may bring in a bond
         # that broke on another rank; a break and a departure can cancel out)
         nmig = getattr(calc, "nmigrations", 0)
-        if t is not None and (t.n_broken != self._nbroken or nmig != self._nmig):
-            rows = np.flatnonzero(~t.intact & (t.break_step >= self._last))
+        changed = t is not None and (t.n_broken != self._nbroken
+                                     or nmig != self._nmig)
+        since = None        # the rows broken at the last call's step or later
+        if changed:
+            rows = since = broken_since(t.intact, t.break_step, self._last)
             if self._seen:
                 # breaks at the last call's step may be committed after that call
                 # (at a state an observer set): log those, not the ones logged then
@@ -133,8 +140,15 @@ class BreakEventLog:
         self._nmig = nmig
         seen = set()
         if t is not None:
-            at_now = ~t.intact & (t.break_step == now)
-            seen = set(zip(t.id_i[at_now].tolist(), t.id_j[at_now].tolist()))
+            if since is None and now in (self._last, self._last + 1):
+                # nothing broke or arrived since the last call: the breaks at this
+                # step are those seen then (same step) or none (the next one)
+                seen = self._seen if now == self._last else set()
+            else:
+                if since is None or now < self._last:
+                    since = broken_since(t.intact, t.break_step, now)
+                at_now = since[t.break_step[since] == now]
+                seen = set(zip(t.id_i[at_now].tolist(), t.id_j[at_now].tolist()))
         self._last = now
         if _serial(self.comm):
             self._seen = seen

@@ -51,6 +51,10 @@ class ExtXYZWriter:
         Add the per-particle potential energy column ``lsm_energy``.
     """
 
+    #: it changes nothing (it reads): after it the next step compares no arrays
+    #: (``ase_lsm.md.verlet.declared_changes``)
+    changes = ()
+
     def __init__(self, path, atoms, dyn=None, overwrite=False, comm=None,
                  energies=True):
         comm = comm_of(atoms, comm, "ExtXYZWriter")

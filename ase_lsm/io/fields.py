@@ -126,6 +126,10 @@ class WallLog:
     comm : mpi4py communicator, optional (default: the atoms' own)
     """
 
+    #: it changes nothing (it reads): after it the next step compares no arrays
+    #: (``ase_lsm.md.verlet.declared_changes``)
+    changes = ()
+
     def __init__(self, path, atoms, dyn=None, overwrite=False, comm=None):
         calc = atoms.calc
         walls = getattr(calc, "walls", None)

@@ -136,6 +136,10 @@ class GSDWriter:
     See the module docstring for the layout and what each reader shows.
     """
 
+    #: it changes nothing (it reads): after it the next step compares no arrays
+    #: (``ase_lsm.md.verlet.declared_changes``)
+    changes = ()
+
     def __init__(self, path, atoms, dyn=None, overwrite=False, comm=None,
                  precision="single"):
         if precision not in ("single", "double"):

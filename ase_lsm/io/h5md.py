@@ -202,6 +202,10 @@ class H5MDWriter:
     writer as a context manager) at the end; HDF5 locks a file open for writing.
     """
 
+    #: it changes nothing (it reads): after it the next step compares no arrays
+    #: (``ase_lsm.md.verlet.declared_changes``)
+    changes = ()
+
     def __init__(self, path, atoms, dyn=None, overwrite=False, comm=None,
                  energies=True, forces=True, events=None, append=False,
                  rotation=True, bond_loads=True, walls=True, stresses=False):

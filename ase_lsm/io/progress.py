@@ -44,6 +44,10 @@ class Progress:
     Each line reads ``step 5000/100000 (5.0%)  1234.5 steps/s  ETA 1:17``.
     """
 
+    #: it changes nothing (it reads): after it the next step compares no arrays
+    #: (``ase_lsm.md.verlet.declared_changes``)
+    changes = ()
+
     def __init__(self, total, dyn=None, interval=1, stream=None, bar=False,
                  comm=None, clock=time.perf_counter):
         self.total = int(total)

@@ -95,6 +95,10 @@ class VTKWriter:
         effect on the run).
     """
 
+    #: it changes nothing (it reads): after it the next step compares no arrays
+    #: (``ase_lsm.md.verlet.declared_changes``)
+    changes = ()
+
     def __init__(self, path, atoms, dyn=None, overwrite=False, comm=None,
                  energies=True):
         p = os.fspath(path)

@@ -289,6 +289,23 @@ def bond_lengths(x, bi, bj, box, per, out):
         out[b] = np.sqrt(dx * dx + dy * dy + dz * dz)
 
 
+@njit(cache=True)
+def broken_since(intact, break_step, step):
+    """Rows of the bonds broken at committed step ``step`` or later, in row order
+    (one pass over the table; ``BreakEventLog`` calls it every step)."""
+    n = 0
+    for b in range(intact.shape[0]):
+        if not intact[b] and break_step[b] >= step:
+            n += 1
+    out = np.empty(n, dtype=np.int64)
+    n = 0
+    for b in range(intact.shape[0]):
+        if not intact[b] and break_step[b] >= step:
+            out[n] = b
+            n += 1
+    return out
+
+
 #: bonds per block of :func:`rot_bond_loop` (a constant: the column offsets are then
 #: known to the compiler, which can prove the columns apart and vectorize)
 ROT_BOND_BLOCK = 64

@@ -48,6 +48,48 @@ def elastic_wall(x, radius, sel, origin, normal, k, f, e_atom, want_e_atom, fw):
 
 
 @njit(cache=True)
+def elastic_wall_rows(x, radius, rows, origin, normal, k, f, e_atom, want_e_atom,
+                      fw):
+    """:func:`elastic_wall` on the particles ``rows`` (increasing) only: the same
+    operations in the same order on every particle that touches, when the others
+    cannot (:func:`wall_candidates`), so bit for bit the full scan."""
+    e = 0.0
+    for t in range(rows.shape[0]):
+        a = rows[t]
+        s = ((x[a, 0] - origin[0]) * normal[0] + (x[a, 1] - origin[1]) * normal[1]
+             + (x[a, 2] - origin[2]) * normal[2])
+        pen = radius[a] - s
+        if pen <= 0.0:
+            continue
+        fm = k * pen
+        for d in range(3):
+            f[a, d] += fm * normal[d]
+            fw[d] -= fm * normal[d]
+        ea = 0.5 * k * pen * pen
+        e += ea
+        if want_e_atom:
+            e_atom[a] += ea
+    return e
+
+
+@njit(cache=True)
+def wall_candidates(x, radius, sel, origin, normal, margin):
+    """Rows (increasing) of the selected particles less than ``margin`` beyond
+    touching the plane: ``(x - origin) . n - R < margin``."""
+    n = 0
+    out = np.empty(x.shape[0], dtype=np.int64)
+    for a in range(x.shape[0]):
+        if not sel[a]:
+            continue
+        s = ((x[a, 0] - origin[0]) * normal[0] + (x[a, 1] - origin[1]) * normal[1]
+             + (x[a, 2] - origin[2]) * normal[2])
+        if s - radius[a] < margin:
+            out[n] = a
+            n += 1
+    return out[:n].copy()
+
+
+@njit(cache=True)
 def bonded_wall(x, idx, x0, shift, normal, kn, ks, f, e_atom, want_e_atom, fw):
     """Springs on u = (x - x0) - shift: -kn (u.n) n - ks (u - (u.n) n)."""
     e = 0.0
@@ -88,6 +130,26 @@ def viscous_damping(p, m, sel, factor):
             after = before * factor
             p[a, d] = after
             de += 0.5 * (before * before - after * after) / m[a]
+    return de
+
+
+@njit(cache=True)
+def rot_viscous_damping(w, inv_inertia, sel, factor):
+    """omega <- omega * factor on selected particles (viscous damping of the spin);
+    returns the rotational kinetic energy removed, sum 1/2 I (|w|^2 before - after),
+    I = 1 / inv_inertia: one pass, no temporaries (numpy's masked copies of w took
+    ~1 ms per step at 3e4 particles, measured)."""
+    de = 0.0
+    for a in range(w.shape[0]):
+        if not sel[a]:
+            continue
+        s = 0.0
+        for d in range(3):
+            before = w[a, d]
+            after = before * factor
+            w[a, d] = after
+            s += before * before - after * after
+        de += 0.5 * s / inv_inertia[a]
     return de
 
 

@@ -33,15 +33,18 @@ from ..kernels.integrate import (kick_drift, kick, damped_kick, damped_kick_visc
                                  rot_kick_plain, rot_kick_drift, inverse_inertia,
                                  rotate_drift, NO_QUAT)
 from ..lattice.particles import DIM, INERTIA_FACTOR, QUAT, OMEGA, RADIUS
-from ..kernels.particle_loop import viscous_damping
+from ..kernels.particle_loop import viscous_damping, rot_viscous_damping
 
 
-def changes_only_inputs(observer):
-    """Does an observer change nothing but inputs outside the Atoms (a wall's
-    position)? Only if it says so with ``changes = ("inputs",)`` (the loaders of
-    ``ase_lsm.loading``): after such observers alone the next step compares no
-    arrays (``LatticeSolid.input_changes``)."""
-    return tuple(getattr(observer, "changes", ())) == ("inputs",)
+def declared_changes(observer):
+    """What an observer says it changes, with a ``changes`` attribute:
+    ``("inputs",)``, only inputs outside the Atoms (a wall's position: the loaders
+    of ``ase_lsm.loading``), or ``()``, nothing (the loggers and writers of
+    ``ase_lsm.io``); None (no attribute): anything. After observers that change
+    only inputs the next step compares no arrays (``LatticeSolid.input_changes``);
+    after ones that change nothing it compares nothing."""
+    c = getattr(observer, "changes", None)
+    return None if c is None else tuple(c)
 
 
 def reads_energy(observer):
@@ -171,9 +174,11 @@ class LSMVerlet(VelocityVerlet):
                if (interval > 0 and self.nsteps % interval == 0)
                or (interval <= 0 and self.nsteps == abs(interval))]
         if due:
-            inputs_only = all(changes_only_inputs(fn) for fn in due)
-            if self._outside_change is not True:
-                self._outside_change = "inputs" if inputs_only else True
+            said = [declared_changes(fn) for fn in due]
+            if any(c is None or set(c) - {"inputs"} for c in said):
+                self._outside_change = True
+            elif any(said) and self._outside_change is not True:
+                self._outside_change = "inputs"
             self.atoms.calc.sync(self.atoms)
         super().call_observers()
 
@@ -420,10 +425,7 @@ class RotationalVerlet(LSMVerlet):
         r2, ok_t = rot_kick(w, calc.torque_buffer, inv_i, h, alpha, damped, fixed, dim)
         e_d = e1 + e2 + r1 + r2 + self._viscous(calc, viscous)
         for nu, sel in viscous:
-            f = np.exp(-nu * self.dt)
-            before = 0.5 * np.sum((w[sel] ** 2).sum(axis=1) / inv_i[sel])
-            w[sel] *= f
-            e_d += before * (1.0 - f * f)
+            e_d += rot_viscous_damping(w, inv_i, sel, np.exp(-nu * self.dt))
         return self._finish(calc, ok, ok_t, vmax, e_d)
 
     def _finish(self, calc, ok, ok_t, vmax, e_d):

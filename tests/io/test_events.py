@@ -53,3 +53,22 @@ def test_sparse_logging_warns(lattice_run):
     with pytest.warns(RuntimeWarning, match="interval=1"):
         dyn.run(28)      # the last call is at step 28
     assert len(log) == atoms.calc.bonds.n_broken
+
+
+def test_a_log_called_twice_per_step_logs_each_break_once(lattice_run):
+    # Given a breaking run whose log is attached twice: the second call of a step
+    # finds nothing new, and a step without breaks scans nothing
+    atoms, dyn = lattice_run()
+    log = BreakEventLog(atoms)
+    dyn.attach(log, interval=1)
+    dyn.attach(log, interval=1)
+    dyn.run(60)
+    ev = log.table()
+    t = atoms.calc.bonds
+    # Then each broken bond is logged once, with its break step
+    rows = np.flatnonzero(~t.intact)
+    key = {(a, b): s for a, b, s in zip(t.id_i[rows], t.id_j[rows], t.break_step[rows])}
+    assert len(ev["step"]) == len(key) == t.n_broken > 100
+    assert {(a, b): s for a, b, s in zip(ev["id_i"], ev["id_j"], ev["step"])} == key
+    # and the steps without a break came in it (the run stops breaking)
+    assert len(set(ev["step"].tolist())) < 60
