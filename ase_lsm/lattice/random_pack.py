@@ -53,7 +53,12 @@ cells of the next attempt are prefetched while the current one computes (see
 :func:`_prefetch_stencil`); each cell keeps up to ``_SLOTS = 6`` particles inline,
 cache-line aligned (a fuller cell, ~0.2%, is read through its linked list of
 dependent loads). The candidate test tries first the particle that refused the
-previous candidate. The kernels use numba's ``error_model="numpy"``: a float
+previous candidate. The gather writes every particle it tests into the next
+row and counts it only when it is within reach (no branch on the distance to
+mispredict: the gather took 27% less time), and an attempt makes one call for
+all its 3D tangency subsets and inlines the overlap test (numba updates two
+reference counts per array passed to a call: ~40 calls of ~10 arrays per attempt
+cost ~15% of a packing). The kernels use numba's ``error_model="numpy"``: a float
 division has no zero test of its own (a degenerate tangency gives inf / NaN
 candidates, which every distance test refuses, instead of a ZeroDivisionError):
 2.5% of the time at 1e5 particles. None of this changes a packing bit for bit.
@@ -230,7 +235,7 @@ def _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr, slots, count
     # loop ~4x slower than its arithmetic (and the gather ~80% of a packing)
     px, py, pz = per[0], per[1], dim == 3 and per[2]
     lx, ly, lz = L[0], L[1], L[2]
-    cap = gr.shape[0]
+    cap = gr.shape[0] - 1          # (the last row: where a rejected one is written)
     nslot = slots.shape[1]
     # cells whose box lies beyond Rs of P are skipped (the corners of the stencil:
     # ~half the particles tested); the margin keeps rounding of the cell bounds from
@@ -275,12 +280,14 @@ def _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr, slots, count
                             dy -= ly * np.floor(dy / ly + 0.5)
                         if pz:
                             dz -= lz * np.floor(dz / lz + 0.5)
-                        if dx * dx + dy * dy + dz * dz <= Rs2 and ng < cap:
-                            gx[ng, 0] = dx
-                            gx[ng, 1] = dy
-                            gx[ng, 2] = dz
-                            gr[ng] = slots[c, k, 3]
-                            ng += 1
+                        # (written unconditionally into the next row, kept by
+                        # counting it: no branch to mispredict on the distance)
+                        gx[ng, 0] = dx
+                        gx[ng, 1] = dy
+                        gx[ng, 2] = dz
+                        gr[ng] = slots[c, k, 3]
+                        ng += np.int64((dx * dx + dy * dy + dz * dz <= Rs2)
+                                       & (ng < cap))
                     continue
                 j = head[c]
                 while j >= 0:
@@ -293,12 +300,11 @@ def _gather(P, Rs, pos, rad, head, nxt, L, ncell, per, dim, gx, gr, slots, count
                         dy -= ly * np.floor(dy / ly + 0.5)
                     if pz:
                         dz -= lz * np.floor(dz / lz + 0.5)
-                    if dx * dx + dy * dy + dz * dz <= Rs2 and ng < cap:
-                        gx[ng, 0] = dx
-                        gx[ng, 1] = dy
-                        gx[ng, 2] = dz
-                        gr[ng] = rad[j]
-                        ng += 1
+                    gx[ng, 0] = dx
+                    gx[ng, 1] = dy
+                    gx[ng, 2] = dz
+                    gr[ng] = rad[j]
+                    ng += np.int64((dx * dx + dy * dy + dz * dz <= Rs2) & (ng < cap))
                     j = nxt[j]
     return ng
 
@@ -663,6 +669,21 @@ def _touching_rows(i0, i1, i2, obj, gx, gr, r, rows, out):
 
 
 @njit(cache=True, error_model="numpy")
+def _vertices3(k, obj, gx, gr, r, rows, cand, P, h2, L, per, qbuf, dbuf):
+    """The kept candidates (:func:`_keep`) of every 3-subset of the k nearest
+    objects (:func:`_touching_rows`), in subset order; returns their number. One
+    call per attempt: the two calls per subset passed ~10 arrays each, and numba
+    updates two reference counts per array passed (~30% of an attempt)."""
+    nbuf = 0
+    for i0 in range(k):
+        for i1 in range(i0 + 1, k):
+            for i2 in range(i1 + 1, k):
+                nq = _touching_rows(i0, i1, i2, obj, gx, gr, r, rows, cand)
+                nbuf = _keep(cand, nq, P, r, h2, L, per, 3, qbuf, dbuf, nbuf)
+    return nbuf
+
+
+@njit(cache=True, error_model="numpy")
 def _keep(cand, nq, P, r, h2, L, per, dim, qbuf, dbuf, nbuf):
     """Append the candidates within h of P that lie inside the walls to qbuf."""
     eps = 1e-9 * r
@@ -696,7 +717,7 @@ def _too_close(qx, qy, qz, r, cx, cy, cz, rc, f):
     return dx * dx + dy * dy + dz * dz < lim * lim
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _free(Q, r, gx, gr, ng, obj, k, tol, first):
     """-1 if no gathered particle overlaps a radius-r sphere at Q by more than tol,
     else the index of one that does.
@@ -781,8 +802,8 @@ def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
     for i in range(n0):
         _insert(i, pos, rad, head, nxt, L, ncell, dim, blk, blist, slots, count)
     n = n0
-    gx = np.zeros((gbuf, 3))
-    gr = np.zeros(gbuf)
+    gx = np.zeros((gbuf + 1, 3))       # (+1: see _gather)
+    gr = np.zeros(gbuf + 1)
     nw = 2 * dim
     nobj_max = gbuf + nw
     obj = np.empty(nobj_max, np.int64)
@@ -923,12 +944,8 @@ def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
                     nbuf = _keep(cand, nq, P, r, h2, L, per, dim, qbuf, dbuf, nbuf)
         else:
             _plane_rows(k, obj, gx, gr, wall_ax, wall_val, r, rows)
-            for i0 in range(k):
-                for i1 in range(i0 + 1, k):
-                    for i2 in range(i1 + 1, k):
-                        nq = _touching_rows(i0, i1, i2, obj, gx, gr, r, rows, cand)
-                        nbuf = _keep(cand, nq, P, r, h2, L, per, dim, qbuf, dbuf,
-                                     nbuf)
+            nbuf = _vertices3(k, obj, gx, gr, r, rows, cand, P, h2, L, per, qbuf,
+                              dbuf)
         # the closest overlap-free candidate: every candidate nearer than the best
         # free one so far is tested (the same choice as testing them sorted by
         # distance, without the sort: most attempts fail, i.e. test all of them)
