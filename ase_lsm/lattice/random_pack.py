@@ -874,18 +874,24 @@ def _pack(rng, L, per, dim, rmin, rmax, tol, h, kn, ncell, pos, rad, n0, cap,
         for a in range(3):
             bdir[a] = 0.0
         # (the candidate objects of the unmoved P are listed in the same pass)
+        # (appended without a branch, as in _gather; the nearest one's direction
+        # is taken once, after the loop)
         no = 0
+        jb = -1
+        db = 0.0
         for j in range(ng):
             dist = math.sqrt(gx[j, 0] ** 2 + gx[j, 1] ** 2 + gx[j, 2] ** 2)
             s = dist - gr[j]
             if s < best and dist > 0.0:
                 best = s
-                for a in range(3):
-                    bdir[a] = gx[j, a] / dist
-            if s - r <= h:
-                obj[no] = j
-                sval[no] = s - r
-                no += 1
+                jb = j
+                db = dist
+            obj[no] = j
+            sval[no] = s - r
+            no += np.int64(s - r <= h)
+        if jb >= 0:
+            for a in range(3):
+                bdir[a] = gx[jb, a] / db
         if best >= r + h:            # nothing close: search further out
             if use_blocks:
                 best = _nearest_blocks(P, pos, rad, head, nxt, L, ncell, per, dim,
