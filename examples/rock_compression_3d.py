@@ -53,13 +53,7 @@ def build(smoke):
     x, r = atoms.positions, atoms.arrays["radius"]
     lo, hi = (x - r[:, None]).min(axis=0), (x + r[:, None]).max(axis=0)
     e = lsm.effects
-    walls = []
-    for ax, name in enumerate("xyz"):
-        n = np.eye(3)[ax]
-        walls += [e.ElasticWall(f"{name}-", origin=tuple(lo[ax] * n),
-                                normal=tuple(n), k=10.0),
-                  e.ElasticWall(f"{name}+", origin=tuple(hi[ax] * n),
-                                normal=tuple(-n), k=10.0)]
+    walls = e.ElasticWall.box(lo, hi, k=10.0)       # "x-", "x+", ..., "z+"
     atoms.calc = lsm.LatticeSolid([
         # cement: breaks in tension or shear (bending/torsion unlimited)
         e.RotationalBond(kn=1.0, ks=0.4, kb=0.05, kt=0.05, fn_max=0.01,

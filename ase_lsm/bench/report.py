@@ -11,6 +11,20 @@ import time
 import numpy as np
 
 
+def alternating_rounds(names, rounds, run, unit="ms/step", fmt=".2f"):
+    """``{name: [result of each round]}`` of ``run(name)`` (a dict with "ms") for
+    every name, ``rounds`` times, the order reversed every other round (a shared
+    machine drifts: neither run always goes first); prints each round."""
+    rows = {name: [] for name in names}
+    for k in range(rounds):
+        for name in (list(names) if k % 2 == 0 else list(names)[::-1]):
+            rows[name].append(run(name))
+        print(f"round {k + 1}/{rounds}: " + ", ".join(
+            f"{name} {rows[name][-1]['ms']:{fmt}}" for name in names) + f" {unit}",
+            flush=True)
+    return rows
+
+
 def median_range(ratios):
     """"median (lowest-highest)" of paired rounds' ratios; the median alone for one
     round."""

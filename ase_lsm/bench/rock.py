@@ -20,14 +20,15 @@ the one above:
 A scene computes only the effects it lists, so each row's increment is that
 effect's price. Every run starts from the same packing (built once) and runs
 20 untimed steps first; rounds alternate the order of the runs, the table gives
-the median per run.
+the median per run and, as each row's increment, the median over rounds of its
+difference from the row above in the same round.
 """
 import sys
 import time
 
 import numpy as np
 
-from .report import publish
+from .report import alternating_rounds, publish
 
 #: the rows: (label, number of the cumulative steps of :func:`scene`)
 RUNS = ("bonds", "+ friction", "+ 6 walls", "+ damping", "+ loaders, log")
@@ -61,12 +62,7 @@ def scene(size, level):
     if level >= 1:
         eff.append(e.RotationalFriction(k_n=1.0, k_s=0.4, mu_s=0.6, mu_d=0.5))
     if level >= 2:
-        for ax, name in enumerate("xyz"):
-            n = np.eye(3)[ax]
-            eff += [e.ElasticWall(f"{name}-", origin=tuple(lo[ax] * n),
-                                  normal=tuple(n), k=10.0),
-                    e.ElasticWall(f"{name}+", origin=tuple(hi[ax] * n),
-                                  normal=tuple(-n), k=10.0)]
+        eff += e.ElasticWall.box(lo, hi, k=10.0)
     if level >= 3:
         eff.append(e.ViscousDamping(nu=0.05))
     atoms.calc = lsm.LatticeSolid(eff, bond_tol=0.2)
@@ -105,26 +101,25 @@ def run_one(size, steps, level):
 
 
 def run(args):
-    rows = {name: [] for name in RUNS}
-    for k in range(args.rounds):
-        order = list(range(len(RUNS))) if k % 2 == 0 else list(range(len(RUNS)))[::-1]
-        for lv in order:
-            rows[RUNS[lv]].append(run_one(args.size, args.steps, lv))
-        print(f"round {k + 1}/{args.rounds}: " + ", ".join(
-            f"{name} {rows[name][-1]['ms']:.2f}" for name in RUNS) + " ms/step",
-            flush=True)
+    rows = alternating_rounds(
+        RUNS, args.rounds,
+        lambda name: run_one(args.size, args.steps, RUNS.index(name)))
     med = {name: float(np.median([r["ms"] for r in rows[name]])) for name in RUNS}
     out = ["| effects | N | bonds | steps | ms/step (median) | ns / particle-step | "
-           "+ ms/step over the row above | bonds broken | list rebuilds |",
+           "+ ms/step over the row above (median of rounds) | bonds broken | "
+           "list rebuilds |",
            "|---|---|---|---|---|---|---|---|---|"]
     prev = None
     for name in RUNS:
         r = rows[name][0]
-        inc = "-" if prev is None else f"{med[name] - prev:+.2f}"
+        # (the increment: the median of the rounds' paired differences, each
+        # round's runs back to back: a shared machine drifts between rounds)
+        inc = "-" if prev is None else "{:+.2f}".format(float(np.median(
+            [a["ms"] - b["ms"] for a, b in zip(rows[name], rows[prev])])))
         out.append(f"| {name} | {r['n']} | {r['bonds']} | {args.steps} | "
                    f"{med[name]:.2f} | {1e6 * med[name] / r['n']:.0f} | {inc} | "
                    f"{r['broken']} | {r['rebuilds']} |")
-        prev = med[name]
+        prev = name
     publish(args.out, "rock", "What each effect of a rock test costs",
             f"python -m ase_lsm.bench rock --size {args.size} --steps {args.steps} "
             f"--rounds {args.rounds}",

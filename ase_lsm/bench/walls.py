@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-from .report import median_range, publish
+from .report import alternating_rounds, median_range, publish
 
 
 def scene(size, rotating=False, damping=True, regular=False):
@@ -93,13 +93,9 @@ def _ratio(num, den):
 
 
 def run(args):
-    rows = {name: [] for name in RUNS}
-    for k in range(args.rounds):
-        names = list(RUNS) if k % 2 == 0 else list(RUNS)[::-1]
-        for name in names:
-            rows[name].append(run_one(args.size, args.steps, *RUNS[name]))
-        print(f"round {k + 1}/{args.rounds}: " + ", ".join(
-            f"{name} {rows[name][-1]['ms']:.3f} ms/step" for name in RUNS), flush=True)
+    rows = alternating_rounds(
+        RUNS, args.rounds, lambda name: run_one(args.size, args.steps, *RUNS[name]),
+        fmt=".3f")
     med = {name: float(np.median([r["ms"] for r in rows[name]])) for name in RUNS}
     first = {name: rows[name][0] for name in RUNS}
     out = ["| run | N | steps | ms/step (median) | full evaluations per step | "

@@ -27,8 +27,8 @@ import numpy as np
 from .base import Effect, Runtime, Springs, positive
 from .body import _vector
 from .selection import as_tags, mask_of
-from ..kernels.particle_loop import (elastic_wall, elastic_wall_rows,
-                                     bonded_wall, wall_candidates)
+from ..kernels.particle_loop import (ALL_ROWS, elastic_wall, bonded_wall,
+                                     wall_candidates)
 from ..state.walls import WallState
 
 
@@ -193,13 +193,9 @@ class ElasticWallRuntime(WallRuntime):
         n = ctx.n_local
         w = self.wall
         rows = self._candidates(ctx)
-        if rows is None:
-            return elastic_wall(ctx.x[:n], ctx.radius[:n], self.sel, w.origin,
-                                w.normal, self.effect.k, ctx.f[:n], ctx.e_atom,
-                                ctx.want_e_atom, fw)
-        return elastic_wall_rows(ctx.x[:n], ctx.radius[:n], rows, w.origin, w.normal,
-                                 self.effect.k, ctx.f[:n], ctx.e_atom,
-                                 ctx.want_e_atom, fw)
+        return elastic_wall(ctx.x[:n], ctx.radius[:n], self.sel,
+                            ALL_ROWS if rows is None else rows, w.origin, w.normal,
+                            self.effect.k, ctx.f[:n], ctx.e_atom, ctx.want_e_atom, fw)
 
     def _candidates(self, ctx):
         """The selected rows that can touch the wall, or None: test every one.
@@ -336,6 +332,26 @@ class ElasticWall(Effect):
     def example(cls):
         """A floor the bottom layer of the block presses into (by 0.2-0.5 R)."""
         return _example(cls("floor", (0.0, -0.33, 0.0), (0.0, 1.0, 0.0), k=3.0))
+
+    @classmethod
+    def box(cls, lo, hi, k, axes="xyz"):
+        """The walls of the box [lo, hi] facing inwards, two per axis of ``axes``,
+        labelled ``"x-"``, ``"x+"``, ``"y-"``, ... (a triaxial cell:
+        ``ElasticWall.box(lo, hi, k=10.0)``; a 2D one: ``axes="xy"``)."""
+        lo = np.asarray(lo, dtype=float)
+        hi = np.asarray(hi, dtype=float)
+        if lo.shape != (3,) or hi.shape != (3,) or not np.all(lo < hi):
+            raise ValueError(f"ElasticWall.box needs corners lo < hi (3 coordinates "
+                             f"each), got lo={lo.tolist()}, hi={hi.tolist()}")
+        if not axes or set(axes) - set("xyz") or len(set(axes)) != len(axes):
+            raise ValueError(f"ElasticWall.box axes must be distinct letters of "
+                             f"'xyz', got {axes!r}")
+        walls = []
+        for name in axes:
+            n = np.eye(3)[ord(name) - ord("x")]
+            walls += [cls(f"{name}-", origin=tuple(lo * n), normal=tuple(n), k=k),
+                      cls(f"{name}+", origin=tuple(hi * n), normal=tuple(-n), k=k)]
+        return walls
 
 
 @dataclass(frozen=True)

@@ -24,38 +24,26 @@ def body_force(x, m, sel, acc, use_mass, f, e_atom, want_e_atom):
     return e
 
 
-@njit(cache=True)
-def elastic_wall(x, radius, sel, origin, normal, k, f, e_atom, want_e_atom, fw):
-    """Repulsive plane; adds the force the particles exert on the wall into fw (3,)."""
-    e = 0.0
-    for a in range(x.shape[0]):
-        if not sel[a]:
-            continue
-        s = ((x[a, 0] - origin[0]) * normal[0] + (x[a, 1] - origin[1]) * normal[1]
-             + (x[a, 2] - origin[2]) * normal[2])
-        pen = radius[a] - s
-        if pen <= 0.0:
-            continue
-        fm = k * pen
-        for d in range(3):
-            f[a, d] += fm * normal[d]
-            fw[d] -= fm * normal[d]
-        ea = 0.5 * k * pen * pen
-        e += ea
-        if want_e_atom:
-            e_atom[a] += ea
-    return e
+#: the ``rows`` of :func:`elastic_wall` for "every selected particle"
+ALL_ROWS = np.full(1, -1, dtype=np.int64)
 
 
 @njit(cache=True)
-def elastic_wall_rows(x, radius, rows, origin, normal, k, f, e_atom, want_e_atom,
-                      fw):
-    """:func:`elastic_wall` on the particles ``rows`` (increasing) only: the same
-    operations in the same order on every particle that touches, when the others
-    cannot (:func:`wall_candidates`), so bit for bit the full scan."""
+def elastic_wall(x, radius, sel, rows, origin, normal, k, f, e_atom, want_e_atom,
+                 fw):
+    """Repulsive plane; adds the force the particles exert on the wall into fw (3,).
+
+    ``rows``: the particles to test, increasing (:func:`wall_candidates`: the
+    others cannot touch, so the same operations in the same order on every one that
+    touches as the full scan, bit for bit), or :data:`ALL_ROWS`: every selected
+    one (``sel``)."""
     e = 0.0
-    for t in range(rows.shape[0]):
-        a = rows[t]
+    every = rows.shape[0] == 1 and rows[0] < 0
+    m = x.shape[0] if every else rows.shape[0]
+    for t in range(m):
+        a = t if every else rows[t]
+        if every and not sel[a]:
+            continue
         s = ((x[a, 0] - origin[0]) * normal[0] + (x[a, 1] - origin[1]) * normal[1]
              + (x[a, 2] - origin[2]) * normal[2])
         pen = radius[a] - s

@@ -143,3 +143,26 @@ def test_damping_under_plain_ase_dynamics_is_refused():
     atoms.set_momenta([[1.0, 0, 0]])
     with pytest.raises(lsm.LSMError, match="LSMVerlet"):
         VelocityVerlet(atoms, timestep=0.1).run(3)
+
+
+def test_a_box_of_elastic_walls_faces_inwards():
+    # Given the corners of a box
+    walls = lsm.effects.ElasticWall.box((0.0, 1.0, 2.0), (4.0, 5.0, 7.0), k=10.0)
+    # Then two walls per axis, labelled by axis and side, each through its face
+    # with its normal into the box
+    assert [w.label for w in walls] == ["x-", "x+", "y-", "y+", "z-", "z+"]
+    inside = np.array([2.0, 3.0, 4.5])
+    for w in walls:
+        o, n = np.asarray(w.origin), np.asarray(w.normal)
+        ax = "xyz".index(w.label[0])
+        assert abs(n[ax]) == 1.0 and np.count_nonzero(n) == 1 and w.k == 10.0
+        assert (inside - o) @ n > 0                      # the box is in front of it
+        assert o[ax] == ((0.0, 1.0, 2.0) if w.label[1] == "-" else (4.0, 5.0, 7.0))[ax]
+    assert [w.label for w in lsm.effects.ElasticWall.box((0, 0, 0), (1, 1, 1), 1.0,
+                                                          axes="xy")] == \
+        ["x-", "x+", "y-", "y+"]
+    # and a box turned inside out, or unknown axes, are refused
+    with pytest.raises(ValueError, match="lo < hi"):
+        lsm.effects.ElasticWall.box((0, 0, 0), (1, -1, 1), 1.0)
+    with pytest.raises(ValueError, match="axes"):
+        lsm.effects.ElasticWall.box((0, 0, 0), (1, 1, 1), 1.0, axes="xw")
