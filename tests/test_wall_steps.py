@@ -212,3 +212,55 @@ def test_after_loggers_and_writers_the_step_compares_no_arrays(tmp_path, monkeyp
     assert unsaid[0] - said[0] >= 39
     # while an observer that does not say what it changes may change anything
     assert declared_changes(lambda: None) is None
+
+
+def test_a_change_at_an_irun_yield_is_seen_whatever_the_observers_say():
+    # Given a run driven through ASE's irun() with only a logger attached (it says
+    # it changes nothing), and a particle moved by the caller at the 10th yield
+    def run(split):
+        atoms, height = compressed_sample()
+        dyn = lsm.md.LSMVerlet(atoms, timestep=0.1, guard=False)
+        dyn.attach(lsm.io.BreakEventLog(atoms), interval=1)
+        if split:
+            # the reference: two run() calls with the edit between them (a run's
+            # start compares the whole state)
+            dyn.run(9)
+            atoms.positions[0, 0] += 0.2
+            dyn.run(21)
+        else:
+            for k, _ in enumerate(dyn.irun(30)):
+                if k == 9:
+                    atoms.positions[0, 0] += 0.2
+        return atoms.positions.copy(), atoms.get_momenta()
+    got, ref = run(False), run(True)
+    # Then the step after the yield evaluates the changed state first: the same
+    # trajectory as the two runs
+    assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
+
+
+def test_a_non_finite_velocity_stops_a_run_without_the_guard():
+    # Given a run without the stability guard and a particle no force reaches
+    # (apart from the other, nothing bonded) whose momentum is NaN: only the
+    # velocities can show it
+    for cls in (lsm.md.LSMVerlet, lsm.md.RotationalVerlet):
+        atoms = lsm.lattice.make_particles([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]], 0.5,
+                                           1.0)
+        if cls is lsm.md.RotationalVerlet:
+            lsm.lattice.add_rotation(atoms)
+        law = (lsm.effects.RotationalFriction(k_n=1.0, k_s=0.5, mu_s=0.5, mu_d=0.5)
+               if cls is lsm.md.RotationalVerlet else lsm.effects.Repulsion(k=1.0))
+        atoms.calc = lsm.LatticeSolid([law])
+        atoms.set_momenta([[0.0, 0.0, 0.0], [np.nan, 0.0, 0.0]])
+        dyn = cls(atoms, timestep=0.1, guard=False)
+        # Then the first step stops with a clear message
+        with pytest.raises(lsm.LSMError, match="non-finite forces.* velocities at "
+                           "step 1"):
+            dyn.run(5)
+
+
+def test_rotational_verlet_refuses_a_scene_without_torques():
+    atoms = lsm.lattice.make_particles([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]], 0.5, 1.0)
+    lsm.lattice.add_rotation(atoms)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.Repulsion(k=1.0)])
+    with pytest.raises(ValueError, match="no effect of this scene makes a torque"):
+        lsm.md.RotationalVerlet(atoms, timestep=0.1)

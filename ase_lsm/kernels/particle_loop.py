@@ -63,7 +63,8 @@ def elastic_wall(x, radius, sel, rows, origin, normal, k, f, e_atom, want_e_atom
 @njit(cache=True)
 def wall_candidates(x, radius, sel, origin, normal, margin):
     """Rows (increasing) of the selected particles less than ``margin`` beyond
-    touching the plane: ``(x - origin) . n - R < margin``."""
+    touching the plane: ``(x - origin) . n - R < margin``, and those whose distance
+    is not a number (as in the full scan, their NaN forces then stop the run)."""
     n = 0
     out = np.empty(x.shape[0], dtype=np.int64)
     for a in range(x.shape[0]):
@@ -71,7 +72,7 @@ def wall_candidates(x, radius, sel, origin, normal, margin):
             continue
         s = ((x[a, 0] - origin[0]) * normal[0] + (x[a, 1] - origin[1]) * normal[1]
              + (x[a, 2] - origin[2]) * normal[2])
-        if s - radius[a] < margin:
+        if not s - radius[a] >= margin:
             out[n] = a
             n += 1
     return out[:n].copy()

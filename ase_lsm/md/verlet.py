@@ -124,6 +124,9 @@ class LSMVerlet(VelocityVerlet):
             for converged in self._irun(steps):
                 self.atoms.calc.sync(self.atoms)
                 yield converged
+                # (the caller's code ran: it may have changed anything, whatever
+                # the observers said of themselves)
+                self._outside_change = True
         finally:
             self._yields = False
 
@@ -299,9 +302,11 @@ class LSMVerlet(VelocityVerlet):
         if self.guard is not None:
             calc.commit(new_step=True)
             self.guard.after_step(ok, vmax)
-        elif not ok:
-            raise LSMError(f"non-finite forces at step {calc.nsteps + 1}: the run has "
-                           "gone unstable")
+        elif not (ok and np.isfinite(vmax)):
+            # (vmax: NaN or inf if a velocity is; without the guard nothing else
+            # may see a particle no force reaches)
+            raise LSMError(f"non-finite forces or velocities at step "
+                           f"{calc.nsteps + 1}: the run has gone unstable")
         else:
             calc.commit(new_step=True)
         return calc.force_buffer
@@ -370,6 +375,12 @@ class RotationalVerlet(LSMVerlet):
         if QUAT not in atoms.arrays or OMEGA not in atoms.arrays:
             raise ValueError("RotationalVerlet needs rotational particles: call "
                              "ase_lsm.lattice.add_rotation(atoms) first")
+        scene = getattr(getattr(atoms, "calc", None), "scene", None)
+        if scene is not None and not scene.rotational:
+            raise ValueError("RotationalVerlet integrates the rotations that torques "
+                             "drive, but no effect of this scene makes a torque: use "
+                             "a rotational law (RotationalFriction, RotationalBond, "
+                             "...) or LSMVerlet")
         super().__init__(atoms, timestep, allow_unstable_dt=allow_unstable_dt,
                          **kwargs)
 
@@ -437,9 +448,9 @@ class RotationalVerlet(LSMVerlet):
             calc.commit(new_step=True)
             self.guard.after_step(ok and ok_t, vmax)
             return calc.force_buffer
-        if not (ok and ok_t):
-            raise LSMError(f"non-finite forces or torques at step {calc.nsteps + 1}: "
-                           "the run has gone unstable")
+        if not (ok and ok_t and np.isfinite(vmax)):
+            raise LSMError(f"non-finite forces, torques or velocities at step "
+                           f"{calc.nsteps + 1}: the run has gone unstable")
         calc.commit(new_step=True)
         return calc.force_buffer
 

@@ -428,9 +428,12 @@ class ParallelLatticeSolid(LatticeSolid):
         if self.dim == 2 and g[2] != -g[3]:
             raise ValueError("a 2D model needs every particle at the same z; got z in "
                              f"[{-g[3]}, {g[2]}] across ranks")
-        self.skin = self._default_skin(self.r_min)
         if self.scene.pair_laws and self.nlist is None:
-            self.nlist = NeighborList(self.skin)
+            self.nlist = NeighborList(self._default_skin(self.r_min))
+        # the pair list keeps its skin (the migration test must use it: a skin
+        # recomputed from radii changed since would let particles move past it)
+        self.skin = self.nlist.skin if self.nlist is not None \
+            else self._default_skin(self.r_min)
         first = self._loaded is None and (self._cut_log is None
                                           or self._cut_log[0] is not self.domain)
         if self._loaded is not None:

@@ -119,3 +119,12 @@ def test_walls_without_a_pair_list_test_every_particle():
     # Then every particle it reaches is pushed (each selected one is tested)
     reached = (z + r) > (z + r).max() - 1.5
     assert np.all(f[reached, 2] < 0) and np.count_nonzero(reached) > 9
+
+
+def test_a_particle_at_an_unknown_distance_is_a_candidate():
+    # as in the full scan, where its NaN force stops the run
+    from ase_lsm.kernels.particle_loop import wall_candidates
+    x = np.array([[0.0, 5.0, 0.0], [0.0, np.nan, 0.0], [0.0, 0.6, 0.0]])
+    rows = wall_candidates(x, np.full(3, 0.5), np.ones(3, dtype=bool),
+                           np.zeros(3), np.array([0.0, 1.0, 0.0]), 0.3)
+    assert rows.tolist() == [1, 2]

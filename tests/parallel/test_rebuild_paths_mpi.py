@@ -42,3 +42,23 @@ def test_one_rank_general_rebuild_path_is_bitwise_the_serial_run():
             # from serial: contact sums to round-off)
             assert np.allclose(p.positions, s.positions, rtol=0, atol=1e-10)
             assert p.calc.nrebuilds > 3 and p.calc.t_decorate > 0
+
+
+def test_the_migration_test_keeps_the_pair_lists_skin_after_the_radii_grow():
+    # Given a one-rank parallel run taking the general rebuild path (as a rank with
+    # neighbours), its pair list made with the default skin 0.3 R_min
+    a = lsm.lattice.triangular(16, 12, pbc=True)
+    a.set_momenta(np.random.default_rng(4).normal(0, 0.05, (len(a), 3)) * [1, 1, 0])
+    p = lsm.parallel.distribute(a)
+    p.calc = lsm.LatticeSolid([lsm.effects.Repulsion(k=1.0)])
+    p.calc.solo_shortcut = False
+    dyn = lsm.md.LSMVerlet(p, timestep=0.05)
+    dyn.run(20)
+    skin = p.calc.nlist.skin
+    assert p.calc.skin == skin == 0.3 * 0.5
+    # When the radii grow between runs (the calculator prepares again)
+    p.arrays["radius"][:] *= 1.1
+    dyn.run(20)
+    # Then the half-skin test of the migrations still uses the list's skin: a skin
+    # recomputed from the new radii (0.3 x 0.55) would let particles move past it
+    assert p.calc.nlist.skin == skin and p.calc.skin == skin
