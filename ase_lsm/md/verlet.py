@@ -106,10 +106,7 @@ class LSMVerlet(VelocityVerlet):
                 "or pass allow_unstable_dt=True if you know the bound is too strict")
         self._outside_change = True
         if guard and check_interval is None:
-            # under MPI an energy check and snapshot cost collectives and copies of the
-            # rank's share: less often there
-            comm = getattr(calc, "comm", None)
-            check_interval = 10
+            check_interval = 10       # (serial and MPI alike: see the docstring)
         self.guard = StabilityGuard(self, every=check_interval, rescue=rescue,
                                     snapshot_every=snapshot_interval) \
             if guard else None
