@@ -19,13 +19,10 @@ The table gives the median wall time of the rounds, its ratio to equal slabs', t
 particles per rank at the end and the rebalances.
 """
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
 
-from .lammps import _mpiexec, timed_run
+from .lammps import run_mpi_code, timed_run
 
 SCENES = {"half": "2D bonded triangular 256 x 256 in a periodic cell twice as wide",
           "stream": "2D discs streaming across the box (Friction)"}
@@ -82,17 +79,10 @@ def _worker(scene, steps, mode):
 
 
 def run_job(scene, steps, mode, ranks, timeout=1800):
-    from ..parallel.bench import mpi_env
     code = ("from ase_lsm.bench.balance import _worker; "
             f"_worker({scene!r}, {int(steps)}, {mode!r})")
-    p = subprocess.run([_mpiexec(), "-n", str(ranks), sys.executable, "-c", code],
-                       capture_output=True, text=True, timeout=timeout,
-                       env=mpi_env(os.environ, ranks))
-    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("BALANCERESULT ")]
-    if p.returncode != 0 or len(lines) != 1:
-        raise RuntimeError(f"balance bench failed on {scene} ({mode}):\n"
-                           f"{p.stdout[-2000:]}{p.stderr[-3000:]}")
-    return json.loads(lines[0].split(" ", 1)[1])
+    return run_mpi_code(code, ranks, "BALANCERESULT",
+                        f"the balance bench on {scene} ({mode})", timeout)
 
 
 def table(rows):

@@ -603,22 +603,30 @@ def _mpiexec():
     return exe
 
 
+def run_mpi_code(code, ranks, tag, what, timeout=3600):
+    """Run the Python ``code`` on ``ranks`` MPI ranks (the benchmarks' MPI
+    environment, :func:`ase_lsm.parallel.bench.mpi_env`) and return the JSON of
+    the one stdout line starting with ``tag`` (rank 0 prints it); ``what`` names
+    the job in the error raised when it fails."""
+    import json
+    proc = subprocess.run([_mpiexec(), "-n", str(ranks), sys.executable, "-c", code],
+                          capture_output=True, text=True, timeout=timeout,
+                          env=mpi_env(os.environ, ranks))
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith(tag + " ")]
+    if proc.returncode != 0 or len(lines) != 1:
+        raise RuntimeError(f"{what} on {ranks} ranks failed:\n"
+                           f"{proc.stdout[-2000:]}{proc.stderr[-3000:]}")
+    return json.loads(lines[0].split(" ", 1)[1])
+
+
 def run_ase_lsm_mpi(scene, steps, ranks, size=None, speed=None, timeout=3600,
                     balance="count"):
     """Particle-steps per second of ase_lsm on ``ranks`` MPI ranks (spatial
     decomposition, ``ase_lsm.parallel.distribute``), timed like :func:`run_ase_lsm`
     (:data:`WARMUP` warm-up steps; barriers around the timed steps)."""
-    env = mpi_env(os.environ, ranks)
     code = ("from ase_lsm.bench.lammps import _mpi_worker; "
             f"_mpi_worker({scene!r}, {int(steps)}, {size!r}, {speed!r}, {balance!r})")
-    proc = subprocess.run([_mpiexec(), "-n", str(ranks), sys.executable, "-c", code],
-                          capture_output=True, text=True, env=env, timeout=timeout)
-    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("MPIRESULT ")]
-    if proc.returncode != 0 or len(lines) != 1:
-        raise RuntimeError(f"ase_lsm on {ranks} ranks failed on {scene}:\n"
-                           f"{proc.stdout[-2000:]}{proc.stderr[-3000:]}")
-    import json
-    return json.loads(lines[0].split(" ", 1)[1])
+    return run_mpi_code(code, ranks, "MPIRESULT", f"ase_lsm on {scene}", timeout)
 
 
 def timed_run(dyn, steps, comm, warmup=WARMUP):

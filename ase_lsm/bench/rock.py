@@ -36,6 +36,9 @@ SIGMA_3 = 0.002          # confining stress, as the example
 STRAIN_RATE = 2.5e-4     # axial strain per unit time, as the example
 
 
+_PACKINGS = {}      # box edge -> the packing (built once per process)
+
+
 def packing(size):
     """The sample's packing (random_packing, seed 1), built once per size."""
     import ase_lsm as lsm
@@ -45,8 +48,6 @@ def packing(size):
                                                     dim=3, seed=1)
     return _PACKINGS[key].copy()
 
-
-_PACKINGS = {}
 
 
 def scene(size, level):

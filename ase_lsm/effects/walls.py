@@ -158,6 +158,11 @@ class WallRuntime(Runtime):
 
 
 class ElasticWallRuntime(WallRuntime):
+    #: test only the particles that can touch (see :meth:`_candidates`); False:
+    #: every selected particle at every evaluation (the reference the candidates
+    #: are checked against, bit for bit)
+    use_candidates = True
+    _near = None      # (x_build, origin, rows) of the last listing
     def prepare(self, ctx):
         """Warn (once) when the wall starts inside the sample: selected particles
         overlapping it by more than ``overlap_warning`` x R (their centres behind
@@ -213,10 +218,11 @@ class ElasticWallRuntime(WallRuntime):
         particles (lsm-physics.md 5.10)."""
         nl = ctx.nlist
         xb = getattr(nl, "x_build", None)
-        if xb is None or not getattr(nl, "skin", 0.0) > 0.0:
+        if (not self.use_candidates or xb is None
+                or not getattr(nl, "skin", 0.0) > 0.0):
             return None
         w = self.wall
-        near = getattr(self, "_near", None)
+        near = self._near
         if (near is None or near[0] is not xb
                 or float((w.origin - near[1]) @ w.normal) > nl.skin):
             n = ctx.n_local

@@ -54,8 +54,7 @@ def run(candidates, rotating, monkeypatch):
 
     monkeypatch.setattr(walls_mod, "wall_candidates", counting)
     if not candidates:
-        monkeypatch.setattr(walls_mod.ElasticWallRuntime, "_candidates",
-                            lambda self, ctx: None)
+        monkeypatch.setattr(walls_mod.ElasticWallRuntime, "use_candidates", False)
     atoms, height = boxed_sample(rotating)
     calc = atoms.calc
     cls = lsm.md.RotationalVerlet if rotating else lsm.md.LSMVerlet
