@@ -59,6 +59,17 @@ Runtime hooks (all optional except ``evaluate`` for force effects)
     Checkpoints store and gather these blocks, MPI migration sends the rows that
     touch leaving particles, the guard snapshots them: ``state.rows`` merges and
     filters blocks by key kind, whatever the effect.
+``migrates_rows`` / ``state_touching(kind, ids)`` / ``receive_rows(kind, blocks)``
+    a runtime whose state blocks can move piecewise lists their kinds in
+    ``migrates_rows`` (default none) and answers the two calls: the rows of that
+    kind touching the global ``ids`` (a block as in ``state()``), and rows received
+    (the rows a neighbour sent; one of them may be a row held here too, identical
+    since both holders evaluated it). An MPI migration then moves only the rows
+    that travel, instead of exporting every block with ``state()`` and installing
+    the result with ``load_state()`` (a contact table of tens of thousands of rows,
+    at every rebuild: ``FrictionRuntime``). Only a kind whose rows may be kept
+    until the next ``pairs_rebuilt`` drops what the rank no longer needs
+    (``pair``) can move so.
 ``pair_forces(ctx) -> (i, j, f)`` or None
     per-interaction forces (on row i, from row j; -f on j), for per-particle
     stresses: the bond and pair runtimes evaluate their own kernel on an "unrolled"
@@ -241,6 +252,15 @@ class Runtime:
 
     def load_state(self, d):
         pass
+
+    #: state kinds moved by rows at an MPI migration (see the module docstring)
+    migrates_rows = ()
+
+    def state_touching(self, kind, ids):
+        raise NotImplementedError
+
+    def receive_rows(self, kind, blocks):
+        raise NotImplementedError
 
     def loaded(self, d):
         """After the framework re-evaluated a loaded state ``d``: put back the last

@@ -125,6 +125,18 @@ class FrictionRuntime(PairRuntime):
         return {"global": {"e_dissipated": float(self.table.e_dissipated)},
                 "pair": self.table.canonical_rows()}
 
+    # an MPI migration moves the contacts that travel, not the whole table (the
+    # pair list is rebuilt right after it, and the remap attaches both by id pair)
+    migrates_rows = ("pair",)
+
+    def state_touching(self, kind, ids):
+        return self.table.rows_touching(ids)
+
+    def receive_rows(self, kind, blocks):
+        for b in blocks:
+            if b:
+                self.table.absorb(b)
+
     def load_state(self, d):
         rows = d.get("pair")
         if rows is None:

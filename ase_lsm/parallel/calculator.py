@@ -731,25 +731,37 @@ class ParallelLatticeSolid(LatticeSolid):
             self.t_migrate += time.perf_counter() - t_start
             return
         self.nmigrations += 1
-        # every runtime's keyed blocks (the same structure on every rank)
-        states = [rt.state() for rt in self.runtimes]
-        blocks_of = [[(kind, st[kind]) for kind in _BLOCKS if kind in st]
-                     for st in states]
+        # every runtime's keyed blocks (the same structure on every rank); one that
+        # moves its rows itself (``migrates_rows``: a contact table) hands over only
+        # the rows that travel (its blocks are None here)
+        piece = [bool(rt.migrates_rows) and not full for rt in self.runtimes]
+        states = [None if p else rt.state() for rt, p in zip(self.runtimes, piece)]
+        blocks_of = [[(kind, None) for kind in rt.migrates_rows] if p else
+                     [(kind, st[kind]) for kind in _BLOCKS if kind in st]
+                     for rt, st, p in zip(self.runtimes, states, piece)]
         flat = [(r, kind, blk) for r, bl in enumerate(blocks_of) for kind, blk in bl]
-        layouts = [lay_p] + [layout_of(blk) for _, _, blk in flat]
         gone_all = ids[leave]
-        touched = [keyed.touching(kind, blk, gone_all) if any_leave
-                   else np.zeros(keyed.nrows(blk), dtype=bool) for _, kind, blk in flat]
-        send = {}
-        for q in active:
-            gone = ids[prow[q]]
-            rows_q = []
-            for b, (_, kind, blk) in enumerate(flat):
-                t = np.flatnonzero(touched[b])
+        layouts = [lay_p]
+        touched = []
+        send = {q: [(pa, prow[q])] for q in active}
+        for r, kind, blk in flat:
+            if blk is None:
+                rt = self.runtimes[r]
+                layouts.append(layout_of(rt.state_touching(kind, _EMPTY)))
+                touched.append(None)
+                for q in active:
+                    part = rt.state_touching(kind, ids[prow[q]])
+                    send[q].append((part, np.arange(keyed.nrows(part))))
+                continue
+            layouts.append(layout_of(blk))
+            tb = keyed.touching(kind, blk, gone_all) if any_leave \
+                else np.zeros(keyed.nrows(blk), dtype=bool)
+            touched.append(tb)
+            for q in active:
+                t = np.flatnonzero(tb)
                 if len(t) and len(active) > 1:
-                    t = t[keyed.touching(kind, keyed.take(blk, t), gone)]
-                rows_q.append((blk, t))
-            send[q] = [(pa, prow[q])] + rows_q
+                    t = t[keyed.touching(kind, keyed.take(blk, t), ids[prow[q]])]
+                send[q].append((blk, t))
         got = self.exchanger.rows_sized(send, layouts, neighbours=active)
         stay = ~leave
         qr = pa.get(_QREF)
@@ -779,6 +791,10 @@ class ParallelLatticeSolid(LatticeSolid):
         for b, (r, kind, blk) in enumerate(flat):
             recv = [got[q][1 + b] for q in active]
             n_recv = sum(keyed.nrows(x) for x in recv)
+            if blk is None:
+                if n_recv:
+                    self.runtimes[r].receive_rows(kind, recv)
+                continue
             if not (n_recv or touched[b].any() or full):
                 continue
             changed[r] = True
@@ -797,7 +813,7 @@ class ParallelLatticeSolid(LatticeSolid):
             else:   # contacts: attached to the pair list by key, in any order
                 states[r][kind] = keyed.extend(kind, blk, recv)
         for rt, st, bl, ch in zip(self.runtimes, states, blocks_of, changed):
-            if bl and ch:
+            if bl and ch and st is not None:
                 rt.load_state(st)
         self.n_local = len(atoms)
         self.t_migrate += time.perf_counter() - t_start

@@ -23,8 +23,9 @@ slot maps). The per-row views :attr:`ContactTable.ft`, ``d0``, ``slip``, ``activ
 import numpy as np
 
 from ..kernels.domain import localize_dense
-from ..kernels.history import (canonical_history, remap_history,
-                               remap_history_merged, remap_history_rows)
+from ..kernels.history import (canonical_history, fresh_keys, remap_history,
+                               remap_history_merged, remap_history_rows,
+                               touching_history)
 from ..kernels.integrate import same_values
 
 _NO_MISSING = np.zeros(0, dtype=np.bool_)     # (localize_dense: no end may be absent)
@@ -63,6 +64,9 @@ class ContactTable:
         # particle rows then (None: unknown, e.g. after install)
         self.rows = np.zeros((0, 2), dtype=np.int64)
         self.row_ids = None
+        # rows taken in by absorb() since the last remap/install: a contact may then
+        # be held twice (identical copies; the first row wins, as in the remaps)
+        self._absorbed = False
         self.e_dissipated = 0.0      # committed frictional dissipation [energy]
         self.staged_diss = 0.0
         # two slot-map buffers with room to spare: a rebuild writes the new rows'
@@ -190,7 +194,21 @@ class ContactTable:
     def canonical_rows(self):
         """Committed history of touching pairs, canonical (lower id -> higher id):
         ``lo, hi`` (int64), ``ft, d0`` ((C, 3), turned to the lo -> hi orientation),
-        ``slip`` (bool)."""
+        ``slip`` (bool); one row per contact."""
+        out = self._canonical_rows()
+        if self._absorbed and len(out["lo"]):
+            # (a contact held here and received too: its first row, as remap takes)
+            span = int(max(out["hi"].max(), 0)) + 1
+            first = fresh_keys(np.zeros(0, dtype=np.int64),
+                               out["lo"] * span + out["hi"]) if span < 3_000_000_000 \
+                else np.unique(np.stack([out["lo"], out["hi"]], 1), axis=0,
+                               return_index=True)[1]
+            if len(first) < len(out["lo"]):
+                first = np.sort(first)
+                out = {k: np.ascontiguousarray(v[first]) for k, v in out.items()}
+        return out
+
+    def _canonical_rows(self):
         if self._keys is None:             # derived keys: one pass over the rows
             c = self.n_active
             out = {"lo": np.empty(c, dtype=np.int64), "hi": np.empty(c, dtype=np.int64),
@@ -221,7 +239,74 @@ class ContactTable:
         self.set_rows(rows["ft"], rows["d0"], rows["slip"], np.ones(n, dtype=bool))
         self.rows = np.zeros((0, 2), dtype=np.int64)
         self.row_ids = None
+        self._absorbed = False
         self.staged_diss = 0.0
+
+    def rows_touching(self, ids):
+        """The committed contacts with an end among the global ``ids``, as
+        :meth:`canonical_rows` (the rows an MPI migration sends with leaving
+        particles), without exporting the others: one pass over the rows."""
+        ids = np.asarray(ids, dtype=np.int64)
+        if not len(ids):
+            return {"lo": np.zeros(0, dtype=np.int64), "hi": np.zeros(0, dtype=np.int64),
+                    "ft": np.zeros((0, 3)), "d0": np.zeros((0, 3)),
+                    "slip": np.zeros(0, dtype=np.bool_)}
+        if (self._keys is None and not self._absorbed and self.row_ids is not None
+                and len(self.row_ids)):
+            lo = min(int(self.row_ids.min()), int(ids.min()))
+            hi = max(int(self.row_ids.max()), int(ids.max()))
+            if hi - lo + 1 <= 4 * (len(self.row_ids) + len(ids)) + 1024:
+                flag = np.zeros(hi - lo + 1, dtype=np.bool_)
+                flag[ids - lo] = True
+                keys = ("lo", "hi", "ft", "d0", "slip")
+                return dict(zip(keys, touching_history(
+                    self.rows[:, 0], self.rows[:, 1], self.row_ids, self.slot,
+                    self.h_ft, self.h_d0, self.h_slip, flag, lo)))
+        rows = self.canonical_rows()         # (installed, or sparse ids)
+        pick = np.isin(rows["lo"], ids) | np.isin(rows["hi"], ids)
+        return {k: np.ascontiguousarray(v[pick]) for k, v in rows.items()}
+
+    def absorb(self, rows):
+        """Take in committed contacts (canonical rows, e.g. received with
+        migrating particles) until the next :meth:`remap`, which attaches them by
+        id pair like the table's own: no export and re-install of the held ones.
+
+        A contact may then be held twice (it was held here and is received too:
+        both holders evaluated it from the same positions, so the copies are the
+        same); the table's own row comes first and wins in the remap, and
+        :meth:`canonical_rows` lists it once."""
+        m = len(rows["lo"])
+        if not m:
+            return
+        act = self.n_active
+        top = act + 1 + m                  # (slots 1..act are the committed ones)
+        if len(self.h_ft) < top:
+            cols = self._columns(self._room(top))
+            for new, old in zip(cols, (self.h_ft, self.h_d0, self.h_slip)):
+                new[:act + 1] = old[:act + 1]
+            self.h_ft, self.h_d0, self.h_slip = cols
+        self.h_ft[act + 1:top] = rows["ft"]
+        self.h_d0[act + 1:top] = rows["d0"]
+        self.h_slip[act + 1:top] = rows["slip"]
+        slots = np.arange(act + 1, top, dtype=np.uint32)
+        lo = np.asarray(rows["lo"], dtype=np.int64)
+        hi = np.asarray(rows["hi"], dtype=np.int64)
+        if self._keys is not None:         # installed: keys explicit, rows lo -> hi
+            self._keys = np.concatenate([self._keys, np.stack([lo, hi], axis=1)])
+            self._sign = np.concatenate([self._sign, np.ones(m)])
+        else:
+            # attached: the received contacts as rows of particle rows appended to
+            # row_ids (their ends, lo then hi), so keys and signs derive as before
+            n0 = len(self.row_ids)
+            self.row_ids = np.concatenate([self.row_ids, lo, hi])
+            extra = np.empty((m, 2), dtype=np.int64)
+            extra[:, 0] = np.arange(n0, n0 + m)
+            extra[:, 1] = extra[:, 0] + m
+            self.rows = np.concatenate([self.rows, extra])
+        self.slot = np.concatenate([self.slot, slots])
+        self.new_slot = np.zeros(len(self.slot), dtype=np.uint32)
+        self.count[0] = top
+        self._absorbed = True
 
     def __len__(self):
         """Rows of the pair list the table is attached to."""
@@ -249,7 +334,8 @@ class ContactTable:
         pi = np.ascontiguousarray(pi, dtype=np.int64)
         pj = np.ascontiguousarray(pj, dtype=np.int64)
         old = (self.slot, self.h_ft, self.h_d0, self.h_slip)
-        same_rows = self.row_ids is not None and same_values(self.row_ids, ids)
+        same_rows = (not self._absorbed and self.row_ids is not None
+                     and same_values(self.row_ids, ids))
         old_rows = (self.rows[:, 0], self.rows[:, 1]) if same_rows \
             else self._translated(ids)
         # the kernels write the carried history into the staged columns (what they
@@ -289,6 +375,7 @@ class ContactTable:
         self.new_slot[:] = 0
         self.count = count
         self._keys = self._sign = None
+        self._absorbed = False
         self.row_ids = ids.copy()
         rows = np.empty((len(pi), 2), dtype=np.int64)
         rows[:, 0] = pi
@@ -339,13 +426,15 @@ class ContactTable:
         copies of the slot maps and columns (a rebuild inside the peek reuses their
         buffers)."""
         return {"columns": {k: getattr(self, k).copy() for k in self._STATE},
-                "keys": (self._keys, self._sign, self.rows, self.row_ids),
+                "keys": (self._keys, self._sign, self.rows, self.row_ids,
+                         self._absorbed),
                 "staged_diss": self.staged_diss}
 
     def unstash(self, saved):
         for k, v in saved["columns"].items():
             setattr(self, k, v)
-        self._keys, self._sign, self.rows, self.row_ids = saved["keys"]
+        (self._keys, self._sign, self.rows, self.row_ids,
+         self._absorbed) = saved["keys"]
         self.staged_diss = saved["staged_diss"]
 
     def stage(self, e_diss):

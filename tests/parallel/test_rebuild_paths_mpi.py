@@ -1,6 +1,7 @@
 """MPI: the overlapped and the sequential ghost refresh give bitwise the same run,
 and that run matches serial, with ranks skipping rebuilds at which they move
-nothing (rebuild_paths_mpi.py, through mpi_helpers.run_mpi_script)."""
+nothing (rebuild_paths_mpi.py, through mpi_helpers.run_mpi_script); contact history
+travels by rows at migrations (contact_migration_mpi.py)."""
 import numpy as np
 import pytest
 
@@ -11,6 +12,15 @@ from mpi_helpers import run_mpi_script
 @pytest.mark.mpi
 def test_rebuild_paths_agree_on_two_ranks():
     run_mpi_script("rebuild_paths_mpi.py", "rebuild_paths")
+
+
+@pytest.mark.mpi
+def test_contacts_travel_by_rows_and_the_run_equals_serial():
+    # contact_migration_mpi.py: a sheared stream of touching discs (Friction, and
+    # RotationalFriction); the contact tables are never exported and re-installed
+    # at a migration, contact rows are received, and the run is the serial one bit
+    # for bit by global id
+    run_mpi_script("contact_migration_mpi.py", "contact_migration")
 
 
 def test_one_rank_general_rebuild_path_is_bitwise_the_serial_run():
