@@ -218,6 +218,19 @@ def test_weak_round_runs_both_problems():
     assert got["ase_lsm"][1]["per_rank"] == [96, 96]
 
 
+def test_weak_host_ceiling_runs_independent_serial_copies_at_once():
+    # E_host: the serial job as 2 processes started together, each on the whole
+    # serial problem; their mean throughput over the lone run's
+    from ase_lsm.bench.weak import concurrent_copies, host_efficiency, table
+    copies = concurrent_copies("ase_lsm", "tri2d", 3, (12, 8), 0.03, 2, timeout=300)
+    assert [c["n"] for c in copies] == [96, 96] and all(c["pss"] > 0 for c in copies)
+    lone = {"pss": copies[0]["pss"]}
+    assert host_efficiency(lone, [{"pss": 2.0}, {"pss": 1.0}]) == 1.5 / lone["pss"]
+    row = dict(scene="tri2d", round=1, code="ase_lsm", serial={"n": 96, "pss": 2.0},
+               parallel={"n": 192, "pss": 3.0}, E=0.75, rel="-", E_host=0.8)
+    assert table([row], 2).splitlines()[-1].endswith("| 0.75 | - | 0.80 | 0.94 |")
+
+
 def test_scene_sizes_per_axis_and_speed():
     # bench weak repeats one rank's problem along x: cells per axis, and the issue's
     # moving particles (thermal speed 0.03 instead of 0.002)

@@ -11,11 +11,20 @@ neighbour skin and rebuild and migrate every ~50 steps). The efficiency is
 
     E = (particle-steps/s on n ranks) / (n x particle-steps/s serially)
 
-per code and round; a round runs the four jobs back to back (LAMMPS serial and
+per code and round; a round runs the jobs back to back (LAMMPS serial and
 parallel, then ase_lsm's), so both codes' E are measured under the same load from the
 machine's other jobs. LAMMPS' E is the reference: what the machine allows a
 distributed code whose ranks share its cores and memory bandwidth.
+
+The host's own ceiling, per code: ``E_host``, the same serial job run as
+``--ranks`` independent copies at once (no MPI, no communication), each copy's
+throughput over the lone run's. Cores that share memory bandwidth, caches and a
+power budget slow each other down; a distributed code cannot beat that, so
+``E / E_host`` is what is left to its parallel layer (halos, migration,
+reductions, imbalance).
 """
+import json
+import subprocess
 import sys
 
 from .lammps import SCENES, announce, run_ase_lsm, run_ase_lsm_mpi, run_lammps
@@ -53,15 +62,48 @@ def efficiency(serial, parallel, ranks):
     return parallel["pss"] / (ranks * serial["pss"])
 
 
+def concurrent_copies(code, scene, steps, cells, speed, copies, timeout=3600):
+    """The figures of ``copies`` serial runs of ``code`` ("ase_lsm" or
+    "LAMMPS") on the same problem, started together in separate processes (one
+    thread each), as a list (one dict per copy)."""
+    import os
+    from ..parallel.bench import mpi_env
+    fn = "run_ase_lsm" if code == "ase_lsm" else "run_lammps"
+    prog = ("import json; from ase_lsm.bench.lammps import " + fn + "; print('COPY ' "
+            f"+ json.dumps({fn}({scene!r}, {int(steps)}, size={tuple(cells)!r}, "
+            f"speed={speed!r})))")
+    env = mpi_env(os.environ, 1)
+    procs = [subprocess.Popen([sys.executable, "-c", prog], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, env=env)
+             for _ in range(copies)]
+    out = []
+    for p in procs:
+        so, se = p.communicate(timeout=timeout)
+        lines = [ln for ln in so.splitlines() if ln.startswith("COPY ")]
+        if p.returncode != 0 or len(lines) != 1:
+            raise RuntimeError(f"a concurrent copy of {code} on {scene} failed:\n"
+                               f"{so[-2000:]}{se[-3000:]}")
+        out.append(json.loads(lines[0].split(" ", 1)[1]))
+    return out
+
+
+def host_efficiency(serial, copies):
+    """E_host: the copies' mean throughput over the lone serial run's."""
+    return sum(c["pss"] for c in copies) / (len(copies) * serial["pss"])
+
+
 def table(rows, ranks):
     out = [f"| scene | round | code | N serial | serial particle-steps/s | N on {ranks} "
-           f"ranks | particle-steps/s on {ranks} ranks | E | E / E(LAMMPS) |",
-           "|---|---|---|---|---|---|---|---|---|"]
+           f"ranks | particle-steps/s on {ranks} ranks | E | E / E(LAMMPS) | E_host "
+           f"({ranks} serial copies at once) | E / E_host |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        host = r.get("E_host")
         out.append(f"| {SCENES[r['scene']]} | {r['round']} | {r['code']} | "
                    f"{r['serial']['n']} | {r['serial']['pss']:.3g} | "
                    f"{r['parallel']['n']} | {r['parallel']['pss']:.3g} | "
-                   f"{r['E']:.2f} | {r['rel']} |")
+                   f"{r['E']:.2f} | {r['rel']} | "
+                   + (f"{host:.2f} | {r['E'] / host:.2f} |" if host else "- | - |"))
     return "\n".join(out)
 
 
@@ -78,13 +120,17 @@ def run(args):
             e = {code: efficiency(s, p, args.ranks) for code, (s, p) in got.items()}
             for code, (s, p) in got.items():
                 rel = (f"{e[code] / e['LAMMPS']:.2f}" if "LAMMPS" in e else "-")
+                host = host_efficiency(s, concurrent_copies(
+                    code, scene, steps, PER_RANK[scene], args.speed, args.ranks)) \
+                    if getattr(args, "host", True) else None
                 rows.append(dict(scene=scene, round=k, code=code, serial=s,
-                                 parallel=p, E=e[code], rel=rel))
+                                 parallel=p, E=e[code], rel=rel, E_host=host))
                 per = p.get("per_rank")
                 print(f"{scene:6s} round {k} {code:8s} serial N={s['n']} "
                       f"{s['pss']:.3g} /s; {args.ranks} ranks N={p['n']}"
                       + (f" ({'+'.join(map(str, per))})" if per else "")
-                      + f" {p['pss']:.3g} /s; E = {e[code]:.2f}", flush=True)
+                      + f" {p['pss']:.3g} /s; E = {e[code]:.2f}"
+                      + (f"; E_host = {host:.2f}" if host else ""), flush=True)
     tab = table(rows, args.ranks)
     print()
     print(tab)
@@ -95,7 +141,9 @@ def run(args):
                + (f" --steps {args.steps}" if args.steps else ""))
         text = ("## Weak scaling against LAMMPS\n\n" + machine_line(cmd)
                 + " Each round runs LAMMPS serial, LAMMPS on the ranks, ase_lsm "
-                "serial, ase_lsm on the ranks, back to back; one rank's problem is "
+                "serial, ase_lsm on the ranks, back to back, then each code's serial "
+                f"job as {args.ranks} independent copies at once (E_host: the host's "
+                "ceiling for that code, no MPI); one rank's problem is "
                 "the serial one (`ase_lsm/bench/weak.py`)."
                 + "\n\n" + tab)
         write_section(args.out, f"weak-{args.ranks}ranks", text)
@@ -118,6 +166,9 @@ def add_parser(sub):
     p.add_argument("--balance", default="count", choices=["count", "time", "none"],
                    help="load balancing in both codes on the ranks (see bench lammps "
                    "--balance; default 'count')")
+    p.add_argument("--no-host", dest="host", action="store_false",
+                   help="skip the host ceiling (the serial jobs run as independent "
+                   "copies at once)")
     p.add_argument("--out", default=None,
                    help="write the table into this markdown file's "
                    "'weak-<N>ranks' section")
