@@ -77,13 +77,19 @@ def concurrent_copies(code, scene, steps, cells, speed, copies, timeout=3600):
                               stderr=subprocess.PIPE, text=True, env=env)
              for _ in range(copies)]
     out = []
-    for p in procs:
-        so, se = p.communicate(timeout=timeout)
-        lines = [ln for ln in so.splitlines() if ln.startswith("COPY ")]
-        if p.returncode != 0 or len(lines) != 1:
-            raise RuntimeError(f"a concurrent copy of {code} on {scene} failed:\n"
-                               f"{so[-2000:]}{se[-3000:]}")
-        out.append(json.loads(lines[0].split(" ", 1)[1]))
+    try:
+        for p in procs:
+            so, se = p.communicate(timeout=timeout)
+            lines = [ln for ln in so.splitlines() if ln.startswith("COPY ")]
+            if p.returncode != 0 or len(lines) != 1:
+                raise RuntimeError(f"a concurrent copy of {code} on {scene} failed:"
+                                   f"\n{so[-2000:]}{se[-3000:]}")
+            out.append(json.loads(lines[0].split(" ", 1)[1]))
+    finally:
+        for p in procs:             # (a failed or timed-out copy: stop the others)
+            if p.poll() is None:
+                p.kill()
+                p.wait()
     return out
 
 

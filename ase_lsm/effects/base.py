@@ -67,9 +67,11 @@ Runtime hooks (all optional except ``evaluate`` for force effects)
     since both holders evaluated it). An MPI migration then moves only the rows
     that travel, instead of exporting every block with ``state()`` and installing
     the result with ``load_state()`` (a contact table of tens of thousands of rows,
-    at every rebuild: ``FrictionRuntime``). Only a kind whose rows may be kept
-    until the next ``pairs_rebuilt`` drops what the rank no longer needs
-    (``pair``) can move so.
+    at every rebuild: ``FrictionRuntime``). The kinds listed must be every kind
+    its ``state()`` holds (checked at each full preparation, which still exports
+    and installs), and each must tolerate rows the rank no longer needs until the
+    next ``pairs_rebuilt`` drops them (``pair``: the remap attaches what the new
+    pair list names).
 ``pair_forces(ctx) -> (i, j, f)`` or None
     per-interaction forces (on row i, from row j; -f on j), for per-particle
     stresses: the bond and pair runtimes evaluate their own kernel on an "unrolled"

@@ -12,7 +12,6 @@ apply it (the calculator raises rather than silently ignore it).
 from dataclasses import dataclass
 from typing import ClassVar, Optional
 
-import numpy as np
 
 from .base import Effect, positive
 from .selection import as_tags

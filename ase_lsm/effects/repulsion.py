@@ -10,7 +10,6 @@ import warnings
 from dataclasses import dataclass
 from typing import ClassVar, Optional
 
-import numpy as np
 
 from .base import Effect, positive
 from .pair import PairRuntime

@@ -736,6 +736,17 @@ class ParallelLatticeSolid(LatticeSolid):
         # the rows that travel (its blocks are None here)
         piece = [bool(rt.migrates_rows) and not full for rt in self.runtimes]
         states = [None if p else rt.state() for rt, p in zip(self.runtimes, piece)]
+        if full:
+            for rt, st in zip(self.runtimes, states):
+                # (every kept block of a runtime that moves rows must be one it
+                # moves: the others would neither travel nor be re-installed)
+                other = [k for k in _BLOCKS if k in st and rt.migrates_rows
+                         and k not in rt.migrates_rows]
+                if other:
+                    raise TypeError(
+                        f"{type(rt).__name__}.migrates_rows = {rt.migrates_rows!r} "
+                        f"but its state() also holds {other} blocks: list every "
+                        "kind it holds, or none")
         blocks_of = [[(kind, None) for kind in rt.migrates_rows] if p else
                      [(kind, st[kind]) for kind in _BLOCKS if kind in st]
                      for rt, st, p in zip(self.runtimes, states, piece)]

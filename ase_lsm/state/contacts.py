@@ -194,15 +194,16 @@ class ContactTable:
     def canonical_rows(self):
         """Committed history of touching pairs, canonical (lower id -> higher id):
         ``lo, hi`` (int64), ``ft, d0`` ((C, 3), turned to the lo -> hi orientation),
-        ``slip`` (bool); one row per contact."""
+        ``slip`` (bool). Rows taken in by :meth:`absorb` that the table held
+        already are listed once (the first, as the remap takes)."""
         out = self._canonical_rows()
         if self._absorbed and len(out["lo"]):
-            # (a contact held here and received too: its first row, as remap takes)
-            span = int(max(out["hi"].max(), 0)) + 1
-            first = fresh_keys(np.zeros(0, dtype=np.int64),
-                               out["lo"] * span + out["hi"]) if span < 3_000_000_000 \
-                else np.unique(np.stack([out["lo"], out["hi"]], 1), axis=0,
-                               return_index=True)[1]
+            lo, hi = out["lo"], out["hi"]
+            span = int(hi.max()) + 1
+            if int(lo.min()) >= 0 and span < 3_000_000_000:
+                first = fresh_keys(np.zeros(0, dtype=np.int64), lo * span + hi)
+            else:       # (negative or huge ids: no single int64 key)
+                first = np.unique(np.stack([lo, hi], 1), axis=0, return_index=True)[1]
             if len(first) < len(out["lo"]):
                 first = np.sort(first)
                 out = {k: np.ascontiguousarray(v[first]) for k, v in out.items()}

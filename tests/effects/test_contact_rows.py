@@ -112,3 +112,19 @@ def test_absorbed_rows_attach_as_an_installed_merge_would(granular, held):
     _same_table(t, ref)
     assert t.n_active == len(hist["lo"])
     assert len(t.canonical_rows()["lo"]) == len(hist["lo"])
+
+
+def test_absorbed_rows_with_negative_ids_are_kept_apart():
+    # (review) ids may be any distinct integers: two different pairs must not share
+    # a key when the duplicates of absorbed rows are removed
+    def rows(pairs):
+        lo, hi = np.array(pairs, dtype=np.int64).T
+        n = len(lo)
+        return {"lo": lo, "hi": hi, "ft": np.arange(3.0 * n).reshape(n, 3),
+                "d0": np.ones((n, 3)), "slip": np.zeros(n, dtype=bool)}
+    t = ContactTable()
+    t.install(rows([(-2, -1)]))
+    t.absorb(rows([(-3, 5), (-2, -1)]))         # a new contact and a held one
+    got = t.canonical_rows()
+    assert sorted(zip(got["lo"].tolist(), got["hi"].tolist())) == [(-3, 5), (-2, -1)]
+    assert len(t.rows_touching(np.array([5]))["lo"]) == 1

@@ -72,3 +72,23 @@ def test_the_migration_test_keeps_the_pair_lists_skin_after_the_radii_grow():
     # Then the half-skin test of the migrations still uses the list's skin: a skin
     # recomputed from the new radii (0.3 x 0.55) would let particles move past it
     assert p.calc.nlist.skin == skin and p.calc.skin == skin
+
+
+def test_a_runtime_moving_rows_must_list_every_kind_it_holds(monkeypatch):
+    # (review) a runtime with migrates_rows is not exported at migrations: a block
+    # of a kind it does not list would neither travel nor be re-installed, so the
+    # full preparation refuses it
+    from ase_lsm.effects.friction import FrictionRuntime
+    real = FrictionRuntime.state
+
+    def state(self):
+        out = real(self)
+        out["particle"] = {"id": np.zeros(0, dtype=np.int64), "x": np.zeros(0)}
+        return out
+    monkeypatch.setattr(FrictionRuntime, "state", state)
+    a = lsm.lattice.triangular(8, 8, pbc=True)
+    p = lsm.parallel.distribute(a)
+    p.calc = lsm.LatticeSolid([lsm.effects.Friction(k_n=1.0, k_s=0.4, mu_s=0.5,
+                                                    mu_d=0.4)])
+    with pytest.raises(TypeError, match=r"migrates_rows = \('pair',\).*'particle'"):
+        p.get_forces()
