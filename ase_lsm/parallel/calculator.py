@@ -144,6 +144,7 @@ class ParallelLatticeSolid(LatticeSolid):
         self.nmigrations = 0
         self.t_rebuild_wait = 0.0
         self._beyond_momenta = False
+        self._ghosts_current = False  # (set by a collective check: see _agreed)
         # load balancing (distribute(balance=...)): rebalances so far, the window
         # the busy time is measured over, and the cuts in effect from each step on
         # (a restored state puts back the cuts its particles were distributed by)
@@ -157,13 +158,22 @@ class ParallelLatticeSolid(LatticeSolid):
 
     # ------------------------------------------------------------- collective ASE glue
     def check_state(self, atoms, tol=1e-15):
-        changes = super().check_state(atoms, tol)
+        return self._agreed(super().check_state(atoms, tol))
+
+    def _agreed(self, changes):
+        """This rank's ``changes`` made collective (one ``Allreduce``): every rank
+        evaluates if any changed, and learns whether anything but inputs outside
+        the Atoms (a wall's position) changed anywhere; if not, the ghost rows'
+        positions and orientations are current (``_ghosts_current``: the next
+        evaluation refreshes none)."""
         flags = allreduce(self.comm, [1.0 if changes else 0.0,
                                       1.0 if "positions" in changes else 0.0,
                                       1.0 if "inputs" in changes else 0.0,
-                                      float(super().changed_beyond_momenta(changes))],
+                                      float(super().changed_beyond_momenta(changes)),
+                                      float(bool(set(changes) - {"inputs"}))],
                           "max")
         self._beyond_momenta = bool(flags[3])
+        self._ghosts_current = bool(flags[0]) and not flags[4]
         # "positions" and "inputs" are global: the wall work booking (exact when no
         # particle moved anywhere) and the committed-positions flag agree on all ranks
         for name, flag in (("positions", flags[1]), ("inputs", flags[2])):
@@ -174,9 +184,13 @@ class ParallelLatticeSolid(LatticeSolid):
         return changes
 
     def input_changes(self, atoms):
-        # (collective: an observer attached on one rank only would make a local
-        # shortcut disagree between ranks)
-        return self.check_state(atoms)
+        # this rank's observers changed only inputs outside the Atoms: its arrays
+        # need no comparison; the answer stays collective (another rank's observers
+        # may have changed more: every rank takes the union)
+        self.sync(atoms)
+        if self._snap is None:
+            return self.check_state(atoms)
+        return self._agreed(LatticeSolid.input_changes(self, atoms))
 
     def changed_beyond_momenta(self, changes):
         """On any rank, at the last (collective) :meth:`check_state`: the same
@@ -229,8 +243,14 @@ class ParallelLatticeSolid(LatticeSolid):
         t0 = time.perf_counter()
         # the ghost refresh travels during the flags reduction (every rank posts it
         # once decorated, whatever the flags decide: on a rebuild the rows received
-        # are simply replaced), so a step synchronises once there, not twice
-        refresh = self._start_refresh(atoms) if self._refresh_ready() else None
+        # are simply replaced), so a step synchronises once there, not twice; none
+        # in an integrator's re-evaluation after its collective check found only
+        # inputs changed (a loader moved a wall: the ghosts are those of the last
+        # evaluation; the same decision on every rank)
+        current = self._ghosts_current and self._refreshing and not full
+        self._ghosts_current = False
+        refresh = self._start_refresh(atoms) if (self._refresh_ready()
+                                                 and not current) else None
         flags = allreduce(self.comm, vec, "max")
         self._bal_due = self._balance_due(flags[-2], -flags[-1])
         flags = flags[:-2]
@@ -269,7 +289,7 @@ class ParallelLatticeSolid(LatticeSolid):
             self._rebuild(atoms)
             rebuilt, rows_new = True, self._rows_replaced
         else:
-            if refresh is None:
+            if refresh is None and not current:
                 self._refresh_now(atoms)
             rebuilt = rows_new = False
         if self.scene.rotational:

@@ -23,6 +23,13 @@ def test_contacts_travel_by_rows_and_the_run_equals_serial():
     run_mpi_script("contact_migration_mpi.py", "contact_migration")
 
 
+@pytest.mark.mpi
+def test_a_step_after_loaders_refreshes_the_ghosts_once():
+    # loader_steps_mpi.py: a wall moved by a WallMover after every step; the walls'
+    # re-evaluation compares no arrays and sends no ghost refresh (it did both)
+    run_mpi_script("loader_steps_mpi.py", "loader_steps")
+
+
 def test_one_rank_general_rebuild_path_is_bitwise_the_serial_run():
     # solo_shortcut = False: a single subdomain migrates and decorates at every
     # half-skin like a rank with neighbours; the default skips those rebuilds

@@ -1,0 +1,100 @@
+"""A step after loaders on 2 ranks, run under mpiexec by test_rebuild_paths_mpi.py.
+
+    mpiexec -n 2 python tests/parallel/loader_steps_mpi.py
+
+A bonded bar between two elastic walls, the left one pushed in by a ``WallMover``
+(it moves the wall after every step, so the walls are evaluated again before the
+next step). The loaders change only an input outside the Atoms: the collective
+check that follows compares no arrays, and the walls' re-evaluation refreshes no
+ghost (they are those of the step's evaluation): one ghost refresh per step, not
+two as before (plus one at the start of the run, where the whole state is
+compared: the user may have changed it). The one array compared per step is the
+positions' (and orientations') check that the re-evaluation is at the committed
+state. With an observer that says nothing of what it changes, the whole state is
+compared again after every step; it finds only the wall moved, so the ghosts stay
+as they are there too. Both runs equal the serial one bit for bit by global id.
+Rank 0 prints one ``RESULT`` line.
+"""
+import numpy as np
+
+import ase_lsm as lsm
+from ase_lsm.loading import WallMover
+from ase_lsm.parallel import distribute, gather_atoms, world
+from ase_lsm.parallel.exchange import Exchanger
+import ase_lsm.calculator as calculator
+
+STEPS = 60
+
+
+def effects():
+    return [lsm.effects.ElasticBond(k=1.0, r_cut=1.05), lsm.effects.Repulsion(k=1.0),
+            lsm.effects.ElasticWall("left", origin=(-0.5, 0, 0), normal=(1, 0, 0),
+                                    k=10.0),
+            lsm.effects.ElasticWall("right", origin=(32.0, 0, 0), normal=(-1, 0, 0),
+                                    k=10.0)]
+
+
+def run(parallel, plain_observer=False):
+    atoms = lsm.lattice.triangular(32, 8)
+    rng = np.random.default_rng(3)
+    atoms.set_momenta(rng.normal(0.0, 0.01, (len(atoms), 3)) * [1, 1, 0])
+    if parallel:
+        atoms = distribute(atoms, grid=(2, 1, 1))
+    atoms.calc = lsm.LatticeSolid(effects())
+    dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
+    dyn.attach(WallMover(dyn, "left", velocity=(0.1, 0, 0), ramp=10), interval=1)
+    if plain_observer:
+        dyn.attach(lambda: None, interval=1)      # (says nothing: may change anything)
+    dyn.run(10)
+    counts["refresh"] = counts["compare"] = 0
+    dyn.run(STEPS)
+    return atoms
+
+
+counts = {"refresh": 0, "compare": 0}
+
+
+def spy():
+    real_start, real_same = Exchanger.start_ghost_refresh, calculator._same
+
+    def start(self, *a, **k):
+        counts["refresh"] += 1
+        return real_start(self, *a, **k)
+
+    def same(*a):
+        counts["compare"] += 1
+        return real_same(*a)
+    Exchanger.start_ghost_refresh = start
+    calculator._same = same
+
+
+def main():
+    comm = world()
+    spy()
+    got = {}
+    for plain in (False, True):
+        a = run(True, plain)
+        per_rank = comm.gather((counts["refresh"], counts["compare"]), root=0)
+        g = gather_atoms(a)
+        if comm.Get_rank() == 0:
+            s = run(False, plain)
+            order = np.argsort(g.arrays["lsm_id"])
+            for k in ("positions", "momenta"):
+                assert np.array_equal(g.arrays[k][order], s.arrays[k]), (plain, k)
+            got[plain] = per_rank
+    if comm.Get_rank() == 0:
+        for refresh, compare in got[False]:
+            # one ghost refresh per step (+1: the run's first step); after the
+            # loaders only the committed-state check of the positions
+            assert refresh == STEPS + 1 and compare <= STEPS + 10, got
+        for refresh, compare in got[True]:
+            # the plain observer may have changed anything: the whole state is
+            # compared (positions, numbers, radii, ids, and the committed-state
+            # check); only the wall moved, so no second refresh either
+            assert refresh == STEPS + 1 and compare >= 5 * STEPS, got
+        print(f"RESULT loader_steps loaders={got[False]} plain={got[True]}",
+              flush=True)
+
+
+if __name__ == "__main__":
+    main()
