@@ -18,7 +18,8 @@ distributed code whose ranks share its cores and memory bandwidth.
 
 The host's own ceiling, per code: ``E_host``, the same serial job run as
 ``--ranks`` independent copies at once (no MPI, no communication), each copy's
-throughput over the lone run's. Cores that share memory bandwidth, caches and a
+throughput over the lone runs' (the round's serial run and one more right after
+the copies, averaged). Cores that share memory bandwidth, caches and a
 power budget slow each other down; a distributed code cannot beat that, so
 ``E / E_host`` is what is left to its parallel layer (halos, migration,
 reductions, imbalance).
@@ -93,9 +94,23 @@ def concurrent_copies(code, scene, steps, cells, speed, copies, timeout=3600):
     return out
 
 
-def host_efficiency(serial, copies):
-    """E_host: the copies' mean throughput over the lone serial run's."""
-    return sum(c["pss"] for c in copies) / (len(copies) * serial["pss"])
+def host_efficiency(lone, copies):
+    """E_host: the copies' mean throughput over the lone serial runs' mean
+    (``lone``: one run's figures, or a list: the runs before and after the
+    copies, so that a slow minute on either side weighs half)."""
+    lone = lone if isinstance(lone, list) else [lone]
+    base = sum(r["pss"] for r in lone) / len(lone)
+    return sum(c["pss"] for c in copies) / (len(copies) * base)
+
+
+def host_ceiling(code, serial, scene, steps, speed, copies):
+    """E_host of ``code`` in a round: its copies, then one more lone run,
+    measured against that run and the round's ``serial`` one."""
+    cells = PER_RANK[scene]
+    together = concurrent_copies(code, scene, steps, cells, speed, copies)
+    after = (run_ase_lsm(scene, steps, size=cells, speed=speed) if code == "ase_lsm"
+             else run_lammps(scene, steps, size=cells, speed=speed))
+    return host_efficiency([serial, after], together)
 
 
 def table(rows, ranks):
@@ -126,8 +141,7 @@ def run(args):
             e = {code: efficiency(s, p, args.ranks) for code, (s, p) in got.items()}
             for code, (s, p) in got.items():
                 rel = (f"{e[code] / e['LAMMPS']:.2f}" if "LAMMPS" in e else "-")
-                host = host_efficiency(s, concurrent_copies(
-                    code, scene, steps, PER_RANK[scene], args.speed, args.ranks)) \
+                host = host_ceiling(code, s, scene, steps, args.speed, args.ranks) \
                     if getattr(args, "host", True) else None
                 rows.append(dict(scene=scene, round=k, code=code, serial=s,
                                  parallel=p, E=e[code], rel=rel, E_host=host))
@@ -148,7 +162,8 @@ def run(args):
         text = ("## Weak scaling against LAMMPS\n\n" + machine_line(cmd)
                 + " Each round runs LAMMPS serial, LAMMPS on the ranks, ase_lsm "
                 "serial, ase_lsm on the ranks, back to back, then each code's serial "
-                f"job as {args.ranks} independent copies at once (E_host: the host's "
+                f"job as {args.ranks} independent copies at once and once more alone "
+                "(E_host: the copies' throughput over the two lone runs', the host's "
                 "ceiling for that code, no MPI); one rank's problem is "
                 "the serial one (`ase_lsm/bench/weak.py`)."
                 + "\n\n" + tab)
