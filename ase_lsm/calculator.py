@@ -401,8 +401,9 @@ class LatticeSolid(Calculator):
     def input_changes(self, atoms):
         """:meth:`check_state` when nothing but inputs outside the Atoms can have
         changed (only loaders ran between steps: ``LSMVerlet``): ``["inputs"]`` if a
-        runtime's input changed, else ``[]``, without comparing arrays. (Under MPI the
-        collective check: the observers may differ between ranks.)"""
+        runtime's input changed, else ``[]``, without comparing arrays. (Under MPI
+        made collective with one reduction: the observers may differ between
+        ranks.)"""
         self.sync(atoms)
         if self._snap is None:
             return self.check_state(atoms)

@@ -162,10 +162,12 @@ class ParallelLatticeSolid(LatticeSolid):
 
     def _agreed(self, changes):
         """This rank's ``changes`` made collective (one ``Allreduce``): every rank
-        evaluates if any changed, and learns whether anything but inputs outside
-        the Atoms (a wall's position) changed anywhere; if not, the ghost rows'
-        positions and orientations are current (``_ghosts_current``: the next
-        evaluation refreshes none)."""
+        evaluates if any changed ("positions" and "inputs" are global; any other
+        change elsewhere reaches this rank as "positions"), and learns whether
+        anything but inputs outside the Atoms (a wall's position) changed
+        anywhere; if not, the ghost rows' positions and orientations are current
+        (``_ghosts_current``: the integrator's re-evaluation that follows refreshes
+        none, unless it finds itself away from the committed state)."""
         flags = allreduce(self.comm, [1.0 if changes else 0.0,
                                       1.0 if "positions" in changes else 0.0,
                                       1.0 if "inputs" in changes else 0.0,
@@ -186,7 +188,7 @@ class ParallelLatticeSolid(LatticeSolid):
     def input_changes(self, atoms):
         # this rank's observers changed only inputs outside the Atoms: its arrays
         # need no comparison; the answer stays collective (another rank's observers
-        # may have changed more: every rank takes the union)
+        # may have changed more: see _agreed)
         self.sync(atoms)
         if self._snap is None:
             return self.check_state(atoms)
@@ -260,6 +262,11 @@ class ParallelLatticeSolid(LatticeSolid):
         reuse = not flags[-2]
         at_committed = not flags[-3]     # (an orientation changed on one rank only)
         flags = flags[:-3]
+        if at_committed:
+            # a re-evaluation at the committed state (a loader moved a wall) hands
+            # back the committed contact forces, as serially; a rebuild would
+            # recompute them (round-off): the rebalance waits for the next step
+            self._bal_due = False
         if refresh is not None:
             refresh_ok = not (flags[0] or flags[1])
             self.exchanger.finish_ghost_refresh(refresh, install=refresh_ok)
@@ -289,7 +296,10 @@ class ParallelLatticeSolid(LatticeSolid):
             self._rebuild(atoms)
             rebuilt, rows_new = True, self._rows_replaced
         else:
-            if refresh is None and not current:
+            # (the ghosts are current only if the positions and orientations are
+            # the committed ones everywhere: an observer that said it changes only
+            # inputs but moved particles gets the refresh; a collective decision)
+            if refresh is None and not (current and at_committed):
                 self._refresh_now(atoms)
             rebuilt = rows_new = False
         if self.scene.rotational:

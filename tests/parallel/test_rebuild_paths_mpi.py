@@ -26,7 +26,10 @@ def test_contacts_travel_by_rows_and_the_run_equals_serial():
 @pytest.mark.mpi
 def test_a_step_after_loaders_refreshes_the_ghosts_once():
     # loader_steps_mpi.py: a wall moved by a WallMover after every step; the walls'
-    # re-evaluation compares no arrays and sends no ghost refresh (it did both)
+    # re-evaluation compares no arrays and sends no ghost refresh (it did both);
+    # a rebalance due there waits for the next step, and an observer that moves
+    # particles while saying it changes only inputs still gets fresh ghosts: both
+    # equal serial bit for bit
     run_mpi_script("loader_steps_mpi.py", "loader_steps")
 
 
