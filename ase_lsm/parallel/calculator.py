@@ -71,6 +71,7 @@ from ..calculator import LatticeSolid, LSMError, _STEP_CHANGES
 from ..errors import HaltRequested
 from ..kernels.domain import take_rows
 from ..kernels.integrate import NO_REFERENCE
+from ..kernels.quaternion import relative_rotations
 from ..lattice.particles import ID, RADIUS, QUAT, INERTIA_FACTOR
 from ..state import NeighborList
 from ..state import rows as keyed
@@ -145,6 +146,9 @@ class ParallelLatticeSolid(LatticeSolid):
         self.t_rebuild_wait = 0.0
         self._beyond_momenta = False
         self._ghosts_current = False  # (set by a collective check: see _agreed)
+        # the drift's rotations of the local rows (rotation_reference)
+        self._dq_all = None
+        self._dq_for = None
         # load balancing (distribute(balance=...)): rebalances so far, the window
         # the busy time is measured over, and the cuts in effect from each step on
         # (a restored state puts back the cuts its particles were distributed by)
@@ -426,9 +430,30 @@ class ParallelLatticeSolid(LatticeSolid):
                 and not self.domain.neighbours)
 
     def rotation_reference(self, q):
-        # the contact laws read the rotations of the ghost rows too: the drift's
-        # (local rows) would not do
-        return None
+        # the drift turns the local rows and measures their rotations into the
+        # first rows of a buffer over local + ghost rows; the evaluation adds the
+        # ghosts' once they are refreshed (_rotations_given), unless a rebuild
+        # changed the rows in between (then the law computes them all)
+        qr, n = self._q_ref, self.n_local
+        if (not self.scene.rotational_contacts or qr is None or self._q_all is None
+                or len(qr) != len(self._q_all) or q.shape != (n, 4)):
+            return None
+        if self._dq_all is None or self._dq_all.shape != qr.shape:
+            self._dq_all = np.empty(qr.shape)
+        self._dq_for = (qr, q)
+        return qr[:n], self._dq_all[:n]
+
+    def _rotations_given(self):
+        t, given = self._turned, self._dq_for
+        self._dq_for = None
+        if (t is None or given is None or given[0] is not self._q_ref
+                or given[1] is not t[1] or self._dq_all is None
+                or not np.shares_memory(t[2], self._dq_all)
+                or len(self._q_ref) != len(self._q_all)):
+            return None
+        n = self.n_local
+        relative_rotations(self._q_all[n:], self._q_ref[n:], self._dq_all[n:])
+        return self._dq_all
 
     def skin_reference(self, x):
         # the rebuild test compares the local rows with their positions at the last

@@ -8,7 +8,9 @@ with spinning discs) pressed by gravity onto a floor and streaming along x throu
 both rank boundaries, so that particles and the contacts they hold change rank at
 the rebuilds. The contact table moves by rows (``FrictionRuntime.migrates_rows``):
 every rank must export and re-install its whole table at most at the first, full,
-preparation, and receive contact rows at the migrations; the run must equal the
+preparation, and receive contact rows at the migrations; with rotation, the
+rotations since the committed step of the local rows come from the drift (only the
+ghosts' are computed at the evaluation, but after a rebuild); the run must equal the
 serial one bit for bit by global id (positions, momenta, orientations, angular
 velocities; the dissipated energy, summed by rank, to round-off). Rank 0 prints
 one ``RESULT`` line.
@@ -74,18 +76,39 @@ def spy(names):
     return calls
 
 
+def count_rotations():
+    """Count who computes the contact laws' rotations since the committed step:
+    the law itself over every row (``effects.friction``), or the evaluation over
+    the ghost rows only, the drift having measured the local ones
+    (``parallel.calculator``)."""
+    import ase_lsm.effects.friction as fr
+    import ase_lsm.parallel.calculator as pc
+    counts = {"all rows": 0, "ghost rows": 0}
+    for mod, key in ((fr, "all rows"), (pc, "ghost rows")):
+        real = mod.relative_rotations
+
+        def wrapped(q, q_ref, out, _real=real, _key=key):
+            counts[_key] += 1
+            return _real(q, q_ref, out)
+        mod.relative_rotations = wrapped
+    return counts
+
+
 def main():
     comm = world()
     rank = comm.Get_rank()
     calls = spy(("load_state", "receive_rows"))
+    rotations = count_rotations()
     report = []
     for rot in (False, True):
         for v in calls.values():
             v.clear()
+        rotations.update({k: 0 for k in rotations})
         atoms = run(rot, True)
         c = atoms.calc
         counts = comm.gather((c.nmigrations, len(calls["load_state"]),
                               sum(calls["receive_rows"])), root=0)
+        turned = comm.gather((dict(rotations), c.nrebuilds), root=0)
         g = gather_atoms(atoms)
         diss = c.energy_budget(atoms)["dissipated"]
         if rank == 0:
@@ -100,6 +123,12 @@ def main():
                 assert migrations >= 5 and installs <= 1, counts
             received = [cnt[2] for cnt in counts]
             assert min(received) > 0, counts
+            if rot:
+                # the drift's rotations serve every step but those that rebuilt
+                # (the rows changed since the drift): 300 steps
+                for got, rebuilds in turned:
+                    assert got["ghost rows"] >= 300 - rebuilds, turned
+                    assert got["all rows"] <= rebuilds + 2, turned
             report.append(f"{'rot' if rot else 'plain'}: migrations="
                           f"{[cnt[0] for cnt in counts]} received={received}")
     if rank == 0:
