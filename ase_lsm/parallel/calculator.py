@@ -43,7 +43,9 @@ Rotation (RotationalBond, RotationalFriction, RotationalVerlet): ghosts also car
 orientation (refreshed with the positions, in the same message) and the committed
 reference orientation ``_q_ref`` (at rebuilds; between them commit() swaps in the
 orientations of the evaluation, the owner's for a ghost); torques of ghost rows are
-discarded; a leaving particle's ``_q_ref`` travels with its rows at a migration.
+discarded; a leaving particle's ``_q_ref`` travels with its rows at a migration. The
+drift measures the local rows' rotations since the committed step
+(``rotation_reference``), the evaluation the ghosts' (all of them after a rebuild).
 
 Ghosts never enter ``atoms.arrays``: ``len(atoms)`` and ``get_forces()`` are the
 rank's own particles. ``atoms.arrays["positions"]`` is a view of the first rows of the
