@@ -63,13 +63,17 @@ def efficiency(serial, parallel, ranks):
     return parallel["pss"] / (ranks * serial["pss"])
 
 
+#: each code's serial run (``lammps.run_ase_lsm`` / ``run_lammps``)
+SERIAL = {"ase_lsm": run_ase_lsm, "LAMMPS": run_lammps}
+
+
 def concurrent_copies(code, scene, steps, cells, speed, copies, timeout=3600):
     """The figures of ``copies`` serial runs of ``code`` ("ase_lsm" or
     "LAMMPS") on the same problem, started together in separate processes (one
     thread each), as a list (one dict per copy)."""
     import os
     from ..parallel.bench import mpi_env
-    fn = "run_ase_lsm" if code == "ase_lsm" else "run_lammps"
+    fn = SERIAL[code].__name__
     prog = ("import json; from ase_lsm.bench.lammps import " + fn + "; print('COPY ' "
             f"+ json.dumps({fn}({scene!r}, {int(steps)}, size={tuple(cells)!r}, "
             f"speed={speed!r})))")
@@ -95,10 +99,9 @@ def concurrent_copies(code, scene, steps, cells, speed, copies, timeout=3600):
 
 
 def host_efficiency(lone, copies):
-    """E_host: the copies' mean throughput over the lone serial runs' mean
-    (``lone``: one run's figures, or a list: the runs before and after the
-    copies, so that a slow minute on either side weighs half)."""
-    lone = lone if isinstance(lone, list) else [lone]
+    """E_host: the copies' mean throughput over the mean of the ``lone`` serial
+    runs' (before and after the copies: a slow minute on either side weighs
+    half)."""
     base = sum(r["pss"] for r in lone) / len(lone)
     return sum(c["pss"] for c in copies) / (len(copies) * base)
 
@@ -108,8 +111,7 @@ def host_ceiling(code, serial, scene, steps, speed, copies):
     measured against that run and the round's ``serial`` one."""
     cells = PER_RANK[scene]
     together = concurrent_copies(code, scene, steps, cells, speed, copies)
-    after = (run_ase_lsm(scene, steps, size=cells, speed=speed) if code == "ase_lsm"
-             else run_lammps(scene, steps, size=cells, speed=speed))
+    after = SERIAL[code](scene, steps, size=cells, speed=speed)
     return host_efficiency([serial, after], together)
 
 

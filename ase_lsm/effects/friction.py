@@ -126,7 +126,8 @@ class FrictionRuntime(PairRuntime):
                 "pair": self.table.canonical_rows()}
 
     # an MPI migration moves the contacts that travel, not the whole table (the
-    # pair list is rebuilt right after it, and the remap attaches both by id pair)
+    # pair list is rebuilt before the next evaluation, and the remap attaches both
+    # by id pair)
     migrates_rows = ("pair",)
 
     def state_touching(self, kind, ids):

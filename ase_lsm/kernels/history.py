@@ -285,33 +285,22 @@ def touching_history(ri, rj, row_ids, slot, ft, d0, slip, flag, flag_lo):
     contacts that travel with leaving particles at an MPI migration, found in one
     pass over the rows without exporting the others. Returns ``lo, hi, ft, d0,
     slip``."""
-    n = slot.shape[0]
     nf = flag.shape[0]
-    pick = np.empty(n, dtype=np.int64)
+    picked = np.zeros_like(slot)        # the slots of the rows that travel, else 0
     c = 0
-    for k in range(n):
+    for k in range(slot.shape[0]):
         if slot[k] == 0:
             continue
         a = row_ids[ri[k]] - flag_lo
         b = row_ids[rj[k]] - flag_lo
         if (0 <= a < nf and flag[a]) or (0 <= b < nf and flag[b]):
-            pick[c] = k
+            picked[k] = slot[k]
             c += 1
     lo = np.empty(c, dtype=np.int64)
     hi = np.empty(c, dtype=np.int64)
     ft_out = np.empty((c, 3))
     d0_out = np.empty((c, 3))
     slip_out = np.empty(c, dtype=np.bool_)
-    for t in range(c):
-        k = pick[t]
-        a = row_ids[ri[k]]
-        b = row_ids[rj[k]]
-        sg = 1.0 if a <= b else -1.0
-        lo[t] = min(a, b)
-        hi[t] = max(a, b)
-        s = slot[k]
-        for d in range(3):
-            ft_out[t, d] = ft[s, d] * sg
-            d0_out[t, d] = d0[s, d] * sg
-        slip_out[t] = slip[s]
+    canonical_history(ri, rj, row_ids, picked, ft, d0, slip, lo, hi, ft_out, d0_out,
+                      slip_out)
     return lo, hi, ft_out, d0_out, slip_out

@@ -450,7 +450,7 @@ class ParallelLatticeSolid(LatticeSolid):
         self._dq_for = None
         if (t is None or given is None or given[0] is not self._q_ref
                 or given[1] is not t[1] or self._dq_all is None
-                or not np.shares_memory(t[2], self._dq_all)
+                or t[2].base is not self._dq_all
                 or len(self._q_ref) != len(self._q_all)):
             return None
         n = self.n_local
@@ -825,8 +825,9 @@ class ParallelLatticeSolid(LatticeSolid):
             tb = keyed.touching(kind, blk, gone_all) if any_leave \
                 else np.zeros(keyed.nrows(blk), dtype=bool)
             touched.append(tb)
+            t_all = np.flatnonzero(tb)
             for q in active:
-                t = np.flatnonzero(tb)
+                t = t_all
                 if len(t) and len(active) > 1:
                     t = t[keyed.touching(kind, keyed.take(blk, t), ids[prow[q]])]
                 send[q].append((blk, t))

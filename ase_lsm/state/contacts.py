@@ -23,16 +23,31 @@ slot maps). The per-row views :attr:`ContactTable.ft`, ``d0``, ``slip``, ``activ
 import numpy as np
 
 from ..kernels.domain import localize_dense
-from ..kernels.history import (canonical_history, fresh_keys, remap_history,
+from ..kernels.history import (canonical_history, remap_history,
                                remap_history_merged, remap_history_rows,
                                touching_history)
 from ..kernels.integrate import same_values
+from . import rows as keyed
 
 _NO_MISSING = np.zeros(0, dtype=np.bool_)     # (localize_dense: no end may be absent)
 #: room the slot columns get when they are (re)allocated: ``_ROOM`` times the slots
 #: needed plus ``_ROOM_MIN`` (contacts start between rebuilds; tests set 1.0 and 0)
 _ROOM = 1.25
 _ROOM_MIN = 64
+
+
+def _dense(lo, hi, n):
+    """Is a table over the id range [lo, hi] affordable for ``n`` rows of ids (as
+    a bond table's)?"""
+    return hi - lo + 1 <= 4 * n + 1024
+
+
+def _rows_block(c):
+    """Uninitialised canonical rows (``lo, hi, ft, d0, slip``) for ``c``
+    contacts."""
+    return {"lo": np.empty(c, dtype=np.int64), "hi": np.empty(c, dtype=np.int64),
+            "ft": np.empty((c, 3)), "d0": np.empty((c, 3)),
+            "slip": np.empty(c, dtype=np.bool_)}
 
 
 class ContactTable:
@@ -197,24 +212,14 @@ class ContactTable:
         ``slip`` (bool). Rows taken in by :meth:`absorb` that the table held
         already are listed once (the first, as the remap takes)."""
         out = self._canonical_rows()
-        if self._absorbed and len(out["lo"]):
-            lo, hi = out["lo"], out["hi"]
-            span = int(hi.max()) + 1
-            if int(lo.min()) >= 0 and span < 3_000_000_000:
-                first = fresh_keys(np.zeros(0, dtype=np.int64), lo * span + hi)
-            else:       # (negative or huge ids: no single int64 key)
-                first = np.unique(np.stack([lo, hi], 1), axis=0, return_index=True)[1]
-            if len(first) < len(out["lo"]):
-                first = np.sort(first)
-                out = {k: np.ascontiguousarray(v[first]) for k, v in out.items()}
+        if self._absorbed:
+            # (a contact held here and received too: its first row, as the remap)
+            out = keyed.merge("pair", [out]) or out
         return out
 
     def _canonical_rows(self):
         if self._keys is None:             # derived keys: one pass over the rows
-            c = self.n_active
-            out = {"lo": np.empty(c, dtype=np.int64), "hi": np.empty(c, dtype=np.int64),
-                   "ft": np.empty((c, 3)), "d0": np.empty((c, 3)),
-                   "slip": np.empty(c, dtype=np.bool_)}
+            out = _rows_block(self.n_active)
             canonical_history(self.rows[:, 0], self.rows[:, 1], self.row_ids,
                               self.slot, self.h_ft, self.h_d0, self.h_slip, out["lo"],
                               out["hi"], out["ft"], out["d0"], out["slip"])
@@ -249,23 +254,19 @@ class ContactTable:
         particles), without exporting the others: one pass over the rows."""
         ids = np.asarray(ids, dtype=np.int64)
         if not len(ids):
-            return {"lo": np.zeros(0, dtype=np.int64), "hi": np.zeros(0, dtype=np.int64),
-                    "ft": np.zeros((0, 3)), "d0": np.zeros((0, 3)),
-                    "slip": np.zeros(0, dtype=np.bool_)}
+            return _rows_block(0)
         if (self._keys is None and not self._absorbed and self.row_ids is not None
                 and len(self.row_ids)):
             lo = min(int(self.row_ids.min()), int(ids.min()))
             hi = max(int(self.row_ids.max()), int(ids.max()))
-            if hi - lo + 1 <= 4 * (len(self.row_ids) + len(ids)) + 1024:
+            if _dense(lo, hi, len(self.row_ids) + len(ids)):
                 flag = np.zeros(hi - lo + 1, dtype=np.bool_)
                 flag[ids - lo] = True
-                keys = ("lo", "hi", "ft", "d0", "slip")
-                return dict(zip(keys, touching_history(
+                return dict(zip(("lo", "hi", "ft", "d0", "slip"), touching_history(
                     self.rows[:, 0], self.rows[:, 1], self.row_ids, self.slot,
                     self.h_ft, self.h_d0, self.h_slip, flag, lo)))
         rows = self.canonical_rows()         # (installed, or sparse ids)
-        pick = np.isin(rows["lo"], ids) | np.isin(rows["hi"], ids)
-        return {k: np.ascontiguousarray(v[pick]) for k, v in rows.items()}
+        return keyed.take(rows, np.flatnonzero(keyed.touching("pair", rows, ids)))
 
     def absorb(self, rows):
         """Take in committed contacts (canonical rows, e.g. received with
@@ -398,7 +399,7 @@ class ContactTable:
             b = np.where(up, self._keys[:, 1], self._keys[:, 0])
         lo = min(int(ids.min()), int(a.min()), int(b.min()))
         hi = max(int(ids.max()), int(a.max()), int(b.max()))
-        if hi - lo + 1 > 4 * (len(ids) + len(a)) + 1024:    # (as a bond table's)
+        if not _dense(lo, hi, len(ids) + len(a)):
             return None
         ri = np.empty(len(a), dtype=np.int64)
         rj = np.empty(len(a), dtype=np.int64)

@@ -34,16 +34,10 @@ from ase_lsm.loading import WallMover
 from ase_lsm.parallel import distribute, gather_atoms, world
 from ase_lsm.parallel.exchange import Exchanger
 import ase_lsm.calculator as calculator
+# (the compressed bar of the equivalence scenes: its effects and its loader)
+from equivalence import compress_effects, compress_loaders
 
 STEPS = 60
-
-
-def effects():
-    return [lsm.effects.ElasticBond(k=1.0, r_cut=1.05), lsm.effects.Repulsion(k=1.0),
-            lsm.effects.ElasticWall("left", origin=(-0.5, 0, 0), normal=(1, 0, 0),
-                                    k=10.0),
-            lsm.effects.ElasticWall("right", origin=(32.0, 0, 0), normal=(-1, 0, 0),
-                                    k=10.0)]
 
 
 def run(parallel, plain_observer=False):
@@ -52,9 +46,9 @@ def run(parallel, plain_observer=False):
     atoms.set_momenta(rng.normal(0.0, 0.01, (len(atoms), 3)) * [1, 1, 0])
     if parallel:
         atoms = distribute(atoms, grid=(2, 1, 1))
-    atoms.calc = lsm.LatticeSolid(effects())
+    atoms.calc = lsm.LatticeSolid(compress_effects())
     dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
-    dyn.attach(WallMover(dyn, "left", velocity=(0.1, 0, 0), ramp=10), interval=1)
+    compress_loaders(dyn)
     if plain_observer:
         dyn.attach(lambda: None, interval=1)      # (says nothing: may change anything)
     dyn.run(10)
@@ -67,7 +61,9 @@ counts = {"refresh": 0, "compare": 0}
 
 
 def spy():
-    real_start, real_same = Exchanger.start_ghost_refresh, calculator._same
+    """Count the ghost refreshes posted and the array comparisons of the
+    calculator's state checks (the kernel ``same_values``)."""
+    real_start, real_same = Exchanger.start_ghost_refresh, calculator.same_values
 
     def start(self, *a, **k):
         counts["refresh"] += 1
@@ -77,7 +73,7 @@ def spy():
         counts["compare"] += 1
         return real_same(*a)
     Exchanger.start_ghost_refresh = start
-    calculator._same = same
+    calculator.same_values = same
 
 
 def stream():
