@@ -62,6 +62,13 @@ class FrictionRuntime(PairRuntime):
                 return out
             c.grow(int(c.count[1]))
 
+    @staticmethod
+    def planar(ctx):
+        """Does this evaluation run the planar loop (a 2D model: every particle at
+        one z, z not periodic, rotations about z; the calculator validates all
+        three)? Its z is neither read nor written: the 3D loop's values."""
+        return ctx.dim == 2 and not ctx.per[2]
+
     def rotations(self, ctx):
         """Each row's rotation since the committed step (unit quaternions, rows x 4):
         the integrator's (``ctx.dq``), or computed once per evaluation into a buffer
@@ -76,6 +83,7 @@ class FrictionRuntime(PairRuntime):
     def evaluate(self, ctx):
         nl = ctx.nlist
         law = self.effect
+        planar = self.planar(ctx)
         if law.rotational:
             dq = self.rotations(ctx)
 
@@ -85,7 +93,8 @@ class FrictionRuntime(PairRuntime):
                     nl.npairs, ctx.intact, law.k_n, law.k_s, law.mu_s, law.mu_d,
                     ctx.box, ctx.per, *hist, ctx.f, ctx.tq, ctx.e_atom,
                     ctx.want_e_atom, ctx.vir, ctx.want_vir, ctx.n_local,
-                    self.scratch(nl.npairs), ctx.want_energy, ctx.at_committed)
+                    self.scratch(nl.npairs), ctx.want_energy, ctx.at_committed,
+                    planar)
         else:
             def call(*hist):
                 return friction_loop(
@@ -93,7 +102,7 @@ class FrictionRuntime(PairRuntime):
                     ctx.intact, law.k_n, law.k_s, law.mu_s, law.mu_d, ctx.box,
                     ctx.per, *hist, ctx.f, ctx.e_atom, ctx.want_e_atom, ctx.vir,
                     ctx.want_vir, ctx.n_local, self.scratch(nl.npairs),
-                    ctx.want_energy, ctx.at_committed)
+                    ctx.want_energy, ctx.at_committed, planar)
         e, e_diss, bad = self.run_loop(call)
         c = self.table
         c.stage(e_diss)

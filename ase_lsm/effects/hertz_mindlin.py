@@ -58,7 +58,8 @@ class HertzMindlinRuntime(FrictionRuntime):
         e = self.effect
         dq = self.rotations(ctx) if e.rotational else NO_ROTATION
         tq = ctx.tq if e.rotational else ctx.f
-        loop = frictional_kernel(ctx.want_energy, ctx.want_e_atom, ctx.want_vir)
+        loop = frictional_kernel(ctx.want_energy, ctx.want_e_atom, ctx.want_vir,
+                                 self.planar(ctx))
 
         def call(*hist):
             return loop(

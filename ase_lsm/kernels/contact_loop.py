@@ -39,7 +39,7 @@ NO_ROTATION = np.zeros((0, 4))
 def friction_loop(x, radius, pi, pj, pb, law, npairs, intact, kn, ks, mu_s, mu_d,
                   box, per, slot, new_slot, count, ft, d0, slip, new_ft, new_d0,
                   new_slip, f, e_atom, want_e_atom, vir, want_vir, n_local, todo,
-                  want_e=True, committed=False):
+                  want_e=True, committed=False, planar=False):
     """Returns (elastic energy, energy dissipated by slip, bad_pair; -2: the
     history columns are too short, see ``law_loop``).
 
@@ -47,7 +47,7 @@ def friction_loop(x, radius, pi, pj, pb, law, npairs, intact, kn, ks, mu_s, mu_d
     ``n_local``: a pair with a ghost end (index >= n_local) counts its energies and
     virial with weight 1/2, as in ``bond_loop``; serial callers pass len(x).
     """
-    loop = frictional_kernel(want_e, want_e_atom, want_vir)
+    loop = frictional_kernel(want_e, want_e_atom, want_vir, planar)
     return loop(LINEAR, np.array([kn, ks]), mu_s, mu_d, x, NO_ROTATION, radius, pi, pj,
                 pb, law, npairs, intact, box, per, slot, new_slot, count, ft, d0, slip,
                 new_ft, new_d0, new_slip, f, f, e_atom, want_e_atom, vir,
@@ -57,7 +57,8 @@ def friction_loop(x, radius, pi, pj, pb, law, npairs, intact, kn, ks, mu_s, mu_d
 def rot_friction_loop(x, dq, radius, pi, pj, pb, law, npairs, intact, kn, ks,
                       mu_s, mu_d, box, per, slot, new_slot, count, ft, d0, slip,
                       new_ft, new_d0, new_slip, f, tq, e_atom, want_e_atom, vir,
-                      want_vir, n_local, todo, want_e=True, committed=False):
+                      want_vir, n_local, todo, want_e=True, committed=False,
+                      planar=False):
     """:func:`friction_loop` with particle rotation (ESyS RotFriction).
 
     The tangential relative displacement is that of the two material points at the
@@ -72,7 +73,7 @@ def rot_friction_loop(x, dq, radius, pi, pj, pb, law, npairs, intact, kn, ks,
     Pure rolling moves the two material points together: no tangential force.
     Returns (elastic energy, energy dissipated by slip, bad_pair).
     """
-    loop = frictional_kernel(want_e, want_e_atom, want_vir)
+    loop = frictional_kernel(want_e, want_e_atom, want_vir, planar)
     return loop(LINEAR, np.array([kn, ks]), mu_s, mu_d, x, dq, radius, pi, pj,
                 pb, law, npairs, intact, box, per, slot, new_slot, count, ft, d0, slip,
                 new_ft, new_d0, new_slip, f, tq, e_atom, want_e_atom, vir,

@@ -28,6 +28,19 @@ def separation_hoisted(x, i, j, px, py, pz, lx, ly, lz):
 
 
 @njit(cache=True, inline="always")
+def separation_2d(x, i, j, px, py, lx, ly):
+    """:func:`separation_hoisted` of a planar model (z not periodic, every particle
+    at one z): z is not read, its difference is 0.0."""
+    dx = x[j, 0] - x[i, 0]
+    dy = x[j, 1] - x[i, 1]
+    if px:
+        dx -= lx * np.rint(dx * (1.0 / lx))
+    if py:
+        dy -= ly * np.rint(dy * (1.0 / ly))
+    return dx, dy, 0.0
+
+
+@njit(cache=True, inline="always")
 def displacement2(x, x_ref, a):
     """|x[a] - x_ref[a]|^2 (raw, unwrapped coordinates): the half-skin test's
     measure, one definition for the drift kernels and ``max_displacement2``."""

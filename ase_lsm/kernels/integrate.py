@@ -7,7 +7,7 @@ import numpy as np
 from numba import njit
 
 from .geometry import displacement2
-from .quaternion import relative_rotations
+from .quaternion import relative_rotations, relative_rotations_z
 
 #: ``x_ref`` of :func:`kick_drift` / :func:`drift` when there is nothing to compare
 NO_REFERENCE = np.zeros((0, 3))
@@ -241,13 +241,21 @@ def rot_kick_drift(w, tq, m, radius, c_inertia, h, q, dt, dim, q_ref, dq):
     is finite."""
     # three loops, not one: the kick's and the rotations' loops vectorize apart
     # from the turn's branches (measured: 0.95 against 1.5 ms for 5e4 particles)
+    # In 2D (omega and the orientations about z only: validated) the turns and
+    # rotations of the planar kernels, the same values without the x, y terms.
     ok = True
     d0 = 2 if dim == 2 else 0
     for a in range(w.shape[0]):
         ok &= _rot_kick_one(w, tq, m, radius, c_inertia, h, d0, a)
-    turn_all(q, w, dt)
+    if dim == 2:
+        turn_all_z(q, w, dt)
+    else:
+        turn_all(q, w, dt)
     if q_ref.shape[0] == q.shape[0]:
-        relative_rotations(q, q_ref, dq)
+        if dim == 2:
+            relative_rotations_z(q, q_ref, dq)
+        else:
+            relative_rotations(q, q_ref, dq)
     return ok
 
 
@@ -381,6 +389,29 @@ def turn_all(q, w, dt):
             q[a, 1] = buf[4, k]
             q[a, 2] = buf[5, k]
             q[a, 3] = buf[6, k]
+
+
+@njit(cache=True)
+def turn_all_z(q, w, dt):
+    """:func:`turn_all` of a planar model: omega (0, 0, w_z) and q (w, 0, 0, z). The
+    operations of :func:`_turn` on the terms that are not zero (the x, y terms are
+    zeros added to them), so the same values; q's x, y are written 0 (NaN after a
+    NaN omega, as there)."""
+    for a in range(w.shape[0]):
+        wz = w[a, 2]
+        if wz == 0.0:
+            continue
+        c, s = half_turn(wz * wz, dt)
+        uz = s * wz
+        qw = q[a, 0]
+        qz = q[a, 3]
+        nw = c * qw - uz * qz
+        nz = c * qz + uz * qw
+        inv = 1.0 / np.sqrt(nw * nw + nz * nz)
+        q[a, 0] = nw * inv
+        q[a, 1] = 0.0 * inv         # (0, or NaN as the 3D turn gives for a NaN)
+        q[a, 2] = 0.0 * inv
+        q[a, 3] = nz * inv
 
 
 @njit(cache=True, error_model="numpy")

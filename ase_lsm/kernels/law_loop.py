@@ -20,8 +20,8 @@ bonded pairs, ``law`` row masks, virial) are those of the other pair loops.
 import numpy as np
 from numba import njit
 
-from .geometry import separation_hoisted
-from .quaternion import turned_levers
+from .geometry import separation_2d, separation_hoisted
+from .quaternion import turned_levers, turned_levers_z
 
 
 @njit(cache=True)
@@ -113,9 +113,39 @@ def builtin_law(law, r, ri, rj, p):
     return linear_law(r, ri, rj, p)
 
 
-def _make_frictional_loop(tally):
+def _make_frictional_loop(tally, planar=False):
     """:func:`frictional_loop`; ``tally`` False: without the energy and virial
-    tallies (a closure constant: compiled away, as ``bond_loop._make_bond_loop``)."""
+    tallies (a closure constant: compiled away, as ``bond_loop._make_bond_loop``).
+    ``planar``: the loop of a 2D model (every particle at one z, z not periodic,
+    rotations about z only): z is neither read nor written; the same values as the
+    3D loop on such a model (see :data:`frictional_loop_2d`)."""
+    # the planar loop's z: neither read nor written (0.0 constants, folded away);
+    # ``_norm2`` / ``_dot`` add the z term in 3D only. On a planar model (z
+    # differences exactly 0, rotations about z: quaternions (w, 0, 0, z)) every
+    # dropped term is a zero added to the others, so the values are the 3D loop's
+    # (a zero's sign aside: x + 0.0 is +0.0 where x is -0.0).
+    @njit(inline="always")
+    def _z(a, k):
+        return 0.0 if planar else a[k, 2]
+
+    @njit(inline="always")
+    def _norm2(ax, ay, az):
+        if planar:
+            return ax * ax + ay * ay
+        return ax * ax + ay * ay + az * az
+
+    @njit(inline="always")
+    def _dot(ax, ay, az, bx, by, bz):
+        if planar:
+            return ax * bx + ay * by
+        return ax * bx + ay * by + az * bz
+
+    @njit(inline="always")
+    def _separation(x, i, j, px, py, pz, lx, ly, lz):
+        if planar:
+            return separation_2d(x, i, j, px, py, lx, ly)
+        return separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
+
     @njit(cache=True)
     def loop(law, p, mu_s, mu_d, x, dq, radius, pi, pj, pb, sel,
              npairs, intact, box, per, slot, new_slot, count, ft, d0, slip, new_ft,
@@ -189,10 +219,10 @@ def _make_frictional_loop(tally):
                 continue
             i = np.uint64(pi[k])
             j = np.uint64(pj[k])
-            dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
+            dx, dy, dz = _separation(x, i, j, px, py, pz, lx, ly, lz)
             rs = radius[i] + radius[j]
             # not (r2 >= rs^2), so that a NaN separation reaches pass 2 and its forces
-            near = not (dx * dx + dy * dy + dz * dz >= rs * rs)
+            near = not (_norm2(dx, dy, dz) >= rs * rs)
             todo[nw] = k
             nw += near | (slot[k] != 0)
         if nw + 1 > new_ft.shape[0]:
@@ -208,18 +238,18 @@ def _make_frictional_loop(tally):
             i = np.uint64(pi[k])
             j = np.uint64(pj[k])
             w = 1.0 if (serial or (i < nloc and j < nloc)) else 0.5
-            dx, dy, dz = separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
-            r2 = dx * dx + dy * dy + dz * dz
+            dx, dy, dz = _separation(x, i, j, px, py, pz, lx, ly, lz)
+            r2 = _norm2(dx, dy, dz)
             rs = radius[i] + radius[j]
             if r2 >= rs * rs:
                 if active:
                     # contact lost: the spring's energy at the committed step is lost
-                    r_c = np.sqrt(d0[hs, 0] ** 2 + d0[hs, 1] ** 2 + d0[hs, 2] ** 2)
+                    r_c = np.sqrt(_norm2(d0[hs, 0], d0[hs, 1], _z(d0, hs)))
                     if r_c < rs:
                         _, _, kt_c = builtin_law(law, r_c, radius[i], radius[j], p)
                         if kt_c > 0.0:
-                            e_diss += w * 0.5 * (ft[hs, 0] ** 2 + ft[hs, 1] ** 2
-                                                 + ft[hs, 2] ** 2) / kt_c
+                            e_diss += w * 0.5 * _norm2(ft[hs, 0], ft[hs, 1],
+                                                       _z(ft, hs)) / kt_c
                 continue
             if r2 == 0.0:
                 bad = k
@@ -228,7 +258,7 @@ def _make_frictional_loop(tally):
             inv_r = 1.0 / r         # (one division, not three: off the critical path)
             nx = dx * inv_r
             ny = dy * inv_r
-            nz = dz * inv_r
+            nz = 0.0 if planar else dz * inv_r
             ri = radius[i]
             rj = radius[j]
             fn, e_n, kt = builtin_law(law, r, ri, rj, p)
@@ -246,30 +276,32 @@ def _make_frictional_loop(tally):
             if kept:
                 tx = ft[hs, 0]
                 ty = ft[hs, 1]
-                tz = ft[hs, 2]
+                tz = _z(ft, hs)
             elif active:
                 ox = ft[hs, 0]
                 oy = ft[hs, 1]
-                oz = ft[hs, 2]
+                oz = _z(ft, hs)
                 # (squared magnitudes and one square root of their ratio: a shorter
                 # chain of dependent square roots and divisions per contact)
-                mag0_sq = ox * ox + oy * oy + oz * oz
-                on = ox * nx + oy * ny + oz * nz
+                mag0_sq = _norm2(ox, oy, oz)
+                on = _dot(ox, oy, oz, nx, ny, nz)
                 ox -= on * nx
                 oy -= on * ny
-                oz -= on * nz
-                mag1_sq = ox * ox + oy * oy + oz * oz
+                if not planar:
+                    oz -= on * nz
+                mag1_sq = _norm2(ox, oy, oz)
                 if mag1_sq > 0.0:
                     s = np.sqrt(mag0_sq / mag1_sq)
                     tx = ox * s
                     ty = oy * s
-                    tz = oz * s
+                    if not planar:
+                        tz = oz * s
                 ox_r = tx
                 oy_r = ty
                 oz_r = tz
                 ux = dx - d0[hs, 0]
                 uy = dy - d0[hs, 1]
-                uz = dz - d0[hs, 2]
+                uz = 0.0 if planar else dz - d0[hs, 2]
                 if rotational:
                     # rotation of the material points at the contact since the committed
                     # step, about the mean lever: ((Q - I) l0 - (Q^T - I) l) / 2 per
@@ -279,30 +311,37 @@ def _make_frictional_loop(tally):
                     # -R_j / (R_i + R_j) for j): c x turned_levers(d0 + d, d0 - d)
                     sx = d0[hs, 0] + dx
                     sy = d0[hs, 1] + dy
-                    sz = d0[hs, 2] + dz
                     ex = -ux
                     ey = -uy
-                    ez = -uz
-                    ax_, ay_, az_ = turned_levers(dq[i, 0], dq[i, 1], dq[i, 2], dq[i, 3],
-                                                  sx, sy, sz, ex, ey, ez)
-                    bx_, by_, bz_ = turned_levers(dq[j, 0], dq[j, 1], dq[j, 2], dq[j, 3],
-                                                  sx, sy, sz, ex, ey, ez)
+                    if planar:
+                        ax_, ay_ = turned_levers_z(dq[i, 0], dq[i, 3], sx, sy, ex, ey)
+                        bx_, by_ = turned_levers_z(dq[j, 0], dq[j, 3], sx, sy, ex, ey)
+                        az_ = bz_ = 0.0
+                    else:
+                        sz = d0[hs, 2] + dz
+                        ez = -uz
+                        ax_, ay_, az_ = turned_levers(dq[i, 0], dq[i, 1], dq[i, 2],
+                                                      dq[i, 3], sx, sy, sz, ex, ey, ez)
+                        bx_, by_, bz_ = turned_levers(dq[j, 0], dq[j, 1], dq[j, 2],
+                                                      dq[j, 3], sx, sy, sz, ex, ey, ez)
                     ci = ri / rs
                     cj = rj / rs
                     # u += s_j - s_i
                     ux -= cj * bx_ + ci * ax_
                     uy -= cj * by_ + ci * ay_
-                    uz -= cj * bz_ + ci * az_
-                un = ux * nx + uy * ny + uz * nz
+                    if not planar:
+                        uz -= cj * bz_ + ci * az_
+                un = _dot(ux, uy, uz, nx, ny, nz)
                 uxt = ux - un * nx
                 uyt = uy - un * ny
-                uzt = uz - un * nz
                 tx += kt * uxt
                 ty += kt * uyt
-                tz += kt * uzt
+                if not planar:
+                    uzt = uz - un * nz
+                    tz += kt * uzt
             # the Coulomb test on squares (fn >= 0 while touching): the magnitude's
             # square root only for a slipping contact
-            mag_sq = tx * tx + ty * ty + tz * tz
+            mag_sq = _norm2(tx, ty, tz)
             limit = (mu_d if active and slip[hs] else mu_s) * fn
             slipping = kept and slip[hs]
             if not kept and mag_sq > limit * limit and mag_sq > 0.0:
@@ -313,9 +352,9 @@ def _make_frictional_loop(tally):
                 # transfer, so the energy budget closes to second order in dt
                 tx_s = tx * scale
                 ty_s = ty * scale
-                tz_s = tz * scale
-                work = 0.5 * ((ox_r + tx_s) * uxt + (oy_r + ty_s) * uyt
-                              + (oz_r + tz_s) * uzt)
+                tz_s = 0.0 if planar else tz * scale
+                work = 0.5 * _dot(ox_r + tx_s, oy_r + ty_s, oz_r + tz_s, uxt, uyt,
+                                  uzt)
                 e_diss += w * (work - 0.5 * ((mu_d * fn) ** 2 - mag0_sq) / kt)
                 tx = tx_s
                 ty = ty_s
@@ -334,26 +373,28 @@ def _make_frictional_loop(tally):
             fz = -fn * nz + tz
             f[i, 0] += fx
             f[i, 1] += fy
-            f[i, 2] += fz
             f[j, 0] -= fx
             f[j, 1] -= fy
-            f[j, 2] -= fz
+            if not planar:
+                f[i, 2] += fz
+                f[j, 2] -= fz
             if rotational:
-                txd = dy * tz - dz * ty
-                tyd = dz * tx - dx * tz
                 tzd = dx * ty - dy * tx
                 si = ri / rs
                 sj = rj / rs
-                tq[i, 0] += si * txd
-                tq[i, 1] += si * tyd
+                if not planar:
+                    txd = dy * tz - dz * ty
+                    tyd = dz * tx - dx * tz
+                    tq[i, 0] += si * txd
+                    tq[i, 1] += si * tyd
+                    tq[j, 0] += sj * txd
+                    tq[j, 1] += sj * tyd
                 tq[i, 2] += si * tzd
-                tq[j, 0] += sj * txd
-                tq[j, 1] += sj * tyd
                 tq[j, 2] += sj * tzd
             if want_e:
                 e = e_n
                 if kt > 0.0:
-                    e += 0.5 * (tx * tx + ty * ty + tz * tz) / kt
+                    e += 0.5 * _norm2(tx, ty, tz) / kt
                 e_tot += w * e
                 if want_e_atom:
                     e_atom[i] += 0.5 * e
@@ -361,12 +402,14 @@ def _make_frictional_loop(tally):
             if want_vir:
                 vir[0] += w * dx * fx
                 vir[1] += w * dy * fy
-                vir[2] += w * dz * fz
-                vir[3] += w * dy * fz
-                vir[4] += w * dx * fz
+                if not planar:
+                    vir[2] += w * dz * fz
+                    vir[3] += w * dy * fz
+                    vir[4] += w * dx * fz
                 vir[5] += w * dx * fy
         count[0] = c
         return e_tot, e_diss, bad
+
     return loop
 
 
@@ -376,13 +419,23 @@ frictional_loop = _make_frictional_loop(True)
 #: the elastic energy returned is 0, the forces, torques, proposals and the
 #: dissipation are bit for bit those of :data:`frictional_loop`)
 frictional_forces = _make_frictional_loop(False)
+#: :data:`frictional_loop` for a planar model (2D: every particle at one z, z not
+#: periodic, quaternions (w, 0, 0, z)): z is neither read nor written (the force
+#: and history z columns stay / are written 0, torques get z only, the zz, yz, xz
+#: virial terms are 0); every other output has the 3D loop's value on such a
+#: model (tests/kernels/test_planar_contacts.py), where a zero's sign may differ
+frictional_loop_2d = _make_frictional_loop(True, planar=True)
+#: :data:`frictional_forces` for a planar model
+frictional_forces_2d = _make_frictional_loop(False, planar=True)
 
 
-def frictional_kernel(want_e, want_e_atom, want_vir):
+def frictional_kernel(want_e, want_e_atom, want_vir, planar=False):
     """The frictional loop for these flags: without tallies when nothing is
-    tallied."""
-    return frictional_loop if (want_e or want_e_atom or want_vir) \
-        else frictional_forces
+    tallied; the planar one for a 2D model (``planar``)."""
+    tally = want_e or want_e_atom or want_vir
+    if planar:
+        return frictional_loop_2d if tally else frictional_forces_2d
+    return frictional_loop if tally else frictional_forces
 
 
 @njit(cache=True)

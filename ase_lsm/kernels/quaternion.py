@@ -53,6 +53,22 @@ def relative_rotations(q, q_ref, out):
     return out
 
 
+@njit(cache=True)
+def relative_rotations_z(q, q_ref, out):
+    """:func:`relative_rotations` of rotations about z (q, q_ref (w, 0, 0, z): a
+    planar model): the same values (the x, y terms are zeros added to the others);
+    out's x, y are written 0 (NaN for a NaN orientation, as there). Returns ``out``."""
+    for a in range(q.shape[0]):
+        w1, z1 = q[a, 0], q[a, 3]
+        w2, z2 = q_ref[a, 0], -q_ref[a, 3]
+        wo = w1 * w2 - z1 * z2
+        out[a, 0] = wo
+        out[a, 1] = 0.0 * wo        # (0, or NaN as there for a NaN orientation)
+        out[a, 2] = 0.0 * wo
+        out[a, 3] = w1 * z2 + z1 * w2
+    return out
+
+
 @njit(cache=True, inline="always")
 def store_relative_rotation(q, q_ref, a, out):
     """out[a] = :func:`relative_rotation` of row a."""
@@ -74,3 +90,12 @@ def turned_levers(w, x, y, z, sx, sy, sz, ex, ey, ez):
     return (w * (y * sz - z * sy) + (y * cz - z * cy),
             w * (z * sx - x * sz) + (z * cx - x * cz),
             w * (x * sy - y * sx) + (x * cy - y * cx))
+
+
+@njit(cache=True, inline="always")
+def turned_levers_z(w, z, sx, sy, ex, ey):
+    """The x, y components of :func:`turned_levers` for a rotation about z (the
+    quaternion (w, 0, 0, z)) and in-plane s, e: the same operations on the terms
+    that are not zero (a zero's sign aside, the same values)."""
+    return (-(w * (z * sy)) - z * (z * ex),
+            w * (z * sx) - z * (z * ey))
