@@ -65,8 +65,8 @@ class FrictionRuntime(PairRuntime):
     @staticmethod
     def planar(ctx):
         """Does this evaluation run the planar loop (a 2D model: every particle at
-        one z, z not periodic, rotations about z; the calculator validates all
-        three)? Its z is neither read nor written: the 3D loop's values."""
+        one z, z not periodic, rotations about z)? It does not read z: the 3D
+        loop's values on such a model."""
         return ctx.dim == 2 and not ctx.per[2]
 
     def rotations(self, ctx):

@@ -399,9 +399,10 @@ def turn_all_z(q, w, dt):
     NaN omega, as there)."""
     for a in range(w.shape[0]):
         wz = w[a, 2]
-        if wz == 0.0:
+        w2 = wz * wz
+        if w2 == 0.0:           # (as _turn: also where wz^2 underflows)
             continue
-        c, s = half_turn(wz * wz, dt)
+        c, s = half_turn(w2, dt)
         uz = s * wz
         qw = q[a, 0]
         qz = q[a, 3]

@@ -113,39 +113,45 @@ def builtin_law(law, r, ri, rj, p):
     return linear_law(r, ri, rj, p)
 
 
+# the planar loop's z (``planar``: a closure constant of the loop, so each branch
+# is folded away): not read, 0.0; ``_norm2`` / ``_dot`` add the z term in 3D only.
+# On a planar model (z differences exactly 0, rotations about z: quaternions
+# (w, 0, 0, z)) every dropped term is a zero added to the others, so the values
+# are the 3D loop's (a zero's sign aside: x + 0.0 is +0.0 where x is -0.0). Module
+# functions, not closures of the loop: a closure's dispatchers would give its
+# numba cache key a new hash in every process.
+@njit(cache=True, inline="always")
+def _z(planar, a, k):
+    return 0.0 if planar else a[k, 2]
+
+
+@njit(cache=True, inline="always")
+def _norm2(planar, ax, ay, az):
+    if planar:
+        return ax * ax + ay * ay
+    return ax * ax + ay * ay + az * az
+
+
+@njit(cache=True, inline="always")
+def _dot(planar, ax, ay, az, bx, by, bz):
+    if planar:
+        return ax * bx + ay * by
+    return ax * bx + ay * by + az * bz
+
+
+@njit(cache=True, inline="always")
+def _separation(planar, x, i, j, px, py, pz, lx, ly, lz):
+    if planar:
+        return separation_2d(x, i, j, px, py, lx, ly)
+    return separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
+
+
 def _make_frictional_loop(tally, planar=False):
     """:func:`frictional_loop`; ``tally`` False: without the energy and virial
     tallies (a closure constant: compiled away, as ``bond_loop._make_bond_loop``).
     ``planar``: the loop of a 2D model (every particle at one z, z not periodic,
-    rotations about z only): z is neither read nor written; the same values as the
-    3D loop on such a model (see :data:`frictional_loop_2d`)."""
-    # the planar loop's z: neither read nor written (0.0 constants, folded away);
-    # ``_norm2`` / ``_dot`` add the z term in 3D only. On a planar model (z
-    # differences exactly 0, rotations about z: quaternions (w, 0, 0, z)) every
-    # dropped term is a zero added to the others, so the values are the 3D loop's
-    # (a zero's sign aside: x + 0.0 is +0.0 where x is -0.0).
-    @njit(inline="always")
-    def _z(a, k):
-        return 0.0 if planar else a[k, 2]
-
-    @njit(inline="always")
-    def _norm2(ax, ay, az):
-        if planar:
-            return ax * ax + ay * ay
-        return ax * ax + ay * ay + az * az
-
-    @njit(inline="always")
-    def _dot(ax, ay, az, bx, by, bz):
-        if planar:
-            return ax * bx + ay * by
-        return ax * bx + ay * by + az * bz
-
-    @njit(inline="always")
-    def _separation(x, i, j, px, py, pz, lx, ly, lz):
-        if planar:
-            return separation_2d(x, i, j, px, py, lx, ly)
-        return separation_hoisted(x, i, j, px, py, pz, lx, ly, lz)
-
+    rotations about z only): z is not read (the history's z columns are written 0);
+    the same values as the 3D loop on such a model (see :data:`frictional_loop_2d`)."""
     @njit(cache=True)
     def loop(law, p, mu_s, mu_d, x, dq, radius, pi, pj, pb, sel,
              npairs, intact, box, per, slot, new_slot, count, ft, d0, slip, new_ft,
@@ -219,10 +225,10 @@ def _make_frictional_loop(tally, planar=False):
                 continue
             i = np.uint64(pi[k])
             j = np.uint64(pj[k])
-            dx, dy, dz = _separation(x, i, j, px, py, pz, lx, ly, lz)
+            dx, dy, dz = _separation(planar, x, i, j, px, py, pz, lx, ly, lz)
             rs = radius[i] + radius[j]
             # not (r2 >= rs^2), so that a NaN separation reaches pass 2 and its forces
-            near = not (_norm2(dx, dy, dz) >= rs * rs)
+            near = not (_norm2(planar, dx, dy, dz) >= rs * rs)
             todo[nw] = k
             nw += near | (slot[k] != 0)
         if nw + 1 > new_ft.shape[0]:
@@ -238,18 +244,19 @@ def _make_frictional_loop(tally, planar=False):
             i = np.uint64(pi[k])
             j = np.uint64(pj[k])
             w = 1.0 if (serial or (i < nloc and j < nloc)) else 0.5
-            dx, dy, dz = _separation(x, i, j, px, py, pz, lx, ly, lz)
-            r2 = _norm2(dx, dy, dz)
+            dx, dy, dz = _separation(planar, x, i, j, px, py, pz, lx, ly, lz)
+            r2 = _norm2(planar, dx, dy, dz)
             rs = radius[i] + radius[j]
             if r2 >= rs * rs:
                 if active:
                     # contact lost: the spring's energy at the committed step is lost
-                    r_c = np.sqrt(_norm2(d0[hs, 0], d0[hs, 1], _z(d0, hs)))
+                    r_c = np.sqrt(_norm2(planar, d0[hs, 0], d0[hs, 1],
+                                         _z(planar, d0, hs)))
                     if r_c < rs:
                         _, _, kt_c = builtin_law(law, r_c, radius[i], radius[j], p)
                         if kt_c > 0.0:
-                            e_diss += w * 0.5 * _norm2(ft[hs, 0], ft[hs, 1],
-                                                       _z(ft, hs)) / kt_c
+                            e_diss += w * 0.5 * _norm2(
+                                planar, ft[hs, 0], ft[hs, 1], _z(planar, ft, hs)) / kt_c
                 continue
             if r2 == 0.0:
                 bad = k
@@ -276,20 +283,20 @@ def _make_frictional_loop(tally, planar=False):
             if kept:
                 tx = ft[hs, 0]
                 ty = ft[hs, 1]
-                tz = _z(ft, hs)
+                tz = _z(planar, ft, hs)
             elif active:
                 ox = ft[hs, 0]
                 oy = ft[hs, 1]
-                oz = _z(ft, hs)
+                oz = _z(planar, ft, hs)
                 # (squared magnitudes and one square root of their ratio: a shorter
                 # chain of dependent square roots and divisions per contact)
-                mag0_sq = _norm2(ox, oy, oz)
-                on = _dot(ox, oy, oz, nx, ny, nz)
+                mag0_sq = _norm2(planar, ox, oy, oz)
+                on = _dot(planar, ox, oy, oz, nx, ny, nz)
                 ox -= on * nx
                 oy -= on * ny
                 if not planar:
                     oz -= on * nz
-                mag1_sq = _norm2(ox, oy, oz)
+                mag1_sq = _norm2(planar, ox, oy, oz)
                 if mag1_sq > 0.0:
                     s = np.sqrt(mag0_sq / mag1_sq)
                     tx = ox * s
@@ -331,7 +338,7 @@ def _make_frictional_loop(tally, planar=False):
                     uy -= cj * by_ + ci * ay_
                     if not planar:
                         uz -= cj * bz_ + ci * az_
-                un = _dot(ux, uy, uz, nx, ny, nz)
+                un = _dot(planar, ux, uy, uz, nx, ny, nz)
                 uxt = ux - un * nx
                 uyt = uy - un * ny
                 tx += kt * uxt
@@ -341,7 +348,7 @@ def _make_frictional_loop(tally, planar=False):
                     tz += kt * uzt
             # the Coulomb test on squares (fn >= 0 while touching): the magnitude's
             # square root only for a slipping contact
-            mag_sq = _norm2(tx, ty, tz)
+            mag_sq = _norm2(planar, tx, ty, tz)
             limit = (mu_d if active and slip[hs] else mu_s) * fn
             slipping = kept and slip[hs]
             if not kept and mag_sq > limit * limit and mag_sq > 0.0:
@@ -353,8 +360,8 @@ def _make_frictional_loop(tally, planar=False):
                 tx_s = tx * scale
                 ty_s = ty * scale
                 tz_s = 0.0 if planar else tz * scale
-                work = 0.5 * _dot(ox_r + tx_s, oy_r + ty_s, oz_r + tz_s, uxt, uyt,
-                                  uzt)
+                work = 0.5 * _dot(planar, ox_r + tx_s, oy_r + ty_s, oz_r + tz_s,
+                                  uxt, uyt, uzt)
                 e_diss += w * (work - 0.5 * ((mu_d * fn) ** 2 - mag0_sq) / kt)
                 tx = tx_s
                 ty = ty_s
@@ -394,7 +401,7 @@ def _make_frictional_loop(tally, planar=False):
             if want_e:
                 e = e_n
                 if kt > 0.0:
-                    e += 0.5 * _norm2(tx, ty, tz) / kt
+                    e += 0.5 * _norm2(planar, tx, ty, tz) / kt
                 e_tot += w * e
                 if want_e_atom:
                     e_atom[i] += 0.5 * e
@@ -420,10 +427,11 @@ frictional_loop = _make_frictional_loop(True)
 #: dissipation are bit for bit those of :data:`frictional_loop`)
 frictional_forces = _make_frictional_loop(False)
 #: :data:`frictional_loop` for a planar model (2D: every particle at one z, z not
-#: periodic, quaternions (w, 0, 0, z)): z is neither read nor written (the force
-#: and history z columns stay / are written 0, torques get z only, the zz, yz, xz
-#: virial terms are 0); every other output has the 3D loop's value on such a
-#: model (tests/kernels/test_planar_contacts.py), where a zero's sign may differ
+#: periodic, quaternions (w, 0, 0, z)): z is not read (the force z column and the
+#: torques' x, y are left as they are, the history's z columns are written 0, the
+#: zz, yz, xz virial terms are not added); for finite forces every other output
+#: has the 3D loop's value on such a model (tests/kernels/test_planar_contacts.py),
+#: where a zero's sign may differ
 frictional_loop_2d = _make_frictional_loop(True, planar=True)
 #: :data:`frictional_forces` for a planar model
 frictional_forces_2d = _make_frictional_loop(False, planar=True)
