@@ -392,8 +392,14 @@ class LatticeSolid(Calculator):
             changes.append("inputs")
         if self.scene.rotational:
             q = atoms.arrays.get(QUAT)
+            w = atoms.arrays.get(OMEGA)
             if q is None or q.shape != s["quat"].shape:
                 changes.append("rotation_arrays")     # re-validate (clear error)
+            elif self.dim == 2 and (w is None or w.shape != (len(q), 3)
+                                    or np.any(w[:, :2] != 0.0)):
+                # (angular velocities are the integrator's: not compared, but a
+                # 2D model's must stay about z, which its kernels assume)
+                changes.append("rotation_arrays")
             elif not _same(s["quat"], q):
                 changes.append("orientations")
         return changes

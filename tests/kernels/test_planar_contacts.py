@@ -177,3 +177,16 @@ def test_planar_turns_and_rotations_are_the_3d_ones():
     relative_rotations(new, q_ref, out3)
     relative_rotations_z(new, q_ref, out2)
     assert np.array_equal(out3, out2, equal_nan=True)
+
+
+def test_a_2d_model_refuses_angular_velocities_out_of_its_plane_between_runs():
+    # set after the model was prepared: the integrator's check of outside changes
+    # finds them (its drift of a 2D model turns about z only)
+    atoms = packing(True)
+    atoms.calc = lsm.LatticeSolid([E.RotationalFriction(k_n=50.0, k_s=20.0, mu_s=0.4,
+                                                        mu_d=0.3)])
+    dyn = lsm.md.RotationalVerlet(atoms, timestep=0.01)
+    dyn.run(2)
+    atoms.arrays["lsm_omega"][7, 0] = 0.2
+    with pytest.raises(ValueError, match="lsm_omega"):
+        dyn.run(1)
