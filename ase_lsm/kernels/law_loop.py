@@ -380,24 +380,29 @@ def _make_frictional_loop(tally, planar=False):
             fz = -fn * nz + tz
             f[i, 0] += fx
             f[i, 1] += fy
+            if not planar:
+                f[i, 2] += fz
             f[j, 0] -= fx
             f[j, 1] -= fy
             if not planar:
-                f[i, 2] += fz
                 f[j, 2] -= fz
             if rotational:
-                tzd = dx * ty - dy * tx
                 si = ri / rs
                 sj = rj / rs
-                if not planar:
+                if planar:
+                    tzd = dx * ty - dy * tx
+                    tq[i, 2] += si * tzd
+                    tq[j, 2] += sj * tzd
+                else:
                     txd = dy * tz - dz * ty
                     tyd = dz * tx - dx * tz
+                    tzd = dx * ty - dy * tx
                     tq[i, 0] += si * txd
                     tq[i, 1] += si * tyd
+                    tq[i, 2] += si * tzd
                     tq[j, 0] += sj * txd
                     tq[j, 1] += sj * tyd
-                tq[i, 2] += si * tzd
-                tq[j, 2] += sj * tzd
+                    tq[j, 2] += sj * tzd
             if want_e:
                 e = e_n
                 if kt > 0.0:
