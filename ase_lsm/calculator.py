@@ -1239,9 +1239,10 @@ class LatticeSolid(Calculator):
         when a bond breaks (copied on write at the next break); everything else is
         copied.
         ``particle`` rows are this process's particles in global-id order; ``pairs``
-        (the Verlet list in its order, as global-id pairs, and the positions at its
-        build: contact forces are summed in list order) is kept by a serial
-        calculator only. :meth:`load_state_dict` is the exact inverse.
+        (the positions at the Verlet list's build and the build count: a load builds
+        the list again there, whose touching pairs come in the canonical order by id
+        as in the list saved, so contact forces are summed in the same order) is kept
+        by a serial calculator only. :meth:`load_state_dict` is the exact inverse.
         """
         if self._f is None:
             raise LSMError("the calculator has not evaluated yet: call "
@@ -1274,12 +1275,14 @@ class LatticeSolid(Calculator):
         return np.asarray(self._snap["ids"], dtype=np.int64)
 
     def _pair_state(self, ids):
+        """The Verlet list as the positions it was built at (id order) and its build
+        count: the list itself is not kept, a load builds it again at those
+        positions (the same pairs in the same canonical order by id: 16 B per pair
+        less in every checkpoint and in the guard's snapshot)."""
         nl = self.nlist
         if nl is None or nl.x_build is None:
             return None
-        n = nl.npairs
-        return {"pair_i": ids[nl.pi[:n]].copy(), "pair_j": ids[nl.pj[:n]].copy(),
-                "x_build": nl.x_build[np.argsort(ids, kind="stable")].copy(),
+        return {"x_build": nl.x_build[np.argsort(ids, kind="stable")].copy(),
                 "nbuilds": int(nl.nbuilds)}
 
     def load_state_dict(self, d, atoms=None):
@@ -1333,7 +1336,7 @@ class LatticeSolid(Calculator):
             self._q_ref = np.ascontiguousarray(part["q_ref"][local])
         pairs = d.get("pairs")
         if pairs is not None and self.nlist is not None and self._installs_pairs():
-            self._install_pairs(pairs, ids)
+            self._install_pairs(pairs, ids, atoms.arrays[RADIUS])
         self._after_load = d
 
     def _installs_pairs(self):
@@ -1348,12 +1351,24 @@ class LatticeSolid(Calculator):
             return None
         return pos
 
-    def _install_pairs(self, saved, ids):
+    def _install_pairs(self, saved, ids, radius):
         nl = self.nlist
         order = np.argsort(ids)
-        pi = order[np.searchsorted(ids, saved["pair_i"], sorter=order)]
-        pj = order[np.searchsorted(ids, saved["pair_j"], sorter=order)]
-        nl.install(pi, pj, saved["x_build"][np.argsort(order)], saved["nbuilds"])
+        x_build = saved["x_build"][np.argsort(order)]
+        if "pair_i" in saved:        # (a state of an earlier version: the list kept)
+            pi = order[np.searchsorted(ids, saved["pair_i"], sorter=order)]
+            pj = order[np.searchsorted(ids, saved["pair_j"], sorter=order)]
+            nl.install(pi, pj, x_build, saved["nbuilds"])
+        else:
+            # the list of those positions, in the canonical order by id: the pairs
+            # that touch come in the order of the list saved, so the forces are its
+            # forces bit for bit (with another skin the list holds other pairs
+            # that do not touch, and is rebuilt on another schedule: the same
+            # forces still)
+            nl.build(np.ascontiguousarray(x_build), radius, self.box,
+                     self.per, keys=ids)
+            nl.nbuilds = int(saved["nbuilds"])
+            self._pairs_built(len(ids))
         self._relink = True
         ctx = Context(ids=ids, nlist=nl)
         for rt in self._pair_rts:

@@ -9,8 +9,8 @@ to continue exactly where the run stopped:
 ``calc/``         the calculator's :meth:`~ase_lsm.LatticeSolid.state_dict`, as an
                   HDF5 tree (dicts are groups, arrays datasets, scalars attributes):
                   ``particle/`` (forces the integrator holds, committed orientations,
-                  by id), ``pairs/`` (the Verlet list in its order: contact forces are
-                  summed in list order), ``effects/<k>_<Name>/`` per listed effect its
+                  by id), ``pairs/`` (the positions the Verlet list was built at: a
+                  load builds it again there, in its canonical order by id), ``effects/<k>_<Name>/`` per listed effect its
                   ``global`` attributes and ``bond``, ``pair``, ``particle`` blocks,
                   keyed by global ids (``state.rows``)
 attrs             calc_params (JSON: effects, bond_tol, skin, overlap_warning),

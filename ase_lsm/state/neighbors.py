@@ -232,8 +232,9 @@ class NeighborList:
         self.pj[:m] = out_j
 
     def install(self, pi, pj, x_build, nbuilds):
-        """Put a saved list back (its rows in their order: contact forces are summed
-        in list order, so a rebuilt list would change the last bits)."""
+        """Put a saved list back, its rows in their order (the states of ase_lsm
+        before 2026-12-25 keep the list; later ones keep its positions only, and the
+        list is built again: see ``LatticeSolid._pair_state``)."""
         m = len(pi)
         if len(self.pi) < m:
             self._grow(int(1.25 * m) + 16)
