@@ -233,6 +233,10 @@ class ParallelLatticeSolid(LatticeSolid):
                                                "orientations"})
         if not full:
             self._sync_view(atoms)
+            if "orientations" in system_changes and self.scene.rotational:
+                # changed from outside (as serially: unit, and about z in 2D); an
+                # error on one rank ends the job (comm's abort hook)
+                self._validate_rotation(atoms)
         solo = self._solo()
         moved = full or (not solo and self._moved_half_skin(atoms))
         commit = self._autocommit_wanted(atoms, properties)

@@ -39,6 +39,25 @@ PRELUDE = textwrap.dedent("""
 """)
 
 CASES = {
+    # a 2D rotating model whose orientation rank 1 tilts out of the plane between
+    # runs: the parallel calculator validates orientations changed from outside (as
+    # the serial one does), so rank 1 raises at the next step and the job ends
+    "tilted_orientation": """
+        atoms = lsm.lattice.triangular(16, 8)
+        lsm.lattice.add_rotation(atoms)
+        atoms = lsm.parallel.distribute(atoms)
+        atoms.calc = lsm.LatticeSolid([lsm.effects.RotationalBond(
+            kn=1.0, ks=0.5, kb=0.2, kt=0.1)])
+        dyn = lsm.md.RotationalVerlet(atoms, timestep=0.05)
+        dyn.run(3)
+        if rank == 1:
+            q = atoms.arrays["lsm_quat"].copy()
+            q[0] = [np.cos(0.1), np.sin(0.1), 0.0, 0.0]
+            atoms.arrays["lsm_quat"] = q
+            failing_now()
+        dyn.run(3)
+        print("NOT_ABORTED", flush=True)
+    """,
     # an exception on one rank before distribute(): rank 0 waits inside distribute
     "raise_before_distribute": """
         if rank == 1:
@@ -169,6 +188,7 @@ def _assert_aborted(p, end, info, rc, message, within=5.0):
     ("exit3_in_run", 3, "sys.exit(3): this rank ends with exit code 3"),
     ("exit_message", 1, "rank 1 gives up: input file unusable"),
     ("builtin_exit4", 4, "this rank ends with exit code 4"),
+    ("tilted_orientation", 1, "turn out of its plane"),
 ])
 def test_one_rank_failing_or_exiting_nonzero_ends_the_job_promptly(
         tmp_path, case, rc, message):
