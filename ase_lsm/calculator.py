@@ -41,8 +41,9 @@ from .errors import LSMError, LSMPerformanceWarning
 from .heap import keep_step_temporaries
 from .kernels.geometry import finite_and_planar
 from .kernels.neighbors import bond_csr, mark_bonded_pairs, max_displacement2
-from .kernels.integrate import (NO_REFERENCE, any_nonzero, same_positions, same_values,
-                                rotational_kinetic, translational_kinetic)
+from .kernels.integrate import (NO_REFERENCE, any_nonzero, any_nonzero_xy,
+                                same_positions, same_values, rotational_kinetic,
+                                translational_kinetic)
 from .lattice.order import scattered
 from .lattice.particles import ID, RADIUS, DIM, QUAT, OMEGA, moment_of_inertia
 from .scene import Scene
@@ -55,7 +56,11 @@ __all__ = ["LatticeSolid", "LSMError"]
 _STEP_CHANGES = {"positions", "momenta", "inputs", "orientations"}
 #: the evaluation order of effect kinds (fixed: force sums depend on it)
 KIND_ORDER = ("bond", "pair", "particle", "wall")
-STATE_FORMAT = 2
+#: the format of :meth:`LatticeSolid.state_dict` (3: the pair list as its build
+#: positions, built again at a load; 2 kept the list itself)
+STATE_FORMAT = 3
+#: the formats a load reads
+READABLE_STATE_FORMATS = (2, 3)
 
 
 def _caller_level():
@@ -396,7 +401,7 @@ class LatticeSolid(Calculator):
             if q is None or q.shape != s["quat"].shape:
                 changes.append("rotation_arrays")     # re-validate (clear error)
             elif self.dim == 2 and (w is None or w.shape != (len(q), 3)
-                                    or np.any(w[:, :2] != 0.0)):
+                                    or any_nonzero_xy(w)):
                 # (angular velocities are the integrator's: not compared, but a
                 # 2D model's must stay about z, which its kernels assume)
                 changes.append("rotation_arrays")
@@ -1292,9 +1297,9 @@ class LatticeSolid(Calculator):
         state is installed and evaluated at once; without, at the next evaluation.
         Raises ValueError for a state of another scene or format.
         """
-        if d.get("format") != STATE_FORMAT:
+        if d.get("format") not in READABLE_STATE_FORMATS:
             raise ValueError(f"a calculator state of format {d.get('format')!r}; this "
-                             f"version reads format {STATE_FORMAT}")
+                             f"version reads formats {READABLE_STATE_FORMATS}")
         effs = d["effects"]
         names = [e["name"] for e in effs]
         if names != [e.name for e in self.scene.effects]:
@@ -1353,6 +1358,10 @@ class LatticeSolid(Calculator):
 
     def _install_pairs(self, saved, ids, radius):
         nl = self.nlist
+        if len(saved["x_build"]) != len(ids):
+            raise ValueError(f"the state's pair list was built over "
+                             f"{len(saved['x_build'])} particles, the Atoms hold "
+                             f"{len(ids)}: load a state into the Atoms it describes")
         order = np.argsort(ids)
         x_build = saved["x_build"][np.argsort(order)]
         if "pair_i" in saved:        # (a state of an earlier version: the list kept)

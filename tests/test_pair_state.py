@@ -38,6 +38,8 @@ def test_a_loaded_state_continues_the_run_bit_for_bit(variant):
     d = atoms.calc.state_dict()
     nl = atoms.calc.nlist
     assert "pair_i" not in d["pairs"] and nl.npairs > 0
+    # (the list was built some steps before: its positions are not the current ones)
+    assert not np.array_equal(nl.x_build, atoms.positions)
     assert atoms.calc.runtimes[0].n_broken > 0          # contacts with history
     assert atoms.calc.runtimes[1].table.n_active > 0
     if variant == "earlier_format":
@@ -56,7 +58,10 @@ def test_a_loaded_state_continues_the_run_bit_for_bit(variant):
         assert b.calc.nlist.nbuilds == nl.nbuilds
     elif variant == "other_skin":
         assert b.calc.nlist.npairs != nl.npairs          # other, non-touching pairs
-    assert np.array_equal(b.calc.force_buffer, atoms.calc.force_buffer)
+    # a fresh evaluation over the list built again gives the run's forces (the
+    # load puts back the forces the integrator held: compare an evaluation)
+    b.calc.results = {}
+    assert np.array_equal(b.calc.peek(b, ["forces"])["forces"], atoms.get_forces())
     dyn2 = lsm.md.LSMVerlet(b, timestep=0.05, guard=False)
     dyn.run(40)
     dyn2.run(40)

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from ase import Atoms
 
-from ..calculator import LatticeSolid, STATE_FORMAT
+from ..calculator import LatticeSolid, READABLE_STATE_FORMATS, STATE_FORMAT
 from ..effects.base import Effect
 from ..lattice.particles import ID
 from ..state import rows as keyed
@@ -302,10 +302,10 @@ def _read_state(f, path, comm=None, balance="count"):
         raise LSMFileError(path, "an ase_lsm trajectory, not a checkpoint (no "
                            f"/{GROUP}); write one with write_checkpoint")
     g = f[GROUP]
-    if "calc" not in g or g.attrs.get("state_format") != STATE_FORMAT:
-        raise LSMFileError(path, "a checkpoint of an older format (ase_lsm 0.1, "
-                           f"state format {g.attrs.get('state_format', 1)}); this version "
-                           f"reads format {STATE_FORMAT}: restart the run from its "
+    if "calc" not in g or g.attrs.get("state_format") not in READABLE_STATE_FORMATS:
+        raise LSMFileError(path, "a checkpoint of another format (state format "
+                           f"{g.attrs.get('state_format', 1)}); this version reads "
+                           f"formats {READABLE_STATE_FORMATS}: restart the run from its "
                            "input, or continue it with the version that wrote it")
     a = g["atoms"]
     ids = a[ID][()]

@@ -62,6 +62,16 @@ def any_nonzero(a):
 
 
 @njit(cache=True)
+def any_nonzero_xy(a):
+    """True if a row of ``a`` (rows, >= 2) has a non-zero x or y (NaN counts):
+    early exit, no temporaries (a 2D model's angular velocities)."""
+    for k in range(a.shape[0]):
+        if a[k, 0] != 0.0 or a[k, 1] != 0.0:
+            return True
+    return False
+
+
+@njit(cache=True)
 def kick_drift(x, p, f, m, dt, dim, x_ref):
     """p += dt/2 f; x += dt p / m. Returns (max |p|/m, for the fast-particle guard;
     NaN if a velocity is NaN) and max |x - x_ref|^2 after the drift (the half-skin
