@@ -18,7 +18,7 @@ rows. Serial callers pass ``n_local = len(x)``: every weight is exactly 1.0.
 import numpy as np
 from numba import njit
 
-from .geometry import separation_hoisted
+from .geometry import separation_2d, separation_hoisted
 from .quaternion import rotate_by, rotate_t
 
 
@@ -188,12 +188,7 @@ def _make_bond_loop_2d(tally, breakable=True, extra=True):
                 held = True
                 fix = f[i, 0]
                 fiy = f[i, 1]
-            dx = x[j, 0] - x[i, 0]
-            dy = x[j, 1] - x[i, 1]
-            if px:
-                dx -= lx * np.rint(dx * (1.0 / lx))
-            if py:
-                dy -= ly * np.rint(dy * (1.0 / ly))
+            dx, dy, _ = separation_2d(x, i, j, px, py, lx, ly)
             r = np.sqrt(dx * dx + dy * dy)
             if breakable:
                 r_now[b] = r

@@ -4,30 +4,6 @@ from numba import njit
 
 
 @njit(cache=True, inline="always")
-def separation_hoisted(x, i, j, px, py, pz, lx, ly, lz):
-    """Vector x[j] - x[i], wrapped to the nearest periodic image on periodic axes.
-
-    The periodic flags and orthorhombic lengths come as scalars, read from the
-    ``per``/``box`` arrays once before the loop: numba cannot prove that force
-    stores leave those arrays unchanged, and re-reading them for every pair made
-    the wrap cost ~20 ns per pair (measured, granular scene)."""
-    dx = x[j, 0] - x[i, 0]
-    dy = x[j, 1] - x[i, 1]
-    dz = x[j, 2] - x[i, 2]
-    # 1 / l is loop-invariant (hoisted by the compiler): a multiply, not a divide.
-    # rint(d / l) and rint(d * (1 / l)) can only differ where d / l is within an
-    # ulp of a half-integer, i.e. |d| = l / 2 >= the interaction range (cells are
-    # refused below two ranges), so no interacting pair's image changes.
-    if px:
-        dx -= lx * np.rint(dx * (1.0 / lx))
-    if py:
-        dy -= ly * np.rint(dy * (1.0 / ly))
-    if pz:
-        dz -= lz * np.rint(dz * (1.0 / lz))
-    return dx, dy, dz
-
-
-@njit(cache=True, inline="always")
 def separation_2d(x, i, j, px, py, lx, ly):
     """:func:`separation_hoisted` of a planar model (z not periodic, every particle
     at one z): z is not read, its difference is 0.0."""
@@ -38,6 +14,25 @@ def separation_2d(x, i, j, px, py, lx, ly):
     if py:
         dy -= ly * np.rint(dy * (1.0 / ly))
     return dx, dy, 0.0
+
+
+@njit(cache=True, inline="always")
+def separation_hoisted(x, i, j, px, py, pz, lx, ly, lz):
+    """Vector x[j] - x[i], wrapped to the nearest periodic image on periodic axes.
+
+    The periodic flags and orthorhombic lengths come as scalars, read from the
+    ``per``/``box`` arrays once before the loop: numba cannot prove that force
+    stores leave those arrays unchanged, and re-reading them for every pair made
+    the wrap cost ~20 ns per pair (measured, granular scene)."""
+    # 1 / l is loop-invariant (hoisted by the compiler): a multiply, not a divide.
+    # rint(d / l) and rint(d * (1 / l)) can only differ where d / l is within an
+    # ulp of a half-integer, i.e. |d| = l / 2 >= the interaction range (cells are
+    # refused below two ranges), so no interacting pair's image changes.
+    dx, dy, _ = separation_2d(x, i, j, px, py, lx, ly)
+    dz = x[j, 2] - x[i, 2]
+    if pz:
+        dz -= lz * np.rint(dz * (1.0 / lz))
+    return dx, dy, dz
 
 
 @njit(cache=True, inline="always")
