@@ -699,17 +699,16 @@ class LatticeSolid(Calculator):
             bad = np.flatnonzero(~(np.abs(norm - 1.0) < 1e-6))[:5]
             raise ValueError(f"orientations of particles {a[ID][bad].tolist()} (global "
                              "ids) are not unit quaternions")
-        if self.dim == 2:
+        w = a[OMEGA]
+        if self.dim == 2 and (any_nonzero_xy(q[:, 1:3]) or any_nonzero_xy(w)):
             # (the contact laws of a 2D model read rotations about z only)
-            tilt = np.any(q[:, 1:3] != 0.0, axis=1) | np.any(a[OMEGA][:, :2] != 0.0,
-                                                             axis=1)
-            if tilt.any():
-                bad = np.flatnonzero(tilt)[:5]
-                raise ValueError(
-                    f"particles {a[ID][bad].tolist()} (global ids) of a 2D model turn "
-                    "out of its plane: a disc rotates about z only, so lsm_quat must "
-                    "be (cos a/2, 0, 0, sin a/2) and lsm_omega (0, 0, w_z) "
-                    "(ase_lsm.lattice.add_rotation sets them so)")
+            tilt = np.any(q[:, 1:3] != 0.0, axis=1) | np.any(w[:, :2] != 0.0, axis=1)
+            bad = np.flatnonzero(tilt)[:5]
+            raise ValueError(
+                f"particles {a[ID][bad].tolist()} (global ids) of a 2D model turn "
+                "out of its plane: a disc rotates about z only, so lsm_quat must "
+                "be (cos a/2, 0, 0, sin a/2) and lsm_omega (0, 0, w_z) "
+                "(ase_lsm.lattice.add_rotation sets them so)")
 
     @staticmethod
     def _check_bond_pairs(bonds):

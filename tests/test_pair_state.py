@@ -31,7 +31,7 @@ def shaken_lattice():
 
 
 @pytest.mark.parametrize("variant", ["now", "earlier_format", "other_skin"])
-def test_a_loaded_state_continues_the_run_bit_for_bit(variant):
+def test_a_loaded_state_continues_the_run_bit_for_bit(variant, monkeypatch):
     atoms = shaken_lattice()
     dyn = lsm.md.LSMVerlet(atoms, timestep=0.05, guard=False)
     dyn.run(40)
@@ -43,13 +43,20 @@ def test_a_loaded_state_continues_the_run_bit_for_bit(variant):
     assert atoms.calc.runtimes[0].n_broken > 0          # contacts with history
     assert atoms.calc.runtimes[1].table.n_active > 0
     if variant == "earlier_format":
+        # a format-2 state, as ase_lsm wrote before: the list itself, put back
         ids = atoms.arrays["lsm_id"]
+        d["format"] = 2
         d["pairs"]["pair_i"] = ids[nl.pi[:nl.npairs]].copy()
         d["pairs"]["pair_j"] = ids[nl.pj[:nl.npairs]].copy()
+    installed = []
+    real_install = lsm.state.NeighborList.install
+    monkeypatch.setattr(lsm.state.NeighborList, "install",
+                        lambda self, *a: installed.append(1) or real_install(self, *a))
     b = atoms.copy()
     b.calc = lsm.LatticeSolid(effects(), skin=0.21 if variant == "other_skin"
                               else None)
     b.calc.load_state_dict(d, b)
+    assert len(installed) == (variant == "earlier_format")
     if variant == "now":
         # the list built again is the list saved
         assert b.calc.nlist.npairs == nl.npairs

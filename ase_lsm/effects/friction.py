@@ -18,6 +18,7 @@ from .pair import PairRuntime
 from .selection import as_tags
 from ..kernels.contact_loop import friction_loop, rot_friction_loop
 from ..kernels.quaternion import relative_rotations
+from ..state import rows as keyed
 from ..state.contacts import ContactTable
 
 
@@ -143,9 +144,9 @@ class FrictionRuntime(PairRuntime):
         return self.table.rows_touching(ids)
 
     def receive_rows(self, kind, blocks):
-        for b in blocks:
-            if b:
-                self.table.absorb(b)
+        rows = keyed.concat(blocks)         # (one absorb for every neighbour's)
+        if rows:
+            self.table.absorb(rows)
 
     def load_state(self, d):
         rows = d.get("pair")

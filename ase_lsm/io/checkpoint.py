@@ -10,9 +10,10 @@ to continue exactly where the run stopped:
                   HDF5 tree (dicts are groups, arrays datasets, scalars attributes):
                   ``particle/`` (forces the integrator holds, committed orientations,
                   by id), ``pairs/`` (the positions the Verlet list was built at: a
-                  load builds it again there, in its canonical order by id), ``effects/<k>_<Name>/`` per listed effect its
-                  ``global`` attributes and ``bond``, ``pair``, ``particle`` blocks,
-                  keyed by global ids (``state.rows``)
+                  load builds it again there, in its canonical order by id),
+                  ``effects/<k>_<Name>/`` per listed effect its ``global`` attributes
+                  and ``bond``, ``pair``, ``particle`` blocks, keyed by global ids
+                  (``state.rows``)
 attrs             calc_params (JSON: effects, bond_tol, skin, overlap_warning),
                   state_format, dyn_nsteps, timestep, dynamics (module.class)
 

@@ -279,21 +279,17 @@ def fresh_keys(kb, kr):
 
 
 @njit(cache=True)
-def touching_history(ri, rj, row_ids, slot, ft, d0, slip, flag, flag_lo):
-    """:func:`canonical_history` of the active rows with an end among the flagged
-    ids (``flag[id - flag_lo]``; ids outside the flag's range are not flagged): the
-    contacts that travel with leaving particles at an MPI migration, found in one
-    pass over the rows without exporting the others. Returns ``lo, hi, ft, d0,
-    slip``."""
-    nf = flag.shape[0]
+def touching_history(ri, rj, row_ids, slot, ft, d0, slip, mark):
+    """:func:`canonical_history` of the active rows with an end on a marked
+    particle row (``mark``, bool per particle row): the contacts that travel with
+    leaving particles at an MPI migration, found in one pass over the rows without
+    exporting the others. Returns ``lo, hi, ft, d0, slip``."""
     picked = np.zeros_like(slot)        # the slots of the rows that travel, else 0
     c = 0
     for k in range(slot.shape[0]):
         if slot[k] == 0:
             continue
-        a = row_ids[ri[k]] - flag_lo
-        b = row_ids[rj[k]] - flag_lo
-        if (0 <= a < nf and flag[a]) or (0 <= b < nf and flag[b]):
+        if mark[ri[k]] or mark[rj[k]]:
             picked[k] = slot[k]
             c += 1
     lo = np.empty(c, dtype=np.int64)

@@ -818,12 +818,17 @@ class ParallelLatticeSolid(LatticeSolid):
         send = {q: [(pa, prow[q])] for q in active}
         for r, kind, blk in flat:
             if blk is None:
-                rt = self.runtimes[r]
-                layouts.append(layout_of(rt.state_touching(kind, _EMPTY)))
+                # the runtime's rows touching every leaving particle, found once;
+                # each neighbour gets those touching the particles it receives
+                part = self.runtimes[r].state_touching(kind, gone_all)
+                layouts.append(layout_of(part))
                 touched.append(None)
+                t_all = np.arange(keyed.nrows(part))
                 for q in active:
-                    part = rt.state_touching(kind, ids[prow[q]])
-                    send[q].append((part, np.arange(keyed.nrows(part))))
+                    t = t_all
+                    if len(t) and len(active) > 1:
+                        t = t[keyed.touching(kind, part, ids[prow[q]])]
+                    send[q].append((part, t))
                 continue
             layouts.append(layout_of(blk))
             tb = keyed.touching(kind, blk, gone_all) if any_leave \
@@ -886,7 +891,7 @@ class ParallelLatticeSolid(LatticeSolid):
             else:   # contacts: attached to the pair list by key, in any order
                 states[r][kind] = keyed.extend(kind, blk, recv)
         for rt, st, bl, ch in zip(self.runtimes, states, blocks_of, changed):
-            if bl and ch and st is not None:
+            if bl and ch:
                 rt.load_state(st)
         self.n_local = len(atoms)
         self.t_migrate += time.perf_counter() - t_start

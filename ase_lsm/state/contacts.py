@@ -214,7 +214,7 @@ class ContactTable:
         out = self._canonical_rows()
         if self._absorbed:
             # (a contact held here and received too: its first row, as the remap)
-            out = keyed.merge("pair", [out]) or out
+            out = keyed.merge("pair", [out])
         return out
 
     def _canonical_rows(self):
@@ -257,15 +257,10 @@ class ContactTable:
             return _rows_block(0)
         if (self._keys is None and not self._absorbed and self.row_ids is not None
                 and len(self.row_ids)):
-            lo = min(int(self.row_ids.min()), int(ids.min()))
-            hi = max(int(self.row_ids.max()), int(ids.max()))
-            if _dense(lo, hi, len(self.row_ids) + len(ids)):
-                flag = np.zeros(hi - lo + 1, dtype=np.bool_)
-                flag[ids - lo] = True
-                return dict(zip(("lo", "hi", "ft", "d0", "slip"), touching_history(
-                    self.rows[:, 0], self.rows[:, 1], self.row_ids, self.slot,
-                    self.h_ft, self.h_d0, self.h_slip, flag, lo)))
-        rows = self.canonical_rows()         # (installed, or sparse ids)
+            return dict(zip(("lo", "hi", "ft", "d0", "slip"), touching_history(
+                self.rows[:, 0], self.rows[:, 1], self.row_ids, self.slot,
+                self.h_ft, self.h_d0, self.h_slip, keyed.id_mask(ids, self.row_ids))))
+        rows = self.canonical_rows()         # (installed or absorbed rows)
         return keyed.take(rows, np.flatnonzero(keyed.touching("pair", rows, ids)))
 
     def absorb(self, rows):

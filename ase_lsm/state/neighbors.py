@@ -234,7 +234,7 @@ class NeighborList:
     def install(self, pi, pj, x_build, nbuilds):
         """Put a saved list back, its rows in their order (the states of ase_lsm
         before 2026-12-25 keep the list; later ones keep its positions only, and the
-        list is built again: see ``LatticeSolid._pair_state``)."""
+        list is built again: see ``LatticeSolid.state_dict``)."""
         m = len(pi)
         if len(self.pi) < m:
             self._grow(int(1.25 * m) + 16)

@@ -67,11 +67,10 @@ def test_rows_touching_are_the_canonical_rows_of_those_particles(granular):
     assert 0 < len(got["lo"]) < len(hist["lo"])
     for k in KEYS:
         assert got[k].dtype == want[k].dtype and np.array_equal(got[k], want[k]), k
-    # an installed table (keys explicit) gives the same rows
+    # an installed table (keys explicit) gives the attached table's rows
     u = ContactTable()
     u.install(hist)
-    assert all(np.array_equal(u.rows_touching(some)[k], _touching(hist, some)[k])
-               for k in KEYS)
+    assert all(np.array_equal(u.rows_touching(some)[k], got[k]) for k in KEYS)
     # no particle: no row, with the columns' layout (the migration's message layout)
     empty = t.rows_touching(np.zeros(0, dtype=np.int64))
     assert [(k, v.dtype, v.shape[1:]) for k, v in empty.items()] == \
