@@ -49,6 +49,7 @@ from .lattice.particles import ID, RADIUS, DIM, QUAT, OMEGA, moment_of_inertia
 from .scene import Scene
 from .stability import gershgorin_load
 from .state import BondTable, NeighborList, geometry_of
+from .state.neighbors import PAIR_INDEX
 
 __all__ = ["LatticeSolid", "LSMError"]
 
@@ -953,15 +954,17 @@ class LatticeSolid(Calculator):
 
     def _bond_index_of_pairs(self, n):
         nl = self.nlist
-        pb = np.full(max(nl.npairs, 1), -1, dtype=np.int64)
+        # (int32, as the pair list's rows: a bond table's rows are below 2**31,
+        # see BondRuntime.evaluate)
+        pb = np.full(max(nl.npairs, 1), -1, dtype=PAIR_INDEX)
         t = self._bond_rts[0].table if self._bond_rts else None
         if t is not None and len(t):
-            # (a temporary of 16 B per bond: each bond listed once; keeping it
+            # (a temporary of 8 B per bond: each bond listed once; keeping it
             # between rebuilds would save ~1.5 ms per rebuild at 196k bonds, for
-            # ~100 B per particle held in 3D)
+            # ~50 B per particle held in 3D)
             start = np.empty(n + 1, dtype=np.int64)
-            other = np.empty(len(t), dtype=np.int64)
-            index = np.empty(len(t), dtype=np.int64)
+            other = np.empty(len(t), dtype=PAIR_INDEX)
+            index = np.empty(len(t), dtype=PAIR_INDEX)
             bond_csr(n, t.i, t.j, start, other, index)
             mark_bonded_pairs(nl.pi, nl.pj, nl.npairs, start, other, index, pb)
         return pb

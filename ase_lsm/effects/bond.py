@@ -199,13 +199,17 @@ class BondRuntime(Runtime):
         if broken is None or len(broken) != len(t):
             # (the kernel writes the rows it finds beyond breaking here: kept
             # between steps, not allocated by each)
-            broken = self._broken = np.empty(len(t), dtype=np.int64)
+            # (int32: 4 B per bond)
+            if len(t) >= 2 ** 31:
+                raise ctx.error(f"{len(t):,} bonds on one process: at most 2**31 - 1 "
+                               "fit its row indices; use more MPI ranks")
+            broken = self._broken = np.empty(len(t), dtype=np.int32)
         e, nb, bad = self._loop(ctx, t, broken)
         if bad >= 0:
             raise ctx.error(f"bonded particles {t.id_i[bad]} and {t.id_j[bad]} "
                             "(global ids) are at the same position: the run has "
                             "collapsed; reduce the time step or check the setup")
-        staged = broken[:nb].copy()
+        staged = broken[:nb].astype(np.int64)
         self.staged = staged
         self.staged_count = float(len(staged))
         if len(staged):
@@ -288,8 +292,10 @@ class BondRuntime(Runtime):
         t = self.table
         t.r_prev, t.r_now = t.r_now, t.r_prev
         self.swap_buffers(t)
-        if len(self.staged) and self._shared:
-            # copy on write: a state() handed these columns out without copying
+        if len(self.staged) and (self._shared or not t.break_step.flags.writeable
+                                 or not t.e_released.flags.writeable):
+            # copy on write: a state() handed these columns out without copying,
+            # or the break records are still one value (the first break)
             t.intact, t.break_step, t.e_released = (
                 t.intact.copy(), t.break_step.copy(), t.e_released.copy())
             self._shared = False

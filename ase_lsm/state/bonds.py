@@ -15,6 +15,11 @@ from the ids by :meth:`BondTable.localize` whenever the particle order changes.
 (for the energy accounting of breaks; a table none of whose bonds can break does not
 record them: NaN); ``e_released`` is the elastic energy a bond
 handed over when it broke (0 while intact; their sum is ``calc.energy_released``).
+
+Until a bond of the table breaks, ``break_step`` and ``e_released`` hold one value in
+every row (-1 and 0.0) and are stored as read-only zero-stride views of it (no
+memory: 16 B per bond, ~93 B per particle of a 3D rock); the bond runtime's commit
+turns them into writable arrays at the first break (:func:`filled`).
 """
 import numpy as np
 
@@ -25,6 +30,30 @@ _NONE_MISSING = np.zeros(0, dtype=np.bool_)
 #: the persistent columns (what a checkpoint stores and MPI migration moves)
 COLUMNS = ("id_i", "id_j", "r0", "k", "r_break", "intact", "break_step", "r_now",
            "r_prev", "e_released")
+
+
+def filled(n, value, dtype):
+    """A column of ``n`` rows that all hold ``value``: a read-only zero-stride view
+    (it takes no memory; ``.copy()`` gives the writable full column)."""
+    return np.broadcast_to(np.array(value, dtype=dtype), (n,))
+
+
+def _break_record(values, n, unset, dtype):
+    """A break column from saved ``values``: :func:`filled` while every row holds
+    ``unset`` (bit for bit: a -0.0 energy is kept as written), else a copy."""
+    v = np.asarray(values, dtype=dtype)
+    if v.shape != (n,):
+        raise ValueError(f"a bond column has {v.shape} entries for {n} bonds")
+    bits = v.view(np.int64) if v.dtype == np.float64 else v
+    unset_bits = np.array(unset, dtype=dtype).view(bits.dtype)
+    if not np.any(bits != unset_bits):
+        return filled(n, unset, dtype)
+    return np.array(v, dtype=dtype, order="C")
+
+
+def stored_nbytes(a):
+    """Bytes an array holds (a zero-stride column: one value)."""
+    return a.itemsize if a.ndim == 1 and a.strides == (0,) else a.nbytes
 
 
 class BondTable:
@@ -44,13 +73,14 @@ class BondTable:
         self.k = np.broadcast_to(np.asarray(k, dtype=float), (n,)).copy()
         self.r_break = np.broadcast_to(np.asarray(r_break, dtype=float), (n,)).copy()
         self.intact = np.ones(n, dtype=np.bool_)
-        self.break_step = np.full(n, -1, dtype=np.int64)
+        # (the break records: no memory until a bond breaks, see the module doc)
+        self.break_step = filled(n, -1, np.int64)
         self.i = np.zeros(n, dtype=np.int64)
         self.j = np.zeros(n, dtype=np.int64)
         # lengths at the last evaluation and at the last committed step (NaN: unknown)
         self.r_now = np.full(n, np.nan)
         self.r_prev = np.full(n, np.nan)
-        self.e_released = np.zeros(n)
+        self.e_released = filled(n, 0.0, np.float64)
         self._ids_seen = None
         #: (bonds, broken bonds) in the whole system, kept by the bond runtime (under
         #: MPI a rank's table holds only bonds with an owned end); None: this table
@@ -60,9 +90,12 @@ class BondTable:
     def from_columns(cls, cols):
         """A table from a dict of the :data:`COLUMNS` (as returned by ``as_dict``)."""
         t = cls(cols["id_i"], cols["id_j"], cols["r0"], cols["k"], cols["r_break"])
+        n = len(t)
         t.intact[:] = cols["intact"]
-        t.break_step[:] = cols["break_step"]
-        for c in ("r_now", "r_prev", "e_released"):
+        t.break_step = _break_record(cols["break_step"], n, -1, np.int64)
+        if "e_released" in cols:
+            t.e_released = _break_record(cols["e_released"], n, 0.0, np.float64)
+        for c in ("r_now", "r_prev"):
             if c in cols:
                 getattr(t, c)[:] = cols[c]
         return t
@@ -189,7 +222,7 @@ class BondTable:
 
     @property
     def nbytes(self):
-        return sum(getattr(self, n).nbytes for n in
+        return sum(stored_nbytes(getattr(self, n)) for n in
                    ("id_i", "id_j", "r0", "k", "r_break", "intact", "break_step",
                     "i", "j", "r_now", "r_prev", "e_released"))
 

@@ -28,6 +28,7 @@ from ..kernels.history import (canonical_history, remap_history,
                                touching_history)
 from ..kernels.integrate import same_values
 from . import rows as keyed
+from .neighbors import PAIR_INDEX
 
 _NO_MISSING = np.zeros(0, dtype=np.bool_)     # (localize_dense: no end may be absent)
 #: room the slot columns get when they are (re)allocated: ``_ROOM`` times the slots
@@ -77,7 +78,7 @@ class ContactTable:
         self._sign = np.zeros(0)
         # local rows of the list the history is attached to, and the ids of the
         # particle rows then (None: unknown, e.g. after install)
-        self.rows = np.zeros((0, 2), dtype=np.int64)
+        self.rows = np.zeros((0, 2), dtype=PAIR_INDEX)   # (the pair list's dtype)
         self.row_ids = None
         # rows taken in by absorb() since the last remap/install: a contact may then
         # be held twice (identical copies; the first row wins, as in the remaps)
@@ -243,7 +244,7 @@ class ContactTable:
         self.slot = np.zeros(n, dtype=np.uint32)
         self.new_slot = np.zeros(n, dtype=np.uint32)
         self.set_rows(rows["ft"], rows["d0"], rows["slip"], np.ones(n, dtype=bool))
-        self.rows = np.zeros((0, 2), dtype=np.int64)
+        self.rows = np.zeros((0, 2), dtype=PAIR_INDEX)   # (the pair list's dtype)
         self.row_ids = None
         self._absorbed = False
         self.staged_diss = 0.0
@@ -296,7 +297,10 @@ class ContactTable:
             # row_ids (their ends, lo then hi), so keys and signs derive as before
             n0 = len(self.row_ids)
             self.row_ids = np.concatenate([self.row_ids, lo, hi])
-            extra = np.empty((m, 2), dtype=np.int64)
+            if n0 + 2 * m >= 2 ** 31:
+                raise ValueError(f"{n0 + 2 * m:,} contact ends on one process: "
+                                 "rows index at most 2**31 - 1; use more MPI ranks")
+            extra = np.empty((m, 2), dtype=PAIR_INDEX)
             extra[:, 0] = np.arange(n0, n0 + m)
             extra[:, 1] = extra[:, 0] + m
             self.rows = np.concatenate([self.rows, extra])
@@ -328,8 +332,8 @@ class ContactTable:
         table. The staged proposals are dropped (a rebuild starts an evaluation).
         """
         ids = np.ascontiguousarray(ids, dtype=np.int64)
-        pi = np.ascontiguousarray(pi, dtype=np.int64)
-        pj = np.ascontiguousarray(pj, dtype=np.int64)
+        pi = np.ascontiguousarray(pi, dtype=PAIR_INDEX)
+        pj = np.ascontiguousarray(pj, dtype=PAIR_INDEX)
         old = (self.slot, self.h_ft, self.h_d0, self.h_slip)
         same_rows = (not self._absorbed and self.row_ids is not None
                      and same_values(self.row_ids, ids))
@@ -374,7 +378,7 @@ class ContactTable:
         self._keys = self._sign = None
         self._absorbed = False
         self.row_ids = ids.copy()
-        rows = np.empty((len(pi), 2), dtype=np.int64)
+        rows = np.empty((len(pi), 2), dtype=PAIR_INDEX)
         rows[:, 0] = pi
         rows[:, 1] = pj
         self.rows = rows

@@ -152,13 +152,19 @@ def geometry_of(atoms):
     return box, per
 
 
+#: the dtype of pair-list rows (and of the pair-to-bond index): see NeighborList
+PAIR_INDEX = np.int32
+
+
 class NeighborList:
     """Half pair list (i < j) of particles closer than R_i + R_j + skin.
 
     Attributes
     ----------
-    pi, pj : (capacity,) int64
-        Pair indices; valid entries are [:npairs].
+    pi, pj : (capacity,) int32
+        Pair indices (rows); valid entries are [:npairs]. int32: 8 B per pair
+        instead of 16 (64 B per particle of a 3D rock); a process holds fewer than
+        2**31 rows (:meth:`build` checks).
     npairs : int
     nbuilds : int
         How many times the list has been built (for benchmarks and tests).
@@ -168,8 +174,8 @@ class NeighborList:
         if not (skin > 0 and np.isfinite(skin)):
             raise ValueError(f"skin must be a positive finite length, got {skin!r}")
         self.skin = float(skin)
-        self.pi = np.zeros(0, dtype=np.int64)
-        self.pj = np.zeros(0, dtype=np.int64)
+        self.pi = np.zeros(0, dtype=PAIR_INDEX)
+        self.pj = np.zeros(0, dtype=PAIR_INDEX)
         self.npairs = 0
         self.nbuilds = 0
         self.x_build = None
@@ -186,6 +192,9 @@ class NeighborList:
         order of :func:`~ase_lsm.kernels.neighbors.canonical_pair_order` by these
         keys, so that contact sums do not depend on when the list was built."""
         n = len(x)
+        if n >= 2 ** 31:
+            raise ValueError(f"{n:,} particle rows on one process: a pair list "
+                             "indexes at most 2**31 - 1; use more MPI ranks")
         rmax = float(radius.max()) if n else 0.0
         h_min = 2.0 * rmax + self.skin
         origin, h, ncell = cell_grid(x, h_min, box, per)
@@ -211,7 +220,7 @@ class NeighborList:
         return m
 
     def _canonical(self, m, n, keys):
-        """Put the pairs [:m] in canonical order (a temporary of 16 B per pair)."""
+        """Put the pairs [:m] in canonical order (a temporary of 8 B per pair)."""
         if m < 2:
             return
         if keys is None:
@@ -225,8 +234,8 @@ class NeighborList:
                 rank = np.empty(n, dtype=np.int64)
                 rank[np.argsort(key, kind="stable")] = np.arange(n)
                 key, kmin, nb = rank, 0, n
-        out_i = np.empty(m, dtype=np.int64)
-        out_j = np.empty(m, dtype=np.int64)
+        out_i = np.empty(m, dtype=PAIR_INDEX)
+        out_j = np.empty(m, dtype=PAIR_INDEX)
         canonical_pair_order(self.pi, self.pj, m, key, kmin, nb, out_i, out_j)
         self.pi[:m] = out_i
         self.pj[:m] = out_j
@@ -245,12 +254,12 @@ class NeighborList:
         self.nbuilds = int(nbuilds)
 
     def _grow(self, cap):
-        refuse_huge(16 * cap, f"a neighbour list of {cap:,} pairs",
+        refuse_huge(8 * cap, f"a neighbour list of {cap:,} pairs",
                     "use fewer particles, a smaller skin, or more MPI ranks")
         # release the old buffers first: the peak is one set, not two
         self.pi = self.pj = None
-        self.pi = np.zeros(cap, dtype=np.int64)
-        self.pj = np.zeros(cap, dtype=np.int64)
+        self.pi = np.zeros(cap, dtype=PAIR_INDEX)
+        self.pj = np.zeros(cap, dtype=PAIR_INDEX)
 
     @property
     def nbytes(self):

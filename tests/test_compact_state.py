@@ -1,0 +1,114 @@
+"""The calculator's state in its compact layout (issue 12, memory): the bond table's
+break records take no memory until a bond breaks, and the pair list, its pair -> bond
+map and a contact table's rows are int32. Every run is the same as before bit for bit
+(the equivalence tests elsewhere); these check the layout and what it must keep."""
+import numpy as np
+import pytest
+
+import ase_lsm as lsm
+from ase_lsm.state.bonds import BondTable, stored_nbytes
+from ase_lsm.state.neighbors import NeighborList
+
+
+def _rock(n=5, r_cut=1.05, seed=0, speed=0.002):
+    """A small 3D rock (FCC, ElasticBond + Friction), thermal speeds ``speed``."""
+    atoms = lsm.lattice.fcc(n, n, n)
+    atoms.calc = lsm.LatticeSolid([
+        lsm.effects.ElasticBond(k=1.0, r_cut=r_cut),
+        lsm.effects.Friction(k_n=1.0, k_s=0.3, mu_s=0.5, mu_d=0.5)])
+    atoms.set_momenta(np.random.default_rng(seed).normal(0.0, speed,
+                                                         (len(atoms), 3)))
+    return atoms
+
+
+def test_break_records_take_no_memory_until_a_bond_breaks():
+    atoms = _rock()
+    lsm.md.LSMVerlet(atoms, timestep=0.05).run(5)
+    t = atoms.calc.bonds
+    assert len(t) > 1000 and t.n_broken == 0
+    for c in ("break_step", "e_released"):
+        col = getattr(t, c)
+        assert col.strides == (0,) and not col.flags.writeable
+        assert stored_nbytes(col) == col.itemsize
+    assert np.all(t.break_step == -1) and np.all(t.e_released == 0.0)
+    # what the table holds: 8 B per bond for each of id_i, id_j, i, j (i, j are
+    # id_i, id_j here, as ids are the rows, but counted apart), r0, k, r_break,
+    # r_now, r_prev, 1 for intact, and one value for each break record
+    assert t.nbytes == (8 * 9 + 1) * len(t) + 8 + 8
+
+
+def test_first_break_makes_the_records_arrays_with_the_committed_values():
+    # r_cut just above 1: the thermal motion breaks a few bonds within 60 steps
+    atoms = _rock(r_cut=1.002, speed=0.01)
+    dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
+    seen = []
+
+    def watch():
+        t = atoms.calc.bonds
+        seen.append((dyn.nsteps, t.n_broken, t.break_step.strides == (0,)))
+    dyn.attach(watch, interval=1)
+    dyn.run(60)
+    t = atoms.calc.bonds
+    assert t.n_broken > 0
+    # compact exactly while nothing had broken
+    assert all(compact == (nb == 0) for _, nb, compact in seen)
+    assert t.break_step.flags.writeable and t.e_released.flags.writeable
+    broken = ~t.intact
+    assert np.all(t.break_step[broken] >= 0) and np.all(t.break_step[~broken] == -1)
+    assert np.all(t.e_released[~broken] == 0.0)
+    # the released energies are the table's record of calc.energy_released
+    assert t.e_released.sum() == pytest.approx(atoms.calc.energy_released, rel=1e-12)
+    first = min(s for s, nb, _ in seen if nb > 0)
+    assert t.break_step[broken].min() == first
+
+
+def test_columns_round_trip_compact_and_keep_negative_zero():
+    t = BondTable(np.arange(4), np.arange(1, 5), 1.0, 2.0, np.inf)
+    cols = t.as_dict()
+    # as_dict hands out full writable copies (what a checkpoint writes)
+    assert cols["break_step"].strides == (8,) and cols["break_step"].flags.writeable
+    back = BondTable.from_columns(cols)
+    assert back.break_step.strides == (0,) and back.e_released.strides == (0,)
+    # a record that is not the unset value in every row is kept as an array, bit
+    # for bit: -0.0 is not +0.0 there
+    cols["e_released"][2] = -0.0
+    back = BondTable.from_columns(cols)
+    assert back.e_released.strides == (8,)
+    assert np.signbit(back.e_released[2]) and not np.signbit(back.e_released[1])
+    cols["break_step"][1] = 7
+    back = BondTable.from_columns(cols)
+    assert back.break_step.tolist() == [-1, 7, -1, -1]
+    with pytest.raises(ValueError, match="entries for 4 bonds"):
+        BondTable.from_columns(dict(cols, break_step=np.full(3, -1)))
+
+
+def test_a_checkpointed_rock_without_breaks_restores_compact_records(tmp_path):
+    atoms = _rock(n=4)
+    dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
+    dyn.run(3)
+    path = tmp_path / "rock.h5"
+    lsm.io.write_checkpoint(path, atoms, dyn)
+    restart = lsm.io.read_checkpoint(path)
+    back = restart.atoms
+    restart.dynamics().run(2)
+    t = back.calc.bonds
+    assert t.break_step.strides == (0,) and t.e_released.strides == (0,)
+    dyn.run(2)
+    assert np.array_equal(back.positions, atoms.positions)
+
+
+def test_pair_rows_are_int32():
+    atoms = _rock(n=4)
+    lsm.md.LSMVerlet(atoms, timestep=0.05).run(2)
+    calc = atoms.calc
+    nl = calc.nlist
+    assert nl.pi.dtype == np.int32 and nl.pj.dtype == np.int32
+    assert calc.contacts.rows.dtype == np.int32
+
+
+def test_pair_list_refuses_more_rows_than_int32_indexes():
+    # a zero-stride view: 2**31 rows without their memory
+    x = np.broadcast_to(np.zeros(3), (2 ** 31, 3))
+    r = np.broadcast_to(np.ones(1), (2 ** 31,))
+    with pytest.raises(ValueError, match=r"2\*\*31 - 1; use more MPI ranks"):
+        NeighborList(0.1).build(x, r, np.ones(3), np.zeros(3, bool))
