@@ -38,8 +38,9 @@ def test_break_records_take_no_memory_until_a_bond_breaks():
 
 
 def test_first_break_makes_the_records_arrays_with_the_committed_values():
-    # r_cut just above 1: the thermal motion breaks a few bonds within 60 steps
-    atoms = _rock(r_cut=1.002, speed=0.01)
+    # r_cut 1.02 at thermal speeds 0.01: the first bond breaks at step 11, and 9
+    # of 2,430 by step 60 (measured)
+    atoms = _rock(r_cut=1.02, speed=0.01)
     dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
     seen = []
 
@@ -59,6 +60,7 @@ def test_first_break_makes_the_records_arrays_with_the_committed_values():
     # the released energies are the table's record of calc.energy_released
     assert t.e_released.sum() == pytest.approx(atoms.calc.energy_released, rel=1e-12)
     first = min(s for s, nb, _ in seen if nb > 0)
+    assert first > 5       # compact over several steps before it
     assert t.break_step[broken].min() == first
 
 

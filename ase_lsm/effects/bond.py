@@ -422,7 +422,9 @@ class BondRuntime(Runtime):
                    if c not in cols and c != "r_now"]
         if missing:
             raise ValueError(f"{self.effect.name} state lacks bond columns {missing}")
-        t = BondTable.from_columns(cols)       # (copies every column)
+        # (copies every column; a break record whose rows are all unset is held
+        # as one value)
+        t = BondTable.from_columns(cols)
         self._shared = False
         for c in self.extra_columns:
             # a column the table writes is copied (the state must stay as it was:

@@ -18,6 +18,9 @@ class _Pairs:
     """The pair list of an unrolled context: pair k joins rows 2k and 2k+1."""
 
     def __init__(self, p):
+        if 2 * p >= 2 ** 31:
+            raise ValueError(f"{p:,} pairs: an unrolled copy of them needs more "
+                             "rows than int32 indexes; use more MPI ranks")
         self.pi = np.arange(0, 2 * p, 2, dtype=PAIR_INDEX)   # (as NeighborList's)
         self.pj = self.pi + 1
         self.npairs = p

@@ -16,10 +16,13 @@ from the ids by :meth:`BondTable.localize` whenever the particle order changes.
 record them: NaN); ``e_released`` is the elastic energy a bond
 handed over when it broke (0 while intact; their sum is ``calc.energy_released``).
 
-Until a bond of the table breaks, ``break_step`` and ``e_released`` hold one value in
-every row (-1 and 0.0) and are stored as read-only zero-stride views of it (no
-memory: 16 B per bond, ~93 B per particle of a 3D rock); the bond runtime's commit
-turns them into writable arrays at the first break (:func:`filled`).
+While every row of ``break_step`` and ``e_released`` holds the unset value (-1 and
+0.0: no bond of the table has broken, or, for a table made from saved columns, none
+that recorded another value), they are stored as read-only zero-stride views of it
+(no memory: 16 B per bond, ~93 B per particle of a 3D rock); the bond runtime's
+commit turns them into writable arrays at the next break (:func:`filled`). They are
+records, written by the commit only: code outside assigning into them gets numpy's
+"read-only" error.
 """
 import numpy as np
 

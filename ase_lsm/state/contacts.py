@@ -276,6 +276,11 @@ class ContactTable:
         m = len(rows["lo"])
         if not m:
             return
+        if self._keys is None and len(self.row_ids) + 2 * m >= 2 ** 31:
+            # (before anything changes: the rows of the received ends are int32)
+            raise ValueError(f"{len(self.row_ids) + 2 * m:,} contact ends on one "
+                             "process: rows index at most 2**31 - 1; use more MPI "
+                             "ranks")
         act = self.n_active
         top = act + 1 + m                  # (slots 1..act are the committed ones)
         if len(self.h_ft) < top:
@@ -297,9 +302,6 @@ class ContactTable:
             # row_ids (their ends, lo then hi), so keys and signs derive as before
             n0 = len(self.row_ids)
             self.row_ids = np.concatenate([self.row_ids, lo, hi])
-            if n0 + 2 * m >= 2 ** 31:
-                raise ValueError(f"{n0 + 2 * m:,} contact ends on one process: "
-                                 "rows index at most 2**31 - 1; use more MPI ranks")
             extra = np.empty((m, 2), dtype=PAIR_INDEX)
             extra[:, 0] = np.arange(n0, n0 + m)
             extra[:, 1] = extra[:, 0] + m

@@ -245,6 +245,9 @@ class NeighborList:
         before 2026-12-25 keep the list; later ones keep its positions only, and the
         list is built again: see ``LatticeSolid.state_dict``)."""
         m = len(pi)
+        if len(x_build) >= 2 ** 31:
+            raise ValueError(f"{len(x_build):,} particle rows on one process: a pair "
+                             "list indexes at most 2**31 - 1; use more MPI ranks")
         if len(self.pi) < m:
             self._grow(int(1.25 * m) + 16)
         self.pi[:m] = pi
