@@ -426,7 +426,9 @@ class LatticeSolid(Calculator):
         m = a.get("masses")
         p = a.get("momenta")
         self._snap = {
-            "positions": a["positions"].copy(), "numbers": a["numbers"].copy(),
+            "positions": a["positions"].copy(),
+            # (the numbers are compared only without a masses array: see check_state)
+            "numbers": a["numbers"].copy() if m is None else None,
             "cell": atoms.cell.array.copy(), "pbc": atoms.pbc.copy(),
             "radius": a[RADIUS].copy(), "ids": a[ID].copy(),
             "masses": None if m is None else m.copy(),

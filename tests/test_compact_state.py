@@ -114,3 +114,45 @@ def test_pair_list_refuses_more_rows_than_int32_indexes():
     r = np.broadcast_to(np.ones(1), (2 ** 31,))
     with pytest.raises(ValueError, match=r"2\*\*31 - 1; use more MPI ranks"):
         NeighborList(0.1).build(x, r, np.ones(3), np.zeros(3, bool))
+
+
+def _breaking_run(monkeypatch, room, steps=40):
+    """The small rock stretched by 1.3% (bonds break beyond r_cut = 1.02), at
+    thermal speeds 0.01: 347 bonds break in 40 steps, up to 58 in one (measured);
+    the bond loop's break buffer holds ``room(n)`` rows for n bonds."""
+    atoms = _rock(r_cut=1.02, speed=0.01)
+    atoms.get_forces()                  # (the bonds, stress-free)
+    atoms.positions *= 1.013
+    atoms.cell *= 1.013
+    monkeypatch.setattr(lsm.effects.bond.BondRuntime, "break_room",
+                        lambda self, n: room(n))
+    dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
+    per_step = []
+    dyn.attach(lambda: per_step.append(atoms.calc.bonds.n_broken), interval=1)
+    dyn.run(steps)
+    return atoms, np.diff([0] + per_step)
+
+
+def test_a_cascade_beyond_the_break_buffer_breaks_the_same_bonds(monkeypatch):
+    # the break buffer holds min(n, 1024 + n / 64) rows; with more breaks in one
+    # evaluation the rest are found from the recorded lengths: with a buffer of 3
+    # rows the run is the one with a buffer of every bond, bit for bit
+    ref, per_step = _breaking_run(monkeypatch, lambda n: n)
+    assert per_step.max() > 3 and ref.calc.bonds.n_broken > 100
+    small, _ = _breaking_run(monkeypatch, lambda n: 3)
+    t, u = ref.calc.bonds, small.calc.bonds
+    assert np.array_equal(t.intact, u.intact)
+    assert np.array_equal(t.break_step, u.break_step)
+    assert np.array_equal(t.e_released, u.e_released)
+    assert ref.calc.energy_released == small.calc.energy_released
+    assert np.array_equal(ref.positions, small.positions)
+    assert np.array_equal(ref.get_momenta(), small.get_momenta())
+
+
+def test_the_guard_keeps_one_copy_of_the_ids():
+    atoms = _rock(n=4)
+    dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
+    dyn.run(3)
+    good = dyn.guard.good
+    assert good["ids"] is good["calc"]["particle"]["id"]
+    assert np.array_equal(good["ids"], atoms.arrays["lsm_id"])

@@ -196,20 +196,25 @@ class BondRuntime(Runtime):
     def evaluate(self, ctx):
         t = self.table
         broken = self._broken
-        if broken is None or len(broken) != len(t):
+        room = self.break_room(len(t))
+        if broken is None or len(broken) != room:
             # (the kernel writes the rows it finds beyond breaking here: kept
             # between steps, not allocated by each)
-            # (int32: 4 B per bond)
             if len(t) >= 2 ** 31:
                 raise ctx.error(f"{len(t):,} bonds on one process: at most 2**31 - 1 "
                                "fit its row indices; use more MPI ranks")
-            broken = self._broken = np.empty(len(t), dtype=np.int32)
+            broken = self._broken = np.empty(room, dtype=np.int32)
         e, nb, bad = self._loop(ctx, t, broken)
         if bad >= 0:
             raise ctx.error(f"bonded particles {t.id_i[bad]} and {t.id_j[bad]} "
                             "(global ids) are at the same position: the run has "
                             "collapsed; reduce the time step or check the setup")
-        staged = broken[:nb].astype(np.int64)
+        if nb <= len(broken):
+            staged = broken[:nb].astype(np.int64)
+        else:
+            # more breaks than the buffer holds (a cascade): the same rows in the
+            # same (table) order, from the lengths the loop recorded
+            staged = np.flatnonzero(t.intact & (t.r_now > t.r_break))
         self.staged = staged
         self.staged_count = float(len(staged))
         if len(staged):
@@ -228,6 +233,14 @@ class BondRuntime(Runtime):
             self.staged_energy = 0.0
             ctx.intact = t.intact
         return e
+
+    def break_room(self, n):
+        """Rows of the loop's break buffer for a table of ``n`` bonds (int32, kept
+        between steps): ElasticBond's loops write that many breaks of one
+        evaluation and count the rest, which :meth:`evaluate` then finds from the
+        recorded lengths, so the buffer need not hold every bond (4 B per bond:
+        23 B per particle of a 3D rock)."""
+        return min(n, 1024 + n // 64)
 
     def _loop(self, ctx, t, broken):
         # a 2D model keeps every particle at one z (validated, and the integrators

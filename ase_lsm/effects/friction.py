@@ -43,12 +43,14 @@ class FrictionRuntime(PairRuntime):
         nl = ctx.nlist
         self.table.remap(ctx.ids, nl.pi[:nl.npairs], nl.pj[:nl.npairs])
 
-    def scratch(self, npairs):
-        """The contact loop's row list (>= npairs rows), kept between steps: int32
-        (the loop writes one entry per row; 2-3% of the loop against int64,
-        measured), which holds any pair list that fits in memory."""
-        if self._todo is None or len(self._todo) < npairs:
-            self._todo = np.empty(max(npairs, 16), dtype=np.int32)
+    def scratch(self, npairs, staged):
+        """The contact loop's list of the rows with work, kept between steps:
+        ``min(npairs, staged)`` rows at least (``staged``: the staged columns' slots;
+        when more rows have work the loop returns -2 and the columns grow first, see
+        ``law_loop``), int32 (2-3% of the loop against int64, measured)."""
+        need = min(npairs, staged)
+        if self._todo is None or len(self._todo) < need:
+            self._todo = np.empty(max(int(1.25 * need), 16), dtype=np.int32)
         return self._todo
 
     def run_loop(self, call):
@@ -94,15 +96,15 @@ class FrictionRuntime(PairRuntime):
                     nl.npairs, ctx.intact, law.k_n, law.k_s, law.mu_s, law.mu_d,
                     ctx.box, ctx.per, *hist, ctx.f, ctx.tq, ctx.e_atom,
                     ctx.want_e_atom, ctx.vir, ctx.want_vir, ctx.n_local,
-                    self.scratch(nl.npairs), ctx.want_energy, ctx.at_committed,
-                    planar)
+                    self.scratch(nl.npairs, len(hist[6])), ctx.want_energy,
+                    ctx.at_committed, planar)
         else:
             def call(*hist):
                 return friction_loop(
                     ctx.x, ctx.radius, nl.pi, nl.pj, ctx.pb, self.mask, nl.npairs,
                     ctx.intact, law.k_n, law.k_s, law.mu_s, law.mu_d, ctx.box,
                     ctx.per, *hist, ctx.f, ctx.e_atom, ctx.want_e_atom, ctx.vir,
-                    ctx.want_vir, ctx.n_local, self.scratch(nl.npairs),
+                    ctx.want_vir, ctx.n_local, self.scratch(nl.npairs, len(hist[6])),
                     ctx.want_energy, ctx.at_committed, planar)
         e, e_diss, bad = self.run_loop(call)
         c = self.table

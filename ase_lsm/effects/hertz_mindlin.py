@@ -66,8 +66,9 @@ class HertzMindlinRuntime(FrictionRuntime):
                 HERTZ_MINDLIN, self.p, e.mu_s, e.mu_d, ctx.x, dq, ctx.radius,
                 nl.pi, nl.pj, ctx.pb, self.mask, nl.npairs, ctx.intact, ctx.box,
                 ctx.per, *hist, ctx.f, tq, ctx.e_atom, ctx.want_e_atom, ctx.vir,
-                ctx.want_vir, ctx.n_local, e.rotational, self.scratch(nl.npairs),
-                ctx.want_energy, ctx.at_committed)
+                ctx.want_vir, ctx.n_local, e.rotational,
+                self.scratch(nl.npairs, len(hist[6])), ctx.want_energy,
+                ctx.at_committed)
         en, e_diss, bad = self.run_loop(call)
         c.stage(e_diss)
         self.check_bad(ctx, bad)

@@ -91,6 +91,11 @@ class RotationalBondRuntime(BondRuntime):
             raise ValueError("this bond table has no RotationalBond reference frames; "
                              "RotationalBond tables must be made by the calculator")
 
+    def break_room(self, n):
+        """Every bond: the rotational loop breaks by a strength criterion, which the
+        recorded lengths cannot tell again (see :meth:`BondRuntime.break_room`)."""
+        return n
+
     def _loop(self, ctx, t, broken):
         b = self.effect
         return rot_bond_loop(

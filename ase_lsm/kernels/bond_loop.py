@@ -44,7 +44,9 @@ def _make_bond_loop(tally, breakable=True, extra=True):
         """Accumulate bond forces into ``f`` (N, 3).
 
         Returns (energy, n_broken, bad_bond): ``broken[:n_broken]`` are the bond indices
-        found beyond r_break; ``bad_bond`` is the index of a zero-length bond or -1.
+        found beyond r_break, in table order (only the first ``len(broken)`` are
+        written: with more, the caller finds them as ``intact & (r_now > r_break)``);
+        ``bad_bond`` is the index of a zero-length bond or -1.
         ``r_now[b]`` receives the length of every intact bond (the energy accounting of
         breaks needs the length at the previous step).
         """
@@ -55,6 +57,7 @@ def _make_bond_loop(tally, breakable=True, extra=True):
         e_tot = 0.0
         v0 = v1 = v2 = v3 = v4 = v5 = 0.0
         nb = 0
+        n_room = broken.shape[0]
         bad = -1
         # rows as unsigned ints: numba then omits its negative-index wraparound on
         # every array access (~10% of the bond loop, measured)
@@ -90,7 +93,8 @@ def _make_bond_loop(tally, breakable=True, extra=True):
             if breakable:
                 r_now[b] = r
                 if r > r_break[b]:
-                    broken[nb] = b
+                    if nb < n_room:
+                        broken[nb] = b
                     nb += 1
                     continue
             if r == 0.0:
@@ -160,6 +164,7 @@ def _make_bond_loop_2d(tally, breakable=True, extra=True):
         e_tot = 0.0
         v0 = v1 = v5 = 0.0
         nb = 0
+        n_room = broken.shape[0]
         bad = -1
         # rows as unsigned ints: numba then omits its negative-index wraparound on
         # every array access (~10% of the bond loop, measured)
@@ -193,7 +198,8 @@ def _make_bond_loop_2d(tally, breakable=True, extra=True):
             if breakable:
                 r_now[b] = r
                 if r > r_break[b]:
-                    broken[nb] = b
+                    if nb < n_room:
+                        broken[nb] = b
                     nb += 1
                     continue
             if r == 0.0:

@@ -167,8 +167,12 @@ def _make_frictional_loop(tally, planar=False):
         tangential displacement, and the torques ``l x Ft``; ``dq`` (rows, 4): each
         particle's rotation since the committed step
         (``quaternion.relative_rotations``; unused if not ``rotational``). ``todo``:
-        integer scratch of at least ``npairs`` rows (the caller keeps it between
-        steps; int32 suffices below 2^31 rows). ``committed``: the positions and
+        integer scratch of at least ``min(npairs, len(new_ft))`` rows (the caller
+        keeps it between steps; int32 suffices below 2^31 rows): the rows with work
+        are listed there, and when they are more than the staged columns hold the
+        loop returns -2 before reading them, so the list needs no more room than
+        the columns have (in a bonded rock: the few touching contacts, not every
+        pair row). ``committed``: the positions and
         orientations are those of the evaluation whose proposals were committed last
         (a moved wall or a restart evaluates them again): a contact touching then
         has its committed shear force and slip state as they are, untouched by the
@@ -210,6 +214,7 @@ def _make_frictional_loop(tally, planar=False):
         want_e_atom = tally and want_e_atom
         want_vir = tally and want_vir
         bonded = intact.shape[0] > 0    # no bond table: pb is all -1, not read
+        n_todo = todo.shape[0]
         for k in range(npairs):
             new_slot[k] = 0
             # a row joined by an intact bond, or of another law, has no contact: a
@@ -229,9 +234,10 @@ def _make_frictional_loop(tally, planar=False):
             rs = radius[i] + radius[j]
             # not (r2 >= rs^2), so that a NaN separation reaches pass 2 and its forces
             near = not (_norm2(planar, dx, dy, dz) >= rs * rs)
-            todo[nw] = k
+            if nw < n_todo:     # (a predictable branch: the list's room, see -2)
+                todo[nw] = k
             nw += near | (slot[k] != 0)
-        if nw + 1 > new_ft.shape[0]:
+        if nw + 1 > new_ft.shape[0] or nw > n_todo:
             count[1] = nw + 1       # (pass 1 wrote only what it writes again)
             return 0.0, 0.0, -2
         # Pass 2: the contact law on those rows, in row order (the same operations in

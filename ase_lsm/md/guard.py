@@ -243,8 +243,14 @@ class StabilityGuard:
         a = atoms.arrays
         keep = a if self.parallel else {k: a[k] for k in self.DYNAMIC if k in a}
         self.good = None        # (never two snapshots in memory at once)
+        state = calc.state_dict()
+        # the ids in the Atoms' order; the state's copy when they are in that order
+        # already (its particle rows run in global-id order): one copy, not two
+        own = state["particle"]["id"]
+        ids = own if (own.shape == a[ID].shape and own.dtype == a[ID].dtype
+                      and np.array_equal(own, a[ID])) else a[ID].copy()
         self.good = {"arrays": {k: v.copy() for k, v in keep.items()},
-                     "ids": a[ID].copy(), "calc": calc.state_dict(),
+                     "ids": ids, "calc": state,
                      "dyn_nsteps": self.dyn.nsteps, "n": len(atoms)}
 
     def restore(self):
