@@ -156,3 +156,30 @@ def test_the_guard_keeps_one_copy_of_the_ids():
     good = dyn.guard.good
     assert good["ids"] is good["calc"]["particle"]["id"]
     assert np.array_equal(good["ids"], atoms.arrays["lsm_id"])
+
+
+def test_a_planar_cascade_beyond_the_break_buffer_breaks_the_same_bonds(monkeypatch):
+    # the planar bond loop (2D lattice) with a 3-row buffer against a full one
+    def run(room):
+        monkeypatch.setattr(lsm.effects.bond.BondRuntime, "break_room",
+                            lambda self, n: room(n))
+        atoms = lsm.lattice.triangular(30, 30)
+        atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=1.02)])
+        atoms.get_forces()
+        p = np.random.default_rng(1).normal(0.0, 0.01, (len(atoms), 3))
+        p[:, 2] = 0.0
+        atoms.set_momenta(p)
+        atoms.positions *= 1.013
+        atoms.cell *= 1.013
+        dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
+        counts = []
+        dyn.attach(lambda: counts.append(atoms.calc.bonds.n_broken), interval=1)
+        dyn.run(40)
+        return atoms, np.diff([0] + counts)
+    ref, per_step = run(lambda n: n)
+    assert per_step.max() > 3 and ref.calc.bonds.n_broken > 100
+    small, _ = run(lambda n: 3)
+    assert np.array_equal(ref.calc.bonds.break_step, small.calc.bonds.break_step)
+    assert ref.calc.energy_released == small.calc.energy_released
+    assert np.array_equal(ref.positions, small.positions)
+    assert np.array_equal(ref.get_stresses(), small.get_stresses())

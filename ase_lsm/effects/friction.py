@@ -50,7 +50,7 @@ class FrictionRuntime(PairRuntime):
         ``law_loop``), int32 (2-3% of the loop against int64, measured)."""
         need = min(npairs, staged)
         if self._todo is None or len(self._todo) < need:
-            self._todo = np.empty(max(int(1.25 * need), 16), dtype=np.int32)
+            self._todo = np.empty(int(1.05 * need) + 16, dtype=np.int32)
         return self._todo
 
     def run_loop(self, call):

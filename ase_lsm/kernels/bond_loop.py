@@ -5,9 +5,11 @@ on i is ``+k (r - r0) d / r`` (pulled towards j when stretched) and on j the opp
 energy ``k/2 (r - r0)^2``; virial (ASE stress numerator, tension positive)
 ``k (r - r0) / r * d (x) d``.
 
-A bond with r > r_break exerts no force at this evaluation and its index is written to
-``broken``; the caller decides whether that is committed (see calculator.py). A bond of
-length 0 is reported through ``status`` instead of producing NaN.
+A bond with r > r_break exerts no force at this evaluation and is counted as broken,
+its index written to ``broken`` while that buffer has room (the caller finds the
+others from ``r_now``, see ``BondRuntime.evaluate``); the caller decides whether that
+is committed (see calculator.py). A bond of length 0 is reported through ``status``
+instead of producing NaN.
 
 ``n_local`` (domain decomposition, LAMMPS ``nlocal``): rows ``>= n_local`` are ghost
 copies of another rank's particles. A bond with one ghost end is also evaluated on the
