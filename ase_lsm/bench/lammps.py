@@ -77,7 +77,11 @@ Without it only the ase_lsm figures are printed. Both codes first run
 excluded), and ase_lsm's the wall time of the same number of steps. The warm-up
 compiles numba, builds the first neighbour list and bonds, and covers the first
 rebuild of the contact scenes: a kernel first used there is loaded from numba's
-cache then, ~30 ms once per process, which is not a cost per step.
+cache then, ~30 ms once per process, which is not a cost per step. On MPI ranks the
+first migration with traffic can come after the warm-up and calls another half
+dozen kernels for the first time (~30 ms per rank, 3% of a 1 s run): each rank
+process first runs a throwaway copy of the scene for :data:`WARMUP` +
+:data:`PRELOAD` steps, so that those are loaded outside the timed steps too.
 
 Each scene runs in ``R`` rounds (default 3), both codes back to back in a round, in
 an order that alternates between rounds. The ratio printed is the median of the
@@ -140,6 +144,9 @@ POLY2D_SPEED = 0.5
 #: untimed steps before the timed ones (the contact scenes rebuild their lists every
 #: ~10 steps: the warm-up covers the first rebuild, and migration under MPI)
 WARMUP = 20
+#: steps of the throwaway run before an MPI measurement (its first migrations load
+#: the kernels they call: see ``_mpi_worker``)
+PRELOAD = 60
 KN = 2000.0
 KS = 2.0 / 7.0 * KN
 MU = 0.5
@@ -647,13 +654,22 @@ def _mpi_worker(scene, steps, size=None, speed=None, balance="count"):
     import ase_lsm as lsm
     from ase_lsm.parallel import distribute, world
     comm = world()
+    cls = {"lsm": lsm.md.LSMVerlet, "rot": lsm.md.RotationalVerlet}
+    # numba loads a kernel from its cache when it is first called (a few ms each),
+    # and the first migration with traffic calls half a dozen for the first time
+    # (rows taken and sent, contacts re-attached): a throwaway run of the scene
+    # first loads them outside the timed steps, as LAMMPS' code is compiled ahead
+    warm, dt, kind = build(scene, size, speed)
+    warm = distribute(warm, comm=comm, balance=balance)
+    warm.calc = calculator(scene)
+    cls[kind](warm, timestep=dt).run(WARMUP + PRELOAD)
+    del warm
     atoms, dt, kind = build(scene, size, speed)
     n = len(atoms)
     atoms = distribute(atoms, comm=comm, balance=balance)
     atoms.calc = calculator(scene)
     atoms.get_forces()
-    cls = {"lsm": lsm.md.LSMVerlet, "rot": lsm.md.RotationalVerlet}[kind]
-    wall = timed_run(cls(atoms, timestep=dt), steps, comm)
+    wall = timed_run(cls[kind](atoms, timestep=dt), steps, comm)
     owned = comm.gather(len(atoms), root=0)      # (a rank's atoms: the ones it owns)
     ke = atoms.get_kinetic_energy()     # (collective: the whole system's)
     broken = _broken(atoms.calc)         # (the whole system's count)
