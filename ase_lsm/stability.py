@@ -154,7 +154,8 @@ def hessian(atoms):
         t = calc.bonds
         ok = t.intact
         ii.append(t.i[ok]); jj.append(t.j[ok])
-        blocks.append(_pair_blocks(x, t.i[ok], t.j[ok], t.k[ok], t.r0[ok], box, per))
+        blocks.append(_pair_blocks(x, t.i[ok], t.j[ok], t.column("k")[ok], t.r0[ok], box,
+                                   per))
         bonded = set(zip(np.minimum(t.i[ok], t.j[ok]).tolist(),
                          np.maximum(t.i[ok], t.j[ok]).tolist()))
     for pi, pj, kn, rest in calc.contact_springs(atoms):

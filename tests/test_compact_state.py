@@ -32,9 +32,10 @@ def test_break_records_take_no_memory_until_a_bond_breaks():
         assert stored_nbytes(col) == col.itemsize
     assert np.all(t.break_step == -1) and np.all(t.e_released == 0.0)
     # what the table holds: 8 B per bond for each of id_i, id_j, i, j (i, j are
-    # id_i, id_j here, as ids are the rows, but counted apart), r0, k, r_break,
-    # r_now, r_prev, 1 for intact, and one value for each break record
-    assert t.nbytes == (8 * 9 + 1) * len(t) + 8 + 8
+    # id_i, id_j here, as ids are the rows, but counted apart), r0, r_break,
+    # r_now, r_prev, 1 for intact, and one value for the stiffness and each break
+    # record
+    assert t.nbytes == (8 * 8 + 1) * len(t) + 8 + 8 + 8
 
 
 def test_first_break_makes_the_records_arrays_with_the_committed_values():
@@ -183,3 +184,47 @@ def test_a_planar_cascade_beyond_the_break_buffer_breaks_the_same_bonds(monkeypa
     assert ref.calc.energy_released == small.calc.energy_released
     assert np.array_equal(ref.positions, small.positions)
     assert np.array_equal(ref.get_stresses(), small.get_stresses())
+
+
+def test_a_uniform_stiffness_is_one_value_until_it_is_handed_out():
+    atoms = _rock(n=4)
+    dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
+    dyn.run(3)
+    t = atoms.calc.bonds
+    # held as one value (ElasticBond's k for every bond), in states too
+    assert t.column("k").strides == (0,) and t.column("k")[0] == 1.0
+    assert atoms.calc.state_dict()["effects"][0]["bond"]["k"].strides == (0,)
+    # a saved column that is one value is held as one again, another is kept
+    cols = t.as_dict()
+    assert cols["k"].strides == (8,)
+    assert BondTable.from_columns(cols).column("k").strides == (0,)
+    cols["k"][3] = 2.0
+    back = BondTable.from_columns(cols)
+    assert back.column("k").strides == (8,) and back.column("k")[3] == 2.0
+
+
+def test_per_bond_stiffness_written_into_the_handed_out_column_is_used():
+    # bonds only (the forces are a function of the positions and the table)
+    atoms = lsm.lattice.fcc(4, 4, 4)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
+    x0 = atoms.positions.copy()
+    atoms.get_forces()                      # (the bonds, stress-free at x0)
+    x1 = x0 + np.random.default_rng(2).normal(0.0, 1e-3, x0.shape)
+    atoms.positions = x1
+    f_uniform = atoms.get_forces()
+    t = atoms.calc.bonds
+    k = t.k
+    assert k.flags.writeable and k.strides == (8,) and np.all(k == 1.0)
+    assert t.column("k") is k               # the run reads this array now
+    k[:10] = 50.0
+    atoms.positions = x0                    # (new positions: evaluated again)
+    atoms.get_forces()
+    atoms.positions = x1
+    f_stiff = atoms.get_forces()
+    assert np.abs(f_stiff - f_uniform).max() > 1e-3
+    # back to the uniform stiffness: the first forces again, bit for bit
+    t.k[:10] = 1.0
+    atoms.positions = x0
+    atoms.get_forces()
+    atoms.positions = x1
+    assert np.array_equal(atoms.get_forces(), f_uniform)

@@ -187,7 +187,7 @@ def to_universe(images, bonds=None, intact=None, dt=None):
         if hasattr(bonds, "id_i"):
             t = bonds
             pairs = np.stack([t.id_i, t.id_j], axis=1)
-            lsm.r0, lsm.k, lsm.r_break = t.r0.copy(), t.k.copy(), t.r_break.copy()
+            lsm.r0, lsm.k, lsm.r_break = t.r0.copy(), t.column("k").copy(), t.r_break.copy()
             lsm.break_step = t.break_step.copy()
             if intact is None:
                 intact = np.broadcast_to(t.intact, (len(images), len(t)))

@@ -255,7 +255,7 @@ class BondRuntime(Runtime):
         self._positions = None if can_break else (ctx.x, ctx.box, ctx.per)
         loop = bond_kernel(planar, ctx.want_energy or ctx.want_e_atom or ctx.want_vir,
                            can_break, ctx.want_e_atom or ctx.want_vir)
-        return loop(ctx.x, t.i, t.j, t.r0, t.k, t.r_break, t.intact, ctx.box,
+        return loop(ctx.x, t.i, t.j, t.r0, t.column("k"), t.r_break, t.intact, ctx.box,
                     ctx.per, ctx.f, ctx.e_atom, ctx.want_e_atom, ctx.vir,
                     ctx.want_vir, broken, ctx.n_local, t.r_now, ctx.want_energy)
 
@@ -281,7 +281,7 @@ class BondRuntime(Runtime):
         Without a previous step, k/2 s^2.
         """
         t = self.table
-        k = t.k[staged]
+        k = t.column("k")[staged]
         r = t.r_now[staged]
         rp = t.r_prev[staged]
         s = r - t.r0[staged]
@@ -380,7 +380,7 @@ class BondRuntime(Runtime):
 
     def springs(self, ctx):
         t = self.table          # (the table's columns, no copies: rows = intact)
-        return [Springs("pairwise", t.i, t.j, kn=t.k, ks=0.0, kbt=0.0,
+        return [Springs("pairwise", t.i, t.j, kn=t.column("k"), ks=0.0, kbt=0.0,
                         rows=t.intact)]
 
     #: columns never written after the table is made: a state shares them (no copy)
@@ -396,7 +396,7 @@ class BondRuntime(Runtime):
         shared = self.static_columns + self.break_columns
         self._shared = True
         # (r_now is an output of the last evaluation, rewritten by the next one)
-        cols = {c: (getattr(t, c) if c in shared else self._committed_lengths(t)
+        cols = {c: (t.column(c) if c in shared else self._committed_lengths(t)
                     if c == "r_prev" else getattr(t, c).copy())
                 for c in COLUMNS + self.extra_columns if c != "r_now"}
         return {"global": self._globals(), "bond": cols}

@@ -99,7 +99,7 @@ class RotationalBondRuntime(BondRuntime):
     def _loop(self, ctx, t, broken):
         b = self.effect
         return rot_bond_loop(
-            ctx.x, ctx.q, t.i, t.j, t.r0, t.k, b.ks, b.kb, b.kt,
+            ctx.x, ctx.q, t.i, t.j, t.r0, t.column("k"), b.ks, b.kb, b.kt,
             np.asarray(b.inv_strengths), t.frame, t.intact, ctx.box, ctx.per, ctx.f,
             ctx.tq, ctx.e_atom, ctx.want_e_atom, ctx.vir, ctx.want_vir, broken,
             ctx.n_local, t.e_now, t.load, t.r_now)
@@ -141,7 +141,7 @@ class RotationalBondRuntime(BondRuntime):
         t = self.table
         b = self.effect
         ok = t.intact
-        return [Springs("pairwise", t.i[ok], t.j[ok], kn=t.k[ok], ks=b.ks,
+        return [Springs("pairwise", t.i[ok], t.j[ok], kn=t.column("k")[ok], ks=b.ks,
                         kbt=max(b.kb, b.kt), li=0.5 * t.r0[ok], lj=0.5 * t.r0[ok])]
 
 

@@ -86,7 +86,7 @@ def gather_bonds(calc, root=0):
     makes a boundary bond break on both ranks at the same step.
     """
     t = calc.bonds
-    got = _gather_rows(calc.comm, {c: getattr(t, c) for c in COLUMNS}, root)
+    got = _gather_rows(calc.comm, {c: t.column(c) for c in COLUMNS}, root)
     if got is None:
         return None
     order = np.lexsort((got["id_j"], got["id_i"]))

@@ -23,6 +23,12 @@ that recorded another value), they are stored as read-only zero-stride views of 
 commit turns them into writable arrays at the next break (:func:`filled`). They are
 records, written by the commit only: code outside assigning into them gets numpy's
 "read-only" error.
+
+A stiffness every bond of the table has (the effect's ``k``, or a saved column of one
+value) is held the same way (8 B per bond, ~46 B per particle of a 3D lattice). The
+attribute ``k`` hands it out as a writable array (made at the first access), so that
+per-bond stiffness can be written into it; the calculator reads columns through
+:meth:`BondTable.column`, which holds them as they are.
 """
 import numpy as np
 
@@ -54,6 +60,19 @@ def _break_record(values, n, unset, dtype):
     return np.array(v, dtype=dtype, order="C")
 
 
+def _uniform_column(values, n):
+    """A float column of ``n`` rows from a scalar or ``n`` values: :func:`filled`
+    when every row holds the same value (bit for bit), else a copy."""
+    v = np.asarray(values, dtype=np.float64)
+    if v.ndim == 0:
+        return filled(n, v, np.float64)
+    v = np.broadcast_to(v, (n,))
+    bits = v.view(np.int64)
+    if n and not np.any(bits != bits[0]):
+        return filled(n, v[0], np.float64)
+    return np.array(v, dtype=np.float64, order="C")
+
+
 def stored_nbytes(a):
     """Bytes an array holds (a zero-stride column: one value)."""
     return a.itemsize if a.ndim == 1 and a.strides == (0,) else a.nbytes
@@ -73,7 +92,8 @@ class BondTable:
         self.id_j = hi
         n = len(lo)
         self.r0 = np.broadcast_to(np.asarray(r0, dtype=float), (n,)).copy()
-        self.k = np.broadcast_to(np.asarray(k, dtype=float), (n,)).copy()
+        # (one value while every bond has it: the effect's stiffness; see ``k``)
+        self._k = _uniform_column(k, n)
         self.r_break = np.broadcast_to(np.asarray(r_break, dtype=float), (n,)).copy()
         self.intact = np.ones(n, dtype=np.bool_)
         # (the break records: no memory until a bond breaks, see the module doc)
@@ -220,12 +240,32 @@ class BondTable:
         rows = rows[np.argsort(self.break_step[rows], kind="stable")]
         return self.break_step[rows], self.id_i[rows], self.id_j[rows]
 
+    @property
+    def k(self):
+        """Per-bond stiffness [force / length], a writable array: a stiffness held
+        as one value (every bond of the table has it) is made an array when it is
+        handed out here, so per-bond stiffness can be written into it. The
+        calculator reads it through :meth:`column`, which does not."""
+        if self._k.strides == (0,) and len(self._k):
+            self._k = self._k.copy()
+        return self._k
+
+    @k.setter
+    def k(self, value):
+        self._k = np.asarray(value, dtype=float)
+
+    def column(self, name):
+        """Column ``name`` as it is held, for reading (``k`` may be one value held
+        as a read-only zero-stride view: 8 B per bond less, ~46 B per particle of a
+        3D lattice)."""
+        return self._k if name == "k" else getattr(self, name)
+
     def as_dict(self):
-        return {name: getattr(self, name).copy() for name in COLUMNS}
+        return {name: self.column(name).copy() for name in COLUMNS}
 
     @property
     def nbytes(self):
-        return sum(stored_nbytes(getattr(self, n)) for n in
+        return sum(stored_nbytes(self.column(n)) for n in
                    ("id_i", "id_j", "r0", "k", "r_break", "intact", "break_step",
                     "i", "j", "r_now", "r_prev", "e_released"))
 
