@@ -72,9 +72,9 @@ def _translational(n, m, contact, pairwise, sites, pairs):
         np.add.at(load, s.i, s.kn / m[s.i])
     for s in pairwise:
         # the bond, or its contact, whichever is stiffer (in place: no temporaries
-        # of the size of the bond table)
+        # of the size of the bond table; a stiffness held as one value stays one)
         kn = np.broadcast_to(np.asarray(s.kn, dtype=float), np.shape(s.i))
-        pair_load(s.i, s.j, np.ascontiguousarray(kn), k_contact,
+        pair_load(s.i, s.j, kn, k_contact,
                   no_rows if s.rows is None else s.rows, m, load)
     if contact:
         p = pairs["npairs"]

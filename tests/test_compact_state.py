@@ -228,3 +228,12 @@ def test_per_bond_stiffness_written_into_the_handed_out_column_is_used():
     atoms.get_forces()
     atoms.positions = x1
     assert np.array_equal(atoms.get_forces(), f_uniform)
+
+
+def test_an_empty_table_hands_out_a_writable_stiffness():
+    # (every process's table: an MPI rank may hold no bond)
+    t = BondTable(np.zeros(0, np.int64), np.zeros(0, np.int64), 0.0, 1.0, np.inf)
+    t.k[:] = 2.0
+    assert t.k.flags.writeable and len(t.k) == 0
+    t.k = 3.0                                # (the setter: one value per bond)
+    assert t.k.shape == (0,)

@@ -28,7 +28,10 @@ A stiffness every bond of the table has (the effect's ``k``, or a saved column o
 value) is held the same way (8 B per bond, ~46 B per particle of a 3D lattice). The
 attribute ``k`` hands it out as a writable array (made at the first access), so that
 per-bond stiffness can be written into it; the calculator reads columns through
-:meth:`BondTable.column`, which holds them as they are.
+:meth:`BondTable.column`, which holds them as they are. ``r0``, ``k`` and ``r_break``
+are static columns: a state (a checkpoint, the stability guard's snapshot) shares
+them without a copy, so write per-bond stiffness before a run (a state taken while
+``k`` was one value keeps that value).
 """
 import numpy as np
 
@@ -246,13 +249,14 @@ class BondTable:
         as one value (every bond of the table has it) is made an array when it is
         handed out here, so per-bond stiffness can be written into it. The
         calculator reads it through :meth:`column`, which does not."""
-        if self._k.strides == (0,) and len(self._k):
+        if not self._k.flags.writeable:
             self._k = self._k.copy()
         return self._k
 
     @k.setter
     def k(self, value):
-        self._k = np.asarray(value, dtype=float)
+        self._k = np.array(np.broadcast_to(np.asarray(value, dtype=float),
+                                           (len(self),)))
 
     def column(self, name):
         """Column ``name`` as it is held, for reading (``k`` may be one value held
