@@ -117,11 +117,23 @@ def test_pair_list_refuses_more_rows_than_int32_indexes():
         NeighborList(0.1).build(x, r, np.ones(3), np.zeros(3, bool))
 
 
-def _breaking_run(monkeypatch, room, steps=40):
-    """The small rock stretched by 1.3% (bonds break beyond r_cut = 1.02), at
-    thermal speeds 0.01: 347 bonds break in 40 steps, up to 58 in one (measured);
-    the bond loop's break buffer holds ``room(n)`` rows for n bonds."""
-    atoms = _rock(r_cut=1.02, speed=0.01)
+def _planar_sample():
+    """A 2D triangular lattice of 900 discs, ElasticBond breaking at r_cut 1.02,
+    thermal speeds 0.01 in the plane."""
+    atoms = lsm.lattice.triangular(30, 30)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=1.02)])
+    p = np.random.default_rng(1).normal(0.0, 0.01, (len(atoms), 3))
+    p[:, 2] = 0.0
+    atoms.set_momenta(p)
+    return atoms
+
+
+def _breaking_run(monkeypatch, room, sample=None, steps=40):
+    """``sample`` (default the small 3D rock at r_cut 1.02, thermal speeds 0.01)
+    stretched by 1.3% after its bonds are made: 347 bonds of the rock break in 40
+    steps, up to 58 in one (measured); the bond loop's break buffer holds
+    ``room(n)`` rows for n bonds."""
+    atoms = _rock(r_cut=1.02, speed=0.01) if sample is None else sample()
     atoms.get_forces()                  # (the bonds, stress-free)
     atoms.positions *= 1.013
     atoms.cell *= 1.013
@@ -134,13 +146,15 @@ def _breaking_run(monkeypatch, room, steps=40):
     return atoms, np.diff([0] + per_step)
 
 
-def test_a_cascade_beyond_the_break_buffer_breaks_the_same_bonds(monkeypatch):
+@pytest.mark.parametrize("sample", [None, _planar_sample], ids=["3d", "planar"])
+def test_a_cascade_beyond_the_break_buffer_breaks_the_same_bonds(monkeypatch, sample):
     # the break buffer holds min(n, 1024 + n / 64) rows; with more breaks in one
     # evaluation the rest are found from the recorded lengths: with a buffer of 3
-    # rows the run is the one with a buffer of every bond, bit for bit
-    ref, per_step = _breaking_run(monkeypatch, lambda n: n)
+    # rows the run is the one with a buffer of every bond, bit for bit (the 3D and
+    # the planar bond loop)
+    ref, per_step = _breaking_run(monkeypatch, lambda n: n, sample)
     assert per_step.max() > 3 and ref.calc.bonds.n_broken > 100
-    small, _ = _breaking_run(monkeypatch, lambda n: 3)
+    small, _ = _breaking_run(monkeypatch, lambda n: 3, sample)
     t, u = ref.calc.bonds, small.calc.bonds
     assert np.array_equal(t.intact, u.intact)
     assert np.array_equal(t.break_step, u.break_step)
@@ -148,6 +162,7 @@ def test_a_cascade_beyond_the_break_buffer_breaks_the_same_bonds(monkeypatch):
     assert ref.calc.energy_released == small.calc.energy_released
     assert np.array_equal(ref.positions, small.positions)
     assert np.array_equal(ref.get_momenta(), small.get_momenta())
+    assert np.array_equal(ref.get_stresses(), small.get_stresses())
 
 
 def test_the_guard_keeps_one_copy_of_the_ids():
@@ -157,33 +172,6 @@ def test_the_guard_keeps_one_copy_of_the_ids():
     good = dyn.guard.good
     assert good["ids"] is good["calc"]["particle"]["id"]
     assert np.array_equal(good["ids"], atoms.arrays["lsm_id"])
-
-
-def test_a_planar_cascade_beyond_the_break_buffer_breaks_the_same_bonds(monkeypatch):
-    # the planar bond loop (2D lattice) with a 3-row buffer against a full one
-    def run(room):
-        monkeypatch.setattr(lsm.effects.bond.BondRuntime, "break_room",
-                            lambda self, n: room(n))
-        atoms = lsm.lattice.triangular(30, 30)
-        atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0, r_cut=1.02)])
-        atoms.get_forces()
-        p = np.random.default_rng(1).normal(0.0, 0.01, (len(atoms), 3))
-        p[:, 2] = 0.0
-        atoms.set_momenta(p)
-        atoms.positions *= 1.013
-        atoms.cell *= 1.013
-        dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
-        counts = []
-        dyn.attach(lambda: counts.append(atoms.calc.bonds.n_broken), interval=1)
-        dyn.run(40)
-        return atoms, np.diff([0] + counts)
-    ref, per_step = run(lambda n: n)
-    assert per_step.max() > 3 and ref.calc.bonds.n_broken > 100
-    small, _ = run(lambda n: 3)
-    assert np.array_equal(ref.calc.bonds.break_step, small.calc.bonds.break_step)
-    assert ref.calc.energy_released == small.calc.energy_released
-    assert np.array_equal(ref.positions, small.positions)
-    assert np.array_equal(ref.get_stresses(), small.get_stresses())
 
 
 def test_a_uniform_stiffness_is_one_value_until_it_is_handed_out():
