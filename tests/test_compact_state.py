@@ -225,3 +225,58 @@ def test_an_empty_table_hands_out_a_writable_stiffness():
     assert t.k.flags.writeable and len(t.k) == 0
     t.k = 3.0                                # (the setter: one value per bond)
     assert t.k.shape == (0,)
+
+
+def _bond_vectors(atoms, t):
+    """x_j - x_i of every bond of ``t``, minimum image (an orthorhombic cell)."""
+    d = atoms.positions[t.j] - atoms.positions[t.i]
+    box = np.diag(atoms.cell.array)
+    for ax in range(3):
+        if atoms.pbc[ax]:
+            d[:, ax] -= box[ax] * np.rint(d[:, ax] / box[ax])
+    return d
+
+
+def test_a_table_that_cannot_break_pays_nothing_for_breaking():
+    # ElasticBond without r_cut: the breaking lengths (inf), the lengths of the
+    # last evaluation and the committed ones (NaN: its loop records none) are held
+    # as one value each; per-particle stresses and a state round trip keep it so
+    atoms = lsm.lattice.fcc(4, 4, 4)
+    atoms.calc = lsm.LatticeSolid([lsm.effects.ElasticBond(k=1.0)])
+    atoms.set_momenta(np.random.default_rng(3).normal(0.0, 0.002, (len(atoms), 3)))
+    dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
+    dyn.run(5)
+    t = atoms.calc.bonds
+    compact = ("r_break", "r_now", "r_prev")
+    assert all(getattr(t, c).strides == (0,) for c in compact)
+    assert np.isinf(t.r_break[0]) and np.isnan(t.r_now[0])
+    s = atoms.get_stresses()
+    assert np.isfinite(s).all() and t.r_now.strides == (0,)
+    # the state still gives the committed lengths, measured at the committed
+    # positions (not at the unrolled rows the stresses evaluated), and a load keeps
+    # them
+    state = atoms.calc.state_dict()
+    r_prev = state["effects"][0]["bond"]["r_prev"]
+    assert r_prev.strides == (8,)
+    lengths = np.linalg.norm(_bond_vectors(atoms, t), axis=1)
+    assert np.allclose(r_prev, lengths, rtol=0, atol=1e-12)
+    atoms.calc.load_state_dict(state)
+    t = atoms.calc.bonds
+    assert t.r_break.strides == (0,) and t.r_now.strides == (0,)
+    assert np.array_equal(t.r_prev, r_prev)
+    # after the next steps the loaded lengths are not held any more, and the
+    # state measures them at the new committed positions
+    dyn.run(2)
+    t = atoms.calc.bonds
+    assert all(getattr(t, c).strides == (0,) for c in compact)
+    r_prev = atoms.calc.state_dict()["effects"][0]["bond"]["r_prev"]
+    assert np.allclose(r_prev, np.linalg.norm(_bond_vectors(atoms, t), axis=1),
+                       rtol=0, atol=1e-12)
+    # a rotational bond's loop writes every length: its lengths stay per bond
+    rot = lsm.lattice.fcc(3, 3, 3)
+    lsm.lattice.add_rotation(rot)
+    rot.calc = lsm.LatticeSolid([lsm.effects.RotationalBond(kn=1.0, ks=0.4,
+                                                            kb=0.05, kt=0.05)])
+    lsm.md.RotationalVerlet(rot, timestep=0.05).run(2)
+    assert rot.calc.bonds.r_now.flags.writeable
+    assert np.isfinite(rot.calc.bonds.r_now).all()

@@ -22,7 +22,7 @@ from .base import Effect, Runtime, Springs, positive, unrolled
 from .selection import as_tags
 from ..kernels.bond_loop import (bond_kernel, bond_lengths, intact_reach,
                                  longest_unbreakable)
-from ..state.bonds import BondTable, COLUMNS
+from ..state.bonds import BondTable, COLUMNS, filled, uniform_column
 from ..state.neighbors import touching_pairs
 
 
@@ -35,9 +35,13 @@ class BondRuntime(Runtime):
     by two ranks, so counts are kept globally, never summed from tables).
     Staged (transient): ``staged`` (rows found beyond breaking), ``staged_each``
     (their released energies), ``staged_energy``/``staged_count`` (weighted local
-    sums; global after the reduction).
+    sums; global after the reduction), and ``_positions`` (the rows, box and
+    periodicity of the last evaluation, where a table that cannot break measures
+    its committed lengths: an evaluation of an unrolled copy, for the per-particle
+    stresses, or a peek must not leave its own there).
     """
-    transient = ("staged", "staged_each", "staged_energy", "staged_count")
+    transient = ("staged", "staged_each", "staged_energy", "staged_count",
+                 "_positions")
     #: extra per-bond columns a subclass keeps on the table (RotationalBond)
     extra_columns = ()
 
@@ -179,7 +183,27 @@ class BondRuntime(Runtime):
             table.r_break[:] = np.inf
         else:
             np.multiply(r0, eff.r_cut, out=table.r_break)
+        self._hold_unbreakable(table)
         return table
+
+    #: does the loop write ``r_now`` at every evaluation, also for a table that
+    #: cannot break? (RotationalBond's does; ElasticBond's records the lengths only
+    #: for the energy accounting of breaks)
+    lengths_always = False
+
+    def _hold_unbreakable(self, t):
+        """A table none of whose bonds can break pays nothing for breaking: its
+        breaking lengths (inf) and the lengths of the last evaluation (NaN, never
+        recorded by its loop) are held as one value each (no memory: 16 B per
+        bond, ~93 B per particle of a 3D lattice), and so are the committed
+        lengths while none is known (a loaded state keeps its measured ones)."""
+        if self.lengths_always or self.table_can_break(t):
+            return
+        n = len(t)
+        t.r_break = uniform_column(t.r_break, n)
+        t.r_now = filled(n, np.nan, np.float64)
+        if not np.isfinite(t.r_prev).any():
+            t.r_prev = filled(n, np.nan, np.float64)
 
     def _check_periodic(self, ctx):
         t = self.table
@@ -304,6 +328,11 @@ class BondRuntime(Runtime):
     def commit(self, step):
         t = self.table
         t.r_prev, t.r_now = t.r_now, t.r_prev
+        if (not self.lengths_always and t.r_now.flags.writeable
+                and not self.table_can_break(t)):
+            # (a loaded state's measured lengths, swapped out: the loop of a table
+            # that cannot break records none, its state measures them)
+            t.r_now = filled(len(t), np.nan, np.float64)
         self.swap_buffers(t)
         if len(self.staged) and (self._shared or not t.break_step.flags.writeable
                                  or not t.e_released.flags.writeable):
@@ -332,8 +361,10 @@ class BondRuntime(Runtime):
     def stash(self):
         out = super().stash()
         if self.table is not None:
-            out["_cols"] = {c: getattr(self.table, c).copy()
-                            for c in ("r_now",) + self.evaluated_columns}
+            # (a column held as one value is not written: kept as it is)
+            out["_cols"] = {c: v.copy() if v.flags.writeable else v
+                            for c in ("r_now",) + self.evaluated_columns
+                            for v in (getattr(self.table, c),)}
         return out
 
     #: per-bond columns the kernel writes at every evaluation (besides r_now)
@@ -346,7 +377,7 @@ class BondRuntime(Runtime):
         if cols is not None and self.table is not None:
             for c, v in cols.items():
                 cur = getattr(self.table, c)
-                if cur.shape == v.shape:
+                if cur.shape == v.shape and cur.flags.writeable:
                     cur[...] = v
 
     def pair_forces(self, ctx):
@@ -451,6 +482,7 @@ class BondRuntime(Runtime):
         # length at the last committed step (measured again at the next rebuild)
         inf = t.intact & ~np.isfinite(t.r_break) & np.isfinite(t.r_prev)
         self.inf_len = float(t.r_prev[inf].max()) if inf.any() else 0.0
+        self._hold_unbreakable(t)
 
 
 @dataclass(frozen=True)

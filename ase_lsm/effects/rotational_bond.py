@@ -91,6 +91,9 @@ class RotationalBondRuntime(BondRuntime):
             raise ValueError("this bond table has no RotationalBond reference frames; "
                              "RotationalBond tables must be made by the calculator")
 
+    #: (its loop writes every intact bond's length at every evaluation)
+    lengths_always = True
+
     def break_room(self, n):
         """Every bond: the rotational loop breaks by a strength criterion, which the
         recorded lengths cannot tell again (see :meth:`BondRuntime.break_room`)."""

@@ -63,7 +63,7 @@ def _break_record(values, n, unset, dtype):
     return np.array(v, dtype=dtype, order="C")
 
 
-def _uniform_column(values, n):
+def uniform_column(values, n):
     """A float column of ``n`` rows from a scalar or ``n`` values: :func:`filled`
     when every row holds the same value (bit for bit), else a copy."""
     v = np.asarray(values, dtype=np.float64)
@@ -96,7 +96,7 @@ class BondTable:
         n = len(lo)
         self.r0 = np.broadcast_to(np.asarray(r0, dtype=float), (n,)).copy()
         # (one value while every bond has it: the effect's stiffness; see ``k``)
-        self._k = _uniform_column(k, n)
+        self._k = uniform_column(k, n)
         self.r_break = np.broadcast_to(np.asarray(r_break, dtype=float), (n,)).copy()
         self.intact = np.ones(n, dtype=np.bool_)
         # (the break records: no memory until a bond breaks, see the module doc)
