@@ -22,8 +22,8 @@ from .base import Effect, Runtime, Springs, positive, unrolled
 from .selection import as_tags
 from ..kernels.bond_loop import (bond_kernel, bond_lengths, intact_reach,
                                  longest_unbreakable)
-from ..state.bonds import BondTable, COLUMNS, filled, uniform_column
-from ..state.neighbors import touching_pairs
+from ..state.bonds import BondTable, COLUMNS, compact, filled
+from ..state.neighbors import check_rows, touching_pairs
 
 
 class BondRuntime(Runtime):
@@ -191,16 +191,21 @@ class BondRuntime(Runtime):
     #: for the energy accounting of breaks)
     lengths_always = False
 
+    def records_no_lengths(self, t):
+        """Does the loop of table ``t`` leave ``r_now`` unwritten (a table that
+        cannot break, of a loop that records lengths for breaks only)?"""
+        return not self.lengths_always and not self.table_can_break(t)
+
     def _hold_unbreakable(self, t):
         """A table none of whose bonds can break pays nothing for breaking: its
         breaking lengths (inf) and the lengths of the last evaluation (NaN, never
         recorded by its loop) are held as one value each (no memory: 16 B per
         bond, ~93 B per particle of a 3D lattice), and so are the committed
         lengths while none is known (a loaded state keeps its measured ones)."""
-        if self.lengths_always or self.table_can_break(t):
+        if not self.records_no_lengths(t):
             return
         n = len(t)
-        t.r_break = uniform_column(t.r_break, n)
+        t.r_break = compact(t.r_break, n)
         t.r_now = filled(n, np.nan, np.float64)
         if not np.isfinite(t.r_prev).any():
             t.r_prev = filled(n, np.nan, np.float64)
@@ -224,9 +229,7 @@ class BondRuntime(Runtime):
         if broken is None or len(broken) != room:
             # (the kernel writes the rows it finds beyond breaking here: kept
             # between steps, not allocated by each)
-            if len(t) >= 2 ** 31:
-                raise ctx.error(f"{len(t):,} bonds on one process: at most 2**31 - 1 "
-                               "fit its row indices; use more MPI ranks")
+            check_rows(len(t), "bonds")
             broken = self._broken = np.empty(room, dtype=np.int32)
         e, nb, bad = self._loop(ctx, t, broken)
         if bad >= 0:
@@ -328,8 +331,7 @@ class BondRuntime(Runtime):
     def commit(self, step):
         t = self.table
         t.r_prev, t.r_now = t.r_now, t.r_prev
-        if (not self.lengths_always and t.r_now.flags.writeable
-                and not self.table_can_break(t)):
+        if t.r_now.flags.writeable and self.records_no_lengths(t):
             # (a loaded state's measured lengths, swapped out: the loop of a table
             # that cannot break records none, its state measures them)
             t.r_now = filled(len(t), np.nan, np.float64)
@@ -361,10 +363,11 @@ class BondRuntime(Runtime):
     def stash(self):
         out = super().stash()
         if self.table is not None:
+            cols = {c: getattr(self.table, c)
+                    for c in ("r_now",) + self.evaluated_columns}
             # (a column held as one value is not written: kept as it is)
             out["_cols"] = {c: v.copy() if v.flags.writeable else v
-                            for c in ("r_now",) + self.evaluated_columns
-                            for v in (getattr(self.table, c),)}
+                            for c, v in cols.items()}
         return out
 
     #: per-bond columns the kernel writes at every evaluation (besides r_now)

@@ -11,16 +11,14 @@ import numpy as np
 from .base import Runtime, Springs, unrolled
 from .selection import mask_of
 from ..kernels.law_loop import law_energy, law_stiffness, pair_law_loop
-from ..state.neighbors import PAIR_INDEX
+from ..state.neighbors import PAIR_INDEX, check_rows
 
 
 class _Pairs:
     """The pair list of an unrolled context: pair k joins rows 2k and 2k+1."""
 
     def __init__(self, p):
-        if 2 * p >= 2 ** 31:
-            raise ValueError(f"{p:,} pairs: an unrolled copy of them needs more "
-                             "rows than int32 indexes; use more MPI ranks")
+        check_rows(2 * p, "rows of an unrolled pair list")
         self.pi = np.arange(0, 2 * p, 2, dtype=PAIR_INDEX)   # (as NeighborList's)
         self.pj = self.pi + 1
         self.npairs = p

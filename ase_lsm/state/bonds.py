@@ -50,30 +50,22 @@ def filled(n, value, dtype):
     return np.broadcast_to(np.array(value, dtype=dtype), (n,))
 
 
-def _break_record(values, n, unset, dtype):
-    """A break column from saved ``values``: :func:`filled` while every row holds
-    ``unset`` (bit for bit: a -0.0 energy is kept as written), else a copy."""
+def compact(values, n, dtype=np.float64, only=None):
+    """A column of ``n`` rows from a scalar or ``n`` values: :func:`filled` when
+    every row holds the same value, compared bit for bit (a -0.0 is not 0.0), and,
+    with ``only``, when that value is ``only``; else a contiguous copy."""
     v = np.asarray(values, dtype=dtype)
-    if v.shape != (n,):
+    if v.ndim and v.size != 1 and v.shape != (n,):
         raise ValueError(f"a bond column has {v.shape} entries for {n} bonds")
-    bits = v.view(np.int64) if v.dtype == np.float64 else v
-    unset_bits = np.array(unset, dtype=dtype).view(bits.dtype)
-    if not np.any(bits != unset_bits):
-        return filled(n, unset, dtype)
-    return np.array(v, dtype=dtype, order="C")
-
-
-def uniform_column(values, n):
-    """A float column of ``n`` rows from a scalar or ``n`` values: :func:`filled`
-    when every row holds the same value (bit for bit), else a copy."""
-    v = np.asarray(values, dtype=np.float64)
-    if v.ndim == 0:
-        return filled(n, v, np.float64)
     v = np.broadcast_to(v, (n,))
-    bits = v.view(np.int64)
-    if n and not np.any(bits != bits[0]):
-        return filled(n, v[0], np.float64)
-    return np.array(v, dtype=np.float64, order="C")
+    if n:
+        bits = v.view(np.int64) if v.dtype.kind == "f" else v
+        ref = bits[0] if only is None else np.array(only, dtype=dtype).view(bits.dtype)
+        if not np.any(bits != ref):
+            return filled(n, v[0], dtype)
+    elif only is not None:
+        return filled(0, only, dtype)
+    return np.array(v, dtype=dtype, order="C")
 
 
 def stored_nbytes(a):
@@ -96,7 +88,7 @@ class BondTable:
         n = len(lo)
         self.r0 = np.broadcast_to(np.asarray(r0, dtype=float), (n,)).copy()
         # (one value while every bond has it: the effect's stiffness; see ``k``)
-        self._k = uniform_column(k, n)
+        self._k = compact(k, n)
         self.r_break = np.broadcast_to(np.asarray(r_break, dtype=float), (n,)).copy()
         self.intact = np.ones(n, dtype=np.bool_)
         # (the break records: no memory until a bond breaks, see the module doc)
@@ -118,9 +110,9 @@ class BondTable:
         t = cls(cols["id_i"], cols["id_j"], cols["r0"], cols["k"], cols["r_break"])
         n = len(t)
         t.intact[:] = cols["intact"]
-        t.break_step = _break_record(cols["break_step"], n, -1, np.int64)
+        t.break_step = compact(cols["break_step"], n, np.int64, only=-1)
         if "e_released" in cols:
-            t.e_released = _break_record(cols["e_released"], n, 0.0, np.float64)
+            t.e_released = compact(cols["e_released"], n, only=0.0)
         for c in ("r_now", "r_prev"):
             if c in cols:
                 getattr(t, c)[:] = cols[c]

@@ -28,7 +28,7 @@ from ..kernels.history import (canonical_history, remap_history,
                                touching_history)
 from ..kernels.integrate import same_values
 from . import rows as keyed
-from .neighbors import PAIR_INDEX
+from .neighbors import PAIR_INDEX, check_rows
 
 _NO_MISSING = np.zeros(0, dtype=np.bool_)     # (localize_dense: no end may be absent)
 #: room the slot columns get when they are (re)allocated: ``_ROOM`` times the slots
@@ -276,11 +276,9 @@ class ContactTable:
         m = len(rows["lo"])
         if not m:
             return
-        if self._keys is None and len(self.row_ids) + 2 * m >= 2 ** 31:
+        if self._keys is None:
             # (before anything changes: the rows of the received ends are int32)
-            raise ValueError(f"{len(self.row_ids) + 2 * m:,} contact ends on one "
-                             "process: rows index at most 2**31 - 1; use more MPI "
-                             "ranks")
+            check_rows(len(self.row_ids) + 2 * m, "contact ends")
         act = self.n_active
         top = act + 1 + m                  # (slots 1..act are the committed ones)
         if len(self.h_ft) < top:

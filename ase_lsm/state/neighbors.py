@@ -156,6 +156,14 @@ def geometry_of(atoms):
 PAIR_INDEX = np.int32
 
 
+def check_rows(n, what):
+    """Refuse ``n`` rows of ``what`` on one process if int32 (:data:`PAIR_INDEX`)
+    cannot index them (before anything is allocated or changed)."""
+    if n >= 2 ** 31:
+        raise ValueError(f"{n:,} {what} on one process: int32 rows index at most "
+                         "2**31 - 1; use more MPI ranks")
+
+
 class NeighborList:
     """Half pair list (i < j) of particles closer than R_i + R_j + skin.
 
@@ -192,9 +200,7 @@ class NeighborList:
         order of :func:`~ase_lsm.kernels.neighbors.canonical_pair_order` by these
         keys, so that contact sums do not depend on when the list was built."""
         n = len(x)
-        if n >= 2 ** 31:
-            raise ValueError(f"{n:,} particle rows on one process: a pair list "
-                             "indexes at most 2**31 - 1; use more MPI ranks")
+        check_rows(n, "particle rows of a pair list")
         rmax = float(radius.max()) if n else 0.0
         h_min = 2.0 * rmax + self.skin
         origin, h, ncell = cell_grid(x, h_min, box, per)
@@ -245,9 +251,7 @@ class NeighborList:
         before 2026-12-25 keep the list; later ones keep its positions only, and the
         list is built again: see ``LatticeSolid.state_dict``)."""
         m = len(pi)
-        if len(x_build) >= 2 ** 31:
-            raise ValueError(f"{len(x_build):,} particle rows on one process: a pair "
-                             "list indexes at most 2**31 - 1; use more MPI ranks")
+        check_rows(len(x_build), "particle rows of a pair list")
         if len(self.pi) < m:
             self._grow(int(1.25 * m) + 16)
         self.pi[:m] = pi
