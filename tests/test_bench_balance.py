@@ -58,3 +58,16 @@ def test_table_rows_give_the_mode_its_ratio_and_the_split():
     t = bb.table(rows).splitlines()
     assert len(t) == 4 and t[0].startswith("| scene | N | steps | balance")
     assert "| count | 0.650 | 0.65 | 0.41 | 32768 + 32768 | 1 |" in t[3]
+
+
+def test_gouge_scene_touches_on_its_left_half_only():
+    atoms, effects, grid = bb.build("gouge")
+    x = atoms.positions
+    r = atoms.arrays["radius"]
+    assert len(atoms) == 20000 and grid == (2, 1, 1)
+    left = x[:, 0] < 100.0
+    assert left.sum() == 10000
+    # unit grid: each left disc (0.52) overlaps its grid neighbours by 0.04, the
+    # right ones (0.45) stay 0.1 apart, and a left disc and a right one 0.03
+    assert set(r[left]) == {0.52} and set(r[~left]) == {0.45}
+    assert np.abs(x[:, :2] - np.round(x[:, :2] - 0.5) - 0.5).max() == 0.0

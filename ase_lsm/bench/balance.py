@@ -4,8 +4,8 @@
 [--steps N] [--out docs/benchmarks.md]``
 
 Each scene runs on ``--ranks`` MPI ranks with ``distribute(balance=...)`` set to
-None (equal slabs), ``"count"`` and ``"time"``, the modes alternating within a round
-(the machine is shared: compare the modes of one table):
+None (equal slabs), ``"count"``, ``"work"`` and ``"time"``, the modes alternating
+within a round (the machine is shared: compare the modes of one table):
 
 * ``half``: the 2D bonded triangular lattice of 256 x 256 (ElasticBond, LSMVerlet,
   thermal speeds 0.002, dt 0.05) in a periodic cell twice its width, cut along x:
@@ -13,21 +13,40 @@ None (equal slabs), ``"count"`` and ``"time"``, the modes alternating within a r
 * ``stream``: 9,000 polydisperse discs (radii 0.3-0.45, on a unit grid of 60 x 150,
   periodic y) streaming right at speeds 0.4-0.8 (Friction, a body force along x,
   dt 0.05), cut along x: the particles move from one slab to the other during the
-  run.
+  run;
+* ``gouge``: 20,000 discs on a unit square grid of 200 x 100 (periodic y, Friction,
+  thermal speeds 0.01, dt 0.05), cut along x: the left half (radius 0.52) touch
+  their four neighbours, the right half (radius 0.45) touch none. Equal counts are
+  unequal work: the left half's contacts cost more than its particles.
 
 The table gives the median wall time of the rounds, its ratio to equal slabs', the
 particles per rank at the end and the rebalances.
+
+``python -m ase_lsm.bench balance --costs [--cost-scenes ...]`` measures instead,
+on one process, what ``balance="work"`` weighs a particle by: per particle-step,
+the step's cost outside the pair and bond loops (a particle's own); per pair-list
+entry, the pair list's upkeep (rebuilds) and the contact loop's distance test; per
+touching contact, the loop's second pass; per intact bond, the bond loop. The
+contact loop is split by timing it twice: on the scene, and on the same particles
+with radii 2% smaller (no contact touches; the skin grows by 4% of R_max, so the
+pair list keeps its entries). The figures it printed are the constants of
+``ParallelLatticeSolid.particle_ns`` / ``pair_ns`` and the runtimes' ``touch_ns``
+/ ``bond_ns``.
 """
+import cProfile
 import json
+import pstats
+import time
 
 import numpy as np
 
 from .lammps import run_mpi_code, timed_run
 
 SCENES = {"half": "2D bonded triangular 256 x 256 in a periodic cell twice as wide",
-          "stream": "2D discs streaming across the box (Friction)"}
-STEPS = {"half": 500, "stream": 1000}
-MODES = ("none", "count", "time")
+          "stream": "2D discs streaming across the box (Friction)",
+          "gouge": "2D discs, one half touching, one half not (Friction)"}
+STEPS = {"half": 500, "stream": 1000, "gouge": 300}
+MODES = ("none", "count", "work", "time")
 WARMUP = 20
 
 
@@ -44,6 +63,8 @@ def build(scene):
         p[:, 2] = 0.0
         a.set_momenta(p)
         return a, [lsm.effects.ElasticBond(k=1.0, r_cut=1.05)], (2, 1, 1)
+    if scene == "gouge":
+        return gouge(rng)
     gx, gy = np.meshgrid(np.arange(60.0), np.arange(150.0), indexing="ij")
     x = np.zeros((gx.size, 3))
     x[:, 0] = gx.ravel() + rng.uniform(-0.05, 0.05, gx.size)
@@ -58,6 +79,23 @@ def build(scene):
     a.set_momenta(p)
     return a, [lsm.effects.Friction(k_n=1.0, k_s=0.4, mu_s=0.5, mu_d=0.4),
                lsm.effects.Gravity(g=(0.002, 0.0, 0.0))], (2, 1, 1)
+
+
+def gouge(rng, nx=200, ny=100):
+    """The ``gouge`` scene: (atoms, effects, grid)."""
+    import ase_lsm as lsm
+    gx, gy = np.meshgrid(np.arange(nx, dtype=float), np.arange(ny, dtype=float),
+                         indexing="ij")
+    x = np.zeros((gx.size, 3))
+    x[:, 0] = gx.ravel() + 0.5
+    x[:, 1] = gy.ravel() + 0.5
+    r = np.where(x[:, 0] < 0.5 * nx, 0.52, 0.45)
+    a = lsm.lattice.make_particles(x, r, 1.0, cell=(float(nx), float(ny), 1.0),
+                                   pbc=(False, True, False), dim=2)
+    p = rng.normal(0.0, 0.01, (len(a), 3))
+    p[:, 2] = 0.0
+    a.set_momenta(p)
+    return a, [lsm.effects.Friction(k_n=1.0, k_s=0.4, mu_s=0.5, mu_d=0.4)], (2, 1, 1)
 
 
 def _worker(scene, steps, mode):
@@ -85,6 +123,115 @@ def run_job(scene, steps, mode, ranks, timeout=1800):
                         f"the balance bench on {scene} ({mode})", timeout)
 
 
+COST_SCENES = ("granular", "rotating", "hertz", "poly2d", "poly2d_rot", "tri2d",
+               "fcc3d", "bpm_rot")
+
+
+def _profiled(fn):
+    """(wall seconds, cProfile stats) of ``fn()``."""
+    pr = cProfile.Profile()
+    t0 = time.perf_counter()
+    pr.enable()
+    fn()
+    pr.disable()
+    return time.perf_counter() - t0, pstats.Stats(pr).stats
+
+
+def _seconds(stats, path_end, name, cumulative=False):
+    """Time in the functions ``name`` of the files ending in ``path_end``."""
+    return sum(v[3 if cumulative else 2] for k, v in stats.items()
+               if k[0].endswith(path_end) and k[2] == name)
+
+
+def _contacts(calc):
+    return sum(rt.table.n_active for rt in calc.runtimes
+               if hasattr(getattr(rt, "table", None), "n_active"))
+
+
+def measure_costs(scene, steps=100):
+    """Nanoseconds per particle-step, per pair-list entry, per touching contact and
+    per intact bond of ``bench lammps``' scene ``scene`` (one process)."""
+    import ase_lsm as lsm
+    from . import lammps as bl
+    drivers = {"lsm": lsm.md.LSMVerlet, "rot": lsm.md.RotationalVerlet}
+    atoms, dt, kind = bl.build(scene)
+    calc = atoms.calc
+    dyn = drivers[kind](atoms, timestep=dt)
+    dyn.run(bl.WARMUP)
+    wall, st = _profiled(lambda: dyn.run(steps))
+    loop = _seconds(st, "law_loop.py", "loop")
+    bonds = (_seconds(st, "bond_loop.py", "loop")
+             + _seconds(st, "bond_loop.py", "rot_bond_loop"))
+    upkeep = _seconds(st, "calculator.py", "_pair_list", cumulative=True)
+    n = len(atoms)
+    out = {"scene": scene, "n": n, "P": 0, "C": 0, "B": 0}
+    per = 1e9 / steps
+    out["particle_ns"] = (wall - loop - bonds - upkeep) * per / n
+    nl = calc.nlist
+    if nl is not None:
+        out["P"] = P = int(nl.npairs)
+        out["upkeep_ns"] = upkeep * per / P
+    if calc.bonds is not None and len(calc.bonds):
+        out["B"] = B = int(np.count_nonzero(calc.bonds.intact))
+        out["bond_ns"] = bonds * per / B
+    if loop and scene in bl.GRAINS:
+        # the same particles with radii 2% smaller and a skin 4% of R_max wider:
+        # the pair list keeps its entries, no contact touches
+        out["C"] = C = _contacts(calc)
+        a2 = atoms.copy()
+        a2.arrays["radius"] = a2.arrays["radius"] * 0.98
+        a2.set_momenta(atoms.get_momenta())
+        r_max = float(atoms.arrays["radius"].max())
+        a2.calc = c2 = lsm.LatticeSolid(list(calc.scene.effects),
+                                        skin=bl.SKIN + 0.04 * r_max)
+        d2 = drivers[kind](a2, timestep=dt)
+        d2.run(2)
+        _, st2 = _profiled(lambda: d2.run(10))
+        P2, C2 = int(c2.nlist.npairs), _contacts(c2)
+        t1, t2 = loop / steps, _seconds(st2, "law_loop.py", "loop") / 10
+        # t = a P + b C at both: solve for a (per entry) and b (per contact)
+        a, b = np.linalg.solve([[P, C], [P2, C2]], [t1, t2])
+        out.update(loop_pair_ns=a * 1e9, touch_ns=b * 1e9, C_smaller=C2)
+    return out
+
+
+def costs_table(rows):
+    def f(r, k):
+        return f"{r[k]:.1f}" if k in r else "-"
+    out = ["| scene | N | pair-list entries | touching | intact bonds | particle [ns] "
+           "| entry: upkeep [ns] | entry: loop [ns] | touching contact [ns] | "
+           "bond [ns] |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {r['scene']} | {r['n']} | {r['P']} | {r['C']} | {r['B']} | "
+                   f"{f(r, 'particle_ns')} | {f(r, 'upkeep_ns')} | "
+                   f"{f(r, 'loop_pair_ns')} | {f(r, 'touch_ns')} | {f(r, 'bond_ns')} |")
+    return "\n".join(out)
+
+
+def run_costs(args):
+    rows = []
+    for scene in args.cost_scenes:
+        rows.append(measure_costs(scene))
+        print({k: round(v, 2) if isinstance(v, float) else v
+               for k, v in rows[-1].items()}, flush=True)
+    tab = costs_table(rows)
+    print()
+    print(tab)
+    if args.out:
+        from .report import machine_line, write_section
+        text = ("## What a particle weighs under balance=\"work\"\n\n"
+                + machine_line("python -m ase_lsm.bench balance --costs")
+                + " One process; per particle-step: the step outside the pair and "
+                "bond loops; per pair-list entry: the list's upkeep and the contact "
+                "loop's distance test; per touching contact: the loop's second pass "
+                "(the loop timed again with radii 2% smaller, where nothing touches); "
+                "per intact bond: the bond loop (`ase_lsm/bench/balance.py`).\n\n"
+                + tab)
+        write_section(args.out, "balance-costs", text)
+        print(f"wrote section 'balance-costs' of {args.out}")
+    return 0
+
+
 def table(rows):
     out = ["| scene | N | steps | balance | wall [s] (median) | rounds [s] | "
            "/ equal slabs | particles per rank (end) | rebalances |",
@@ -98,6 +245,8 @@ def table(rows):
 
 
 def run(args):
+    if args.costs:
+        return run_costs(args)
     rows = []
     for scene in args.scenes:
         steps = args.steps or STEPS[scene]
@@ -125,7 +274,7 @@ def run(args):
                f"{args.rounds}" + (f" --steps {args.steps}" if args.steps else ""))
         text = ("## Load balancing\n\n" + machine_line(cmd)
                 + f" {args.ranks} MPI ranks; `distribute(balance=...)` None (equal "
-                "slabs), 'count', 'time', alternating within each round "
+                "slabs), 'count', 'work', 'time', alternating within each round "
                 "(`ase_lsm/bench/balance.py`). Trajectories are the same in every "
                 "mode (tests/parallel/balance_mpi.py).\n\n" + tab)
         write_section(args.out, f"balance-{args.ranks}ranks", text)
@@ -141,7 +290,13 @@ def add_parser(sub):
     p.add_argument("--steps", type=int, default=None,
                    help="steps per job (default: " + ", ".join(
                        f"{k} {v}" for k, v in STEPS.items()) + ")")
+    p.add_argument("--costs", action="store_true",
+                   help="measure what balance='work' weighs a particle by (one "
+                   "process) instead")
+    p.add_argument("--cost-scenes", nargs="+", default=list(COST_SCENES),
+                   help="bench lammps' scenes for --costs (default: "
+                   + " ".join(COST_SCENES) + ")")
     p.add_argument("--out", default=None,
                    help="write the table into this markdown file's "
-                   "'balance-<N>ranks' section")
+                   "'balance-<N>ranks' section ('balance-costs' with --costs)")
     p.set_defaults(func=run)

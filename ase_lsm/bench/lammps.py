@@ -487,8 +487,9 @@ def balance_fix(balance, dim, ranks=2):
     t = BALANCE_THRESHOLD
     t = 2.0 * t / (1.0 + t) if ranks == 2 else t
     dims = "xy" if dim == 2 else "xyz"
+    weight = {"time": " weight time 1.0", "work": " weight neigh 1.0"}
     return [f"fix bal all balance {BALANCE_EVERY} {t:.6g} shift {dims} 10 {t:.6g}"
-            + (" weight time 1.0" if balance == "time" else "")]
+            + weight.get(balance, "")]
 
 
 def lammps_input(scene, data, steps, dt, balance=None, ranks=2):
@@ -627,7 +628,7 @@ def run_mpi_code(code, ranks, tag, what, timeout=3600):
 
 
 def run_ase_lsm_mpi(scene, steps, ranks, size=None, speed=None, timeout=3600,
-                    balance="count"):
+                    balance="work"):
     """Particle-steps per second of ase_lsm on ``ranks`` MPI ranks (spatial
     decomposition, ``ase_lsm.parallel.distribute``), timed like :func:`run_ase_lsm`
     (:data:`WARMUP` warm-up steps; barriers around the timed steps)."""
@@ -647,7 +648,7 @@ def timed_run(dyn, steps, comm, warmup=WARMUP):
     return time.perf_counter() - t0
 
 
-def _mpi_worker(scene, steps, size=None, speed=None, balance="count"):
+def _mpi_worker(scene, steps, size=None, speed=None, balance="work"):
     """One rank of :func:`run_ase_lsm_mpi`: every rank builds the scene, keeps its
     part and runs it; rank 0 prints the figures."""
     import json
@@ -733,7 +734,7 @@ def run(args):
     rows = []
     ranks = getattr(args, "ranks", 1)
     rounds = max(1, getattr(args, "rounds", 1))
-    balance = getattr(args, "balance", "count")
+    balance = getattr(args, "balance", "work")
     balance = None if balance == "none" else balance
     on = f", {ranks} ranks" if ranks > 1 else ""
     for scene in args.scenes:
@@ -825,10 +826,12 @@ def add_parser(sub):
     p.add_argument("--ranks", type=int, default=1,
                    help="run both codes on this many MPI ranks (mpiexec; ase_lsm "
                    "with LSMVerlet/RotationalVerlet only)")
-    p.add_argument("--balance", default="count", choices=["count", "time", "none"],
+    p.add_argument("--balance", default="work",
+                   choices=["count", "work", "time", "none"],
                    help="with --ranks: load balancing in both codes (ase_lsm's "
-                   "distribute(balance=...), LAMMPS' fix balance shift; 'time' "
-                   "weights by measured time). Default 'count'")
+                   "distribute(balance=...), LAMMPS' fix balance shift; 'work' "
+                   "weights by interactions (LAMMPS: weight neigh), 'time' by "
+                   "measured time). Default 'work'")
     p.add_argument("--out", default=None,
                    help="write the table into this markdown file's 'lammps' section "
                    "('lammps-<N>ranks' with --ranks N)")

@@ -42,7 +42,7 @@ def problem(cells, ranks):
 
 
 def one_round(scene, ranks, steps, speed, with_lammps, cells=None, timeout=3600,
-              balance="count"):
+              balance="work"):
     """{code: (serial figures, parallel figures)} of one round (``cells``: one
     rank's problem, default :data:`PER_RANK`; ``timeout``: seconds per MPI job;
     ``balance``: load balancing in both codes, see ``bench lammps --balance``)."""
@@ -133,7 +133,7 @@ def table(rows, ranks):
 def run(args):
     version = announce()
     rows = []
-    balance = getattr(args, "balance", "count")
+    balance = getattr(args, "balance", "work")
     balance = None if balance == "none" else balance
     for scene in args.scenes:
         steps = args.steps or STEPS[scene]
@@ -186,9 +186,10 @@ def add_parser(sub):
     p.add_argument("--steps", type=int, default=None,
                    help="steps per job (default: " + ", ".join(
                        f"{k} {v}" for k, v in STEPS.items()) + ")")
-    p.add_argument("--balance", default="count", choices=["count", "time", "none"],
+    p.add_argument("--balance", default="work",
+                   choices=["work", "count", "time", "none"],
                    help="load balancing in both codes on the ranks (see bench lammps "
-                   "--balance; default 'count')")
+                   "--balance; default 'work')")
     p.add_argument("--no-host", dest="host", action="store_false",
                    help="skip the host ceiling (the serial jobs run as independent "
                    "copies at once)")

@@ -76,6 +76,13 @@ Runtime hooks (all optional except ``evaluate`` for force effects)
     per-interaction forces (on row i, from row j; -f on j), for per-particle
     stresses: the bond and pair runtimes evaluate their own kernel on an "unrolled"
     copy with two rows per interaction (same arithmetic), nothing is staged.
+``add_work(w, n_local)``
+    MPI load balancing by work (``distribute(balance="work")``): add this effect's
+    cost of a step to ``w``, the weights of the first ``n_local`` rows, in
+    nanoseconds of the reference machine (``ase_lsm.bench balance --costs``
+    measures them); an interaction's cost is split between its two ends
+    (:func:`add_ends`). Default: nothing (a cost that every particle has is in the
+    particle's own weight).
 ``transient``
     names of attributes holding the last evaluation's outputs and staged proposals;
     :meth:`Runtime.stash` / :meth:`Runtime.unstash` copy them for an evaluation that
@@ -246,6 +253,9 @@ class Runtime:
     def pair_forces(self, ctx):
         return None
 
+    def add_work(self, w, n_local):
+        pass
+
     def inputs_changed(self):
         return False
 
@@ -290,6 +300,15 @@ class Runtime:
                 cur[...] = v        # in place: buffers may be shared views
             else:
                 setattr(self, k, v)
+
+
+def add_ends(w, i, j, cost):
+    """Add ``cost / 2`` to ``w`` at each end row of the interactions ``(i, j)`` that
+    is one of ``w``'s rows (under MPI the first ``len(w)`` rows are the local ones:
+    a ghost end's half is counted by its owner)."""
+    n = len(w)
+    for ends in (i, j):
+        w += (0.5 * cost) * np.bincount(ends[ends < n], minlength=n)
 
 
 def _copy(v):

@@ -18,7 +18,7 @@ from typing import ClassVar, Optional
 
 import numpy as np
 
-from .base import Effect, Runtime, Springs, positive, unrolled
+from .base import Effect, Runtime, Springs, add_ends, positive, unrolled
 from .selection import as_tags
 from ..kernels.bond_loop import (bond_kernel, bond_lengths, intact_reach,
                                  longest_unbreakable)
@@ -44,6 +44,9 @@ class BondRuntime(Runtime):
                  "_positions")
     #: extra per-bond columns a subclass keeps on the table (RotationalBond)
     extra_columns = ()
+    #: cost of an intact bond in a step (balance="work"), nanoseconds of the
+    #: reference machine (``bench balance --costs``: 4-5 ns)
+    bond_ns = 4.5
 
     def __init__(self, effect):
         super().__init__(effect)
@@ -85,6 +88,13 @@ class BondRuntime(Runtime):
         else:
             self.check_table()
         self._check_periodic(ctx)
+
+    def add_work(self, w, n_local):
+        t = self.table
+        if t is None or not len(t):
+            return
+        on = np.flatnonzero(t.intact)
+        add_ends(w, t.i[on], t.j[on], self.bond_ns)
 
     def made_table(self, ctx):
         """Hook: a new table was made from the rows of ``ctx`` (frames, ...)."""

@@ -13,7 +13,7 @@ from typing import ClassVar, Optional
 
 import numpy as np
 
-from .base import Effect, number, positive
+from .base import Effect, add_ends, number, positive
 from .pair import PairRuntime
 from .selection import as_tags
 from ..kernels.contact_loop import friction_loop, rot_friction_loop
@@ -29,11 +29,28 @@ class FrictionRuntime(PairRuntime):
     global id pair, and the
     global ``energy_dissipated`` (slip work and the springs of lost contacts)."""
 
+    #: cost of a touching contact in a step beyond its pair-list entry's
+    #: (balance="work"), nanoseconds of the reference machine: the contact loop's
+    #: second pass, without and with rotation (``bench balance --costs``: 36-42 and
+    #: 53-57 ns)
+    touch_ns = 38.0
+    rot_touch_ns = 54.0
+
     def __init__(self, effect):
         super().__init__(effect)
         self.table = ContactTable()
         self._todo = None
         self._dq = None
+
+    def add_work(self, w, n_local):
+        # the contacts touching at the committed step, on the rows the table is
+        # attached to (the pair list's, until its next rebuild)
+        c = self.table
+        if len(c.rows) != len(c.slot):
+            return          # (installed, not yet attached: no rows to count)
+        on = np.flatnonzero(c.slot)
+        cost = self.rot_touch_ns if self.effect.rotational else self.touch_ns
+        add_ends(w, c.rows[on, 0], c.rows[on, 1], cost)
 
     @property
     def energy_dissipated(self):

@@ -48,6 +48,8 @@ class HertzMindlinRuntime(FrictionRuntime):
     kernel is the frictional loop with the Hertz-Mindlin law
     (``kernels.law_loop.hertz_mindlin_law``)."""
 
+    touch_ns = 42.0          # (bench balance --costs: 43 ns; rotating: Friction's)
+
     def __init__(self, effect):
         super().__init__(effect)
         self.p = np.array([effect.e_star, effect.g_star])

@@ -256,7 +256,7 @@ class Restart:
         return dyn
 
 
-def read_checkpoint(path, comm=None, balance="count"):
+def read_checkpoint(path, comm=None, balance="work"):
     """Rebuild the Atoms and a calculator in the checkpointed state.
 
     Parameters
@@ -267,7 +267,7 @@ def read_checkpoint(path, comm=None, balance="count"):
         the file): every rank reads the file, the system is distributed with
         :func:`ase_lsm.parallel.distribute` and each rank keeps the bonds of its
         particles. Collective.
-    balance : "count" (default), "time" or None
+    balance : "work" (default), "count", "time" or None
         Under MPI: ``distribute``'s load balancing for the resumed run (the
         trajectory is the same in every mode).
 
@@ -298,7 +298,7 @@ def _dynamics_class(name):
         return None
 
 
-def _read_state(f, path, comm=None, balance="count"):
+def _read_state(f, path, comm=None, balance="work"):
     if f["parameters/ase_lsm"].attrs.get("kind") != "checkpoint" or GROUP not in f:
         raise LSMFileError(path, "an ase_lsm trajectory, not a checkpoint (no "
                            f"/{GROUP}); write one with write_checkpoint")

@@ -114,7 +114,7 @@ class ParallelAtoms(Atoms):
         super().set_constraint(constraint)
 
 
-def distribute(atoms, comm=None, grid=None, root=None, balance="count"):
+def distribute(atoms, comm=None, grid=None, root=None, balance="work"):
     """Keep this rank's part of ``atoms`` (collective; one rank: keep everything).
 
     Parameters
@@ -129,7 +129,7 @@ def distribute(atoms, comm=None, grid=None, root=None, balance="count"):
         shape (z never cut in 2D). Anything else raises TypeError / ValueError naming
         the value.
     root : int or None
-    balance : "count" (default), "time" or None
+    balance : "work" (default), "count", "time" or None
         Load balancing by moving the slab bounds (LAMMPS' ``balance shift`` and
         ``fix balance ... shift``), never the grid. ``"count"``: the particles are
         distributed by equal slabs; the first evaluation moves the cuts to the
@@ -138,9 +138,18 @@ def distribute(atoms, comm=None, grid=None, root=None, balance="count"):
         when the most loaded rank holds more than ``BALANCE_THRESHOLD`` times the
         least loaded one's particles, at most every ``BALANCE_EVERY`` evaluations,
         that evaluation rebuilds with moved cuts.
-        ``"time"``: the same, with each rank's particles weighted by its measured
-        busy time per particle (wall time minus the time blocked in MPI): for cores
-        of unequal speed. None: equal slabs, never moved (as
+        ``"work"``: the same, with each particle weighted by its cost of a step:
+        its own, and half of each interaction it takes part in (pair-list entries,
+        touching contacts, intact bonds; each effect's cost in nanoseconds of a
+        reference machine, ``bench balance --costs``). Starts as ``"count"``, checked
+        first at the ``WORK_FIRST_CHECK``-th evaluation (the contacts of the run are
+        then known), then every ``BALANCE_EVERY``. Deterministic: the weights follow
+        from the state, not from timings. On a lattice it gives ``"count"``'s cuts; where
+        some regions touch and others do not (a gouge, a settled pile under a gas)
+        it puts fewer particles on the rank with the contacts.
+        ``"time"``: the same as ``"count"``, with each rank's particles weighted by its
+        measured busy time per particle (wall time minus the time blocked in MPI):
+        for cores of unequal speed. None: equal slabs, never moved (as
         ESyS-Particle). Forces and trajectories are the same in every case, bit for
         bit (by global id): the decomposition only changes who computes what.
 

@@ -70,6 +70,7 @@ import zlib
 import numpy as np
 
 from ..calculator import LatticeSolid, LSMError, _STEP_CHANGES
+from ..effects.base import add_ends
 from ..errors import HaltRequested
 from ..kernels.domain import take_rows
 from ..kernels.integrate import NO_REFERENCE
@@ -80,7 +81,7 @@ from ..state import rows as keyed
 from ..stability import gershgorin_load
 from .comm import WAITED, allreduce, broadcast, reduce_to_root, world
 from .decomposition import (BALANCE_BINS, BALANCE_EVERY, BALANCE_THRESHOLD,
-                            balance_min_width, balanced_cuts)
+                            WORK_FIRST_CHECK, balance_min_width, balanced_cuts)
 from .exchange import Exchanger, layout_of
 
 # the committed reference orientation of a migrating particle (RotationalFriction
@@ -521,14 +522,45 @@ class ParallelLatticeSolid(LatticeSolid):
         self._start_window()
 
     # ----------------------------------------------------------- load balancing
+    #: balance="work": a particle's own cost of a step (integration, body forces,
+    #: walls, records), without and with rotation, and a pair-list entry's (the
+    #: contact loop's distance test and the list's upkeep at rebuilds), nanoseconds
+    #: of the reference machine (``bench balance --costs``, docs/benchmarks.md:
+    #: 17-22 ns in the grain scenes, 7-12 in the lattices; 41-46 rotating; 6-10 +
+    #: 8-11 ns per entry)
+    particle_ns = 20.0
+    rot_particle_ns = 45.0
+    pair_ns = 16.0
+
+    def _work(self):
+        """The local rows' weights for balance="work": each particle's cost of a
+        step, with half of each interaction's it takes part in (pair-list entries,
+        and what each runtime adds: touching contacts, intact bonds), nanoseconds of
+        the reference machine. From the last evaluation's pair list and the
+        committed state."""
+        n = self.n_local
+        w = np.full(n, self.rot_particle_ns if self.scene.rotational
+                    else self.particle_ns)
+        nl = self.nlist
+        if nl is not None and nl.x_build is not None:
+            m = nl.npairs
+            add_ends(w, nl.pi[:m], nl.pj[:m], self.pair_ns)
+        for rt in self.runtimes:
+            rt.add_work(w, n)
+        return w
+
     def _load(self, atoms):
         """This rank's load for the balancing decision (0 without balancing): its
-        particle count, or its busy seconds since the last rebalance."""
+        particle count, its work (only at an evaluation that checks the balance:
+        0 at the others), or its busy seconds since the last rebalance."""
         mode = getattr(self.domain, "balance", None)
-        if mode is None or self._bal_t0 is None:
+        if mode is None or self._bal_t0 is None or not self.domain.neighbours:
             return 0.0
         if mode == "count":
             return float(len(atoms))
+        if mode == "work":
+            checks = self._bal_evals + 1 >= self._bal_every and not self._peeking
+            return float(self._work().sum()) if checks else 0.0
         return self._busy()
 
     def _busy(self):
@@ -547,11 +579,18 @@ class ParallelLatticeSolid(LatticeSolid):
         """Rebalance at this evaluation? The same answer on every rank (the loads'
         max and min come from the flags reduction; the counter advances in step)."""
         self._bal_evals += 1
-        if (getattr(self.domain, "balance", None) is None or self._peeking
-                or self._bal_t0 is None or not self.domain.neighbours):
+        mode = getattr(self.domain, "balance", None)
+        if (mode is None or self._peeking or self._bal_t0 is None
+                or not self.domain.neighbours):
             return False
-        return (self._bal_evals >= self._bal_every and lmax > 0.0
-                and lmax > BALANCE_THRESHOLD * lmin)
+        if self._bal_evals < self._bal_every:
+            return False
+        if mode == "work" and not lmax > BALANCE_THRESHOLD * lmin:
+            # (the work is summed only at a check: the next is BALANCE_EVERY
+            # evaluations on)
+            self._bal_evals = 0
+            self._bal_every = BALANCE_EVERY
+        return lmax > 0.0 and lmax > BALANCE_THRESHOLD * lmin
 
     def _rebalance(self, atoms, mode=None, halo=None):
         """Move the slab bounds to the weighted quantiles of the particles
@@ -570,7 +609,10 @@ class ParallelLatticeSolid(LatticeSolid):
         a = atoms.arrays
         x = a["positions"]
         n = len(x)
-        w = 1.0 if mode == "count" else self._busy() / max(n, 1)
+        if mode == "work":
+            w = self._work()
+        else:
+            w = 1.0 if mode == "count" else self._busy() / max(n, 1)
         axes = [d for d in range(3) if dom.grid[d] > 1]
         # the histograms' ranges: [0, L) on a periodic axis, the particles' present
         # extent on an open one (they may have left the box of the distribution)
@@ -586,9 +628,11 @@ class ParallelLatticeSolid(LatticeSolid):
         local = np.zeros(len(axes) * BALANCE_BINS)
         for j, d in enumerate(axes):
             lo, hi = ranges[d] or (dom.cuts[d][0], dom.cuts[d][-1])
-            h, _ = np.histogram(np.clip(coords[d], lo, hi),
-                                bins=BALANCE_BINS, range=(lo, hi))
-            local[j * BALANCE_BINS:(j + 1) * BALANCE_BINS] = h * w
+            h, _ = np.histogram(np.clip(coords[d], lo, hi), bins=BALANCE_BINS,
+                                range=(lo, hi),
+                                weights=w if mode == "work" else None)
+            local[j * BALANCE_BINS:(j + 1) * BALANCE_BINS] = \
+                h if mode == "work" else h * w
         total = reduce_to_root(self.comm, local)
         cuts = None
         if total is not None:
@@ -636,7 +680,9 @@ class ParallelLatticeSolid(LatticeSolid):
             if not self._rebalance(atoms, mode="count", halo=halo):
                 break
             self._migrate(atoms)
-        self._bal_every = BALANCE_EVERY
+        # (by work: the first check once the pair list and the contacts of the
+        # first steps are known, not BALANCE_EVERY evaluations on)
+        self._bal_every = WORK_FIRST_CHECK if dom.balance == "work" else BALANCE_EVERY
 
     def _log_cuts(self, step=None):
         """Record the cuts in effect from ``step`` on (the first preparation: its

@@ -27,13 +27,16 @@ from ..effects.selection import integer
 from ..kernels.domain import owner_ranks, owner_ranks_cut
 
 #: load-balancing modes of ``distribute(balance=...)``
-BALANCE_MODES = ("count", "time", None)
+BALANCE_MODES = ("work", "count", "time", None)
 #: bins of the particle histograms the cuts are placed on, per cut axis
 BALANCE_BINS = 1024
 #: rebalance when the most loaded rank carries more than this times the least
 BALANCE_THRESHOLD = 1.05
 #: evaluations between two rebalances (at least)
 BALANCE_EVERY = 50
+#: balance="work": the evaluation of the first check after the start (its pair list
+#: and contacts are then those of the run)
+WORK_FIRST_CHECK = 5
 
 
 def balance_min_width(r_max, halo=0.0):

@@ -19,7 +19,11 @@ bonds' state must equal the serial run's bit for bit, by global id:
 * ``strip``: bonds longer than 6 R_max in a narrow strip: the balanced slabs stay
   wider than the ghost halo;
 * a bond that broke before a ``BreakEventLog`` was made, on a rank its particles
-  then leave, is not logged (as serially).
+  then leave, is not logged (as serially);
+* ``gouge``: discs on a square grid, the left half touching their neighbours, the
+  right half not (``bench balance``'s scene, 40 x 20), under ``"work"`` and
+  ``"count"``: equal counts are unequal work, and ``"work"`` gives the touching
+  side fewer particles.
 
 On 3 ranks (``grid=(3, 1, 1)``) only the two streams run, 300 steps each.
 """
@@ -199,6 +203,26 @@ n_par = broken_log(True)
 if comm.Get_rank() == 0:
     assert n_serial[1] > 0 and n_serial == (0, n_serial[1]), n_serial
     assert n_par == n_serial, (n_par, n_serial)
+
+# gouge: the same trajectory under "work" and "count" balancing, different cuts
+def gouge_run(mode):
+    from ase_lsm.bench.balance import gouge
+    a, effects, grid = gouge(np.random.default_rng(5), nx=40, ny=20)
+    if mode is not None:
+        a = distribute(a, grid=grid, balance=mode)
+    a.calc = lsm.LatticeSolid(effects)
+    lsm.md.LSMVerlet(a, timestep=0.05).run(60)
+    return a
+
+
+s = gouge_run(None)
+for mode in ("work", "count"):
+    a = gouge_run(mode)
+    info = comm.allgather((same_as(a, s), len(a), int(a.calc.nrebalances)))
+    if comm.Get_rank() == 0:
+        assert all(x[0] for x in info), f"gouge ({mode}): differs from serial"
+        out[f"gouge_{mode}"] = {"counts": [x[1] for x in info],
+                                "rebalances": info[0][2]}
 
 if comm.Get_rank() == 0:
     # the slow rank ends with fewer particles; the streams' cuts followed the flow

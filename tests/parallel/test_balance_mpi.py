@@ -19,6 +19,16 @@ def test_moving_cuts_keep_two_ranks_equal_to_serial_and_restore_with_the_state()
     n0, n1 = got["slow_rank"]["counts"]
     assert n0 + n1 == 1000 and n0 < 0.85 * n1             # the slow rank got fewer
     assert got["restore"]["rebalances_after_snapshot"] >= 1
+    # gouge, 800 discs in 40 columns of 20 (touching left half: 4 contacts and 4
+    # pair-list entries each; right half: 4 entries, no contact): "count" splits
+    # them evenly, "work" at equal work, which the model's costs
+    # (ParallelLatticeSolid.particle_ns 20, pair_ns 16, FrictionRuntime.touch_ns 38)
+    # put at 20 + 4 x 16 / 2 + 4 x 38 / 2 = 128 ns per touching disc against 52:
+    # half the work, (20 x 128 + 20 x 52) / 2 = 1800, is 14.1 columns, 281 discs
+    assert got["gouge_count"]["counts"] == [400, 400], got
+    n0, n1 = got["gouge_work"]["counts"]
+    assert n0 + n1 == 800 and 260 <= n0 <= 300, got
+    assert got["gouge_work"]["rebalances"] >= 1
 
 
 @pytest.mark.mpi

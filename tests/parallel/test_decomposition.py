@@ -155,7 +155,7 @@ def test_periodic_cuts_keep_every_slab_at_w_min():
 
 def test_distribute_refuses_an_unknown_balance_mode_and_keeps_equal_slabs_without():
     a = lsm.lattice.triangular(8, 8)
-    with pytest.raises(ValueError, match=r"balance='fast'; use one of 'count', 'time'"):
+    with pytest.raises(ValueError, match=r"balance='fast'; use one of 'work', 'count', 'time', None"):
         lsm.parallel.distribute(a, balance="fast")
     p = lsm.parallel.distribute(a, balance=None)
     assert p.domain.uniform and p.domain.balance is None and len(p) == len(a)
