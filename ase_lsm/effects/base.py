@@ -104,6 +104,7 @@ import numbers
 
 import numpy as np
 
+from ..kernels.domain import add_end_costs
 
 def positive(name, value, allow_inf=False):
     """Validate a positive parameter and return it as float."""
@@ -302,13 +303,17 @@ class Runtime:
                 setattr(self, k, v)
 
 
-def add_ends(w, i, j, cost):
-    """Add ``cost / 2`` to ``w`` at each end row of the interactions ``(i, j)`` that
-    is one of ``w``'s rows (under MPI the first ``len(w)`` rows are the local ones:
-    a ghost end's half is counted by its owner)."""
-    n = len(w)
-    for ends in (i, j):
-        w += (0.5 * cost) * np.bincount(ends[ends < n], minlength=n)
+def add_ends(w, i, j, cost, on=None):
+    """Add ``cost / 2`` to ``w`` at each end row of the interactions ``(i, j)`` (those
+    with ``on`` nonzero, if given) that is one of ``w``'s rows (under MPI the first
+    ``len(w)`` rows are the local ones: a ghost end's half is counted by its
+    owner)."""
+    m = len(i)
+    on = _ALL if on is None else on[:m]
+    add_end_costs(w, i, j, on, m, 0.5 * cost)
+
+
+_ALL = np.zeros(0, dtype=np.bool_)
 
 
 def _copy(v):

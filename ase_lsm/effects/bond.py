@@ -93,8 +93,7 @@ class BondRuntime(Runtime):
         t = self.table
         if t is None or not len(t):
             return
-        on = np.flatnonzero(t.intact)
-        add_ends(w, t.i[on], t.j[on], self.bond_ns)
+        add_ends(w, t.i, t.j, self.bond_ns, on=t.intact)
 
     def made_table(self, ctx):
         """Hook: a new table was made from the rows of ``ctx`` (frames, ...)."""

@@ -48,9 +48,8 @@ class FrictionRuntime(PairRuntime):
         c = self.table
         if len(c.rows) != len(c.slot):
             return          # (installed, not yet attached: no rows to count)
-        on = np.flatnonzero(c.slot)
         cost = self.rot_touch_ns if self.effect.rotational else self.touch_ns
-        add_ends(w, c.rows[on, 0], c.rows[on, 1], cost)
+        add_ends(w, c.rows[:, 0], c.rows[:, 1], cost, on=c.slot)
 
     @property
     def energy_dissipated(self):

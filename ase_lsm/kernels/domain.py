@@ -1,6 +1,7 @@
 """Domain decomposition kernels: the owner rank of each position on a regular grid,
-bond ends mapped from global ids to rows (one pass each), and the rows a rank keeps
-at a migration (:func:`take_rows`)."""
+bond ends mapped from global ids to rows (one pass each), the rows a rank keeps
+at a migration (:func:`take_rows`), and interactions' costs added to their ends
+(:func:`add_end_costs`, load balancing by work)."""
 import numpy as np
 from numba import njit
 
@@ -123,3 +124,21 @@ def _take_rows_2d(src, rows, out):
         a = rows[r]
         for c in range(src.shape[1]):
             out[r, c] = src[a, c]
+
+
+@njit(cache=True)
+def add_end_costs(w, i, j, on, m, half):
+    """``w[e] += half`` for each end ``e`` of the first ``m`` interactions ``(i, j)``
+    with ``on`` nonzero (``on`` of length 0: all of them) that is one of ``w``'s
+    rows (``e < len(w)``: under MPI the ghosts' halves are their owners'). One
+    pass, no temporaries."""
+    n = w.shape[0]
+    every = on.shape[0] == 0
+    for b in range(m):
+        if every or on[b]:
+            a = i[b]
+            if 0 <= a < n:
+                w[a] += half
+            a = j[b]
+            if 0 <= a < n:
+                w[a] += half
