@@ -294,4 +294,6 @@ def test_balance_is_the_same_in_both_codes_and_absent_when_off():
     assert t.index("fix bal") < t.index("run ")
     c = bl.lammps_input("granular", "scene.data", 10, 0.01, balance="count")
     assert "shift xyz 10" in c and "weight" not in c
+    # ase_lsm's "work" against LAMMPS' count (its cost follows its neighbour count)
+    assert bl.lammps_input("granular", "scene.data", 10, 0.01, balance="work") == c
     assert "fix bal" not in bl.lammps_input("granular", "scene.data", 10, 0.01)

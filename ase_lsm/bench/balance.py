@@ -28,8 +28,9 @@ the step's cost outside the pair and bond loops (a particle's own); per pair-lis
 entry, the pair list's upkeep (rebuilds) and the contact loop's distance test; per
 touching contact, the loop's second pass; per intact bond, the bond loop. The
 contact loop is split by timing it twice: on the scene, and on the same particles
-with radii 2% smaller (no contact touches; the skin grows by 4% of R_max, so the
-pair list keeps its entries). The figures it printed are the constants of
+with radii 2% smaller (most contacts open; the skin grows by 4% of R_max, so the
+pair list keeps every entry it had), each with its own entries and contacts
+counted, and solving ``t = a entries + b contacts`` for the two. The figures it printed are the constants of
 ``ParallelLatticeSolid.particle_ns`` / ``pair_ns`` and the runtimes' ``touch_ns``
 / ``bond_ns``.
 """
@@ -176,7 +177,7 @@ def measure_costs(scene, steps=100):
         out["bond_ns"] = bonds * per / B
     if loop and scene in bl.GRAINS:
         # the same particles with radii 2% smaller and a skin 4% of R_max wider:
-        # the pair list keeps its entries, no contact touches
+        # the pair list keeps every entry (and gains a few), most contacts open
         out["C"] = C = _contacts(calc)
         a2 = atoms.copy()
         a2.arrays["radius"] = a2.arrays["radius"] * 0.98
@@ -189,20 +190,25 @@ def measure_costs(scene, steps=100):
         _, st2 = _profiled(lambda: d2.run(10))
         P2, C2 = int(c2.nlist.npairs), _contacts(c2)
         t1, t2 = loop / steps, _seconds(st2, "law_loop.py", "loop") / 10
-        # t = a P + b C at both: solve for a (per entry) and b (per contact)
-        a, b = np.linalg.solve([[P, C], [P2, C2]], [t1, t2])
-        out.update(loop_pair_ns=a * 1e9, touch_ns=b * 1e9, C_smaller=C2)
+        out["C_smaller"] = C2
+        # t = a P + b C at both: solve for a (per entry) and b (per contact), when
+        # the two differ enough in contacts per entry to tell them apart
+        if C > 0 and C2 / P2 < 0.5 * C / P:
+            a, b = np.linalg.solve([[P, C], [P2, C2]], [t1, t2])
+            if a > 0 and b > 0:
+                out.update(loop_pair_ns=a * 1e9, touch_ns=b * 1e9)
     return out
 
 
 def costs_table(rows):
     def f(r, k):
         return f"{r[k]:.1f}" if k in r else "-"
-    out = ["| scene | N | pair-list entries | touching | intact bonds | particle [ns] "
-           "| entry: upkeep [ns] | entry: loop [ns] | touching contact [ns] | "
-           "bond [ns] |", "|---|---|---|---|---|---|---|---|---|---|"]
+    out = ["| scene | N | pair-list entries | touching (at 0.98 R) | intact bonds | "
+           "particle [ns] | entry: upkeep [ns] | entry: loop [ns] | touching "
+           "contact [ns] | bond [ns] |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        out.append(f"| {r['scene']} | {r['n']} | {r['P']} | {r['C']} | {r['B']} | "
+        c2 = f" ({r['C_smaller']})" if "C_smaller" in r else ""
+        out.append(f"| {r['scene']} | {r['n']} | {r['P']} | {r['C']}{c2} | {r['B']} | "
                    f"{f(r, 'particle_ns')} | {f(r, 'upkeep_ns')} | "
                    f"{f(r, 'loop_pair_ns')} | {f(r, 'touch_ns')} | {f(r, 'bond_ns')} |")
     return "\n".join(out)

@@ -480,16 +480,18 @@ def balance_fix(balance, dim, ranks=2):
     line). ase_lsm rebalances when max / min of the ranks' loads exceeds
     ``BALANCE_THRESHOLD``, LAMMPS when max / mean does: on 2 ranks the same trigger
     is LAMMPS' threshold 2 t / (1 + t); on more ranks no threshold is the same, and
-    ``t`` itself is given."""
+    ``t`` itself is given. ``"work"`` is LAMMPS' shift by particle count: its cost
+    follows its neighbour count, even where the counts are (the thirteenth pass,
+    docs/benchmarks.md), and its ``weight neigh`` (one weight per processor) made
+    it slower on the rotating grains (1.50 against ~1.07 s)."""
     from ..parallel.decomposition import BALANCE_EVERY, BALANCE_THRESHOLD
     if balance is None:
         return []
     t = BALANCE_THRESHOLD
     t = 2.0 * t / (1.0 + t) if ranks == 2 else t
     dims = "xy" if dim == 2 else "xyz"
-    weight = {"time": " weight time 1.0", "work": " weight neigh 1.0"}
     return [f"fix bal all balance {BALANCE_EVERY} {t:.6g} shift {dims} 10 {t:.6g}"
-            + weight.get(balance, "")]
+            + (" weight time 1.0" if balance == "time" else "")]
 
 
 def lammps_input(scene, data, steps, dt, balance=None, ranks=2):
@@ -829,8 +831,8 @@ def add_parser(sub):
     p.add_argument("--balance", default="work",
                    choices=["count", "work", "time", "none"],
                    help="with --ranks: load balancing in both codes (ase_lsm's "
-                   "distribute(balance=...), LAMMPS' fix balance shift; 'work' "
-                   "weights by interactions (LAMMPS: weight neigh), 'time' by "
+                   "distribute(balance=...), LAMMPS' fix balance shift; 'work': "
+                   "ase_lsm weights by interactions, LAMMPS by count; 'time' by "
                    "measured time). Default 'work'")
     p.add_argument("--out", default=None,
                    help="write the table into this markdown file's 'lammps' section "

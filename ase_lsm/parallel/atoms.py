@@ -142,8 +142,8 @@ def distribute(atoms, comm=None, grid=None, root=None, balance="work"):
         its own, and half of each interaction it takes part in (pair-list entries,
         touching contacts, intact bonds; each effect's cost in nanoseconds of a
         reference machine, ``bench balance --costs``). Starts as ``"count"``, checked
-        first at the ``WORK_FIRST_CHECK``-th evaluation (the contacts of the run are
-        then known), then every ``BALANCE_EVERY``. Deterministic: the weights follow
+        first ``WORK_FIRST_CHECK`` evaluations after the start or a loaded state
+        (the contacts of the run are then known), then every ``BALANCE_EVERY``. Deterministic: the weights follow
         from the state, not from timings. On a lattice it gives ``"count"``'s cuts; where
         some regions touch and others do not (a gouge, a settled pile under a gas)
         it puts fewer particles on the rank with the contacts.

@@ -286,6 +286,15 @@ class ParallelLatticeSolid(LatticeSolid):
             # the stability guard stops the run here, on every rank at once
             raise HaltRequested(halt or "another rank found a particle moving too "
                                 "fast or non-finite forces (see its message)")
+        if self._peeking and self.domain.neighbours and (
+                flags[1] or (flags[0] and self._f_all is not None)):
+            # (a migration changes the rows of atoms.arrays on every rank: a peek
+            # could not put them back; the same decision on every rank)
+            raise LSMError(
+                "calc.peek under MPI at positions that need particles migrated and "
+                "the ghosts rebuilt (a particle moved more than half the skin since "
+                "the last rebuild, or the system changed): a peek cannot undo that. "
+                "Evaluate first (atoms.get_forces() on every rank), then peek")
         flags = np.concatenate([flags[:3], flags[4:]])
         k = len(agree)
         if k and np.any(flags[3:3 + k] != -flags[3 + k:3 + 2 * k]):
@@ -519,6 +528,11 @@ class ParallelLatticeSolid(LatticeSolid):
             self._balance_at_start(atoms)
         self._decorate(atoms, self._halo())
         self._log_cuts()
+        if getattr(self.domain, "balance", None) == "work":
+            # (by work: the first check once the pair list and the contacts of the
+            # first steps are known, after a loaded state too, not BALANCE_EVERY
+            # evaluations on)
+            self._bal_every = WORK_FIRST_CHECK
         self._start_window()
 
     # ----------------------------------------------------------- load balancing
@@ -559,7 +573,8 @@ class ParallelLatticeSolid(LatticeSolid):
         if mode == "count":
             return float(len(atoms))
         if mode == "work":
-            checks = self._bal_evals + 1 >= self._bal_every and not self._peeking
+            checks = (self._bal_evals + 1 >= self._bal_every and not self._peeking
+                      and self._f_all is not None)   # (not before a full preparation)
             return float(self._work().sum()) if checks else 0.0
         return self._busy()
 
@@ -595,8 +610,9 @@ class ParallelLatticeSolid(LatticeSolid):
     def _rebalance(self, atoms, mode=None, halo=None):
         """Move the slab bounds to the weighted quantiles of the particles
         (collective): each rank histograms its particles along every cut axis,
-        weighted by its load per particle (``mode``: "count" or "time", default the
-        domain's), rank 0 sums them and places the cuts (:func:`balanced_cuts`,
+        weighted by its load per particle (``mode``: "count", "work" (each particle
+        its own weight, :meth:`_work`) or "time", default the domain's), rank 0 sums
+        them and places the cuts (:func:`balanced_cuts`,
         slabs wider than ``halo``-based limits, default the last rebuild's), every
         rank installs what rank 0 broadcasts, unless a particle's new owner would
         not be a neighbour of its rank (then the cuts stay: checked collectively).
@@ -658,14 +674,15 @@ class ParallelLatticeSolid(LatticeSolid):
                 self.nrebalances += 1
                 if self._cut_log is not None and self._cut_log[0] is dom:
                     self._log_cuts(self.nsteps + 1)
-        self._bal_every = (BALANCE_EVERY if moved
-                           else min(2 * self._bal_every, 16 * BALANCE_EVERY))
+        self._bal_every = (BALANCE_EVERY if moved else
+                           min(2 * max(self._bal_every, BALANCE_EVERY),
+                               16 * BALANCE_EVERY))
         self._start_window()
         return moved
 
     def _balance_at_start(self, atoms):
         """At the first preparation: the cuts to the particle-count quantiles (in
-        both balancing modes), now that the ghost halo a slab must exceed is known;
+        every balancing mode), now that the ghost halo a slab must exceed is known;
         a few passes of rebalance and migration (a pass moves a cut at most to near
         its neighbours)."""
         dom = self.domain
@@ -680,9 +697,7 @@ class ParallelLatticeSolid(LatticeSolid):
             if not self._rebalance(atoms, mode="count", halo=halo):
                 break
             self._migrate(atoms)
-        # (by work: the first check once the pair list and the contacts of the
-        # first steps are known, not BALANCE_EVERY evaluations on)
-        self._bal_every = WORK_FIRST_CHECK if dom.balance == "work" else BALANCE_EVERY
+        self._bal_every = BALANCE_EVERY
 
     def _log_cuts(self, step=None):
         """Record the cuts in effect from ``step`` on (the first preparation: its

@@ -34,8 +34,8 @@ BALANCE_BINS = 1024
 BALANCE_THRESHOLD = 1.05
 #: evaluations between two rebalances (at least)
 BALANCE_EVERY = 50
-#: balance="work": the evaluation of the first check after the start (its pair list
-#: and contacts are then those of the run)
+#: balance="work": evaluations from the start (or a loaded state) to the first check
+#: (the pair list and the contacts are then those of the run)
 WORK_FIRST_CHECK = 5
 
 

@@ -223,6 +223,21 @@ for mode in ("work", "count"):
         assert all(x[0] for x in info), f"gouge ({mode}): differs from serial"
         out[f"gouge_{mode}"] = {"counts": [x[1] for x in info],
                                 "rebalances": info[0][2]}
+    if mode == "count":
+        # its checkpoint (even counts) resumed with "work", read_checkpoint's
+        # default: the work is checked 5 evaluations after the load (not 50)
+        import os
+        import tempfile
+        from ase_lsm.io import read_checkpoint, write_checkpoint
+        where = comm.bcast(tempfile.mkdtemp() if comm.Get_rank() == 0 else None)
+        path = os.path.join(where, "gouge.h5")
+        write_checkpoint(path, a)
+        r = read_checkpoint(path, comm=comm)
+        r.dynamics(timestep=0.05).run(10)
+        counts = comm.allgather(len(r.atoms))
+        if comm.Get_rank() == 0:
+            out["gouge_resumed"] = {"counts": counts,
+                                    "rebalances": int(r.atoms.calc.nrebalances)}
 
 if comm.Get_rank() == 0:
     # the slow rank ends with fewer particles; the streams' cuts followed the flow

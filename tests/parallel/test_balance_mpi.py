@@ -29,6 +29,10 @@ def test_moving_cuts_keep_two_ranks_equal_to_serial_and_restore_with_the_state()
     n0, n1 = got["gouge_work"]["counts"]
     assert n0 + n1 == 800 and 260 <= n0 <= 300, got
     assert got["gouge_work"]["rebalances"] >= 1
+    # the count run's checkpoint, resumed under "work" for 10 steps: balanced by
+    # work already (the first check 5 evaluations after the load)
+    n0, n1 = got["gouge_resumed"]["counts"]
+    assert n0 + n1 == 800 and 260 <= n0 <= 300, got
 
 
 @pytest.mark.mpi

@@ -82,5 +82,15 @@ def test_intact_bonds_weigh_on_their_ends_and_broken_ones_do_not():
     assert w[5] == 0.0 and np.array_equal(w, 0.5 * BondRuntime.bond_ns * deg2)
 
 
-def test_a_rotational_bond_costs_its_own_figure():
-    assert RotationalBondRuntime.bond_ns > BondRuntime.bond_ns
+def test_a_rotational_bond_weighs_its_own_figure_on_its_ends():
+    a, effects = lsm.effects.RotationalBond.example()
+    a.calc = lsm.LatticeSolid(effects)
+    a.get_forces()
+    rt, = [r for r in a.calc.runtimes if isinstance(r, RotationalBondRuntime)]
+    t = a.calc.bonds
+    assert len(t) and t.n_broken == 0
+    deg = np.bincount(t.i, minlength=len(a)) + np.bincount(t.j, minlength=len(a))
+    w = np.zeros(len(a))
+    rt.add_work(w, len(a))
+    assert np.array_equal(w, 0.5 * RotationalBondRuntime.bond_ns * deg)
+    assert RotationalBondRuntime.bond_ns != BondRuntime.bond_ns
