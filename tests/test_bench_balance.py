@@ -46,18 +46,19 @@ def test_worker_reports_every_particle_and_its_rebalances():
     assert p.returncode == 0 and len(lines) == 1, (p.stdout[-2000:], p.stderr[-3000:])
     r = json.loads(lines[0].split(" ", 1)[1])
     assert sum(r["per_rank"]) == 9000 and r["wall"] > 0
+    assert len(r["cpu"]) == 2 and min(r["cpu"]) > 0     # (CPU seconds per rank)
     # 20 warm-up + 60 steps: one rebalance due at the 50th evaluation at most
     assert r["rebalances"] in (0, 1)
 
 
 def test_table_rows_give_the_mode_its_ratio_and_the_split():
     rows = [dict(scene="half", n=65536, steps=500, mode=m, wall=w, walls=[w],
-                 rel=w / 1.6, per_rank=pr, rebalances=k)
-            for m, w, pr, k in (("none", 1.6, [65536, 0], 0),
-                                ("count", 0.65, [32768, 32768], 1))]
+                 rel=w / 1.6, per_rank=pr, rebalances=k, imbalance=im)
+            for m, w, pr, k, im in (("none", 1.6, [65536, 0], 0, 9.0),
+                                    ("count", 0.65, [32768, 32768], 1, 1.04))]
     t = bb.table(rows).splitlines()
     assert len(t) == 4 and t[0].startswith("| scene | N | steps | balance")
-    assert "| count | 0.650 | 0.65 | 0.41 | 32768 + 32768 | 1 |" in t[3]
+    assert "| count | 0.650 | 0.65 | 0.41 | 32768 + 32768 | 1 | 1.04 |" in t[3]
 
 
 def test_gouge_scene_touches_on_its_left_half_only():

@@ -34,8 +34,8 @@ def test_break_records_take_no_memory_until_a_bond_breaks():
     # what the table holds: 8 B per bond for each of id_i, id_j, i, j (i, j are
     # id_i, id_j here, as ids are the rows, but counted apart), r0, r_break,
     # r_now, r_prev, 1 for intact, and one value for the stiffness and each break
-    # record
-    assert t.nbytes == (8 * 8 + 1) * len(t) + 8 + 8 + 8
+    # record (the step an int32)
+    assert t.nbytes == (8 * 8 + 1) * len(t) + 8 + 4 + 8
 
 
 def test_first_break_makes_the_records_arrays_with_the_committed_values():
@@ -69,7 +69,7 @@ def test_columns_round_trip_compact_and_keep_negative_zero():
     t = BondTable(np.arange(4), np.arange(1, 5), 1.0, 2.0, np.inf)
     cols = t.as_dict()
     # as_dict hands out full writable copies (what a checkpoint writes)
-    assert cols["break_step"].strides == (8,) and cols["break_step"].flags.writeable
+    assert cols["break_step"].strides == (4,) and cols["break_step"].flags.writeable
     back = BondTable.from_columns(cols)
     assert back.break_step.strides == (0,) and back.e_released.strides == (0,)
     # a record that is not the unset value in every row is kept as an array, bit
@@ -81,6 +81,11 @@ def test_columns_round_trip_compact_and_keep_negative_zero():
     cols["break_step"][1] = 7
     back = BondTable.from_columns(cols)
     assert back.break_step.tolist() == [-1, 7, -1, -1]
+    assert back.break_step.dtype == np.int32
+    # an int64 column (a checkpoint written before the steps were int32) stays so
+    back = BondTable.from_columns(dict(cols, break_step=cols["break_step"].astype(
+        np.int64)))
+    assert back.break_step.dtype == np.int64 and back.break_step[1] == 7
     with pytest.raises(ValueError, match="entries for 4 bonds"):
         BondTable.from_columns(dict(cols, break_step=np.full(3, -1)))
 
@@ -280,3 +285,40 @@ def test_a_table_that_cannot_break_pays_nothing_for_breaking():
     lsm.md.RotationalVerlet(rot, timestep=0.05).run(2)
     assert rot.calc.bonds.r_now.flags.writeable
     assert np.isfinite(rot.calc.bonds.r_now).all()
+
+
+def test_break_steps_are_int32_until_a_step_does_not_fit_then_int64():
+    # 4 B per bond in the table and in each state copying it (the guard's): the
+    # commit of step 2**31 - 1 or later widens the column, keeping every record
+    atoms = _rock(r_cut=1.02, speed=0.01)
+    calc = atoms.calc
+    dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
+    dyn.run(40)
+    t = calc.bonds
+    assert t.n_broken > 0 and t.break_step.dtype == np.int32
+    st = calc.state_dict()
+    assert st["effects"][0]["bond"]["break_step"].dtype == np.int32
+    before = t.break_step.copy()
+    calc.nsteps = 2**31 - 10
+    dyn.run(60)
+    t = calc.bonds
+    assert t.break_step.dtype == np.int64
+    old = before >= 0
+    assert np.array_equal(t.break_step[old], before[old])
+    late = t.break_step[~old & ~t.intact]
+    assert len(late) and late.min() >= 2**31 - 9 and late.max() <= 2**31 + 50
+    # a state of the widened table restores it as it is, records beyond int32
+    s2 = calc.state_dict()
+    steps = s2["effects"][0]["bond"]["break_step"]
+    assert steps.dtype == np.int64 and steps.max() > 2**31
+    other = _rock(r_cut=1.02, speed=0.01)
+    other.calc.load_state_dict(s2, other)
+    assert np.array_equal(other.calc.bonds.break_step, t.break_step)
+    # an int64 column of one value (no break) widens and stays one value
+    quiet = _rock()
+    qd = lsm.md.LSMVerlet(quiet, timestep=0.05)
+    qd.run(2)
+    quiet.calc.nsteps = 2**31
+    qd.run(2)
+    col = quiet.calc.bonds.break_step
+    assert col.dtype == np.int64 and col.strides == (0,) and np.all(col == -1)

@@ -31,7 +31,7 @@ class LSMData:
     bonds : (B, 2) int64
         Atom indices of every bond, rows as in the file (sorted by global ids).
     r0, k, r_break : (B,) float64 or None
-    break_step : (B,) int64 or None
+    break_step : (B,) int (the table's int32, or a file's int64) or None
         Calculator step of each break as of the last frame (-1: intact).
     dim : int
         2 for a planar model.

@@ -109,19 +109,22 @@ def _worker(scene, steps, mode):
                        balance=None if mode == "none" else mode)
     atoms.calc = lsm.LatticeSolid(effects)
     atoms.get_forces()
+    t0 = time.process_time()
     wall = timed_run(lsm.md.LSMVerlet(atoms, timestep=0.05), steps, comm, WARMUP)
+    cpu = comm.gather(time.process_time() - t0, root=0)   # (warm-up steps included)
     per = comm.gather(len(atoms), root=0)
     if comm.Get_rank() == 0:
-        print("BALANCERESULT " + json.dumps({"wall": wall, "per_rank": per,
+        print("BALANCERESULT " + json.dumps({"wall": wall, "per_rank": per, "cpu": cpu,
                                              "rebalances": atoms.calc.nrebalances}),
               flush=True)
 
 
-def run_job(scene, steps, mode, ranks, timeout=1800):
+def run_job(scene, steps, mode, ranks, timeout=1800, one_core=False):
     code = ("from ase_lsm.bench.balance import _worker; "
             f"_worker({scene!r}, {int(steps)}, {mode!r})")
     return run_mpi_code(code, ranks, "BALANCERESULT",
-                        f"the balance bench on {scene} ({mode})", timeout)
+                        f"the balance bench on {scene} ({mode})", timeout,
+                        one_core=one_core)
 
 
 COST_SCENES = ("granular", "rotating", "hertz", "poly2d", "poly2d_rot", "tri2d",
@@ -240,13 +243,13 @@ def run_costs(args):
 
 def table(rows):
     out = ["| scene | N | steps | balance | wall [s] (median) | rounds [s] | "
-           "/ equal slabs | particles per rank (end) | rebalances |",
-           "|---|---|---|---|---|---|---|---|---|"]
+           "/ equal slabs | particles per rank (end) | rebalances | CPU max / min |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         out.append(f"| {SCENES[r['scene']]} | {r['n']} | {r['steps']} | {r['mode']} | "
                    f"{r['wall']:.3f} | {', '.join(f'{w:.2f}' for w in r['walls'])} | "
                    f"{r['rel']:.2f} | {' + '.join(map(str, r['per_rank']))} | "
-                   f"{r['rebalances']} |")
+                   f"{r['rebalances']} | {r['imbalance']:.2f} |")
     return "\n".join(out)
 
 
@@ -259,10 +262,11 @@ def run(args):
         got = {m: [] for m in MODES}
         for k in range(args.rounds):
             for mode in (MODES if k % 2 == 0 else MODES[::-1]):
-                r = run_job(scene, steps, mode, args.ranks)
+                r = run_job(scene, steps, mode, args.ranks, one_core=args.one_core)
                 got[mode].append(r)
                 print(f"{scene:6s} round {k + 1}/{args.rounds} {mode:5s} "
-                      f"{r['wall']:.3f} s, per rank {r['per_rank']}, "
+                      f"{r['wall']:.3f} s, per rank {r['per_rank']}, CPU "
+                      f"{[round(c, 3) for c in r['cpu']]} s, "
                       f"{r['rebalances']} rebalances", flush=True)
         med = {m: float(np.median([r["wall"] for r in got[m]])) for m in MODES}
         for m in MODES:
@@ -270,21 +274,32 @@ def run(args):
             rows.append(dict(scene=scene, n=sum(last["per_rank"]), steps=steps, mode=m,
                              wall=med[m], walls=[r["wall"] for r in got[m]],
                              rel=med[m] / med["none"], per_rank=last["per_rank"],
-                             rebalances=last["rebalances"]))
+                             rebalances=last["rebalances"],
+                             imbalance=float(np.median([max(r["cpu"]) / min(r["cpu"])
+                                                        for r in got[m]]))))
     tab = table(rows)
     print()
     print(tab)
     if args.out:
         from .report import machine_line, write_section
+        one = " --one-core" if args.one_core else ""
         cmd = (f"python -m ase_lsm.bench balance --ranks {args.ranks} --rounds "
-               f"{args.rounds}" + (f" --steps {args.steps}" if args.steps else ""))
-        text = ("## Load balancing\n\n" + machine_line(cmd)
-                + f" {args.ranks} MPI ranks; `distribute(balance=...)` None (equal "
-                "slabs), 'count', 'work', 'time', alternating within each round "
-                "(`ase_lsm/bench/balance.py`). Trajectories are the same in every "
-                "mode (tests/parallel/balance_mpi.py).\n\n" + tab)
-        write_section(args.out, f"balance-{args.ranks}ranks", text)
-        print(f"wrote section 'balance-{args.ranks}ranks' of {args.out}")
+               f"{args.rounds}" + (f" --steps {args.steps}" if args.steps else "")
+               + one)
+        where = (" every rank on one core (`taskset -c 0`, heavy yield): the wall "
+                 "times are the ranks' sum, the CPU times per rank are measured on "
+                 "the same core, so their max / min is the imbalance, free of the "
+                 "host's core-to-core noise;" if args.one_core else "")
+        text = (f"## Load balancing{' (one core)' if args.one_core else ''}\n\n"
+                + machine_line(cmd)
+                + f" {args.ranks} MPI ranks;{where} `distribute(balance=...)` None "
+                "(equal slabs), 'count', 'work', 'time', alternating within each "
+                "round (`ase_lsm/bench/balance.py`); CPU max / min: the ranks' CPU "
+                "seconds of the job, median over the rounds. Trajectories are the "
+                "same in every mode (tests/parallel/balance_mpi.py).\n\n" + tab)
+        key = f"balance-{args.ranks}ranks" + ("-one-core" if args.one_core else "")
+        write_section(args.out, key, text)
+        print(f"wrote section '{key}' of {args.out}")
     return 0
 
 
@@ -296,6 +311,10 @@ def add_parser(sub):
     p.add_argument("--steps", type=int, default=None,
                    help="steps per job (default: " + ", ".join(
                        f"{k} {v}" for k, v in STEPS.items()) + ")")
+    p.add_argument("--one-core", action="store_true",
+                   help="every rank on one core (taskset): CPU time per rank "
+                   "measured on the same core (the imbalance, without the host's "
+                   "core-to-core noise)")
     p.add_argument("--costs", action="store_true",
                    help="measure what balance='work' weighs a particle by (one "
                    "process) instead")

@@ -22,7 +22,7 @@ from .base import Effect, Runtime, Springs, add_ends, positive, unrolled
 from .selection import as_tags
 from ..kernels.bond_loop import (bond_kernel, bond_lengths, intact_reach,
                                  longest_unbreakable)
-from ..state.bonds import BondTable, COLUMNS, compact, filled
+from ..state.bonds import BondTable, COLUMNS, compact, filled, wide_steps
 from ..state.neighbors import check_rows, touching_pairs
 
 
@@ -345,6 +345,8 @@ class BondRuntime(Runtime):
             # that cannot break records none, its state measures them)
             t.r_now = filled(len(t), np.nan, np.float64)
         self.swap_buffers(t)
+        # (int32 steps until one does not fit: every rank commits the same step)
+        t.break_step = wide_steps(t.break_step, step)
         if len(self.staged) and (self._shared or not t.break_step.flags.writeable
                                  or not t.e_released.flags.writeable):
             # copy on write: a state() handed these columns out without copying,

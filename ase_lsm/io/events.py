@@ -133,7 +133,8 @@ class BreakEventLog:
             for ax in range(3):
                 if calc.per[ax]:
                     d[:, ax] -= calc.box[ax] * np.rint(d[:, ax] / calc.box[ax])
-            ev = {"step": t.break_step[rows].copy(), "id_i": t.id_i[rows].copy(),
+            ev = {"step": t.break_step[rows].astype(np.int64),
+                  "id_i": t.id_i[rows].copy(),
                   "id_j": t.id_j[rows].copy(), "position": x[i] + 0.5 * d,
                   "length": length, "energy": t.e_released[rows].copy()}
             self._nbroken = t.n_broken

@@ -428,8 +428,10 @@ class H5MDWriter:
         f["connectivity/bonds"].attrs["particles_group"] = part.ref
         f["connectivity/bonds"].attrs["index"] = "id"
         bg = prm.create_group("bonds")
-        for k in ("r0", "k", "r_break", "break_step"):
+        for k in ("r0", "k", "r_break"):
             bg.create_dataset(k, data=bonds[k])
+        # (int64 in the file whatever the table holds: see state.bonds.wide_steps)
+        bg.create_dataset("break_step", data=np.asarray(bonds["break_step"], np.int64))
         for k in ("r0", "r_break"):
             bg[k].attrs["unit"] = UNITS["length"]
         bg["k"].attrs["unit"] = "kJ mol-1 Angstrom-2"       # force / length

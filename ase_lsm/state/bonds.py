@@ -7,7 +7,8 @@ Columns (one row per bond, rows never removed; a broken bond keeps its row):
 ``k``           float64  stiffness [force / length]
 ``r_break``     float64  absolute breaking length = r_cut * r0 (inf: unbreakable)
 ``intact``      bool
-``break_step``  int64    committed step at which the bond broke, -1 while intact
+``break_step``  int32    committed step at which the bond broke, -1 while intact
+                         (int64 from the commit of step 2**31 on: :func:`wide_steps`)
 
 ``i, j`` (int64) are the current local indices of the two particles; they are derived
 from the ids by :meth:`BondTable.localize` whenever the particle order changes.
@@ -19,8 +20,14 @@ handed over when it broke (0 while intact; their sum is ``calc.energy_released``
 While every row of ``break_step`` and ``e_released`` holds the unset value (-1 and
 0.0: no bond of the table has broken, or, for a table made from saved columns, none
 that recorded another value), they are stored as read-only zero-stride views of it
-(no memory: 16 B per bond, ~93 B per particle of a 3D rock); the bond runtime's
-commit turns them into writable arrays at the next break (:func:`filled`). They are
+(no memory: 12 B per bond, ~70 B per particle of a 3D rock); the bond runtime's
+commit turns them into writable arrays at the next break (:func:`filled`).
+``break_step`` is int32 (4 B per bond less in the table and in every state that
+copies it, such as the guard's snapshot: ~23 B per particle of a 3D rock each), as
+long as the committed steps fit: the commit of step 2**31 - 1 or later widens it to
+int64 (the step is global, so every MPI rank widens at the same commit), and a
+table made from saved columns keeps their width (an int64 column of an older
+checkpoint stays int64). They are
 records, written by the commit only: code outside assigning into them gets numpy's
 "read-only" error.
 
@@ -38,6 +45,10 @@ import numpy as np
 from ..kernels.domain import localize_dense
 
 _NONE_MISSING = np.zeros(0, dtype=np.bool_)
+
+#: dtype of ``break_step`` while the committed steps fit (see :func:`wide_steps`)
+BREAK_STEP = np.int32
+_STEP32_MAX = int(np.iinfo(np.int32).max)
 
 #: the persistent columns (what a checkpoint stores and MPI migration moves)
 COLUMNS = ("id_i", "id_j", "r0", "k", "r_break", "intact", "break_step", "r_now",
@@ -68,6 +79,15 @@ def compact(values, n, dtype=np.float64, only=None):
     return np.array(v, dtype=dtype, order="C")
 
 
+def wide_steps(column, step):
+    """``column`` (a ``break_step``), widened to int64 if ``step`` does not fit its
+    dtype (kept one value if it was); else ``column`` itself."""
+    if column.dtype == np.int64 or step < _STEP32_MAX:
+        return column
+    return compact(column, len(column), np.int64, only=-1) \
+        if not column.flags.writeable else column.astype(np.int64)
+
+
 def stored_nbytes(a):
     """Bytes an array holds (a zero-stride column: one value)."""
     return a.itemsize if a.ndim == 1 and a.strides == (0,) else a.nbytes
@@ -92,7 +112,7 @@ class BondTable:
         self.r_break = np.broadcast_to(np.asarray(r_break, dtype=float), (n,)).copy()
         self.intact = np.ones(n, dtype=np.bool_)
         # (the break records: no memory until a bond breaks, see the module doc)
-        self.break_step = filled(n, -1, np.int64)
+        self.break_step = filled(n, -1, BREAK_STEP)
         self.i = np.zeros(n, dtype=np.int64)
         self.j = np.zeros(n, dtype=np.int64)
         # lengths at the last evaluation and at the last committed step (NaN: unknown)
@@ -110,7 +130,9 @@ class BondTable:
         t = cls(cols["id_i"], cols["id_j"], cols["r0"], cols["k"], cols["r_break"])
         n = len(t)
         t.intact[:] = cols["intact"]
-        t.break_step = compact(cols["break_step"], n, np.int64, only=-1)
+        steps = np.asarray(cols["break_step"])
+        t.break_step = compact(steps, n, np.promote_types(BREAK_STEP, steps.dtype),
+                               only=-1)
         if "e_released" in cols:
             t.e_released = compact(cols["e_released"], n, only=0.0)
         for c in ("r_now", "r_prev"):
