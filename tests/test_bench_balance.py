@@ -59,6 +59,9 @@ def test_table_rows_give_the_mode_its_ratio_and_the_split():
     t = bb.table(rows).splitlines()
     assert len(t) == 4 and t[0].startswith("| scene | N | steps | balance")
     assert "| count | 0.650 | 0.65 | 0.41 | 32768 + 32768 | 1 | 1.04 |" in t[3]
+    # without --one-core the ranks' CPU seconds say nothing (busy-waiting ranks)
+    rows[1]["imbalance"] = None
+    assert bb.table(rows).splitlines()[3].endswith("| 32768 + 32768 | 1 | - |")
 
 
 def test_gouge_scene_touches_on_its_left_half_only():

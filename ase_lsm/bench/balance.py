@@ -41,7 +41,7 @@ import time
 
 import numpy as np
 
-from .lammps import run_mpi_code, timed_run
+from .lammps import run_mpi_code
 
 SCENES = {"half": "2D bonded triangular 256 x 256 in a periodic cell twice as wide",
           "stream": "2D discs streaming across the box (Friction)",
@@ -109,9 +109,15 @@ def _worker(scene, steps, mode):
                        balance=None if mode == "none" else mode)
     atoms.calc = lsm.LatticeSolid(effects)
     atoms.get_forces()
-    t0 = time.process_time()
-    wall = timed_run(lsm.md.LSMVerlet(atoms, timestep=0.05), steps, comm, WARMUP)
-    cpu = comm.gather(time.process_time() - t0, root=0)   # (warm-up steps included)
+    dyn = lsm.md.LSMVerlet(atoms, timestep=0.05)
+    dyn.run(WARMUP)
+    comm.Barrier()
+    c0, t0 = time.process_time(), time.perf_counter()
+    dyn.run(steps)
+    cpu = time.process_time() - c0      # (the timed steps only)
+    comm.Barrier()
+    wall = time.perf_counter() - t0
+    cpu = comm.gather(cpu, root=0)
     per = comm.gather(len(atoms), root=0)
     if comm.Get_rank() == 0:
         print("BALANCERESULT " + json.dumps({"wall": wall, "per_rank": per, "cpu": cpu,
@@ -249,7 +255,9 @@ def table(rows):
         out.append(f"| {SCENES[r['scene']]} | {r['n']} | {r['steps']} | {r['mode']} | "
                    f"{r['wall']:.3f} | {', '.join(f'{w:.2f}' for w in r['walls'])} | "
                    f"{r['rel']:.2f} | {' + '.join(map(str, r['per_rank']))} | "
-                   f"{r['rebalances']} | {r['imbalance']:.2f} |")
+                   f"{r['rebalances']} | "
+                   + ("-" if r.get("imbalance") is None else f"{r['imbalance']:.2f}")
+                   + " |")
     return "\n".join(out)
 
 
@@ -275,8 +283,9 @@ def run(args):
                              wall=med[m], walls=[r["wall"] for r in got[m]],
                              rel=med[m] / med["none"], per_rank=last["per_rank"],
                              rebalances=last["rebalances"],
-                             imbalance=float(np.median([max(r["cpu"]) / min(r["cpu"])
-                                                        for r in got[m]]))))
+                             imbalance=(float(np.median([max(r["cpu"]) / min(r["cpu"])
+                                                         for r in got[m]]))
+                                        if args.one_core else None)))
     tab = table(rows)
     print()
     print(tab)
@@ -286,7 +295,7 @@ def run(args):
         cmd = (f"python -m ase_lsm.bench balance --ranks {args.ranks} --rounds "
                f"{args.rounds}" + (f" --steps {args.steps}" if args.steps else "")
                + one)
-        where = (" every rank on one core (`taskset -c 0`, heavy yield): the wall "
+        where = (" every rank on one core (`taskset`, heavy yield): the wall "
                  "times are the ranks' sum, the CPU times per rank are measured on "
                  "the same core, so their max / min is the imbalance, free of the "
                  "host's core-to-core noise;" if args.one_core else "")
@@ -294,9 +303,10 @@ def run(args):
                 + machine_line(cmd)
                 + f" {args.ranks} MPI ranks;{where} `distribute(balance=...)` None "
                 "(equal slabs), 'count', 'work', 'time', alternating within each "
-                "round (`ase_lsm/bench/balance.py`); CPU max / min: the ranks' CPU "
-                "seconds of the job, median over the rounds. Trajectories are the "
-                "same in every mode (tests/parallel/balance_mpi.py).\n\n" + tab)
+                "round (`ase_lsm/bench/balance.py`); CPU max / min (with "
+                "--one-core): the ranks' CPU seconds of the timed steps, median over "
+                "the rounds (each rank's fixed cost per step included). Trajectories "
+                "are the same in every mode (tests/parallel/balance_mpi.py).\n\n" + tab)
         key = f"balance-{args.ranks}ranks" + ("-one-core" if args.one_core else "")
         write_section(args.out, key, text)
         print(f"wrote section '{key}' of {args.out}")

@@ -617,14 +617,14 @@ def run_mpi_code(code, ranks, tag, what, timeout=3600, one_core=False):
     """Run the Python ``code`` on ``ranks`` MPI ranks (the benchmarks' MPI
     environment, :func:`ase_lsm.parallel.bench.mpi_env`) and return the JSON of
     the one stdout line starting with ``tag`` (rank 0 prints it); ``what`` names
-    the job in the error raised when it fails. ``one_core``: every rank on the
-    first core (``taskset -c 0``, MPICH's heavy yield), so that their CPU times
-    are measured on the same core."""
+    the job in the error raised when it fails. ``one_core``: every rank on one
+    core (``taskset``, the first this process may run on; MPICH's heavy yield), so
+    that their CPU times are measured on the same core."""
     import json
     cmd = [_mpiexec(), "-n", str(ranks), sys.executable, "-c", code]
     env = mpi_env(os.environ, ranks)
     if one_core:
-        cmd = ["taskset", "-c", "0"] + cmd
+        cmd = ["taskset", "-c", str(min(os.sched_getaffinity(0)))] + cmd
         env["MPIR_CVAR_ENABLE_HEAVY_YIELD"] = "1"
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout,
                           env=env)

@@ -73,7 +73,7 @@ class RotationalBondRuntime(BondRuntime):
     #: per bond, 560 B per particle of an FCC rock)
     static_columns = BondRuntime.static_columns + ("frame",)
     evaluated_columns = ("e_now", "load")
-    bond_ns = 46.0           # (bench balance --costs: 46 ns)
+    bond_ns = 46.0           # (bench balance --costs: 46 and 68 ns in two runs)
 
     def made_table(self, ctx):
         t = self.table

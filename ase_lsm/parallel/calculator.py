@@ -286,10 +286,12 @@ class ParallelLatticeSolid(LatticeSolid):
             # the stability guard stops the run here, on every rank at once
             raise HaltRequested(halt or "another rank found a particle moving too "
                                 "fast or non-finite forces (see its message)")
-        if self._peeking and self.domain.neighbours and (
-                flags[1] or (flags[0] and self._f_all is not None)):
+        if (self._peeking and self._f_all is not None and self.domain.neighbours
+                and (flags[0] or flags[1])):
             # (a migration changes the rows of atoms.arrays on every rank: a peek
-            # could not put them back; the same decision on every rank)
+            # could not put them back; the same decision on every rank. A peek
+            # that is the first evaluation prepares, as serially: nothing held
+            # before depends on the rows)
             raise LSMError(
                 "calc.peek under MPI at positions that need particles migrated and "
                 "the ghosts rebuilt (a particle moved more than half the skin since "

@@ -8,7 +8,7 @@ Columns (one row per bond, rows never removed; a broken bond keeps its row):
 ``r_break``     float64  absolute breaking length = r_cut * r0 (inf: unbreakable)
 ``intact``      bool
 ``break_step``  int32    committed step at which the bond broke, -1 while intact
-                         (int64 from the commit of step 2**31 on: :func:`wide_steps`)
+                         (int64 from the commit of step 2**31 - 1 on: :func:`wide_steps`)
 
 ``i, j`` (int64) are the current local indices of the two particles; they are derived
 from the ids by :meth:`BondTable.localize` whenever the particle order changes.
@@ -80,8 +80,8 @@ def compact(values, n, dtype=np.float64, only=None):
 
 
 def wide_steps(column, step):
-    """``column`` (a ``break_step``), widened to int64 if ``step`` does not fit its
-    dtype (kept one value if it was); else ``column`` itself."""
+    """``column`` (a ``break_step``), widened to int64 at a commit of step 2**31 - 1
+    or later (kept one value if it was); else ``column`` itself."""
     if column.dtype == np.int64 or step < _STEP32_MAX:
         return column
     return compact(column, len(column), np.int64, only=-1) \
@@ -131,8 +131,8 @@ class BondTable:
         n = len(t)
         t.intact[:] = cols["intact"]
         steps = np.asarray(cols["break_step"])
-        t.break_step = compact(steps, n, np.promote_types(BREAK_STEP, steps.dtype),
-                               only=-1)
+        t.break_step = compact(steps, n, np.int64 if steps.dtype == np.int64
+                               else BREAK_STEP, only=-1)
         if "e_released" in cols:
             t.e_released = compact(cols["e_released"], n, only=0.0)
         for c in ("r_now", "r_prev"):

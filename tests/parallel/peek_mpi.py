@@ -1,6 +1,7 @@
 """Run under mpiexec -n 2 by test_peek_mpi.py.
 
-``calc.peek`` leaves no trace under MPI, as serially: peeks at the evaluated state
+``calc.peek`` leaves no trace under MPI, as serially: a peek as the first
+evaluation gives the serial energy; peeks at the evaluated state
 and at a displacement smaller than half the skin (ghosts refreshed, no rebuild)
 change nothing that follows. A peek at positions that need a migration (a particle
 moved more than half the skin, across the cut) is refused on every rank with a
@@ -38,7 +39,16 @@ def law():
 
 s = discs()
 s.calc = lsm.LatticeSolid(law())
+e_first = s.calc.peek(s, ["energy"])["energy"]
 lsm.md.LSMVerlet(s, timestep=0.05).run(40)
+
+# a peek as the first evaluation (the file writers' first frame of a scene without
+# bonds) prepares, as serially, and gives the serial energy (to round-off: the
+# ranks' partial sums are added in another order, as in tests/parallel/equivalence)
+f = distribute(discs(), grid=(2, 1, 1), balance=None)
+f.calc = lsm.LatticeSolid(law())
+e_peek = f.calc.peek(f, ["energy"])["energy"]
+first_ok = abs(e_peek - e_first) <= 1e-12 * abs(e_first) and e_first > 0
 
 a = distribute(discs(), grid=(2, 1, 1), balance=None)
 a.calc = lsm.LatticeSolid(law())
@@ -62,8 +72,9 @@ dyn.run(20)
 ids = a.arrays["lsm_id"]
 same = all(np.array_equal(a.arrays[k], s.arrays[k][ids]) for k in ("positions",
                                                                     "momenta"))
-info = comm.allgather((same, bool(same_state), refused))
+info = comm.allgather((same, bool(same_state), refused, bool(first_ok)))
 if comm.Get_rank() == 0:
+    assert all(x[3] for x in info), "a first-evaluation peek differs from serial"
     assert all(x[0] for x in info), "the run after the peeks differs from serial"
     assert all(x[1] for x in info), "a peek at the evaluated state gave another energy"
     assert all("peek under MPI" in x[2] and "get_forces" in x[2] for x in info), info
