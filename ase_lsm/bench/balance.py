@@ -30,9 +30,14 @@ touching contact, the loop's second pass; per intact bond, the bond loop. The
 contact loop is split by timing it twice: on the scene, and on the same particles
 with radii 2% smaller (most contacts open; the skin grows by 4% of R_max, so the
 pair list keeps every entry it had), each with its own entries and contacts
-counted, and solving ``t = a entries + b contacts`` for the two. The figures it printed are the constants of
-``ParallelLatticeSolid.particle_ns`` / ``pair_ns`` and the runtimes' ``touch_ns``
-/ ``bond_ns``.
+counted, and solving ``t = a entries + b contacts`` for the two. The figures it
+printed are the constants of ``ParallelLatticeSolid.particle_ns`` / ``pair_ns``
+and the runtimes' ``touch_ns`` / ``bond_ns``.
+
+``--one-core`` runs every job with all its ranks on one core (``taskset``,
+MPICH's heavy yield) and adds the ranks' CPU seconds of the timed steps, max /
+min: the imbalance, measured on one core for all ranks, without the host's
+core-to-core noise (the wall times are then the ranks' sum).
 """
 import cProfile
 import json

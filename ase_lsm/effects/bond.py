@@ -45,7 +45,7 @@ class BondRuntime(Runtime):
     #: extra per-bond columns a subclass keeps on the table (RotationalBond)
     extra_columns = ()
     #: cost of an intact bond in a step (balance="work"), nanoseconds of the
-    #: reference machine (``bench balance --costs``: 4-5 ns)
+    #: reference machine (``bench balance --costs``, two runs: 4.0-5.0 ns)
     bond_ns = 4.5
 
     def __init__(self, effect):

@@ -31,8 +31,8 @@ class FrictionRuntime(PairRuntime):
 
     #: cost of a touching contact in a step beyond its pair-list entry's
     #: (balance="work"), nanoseconds of the reference machine: the contact loop's
-    #: second pass, without and with rotation (``bench balance --costs``: 36-42 and
-    #: 53-57 ns)
+    #: second pass, without and with rotation (``bench balance --costs``, two runs:
+    #: 36-44 and 52-59 ns)
     touch_ns = 38.0
     rot_touch_ns = 54.0
 

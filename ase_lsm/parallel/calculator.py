@@ -541,9 +541,9 @@ class ParallelLatticeSolid(LatticeSolid):
     #: balance="work": a particle's own cost of a step (integration, body forces,
     #: walls, records), without and with rotation, and a pair-list entry's (the
     #: contact loop's distance test and the list's upkeep at rebuilds), nanoseconds
-    #: of the reference machine (``bench balance --costs``, docs/benchmarks.md:
-    #: 17-22 ns in the grain scenes, 7-12 in the lattices; 41-46 rotating; 6-10 +
-    #: 8-11 ns per entry)
+    #: of the reference machine (``bench balance --costs``, docs/benchmarks.md, two
+    #: runs: 17-35 ns in the grain scenes, 7-12 in the lattices; 41-47 rotating;
+    #: 5-19 + 8-13 ns per entry)
     particle_ns = 20.0
     rot_particle_ns = 45.0
     pair_ns = 16.0
