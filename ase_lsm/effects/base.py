@@ -106,6 +106,7 @@ import numpy as np
 
 from ..kernels.domain import add_end_costs
 
+
 def positive(name, value, allow_inf=False):
     """Validate a positive parameter and return it as float."""
     v = number(name, value)
@@ -303,17 +304,16 @@ class Runtime:
                 setattr(self, k, v)
 
 
+_ALL = np.zeros(0, dtype=np.bool_)
+
+
 def add_ends(w, i, j, cost, on=None):
     """Add ``cost / 2`` to ``w`` at each end row of the interactions ``(i, j)`` (those
     with ``on`` nonzero, if given) that is one of ``w``'s rows (under MPI the first
     ``len(w)`` rows are the local ones: a ghost end's half is counted by its
     owner)."""
     m = len(i)
-    on = _ALL if on is None else on[:m]
-    add_end_costs(w, i, j, on, m, 0.5 * cost)
-
-
-_ALL = np.zeros(0, dtype=np.bool_)
+    add_end_costs(w, i, j, _ALL if on is None else on[:m], m, 0.5 * cost)
 
 
 def _copy(v):

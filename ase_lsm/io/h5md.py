@@ -431,7 +431,8 @@ class H5MDWriter:
         for k in ("r0", "k", "r_break"):
             bg.create_dataset(k, data=bonds[k])
         # (int64 in the file whatever the table holds: see state.bonds.wide_steps)
-        bg.create_dataset("break_step", data=np.asarray(bonds["break_step"], np.int64))
+        bg.create_dataset("break_step",
+                          data=np.asarray(bonds["break_step"], np.int64))
         for k in ("r0", "r_break"):
             bg[k].attrs["unit"] = UNITS["length"]
         bg["k"].attrs["unit"] = "kJ mol-1 Angstrom-2"       # force / length

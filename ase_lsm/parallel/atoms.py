@@ -141,15 +141,16 @@ def distribute(atoms, comm=None, grid=None, root=None, balance="work"):
         ``"work"``: the same, with each particle weighted by its cost of a step:
         its own, and half of each interaction it takes part in (pair-list entries,
         touching contacts, intact bonds; each effect's cost in nanoseconds of a
-        reference machine, ``bench balance --costs``). Starts as ``"count"``, checked
-        first ``WORK_FIRST_CHECK`` evaluations after the start or a loaded state
-        (the contacts of the run are then known), then every ``BALANCE_EVERY``. Deterministic: the weights follow
-        from the state, not from timings. On a lattice it gives ``"count"``'s cuts; where
-        some regions touch and others do not (a gouge, a settled pile under a gas)
-        it puts fewer particles on the rank with the contacts.
-        ``"time"``: the same as ``"count"``, with each rank's particles weighted by its
-        measured busy time per particle (wall time minus the time blocked in MPI):
-        for cores of unequal speed. None: equal slabs, never moved (as
+        reference machine, ``bench balance --costs``). Starts as ``"count"``,
+        checked first ``WORK_FIRST_CHECK`` evaluations after the start or a loaded
+        state (the contacts of the run are then known), then every
+        ``BALANCE_EVERY``. Deterministic: the weights follow from the state, not
+        from timings. On a lattice it gives ``"count"``'s cuts; where some regions
+        touch and others do not (a gouge, a settled pile under a gas) it puts fewer
+        particles on the rank with the contacts.
+        ``"time"``: the same as ``"count"``, with each rank's particles weighted by
+        its measured busy time per particle (wall time minus the time blocked in
+        MPI): for cores of unequal speed. None: equal slabs, never moved (as
         ESyS-Particle). Forces and trajectories are the same in every case, bit for
         bit (by global id): the decomposition only changes who computes what.
 

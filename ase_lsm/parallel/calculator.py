@@ -627,10 +627,11 @@ class ParallelLatticeSolid(LatticeSolid):
         a = atoms.arrays
         x = a["positions"]
         n = len(x)
+        # (by work each particle its own weight; else one per rank)
         if mode == "work":
-            w = self._work()
+            weights, w = self._work(), 1.0
         else:
-            w = 1.0 if mode == "count" else self._busy() / max(n, 1)
+            weights, w = None, 1.0 if mode == "count" else self._busy() / max(n, 1)
         axes = [d for d in range(3) if dom.grid[d] > 1]
         # the histograms' ranges: [0, L) on a periodic axis, the particles' present
         # extent on an open one (they may have left the box of the distribution)
@@ -647,10 +648,8 @@ class ParallelLatticeSolid(LatticeSolid):
         for j, d in enumerate(axes):
             lo, hi = ranges[d] or (dom.cuts[d][0], dom.cuts[d][-1])
             h, _ = np.histogram(np.clip(coords[d], lo, hi), bins=BALANCE_BINS,
-                                range=(lo, hi),
-                                weights=w if mode == "work" else None)
-            local[j * BALANCE_BINS:(j + 1) * BALANCE_BINS] = \
-                h if mode == "work" else h * w
+                                range=(lo, hi), weights=weights)
+            local[j * BALANCE_BINS:(j + 1) * BALANCE_BINS] = h * w
         total = reduce_to_root(self.comm, local)
         cuts = None
         if total is not None:

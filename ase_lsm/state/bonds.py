@@ -84,8 +84,7 @@ def wide_steps(column, step):
     or later (kept one value if it was); else ``column`` itself."""
     if column.dtype == np.int64 or step < _STEP32_MAX:
         return column
-    return compact(column, len(column), np.int64, only=-1) \
-        if not column.flags.writeable else column.astype(np.int64)
+    return compact(column, len(column), np.int64, only=-1)
 
 
 def stored_nbytes(a):

@@ -20,15 +20,15 @@ def test_add_ends_splits_a_cost_and_leaves_ghost_ends_to_their_owner():
     assert w.tolist() == [8.0, 8.0, 4.0]
 
 
-def three_discs(rotational=False, law=None):
+def three_discs(law):
     # discs 0 and 1 overlap (0.9 apart, radii 0.5); disc 2, 1.8 from disc 1, touches
     # neither
     x = [[0.0, 0.0, 0.0], [0.9, 0.0, 0.0], [2.7, 0.0, 0.0]]
     a = lsm.lattice.make_particles(x, 0.5, 1.0, cell=(10.0, 10.0, 10.0))
-    if rotational:
+    if law.rotational:
         lsm.lattice.add_rotation(a)
     a.calc = lsm.LatticeSolid([law])
-    dyn = (lsm.md.RotationalVerlet if rotational else lsm.md.LSMVerlet)(
+    dyn = (lsm.md.RotationalVerlet if law.rotational else lsm.md.LSMVerlet)(
         a, timestep=0.01)
     dyn.run(1)                  # (the contact is committed)
     rt, = a.calc.runtimes
@@ -44,7 +44,7 @@ def three_discs(rotational=False, law=None):
      HertzMindlinRuntime.touch_ns),
 ])
 def test_a_touching_contact_weighs_on_both_its_discs_and_nothing_else(law, cost):
-    a, rt = three_discs(law.rotational, law)
+    a, rt = three_discs(law)
     assert rt.table.n_active == 1
     w = np.zeros(3)
     rt.add_work(w, 3)
